@@ -1,0 +1,50 @@
+"""One exception hierarchy for the package.
+
+Every error derives from :class:`TaskspaceFsmcError` and, where it fits, from the matching
+builtin, so ``except ValueError`` in user code still catches a bad gain.
+"""
+
+from __future__ import annotations
+
+
+class TaskspaceFsmcError(Exception):
+    """Root of every error raised by taskspace_fsmc."""
+
+
+class InvalidParameterError(TaskspaceFsmcError, ValueError):
+    """A user-supplied value (gain, bound, setting) is outside what is allowed."""
+
+
+class ShapeError(InvalidParameterError):
+    """An array has the wrong shape; the message gives the expected and the found shape."""
+
+
+class RobotNotFoundError(TaskspaceFsmcError, LookupError):
+    """A robot name matches no entry in robots/, no file, and no example-robot-data arm."""
+
+
+class UrdfError(TaskspaceFsmcError, ValueError):
+    """A URDF file is missing or cannot be parsed."""
+
+
+class FrameNotFoundError(TaskspaceFsmcError, KeyError):
+    """A frame name does not exist in the model; the message lists those that do."""
+
+    def __str__(self) -> str:  # KeyError would quote the message
+        return str(self.args[0]) if self.args else ""
+
+
+class SimulationError(TaskspaceFsmcError, RuntimeError):
+    """A closed-loop simulation had to stop; ``time`` says when (seconds)."""
+
+    def __init__(self, message: str, time: float | None = None):
+        super().__init__(message)
+        self.time = time
+
+
+class SimulationDivergedError(SimulationError):
+    """The state grew beyond its bound or stopped being finite."""
+
+
+class SingularConfigurationError(SimulationError):
+    """The arm reached a configuration where the task Jacobian loses rank."""
