@@ -1,0 +1,239 @@
+"""Loading robots: by name in ``robots/``, by URDF path, or by example-robot-data name.
+
+A :class:`Robot` is a Pinocchio model plus what the toolkit needs to control it in the task
+space: the default end-effector frame, the task axes, and a home configuration. Robots in
+``robots/`` may ship the controller's estimated model as a second URDF (the paper's arm does).
+"""
+
+from __future__ import annotations
+
+import json
+import sysconfig
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+from taskspace_fsmc.errors import InvalidParameterError, RobotNotFoundError, UrdfError
+from taskspace_fsmc.model import TaskSpaceModel, parse_axes
+
+#: The repository's robots/ folder (a source checkout or an editable install).
+ROBOTS_DIR = Path(__file__).resolve().parent.parent / "robots"
+
+
+@dataclass(frozen=True)
+class ExampleRobotEntry:
+    """An arm shipped by example-robot-data: where its URDF is and which frame is its tool."""
+
+    urdf: str  # relative to .../share/example-robot-data/robots
+    frame: str
+    locked_joints: tuple[str, ...] = ()
+
+
+#: example-robot-data arms with a sensible default end-effector frame each.
+EXAMPLE_ROBOTS: dict[str, ExampleRobotEntry] = {
+    "ur5": ExampleRobotEntry("ur_description/urdf/ur5_robot.urdf", "tool0"),
+    "ur3": ExampleRobotEntry("ur_description/urdf/ur3_robot.urdf", "tool0"),
+    "ur10": ExampleRobotEntry("ur_description/urdf/ur10_robot.urdf", "tool0"),
+    "panda": ExampleRobotEntry(
+        "panda_description/urdf/panda.urdf",
+        "panda_hand",
+        ("panda_finger_joint1", "panda_finger_joint2"),
+    ),
+    "xarm7": ExampleRobotEntry("xarm_description/urdf/xarm7.urdf", "link_eef"),
+    "z1": ExampleRobotEntry("z1_description/urdf/z1.urdf", "link06"),
+}
+
+
+@dataclass(frozen=True)
+class Robot:
+    """A loaded arm: its Pinocchio model and its task-space defaults.
+
+    Attributes:
+        name: registry name or file stem.
+        model: the Pinocchio model (gravity already set).
+        urdf_path: the URDF it came from.
+        frame: default end-effector frame name.
+        task_axes: default task axes, e.g. ("x", "z") for the planar arm.
+        home_q: a configuration to start from (rad).
+        package_dirs: folders that resolve ``package://`` mesh paths.
+    """
+
+    name: str
+    model: pin.Model
+    urdf_path: Path
+    frame: str
+    task_axes: tuple[str, ...]
+    home_q: np.ndarray
+    package_dirs: tuple[str, ...] = field(default=())
+
+    @property
+    def nq(self) -> int:
+        return self.model.nq
+
+    @property
+    def effort_limits(self) -> np.ndarray:
+        """Joint torque limits from the URDF (N m); inf where the URDF gives none."""
+        limits = np.asarray(self.model.effortLimit, dtype=float).copy()
+        limits[~(limits > 0)] = np.inf
+        return limits
+
+    def task_model(
+        self, frame: str | None = None, axes: tuple[str, ...] | str | None = None
+    ) -> TaskSpaceModel:
+        """A task-space model of this arm for ``frame`` and ``axes`` (defaults: the robot's)."""
+        return TaskSpaceModel(
+            self.model,
+            frame or self.frame,
+            parse_axes(axes) if axes is not None else parse_axes(self.task_axes),
+        )
+
+
+def example_robot_data_share() -> Path:
+    """The ``share`` folder that holds example-robot-data's robots (its package root)."""
+    candidates = [Path(sysconfig.get_paths()["purelib"]) / "cmeel.prefix" / "share"]
+    try:  # installed elsewhere than the running interpreter's site-packages
+        import example_robot_data  # noqa: F401  (6.x ships no Python loader, so often absent)
+    except ImportError:
+        pass
+    for path in candidates:
+        if (path / "example-robot-data" / "robots").is_dir():
+            return path
+    raise RobotNotFoundError(
+        "example-robot-data is not installed where expected "
+        f"({candidates[0]}/example-robot-data/robots); install it with pip install example-robot-data"
+    )
+
+
+def available_robots() -> list[str]:
+    """Names accepted by :func:`load_robot` besides file paths."""
+    local = sorted(p.name for p in ROBOTS_DIR.iterdir() if (p / "robot.json").is_file())
+    return local + sorted(EXAMPLE_ROBOTS)
+
+
+def load_robot(
+    name_or_path: str | Path,
+    *,
+    frame: str | None = None,
+    estimated: bool = False,
+) -> Robot:
+    """Load an arm.
+
+    Args:
+        name_or_path: a folder name in ``robots/`` (e.g. ``"two_link"``), a path to a URDF
+            file, or an example-robot-data arm (``"ur5"``, ``"panda"``, ...).
+        frame: end-effector frame; defaults to the robot's own.
+        estimated: load the controller's estimated model (robots/ entries that ship one).
+
+    Raises:
+        RobotNotFoundError: nothing matches ``name_or_path``.
+        UrdfError: the URDF is missing or malformed.
+        FrameNotFoundError: ``frame`` is not in the model.
+    """
+    key = str(name_or_path)
+    local = ROBOTS_DIR / key / "robot.json"
+    if local.is_file():
+        robot = _load_local(local, estimated)
+    elif key.lower() in EXAMPLE_ROBOTS:
+        if estimated:
+            raise InvalidParameterError(
+                f"robot {key!r} ships no estimated model; estimated=True is allowed only for "
+                f"robots/ entries that have one ({_local_with_estimate()})"
+            )
+        robot = _load_example_robot(key.lower())
+    elif key.endswith((".urdf", ".xml")) or Path(key).is_file():
+        if estimated:
+            raise InvalidParameterError(
+                "estimated=True needs a robots/ entry with an estimated URDF; "
+                f"for a plain URDF path ({key}) pass the estimated URDF's path instead"
+            )
+        robot = _load_urdf_path(Path(key))
+    else:
+        raise RobotNotFoundError(
+            f"no robot named {key!r}: not in robots/, not an example-robot-data arm, not a file. "
+            f"Known names: {', '.join(available_robots())}; or pass a path to a URDF file"
+        )
+    if frame is not None:
+        robot.task_model(frame)  # validates the name, listing the frames that exist
+        robot = Robot(**{**robot.__dict__, "frame": frame})
+    return robot
+
+
+def _local_with_estimate() -> str:
+    names = []
+    for p in sorted(ROBOTS_DIR.iterdir()):
+        spec = p / "robot.json"
+        if spec.is_file() and "estimated_urdf" in json.loads(spec.read_text()):
+            names.append(p.name)
+    return ", ".join(names) or "none"
+
+
+def build_model(urdf_path: Path, package_dirs: tuple[str, ...] = ()) -> pin.Model:
+    """Parse a URDF into a Pinocchio model, turning parser failures into :class:`UrdfError`."""
+    if not urdf_path.is_file():
+        raise UrdfError(f"URDF file not found: {urdf_path}")
+    try:
+        return pin.buildModelFromUrdf(str(urdf_path))
+    except (RuntimeError, ValueError) as exc:  # the parser's message says where it failed
+        raise UrdfError(f"cannot parse URDF {urdf_path}: {exc}") from exc
+
+
+def _load_local(spec_path: Path, estimated: bool) -> Robot:
+    spec = json.loads(spec_path.read_text())
+    folder = spec_path.parent
+    if estimated:
+        if "estimated_urdf" not in spec:
+            raise InvalidParameterError(
+                f"robot {folder.name!r} ships no estimated model (no 'estimated_urdf' in "
+                f"{spec_path}); robots with one: {_local_with_estimate()}"
+            )
+        urdf = folder / spec["estimated_urdf"]
+    else:
+        urdf = folder / spec["urdf"]
+    model = build_model(urdf)
+    if "gravity" in spec:
+        model.gravity.linear = np.asarray(spec["gravity"], dtype=float)
+    home = np.asarray(spec.get("home_q", pin.neutral(model)), dtype=float)
+    return Robot(
+        name=folder.name,
+        model=model,
+        urdf_path=urdf,
+        frame=spec["frame"],
+        task_axes=tuple(spec.get("task_axes", ("x", "y", "z"))),
+        home_q=home,
+    )
+
+
+def _load_example_robot(name: str) -> Robot:
+    entry = EXAMPLE_ROBOTS[name]
+    share = example_robot_data_share()
+    urdf = share / "example-robot-data" / "robots" / entry.urdf
+    model = build_model(urdf)
+    if entry.locked_joints:
+        ids = [model.getJointId(j) for j in entry.locked_joints if model.existJointName(j)]
+        model = pin.buildReducedModel(model, ids, pin.neutral(model))
+    home = pin.neutral(model)
+    return Robot(
+        name=name,
+        model=model,
+        urdf_path=urdf,
+        frame=entry.frame,
+        task_axes=("x", "y", "z"),
+        home_q=home,
+        package_dirs=(str(share),),
+    )
+
+
+def _load_urdf_path(path: Path) -> Robot:
+    model = build_model(path)
+    last_frame = model.frames[len(model.frames) - 1].name  # the tree's last frame: a tip
+    return Robot(
+        name=path.stem,
+        model=model,
+        urdf_path=path,
+        frame=last_frame,
+        task_axes=("x", "y", "z"),
+        home_q=pin.neutral(model),
+        package_dirs=(str(path.parent),),
+    )
