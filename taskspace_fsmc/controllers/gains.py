@@ -1,0 +1,140 @@
+"""Controller gains as validated, frozen dataclasses (units in the field docs)."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, fields
+from typing import Any
+
+import numpy as np
+
+from taskspace_fsmc.errors import InvalidParameterError, ShapeError
+
+
+def _positive_vector(name: str, value: Any, n: int | None = None) -> np.ndarray:
+    arr = np.atleast_1d(np.asarray(value, dtype=float))
+    if arr.ndim != 1 or (n is not None and arr.shape != (n,)):
+        expected = f"({n},)" if n is not None else "(n,)"
+        raise ShapeError(f"{name} must have shape {expected}, got {arr.shape}")
+    if not np.all(np.isfinite(arr)) or np.any(arr <= 0):
+        raise InvalidParameterError(f"{name} must be finite and > 0 on every axis, got {arr}")
+    arr.setflags(write=False)
+    return arr
+
+
+def _positive_definite(name: str, value: Any, n: int) -> np.ndarray:
+    arr = np.asarray(value, dtype=float)
+    if arr.ndim == 1 and arr.shape == (n,):  # a diagonal given as a vector
+        arr = np.diag(arr)
+    if arr.shape != (n, n):
+        raise ShapeError(f"{name} must have shape ({n}, {n}) (or ({n},) for a diagonal), "
+                         f"got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise InvalidParameterError(f"{name} must be finite, got {arr.tolist()}")
+    min_eig = float(np.linalg.eigvalsh(0.5 * (arr + arr.T)).min())
+    if min_eig <= 0:
+        raise InvalidParameterError(
+            f"{name} must be positive definite (s^T {name} s > 0 for all s != 0); its symmetric "
+            f"part has smallest eigenvalue {min_eig:.6g} <= 0: {arr.tolist()}"
+        )
+    arr.setflags(write=False)
+    return arr
+
+
+def _positive_scalar(name: str, value: Any) -> float:
+    v = float(value)
+    if not np.isfinite(v) or v <= 0:
+        raise InvalidParameterError(f"{name} must be finite and > 0, got {value!r}")
+    return v
+
+
+class _GainsBase:
+    def to_dict(self) -> dict[str, Any]:
+        return {k: (v.tolist() if isinstance(v, np.ndarray) else v)
+                for k, v in asdict(self).items()}  # type: ignore[call-overload]
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]):
+        allowed = {f.name for f in fields(cls)}  # type: ignore[arg-type]
+        unknown = set(data) - allowed
+        if unknown:
+            raise InvalidParameterError(
+                f"unknown gain names {sorted(unknown)} for {cls.__name__}; allowed: "
+                f"{sorted(allowed)}")
+        return cls(**data)
+
+    @property
+    def n_axes(self) -> int:
+        return len(self.lam)  # type: ignore[attr-defined]
+
+
+@dataclass(frozen=True, eq=False)
+class SlidingGains(_GainsBase):
+    """Gains of the sliding-mode law F = F^ - K sgn(s) - A s, s = edot + lam e.
+
+    Attributes:
+        lam: sliding-surface slope per axis (1/s), > 0.
+        K: switching gain per axis (N), > 0; stability asks K_i > |Delta f_i| (eq 32).
+        A: damping matrix (N s/m), positive definite (symmetric part), n x n; a vector means
+            a diagonal.
+    """
+
+    lam: np.ndarray
+    K: np.ndarray
+    A: np.ndarray
+
+    def __post_init__(self):
+        lam = _positive_vector("lam", self.lam)
+        object.__setattr__(self, "lam", lam)
+        object.__setattr__(self, "K", _positive_vector("K", self.K, len(lam)))
+        object.__setattr__(self, "A", _positive_definite("A", self.A, len(lam)))
+
+
+@dataclass(frozen=True, eq=False)
+class FSMCGains(SlidingGains):
+    """Sliding gains plus the widths of the two membership functions (eqs 37-38).
+
+    Attributes:
+        gamma1: half-width of rule 1's Z-shaped membership (units of s, m/s), > 0.
+        gamma2: half-width of rule 2's S-shaped membership (m/s), > 0.
+    """
+
+    gamma1: float = 0.5
+    gamma2: float = 0.5
+
+    def __post_init__(self):
+        super().__post_init__()
+        object.__setattr__(self, "gamma1", _positive_scalar("gamma1", self.gamma1))
+        object.__setattr__(self, "gamma2", _positive_scalar("gamma2", self.gamma2))
+
+
+@dataclass(frozen=True, eq=False)
+class BoundaryLayerGains(SlidingGains):
+    """Sliding gains plus the boundary-layer width phi (m/s): sgn(s) -> sat(s / phi)."""
+
+    phi: float = 0.1
+
+    def __post_init__(self):
+        super().__post_init__()
+        object.__setattr__(self, "phi", _positive_scalar("phi", self.phi))
+
+
+@dataclass(frozen=True, eq=False)
+class PDGains(_GainsBase):
+    """Task-space computed-torque PD: xddot_cmd = xddot_d - kd edot - kp e.
+
+    Attributes:
+        kp: stiffness per axis (1/s^2), > 0.
+        kd: damping per axis (1/s), > 0.
+    """
+
+    kp: np.ndarray
+    kd: np.ndarray
+
+    def __post_init__(self):
+        kp = _positive_vector("kp", self.kp)
+        object.__setattr__(self, "kp", kp)
+        object.__setattr__(self, "kd", _positive_vector("kd", self.kd, len(kp)))
+
+    @property
+    def n_axes(self) -> int:
+        return len(self.kp)

@@ -1,0 +1,48 @@
+"""Sliding-mode control in the task space (eqs 14-20) and its boundary-layer variant."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from taskspace_fsmc.controllers.base import TaskSpaceController
+from taskspace_fsmc.controllers.gains import BoundaryLayerGains, SlidingGains
+from taskspace_fsmc.model import TaskSpaceTerms
+from taskspace_fsmc.references import ReferenceSample
+
+
+class SlidingModeController(TaskSpaceController):
+    """F = F^ - K sw(s) - A s with F^ = D^_x xddot_r + H^_x, s = edot + lam e.
+
+    xddot_r = xddot_d - lam edot (eqs 16-17). Subclasses choose the switching function sw;
+    this class uses sgn, the paper's eq (19).
+    """
+
+    name = "smc"
+    gains: SlidingGains
+
+    def __init__(self, model, gains: SlidingGains, **limits):
+        super().__init__(model, gains, **limits)
+
+    def switching(self, s: np.ndarray) -> np.ndarray:
+        return np.sign(s)
+
+    def task_force(self, terms: TaskSpaceTerms, e, edot, ref: ReferenceSample):
+        g = self.gains
+        s = edot + g.lam * e
+        xddot_r = ref.xddot - g.lam * edot
+        F_hat = terms.D_x @ xddot_r + terms.H_x
+        F = F_hat - g.K * self.switching(s) - g.A @ s
+        return F, s, F_hat
+
+
+class BoundaryLayerSMC(SlidingModeController):
+    """The classic chattering fix: sgn(s) replaced by sat(s / phi)."""
+
+    name = "bl-smc"
+    gains: BoundaryLayerGains
+
+    def __init__(self, model, gains: BoundaryLayerGains, **limits):
+        super().__init__(model, gains, **limits)
+
+    def switching(self, s: np.ndarray) -> np.ndarray:
+        return np.clip(s / self.gains.phi, -1.0, 1.0)

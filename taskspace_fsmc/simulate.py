@@ -1,0 +1,243 @@
+"""Closed-loop simulation: controller at its own rate with zero-order hold, plant by RK4.
+
+The plant is the *true* model; the controller carries its own (estimated) model. Each control
+tick the controller reads the joint state (encoders) and the true end-effector position and
+velocity (the paper's task-space measurement), and its torque is held until the next tick.
+The task-space disturbance reaches the plant through the true Jacobian: M qdd + h = u - J^T T_dx.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import pinocchio as pin
+
+from taskspace_fsmc.controllers.base import TaskSpaceController
+from taskspace_fsmc.disturbances import Disturbance, NoDisturbance
+from taskspace_fsmc.errors import (
+    InvalidParameterError,
+    ShapeError,
+    SimulationDivergedError,
+    SingularConfigurationError,
+)
+from taskspace_fsmc.model import TaskSpaceModel
+from taskspace_fsmc.references import Reference
+
+INTEGRATORS = ("rk4", "semi-implicit-euler")
+
+
+@dataclass(frozen=True)
+class SimulationSettings:
+    """How a run is integrated and when it is stopped.
+
+    Attributes:
+        duration: simulated time (s), > 0.
+        dt: control period (s), > 0; the controller runs at 1/dt Hz (default 1 kHz).
+        substeps: plant integration steps per control period (>= 1).
+        integrator: "rk4" (classic fourth order) or "semi-implicit-euler".
+        min_singular_value: stop when sigma_min of the true task Jacobian drops below this
+            (m/rad): the arm is at a singularity and D_x is no longer defined.
+        max_error: stop when |e| on any axis exceeds this (m): the loop has diverged.
+        max_joint_velocity: stop when any |qd| exceeds this (rad/s).
+    """
+
+    duration: float = 10.0
+    dt: float = 1e-3
+    substeps: int = 1
+    integrator: str = "rk4"
+    min_singular_value: float = 1e-2
+    max_error: float = 2.0
+    max_joint_velocity: float = 100.0
+
+    def __post_init__(self):
+        for name in ("duration", "dt", "min_singular_value", "max_error", "max_joint_velocity"):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value > 0):
+                raise InvalidParameterError(f"{name} must be finite and > 0, got {value!r}")
+        if self.dt > self.duration:
+            raise InvalidParameterError(
+                f"dt ({self.dt} s) must not exceed duration ({self.duration} s)")
+        if int(self.substeps) != self.substeps or self.substeps < 1:
+            raise InvalidParameterError(f"substeps must be an integer >= 1, got {self.substeps}")
+        if self.integrator not in INTEGRATORS:
+            raise InvalidParameterError(
+                f"integrator {self.integrator!r} is not known; choose one of {INTEGRATORS}")
+
+    @property
+    def n_steps(self) -> int:
+        return int(round(self.duration / self.dt))
+
+
+@dataclass(frozen=True)
+class SimulationResult:
+    """Time series of one run, sampled at the control ticks (row k at t = k dt).
+
+    Units: t (s), q (rad), qd (rad/s), x, x_d, e (m), xdot, xdot_d, s (m/s), xddot_d (m/s^2),
+    F, F_hat, disturbance (N), u (N m), sigma_min (m/rad).
+    """
+
+    t: np.ndarray
+    q: np.ndarray
+    qd: np.ndarray
+    x: np.ndarray
+    xdot: np.ndarray
+    x_d: np.ndarray
+    xdot_d: np.ndarray
+    xddot_d: np.ndarray
+    e: np.ndarray
+    s: np.ndarray
+    F: np.ndarray
+    F_hat: np.ndarray
+    u: np.ndarray
+    disturbance: np.ndarray
+    sigma_min: np.ndarray
+    controller: str
+    gains: dict
+    axes: tuple[str, ...]
+    settings: SimulationSettings
+    reference: dict = field(default_factory=dict)
+    disturbance_info: dict = field(default_factory=dict)
+    wall_time_s: float = 0.0
+
+
+class Plant:
+    """The true arm plus the disturbance: joint accelerations for a held torque."""
+
+    def __init__(self, model: TaskSpaceModel, disturbance: Disturbance):
+        self.model = model
+        self.disturbance = disturbance
+
+    def acceleration(self, t: float, q: np.ndarray, qd: np.ndarray, u: np.ndarray):
+        J = self.model.jacobian(q)
+        tau = u - J.T @ self.disturbance(t)
+        return self.model.forward_dynamics(q, qd, tau)
+
+    def step(self, t, q, qd, u, h, integrator):
+        m = self.model.model
+        if integrator == "semi-implicit-euler":
+            qd_next = qd + h * self.acceleration(t, q, qd, u)
+            return pin.integrate(m, q, qd_next * h), qd_next
+        # classic RK4 on (q, qd); positions advanced with pin.integrate (exact for R^n joints)
+        a1 = self.acceleration(t, q, qd, u)
+        v2 = qd + 0.5 * h * a1
+        q2 = pin.integrate(m, q, 0.5 * h * qd)
+        a2 = self.acceleration(t + 0.5 * h, q2, v2, u)
+        v3 = qd + 0.5 * h * a2
+        q3 = pin.integrate(m, q, 0.5 * h * v2)
+        a3 = self.acceleration(t + 0.5 * h, q3, v3, u)
+        v4 = qd + h * a3
+        q4 = pin.integrate(m, q, h * v3)
+        a4 = self.acceleration(t + h, q4, v4, u)
+        q_next = pin.integrate(m, q, h / 6.0 * (qd + 2 * v2 + 2 * v3 + v4))
+        qd_next = qd + h / 6.0 * (a1 + 2 * a2 + 2 * a3 + a4)
+        return q_next, qd_next
+
+
+def simulate(
+    plant_model: TaskSpaceModel,
+    controller: TaskSpaceController,
+    reference: Reference,
+    disturbance: Disturbance | None = None,
+    *,
+    q0: np.ndarray,
+    qd0: np.ndarray | None = None,
+    settings: SimulationSettings | None = None,
+    progress: bool = False,
+) -> SimulationResult:
+    """Run the closed loop and return its time series.
+
+    Args:
+        plant_model: the true arm seen through the task frame and axes.
+        controller: any :class:`TaskSpaceController` (it holds the estimated model).
+        reference: the desired trajectory, with as many axes as the task.
+        disturbance: task-space force on the plant (default none).
+        q0, qd0: initial joint state (rad, rad/s; qd0 defaults to rest).
+        settings: duration, rates, integrator and stop criteria.
+        progress: show a progress bar (tqdm) on stderr.
+
+    Raises:
+        SimulationDivergedError: a non-finite state or torque, or a bound exceeded; the
+            message says when and which quantity.
+        SingularConfigurationError: sigma_min(J) fell below its bound.
+    """
+    settings = settings or SimulationSettings()
+    n_axes = plant_model.n_axes
+    disturbance = disturbance or NoDisturbance(n_axes)
+    q = np.array(q0, dtype=float)
+    qd = np.zeros(plant_model.nv) if qd0 is None else np.array(qd0, dtype=float)
+    plant_model.check_state(q, qd)
+    if reference.dim != n_axes:
+        raise ShapeError(f"reference has {reference.dim} axes but the task {plant_model.axes} "
+                         f"has {n_axes}")
+    if controller.model.n_axes != n_axes:
+        raise ShapeError(f"controller's task has {controller.model.n_axes} axes, the plant's "
+                         f"{n_axes}")
+    plant = Plant(plant_model, disturbance)
+    N = settings.n_steps
+    h = settings.dt / settings.substeps
+    rec = {k: np.empty((N + 1, n_axes)) for k in (
+        "x", "xdot", "x_d", "xdot_d", "xddot_d", "e", "s", "F", "F_hat", "disturbance")}
+    rec_q = np.empty((N + 1, plant_model.nq))
+    rec_qd = np.empty((N + 1, plant_model.nv))
+    rec_u = np.empty((N + 1, plant_model.nv))
+    sigma = np.empty(N + 1)
+    t_axis = np.arange(N + 1) * settings.dt
+    bar = _progress_bar(N, progress, controller.name)
+    start = time.perf_counter()
+    for k in range(N + 1):
+        t = t_axis[k]
+        x, xdot = plant_model.kinematics(q, qd)
+        sigma[k] = plant_model.smallest_singular_value(plant_model.jacobian(q))
+        if sigma[k] < settings.min_singular_value:
+            raise SingularConfigurationError(
+                f"singular configuration at t = {t:.4f} s: sigma_min(J) = {sigma[k]:.3g} < "
+                f"{settings.min_singular_value:g} at q = {np.round(q, 4).tolist()}; keep the "
+                "trajectory away from the singularity (e.g. |sin q2| >= 0.2 for the planar arm)",
+                time=t)
+        ref = reference.sample(t)
+        cmd = controller.compute(q, qd, x, xdot, ref)
+        _check_step(t, q, qd, cmd.u, cmd.e, settings)
+        rec_q[k], rec_qd[k], rec_u[k] = q, qd, cmd.u
+        for key, value in (("x", x), ("xdot", xdot), ("x_d", ref.x), ("xdot_d", ref.xdot),
+                           ("xddot_d", ref.xddot), ("e", cmd.e), ("s", cmd.s), ("F", cmd.F),
+                           ("F_hat", cmd.F_hat), ("disturbance", disturbance(t))):
+            rec[key][k] = value
+        if k == N:
+            break
+        for sub in range(settings.substeps):
+            q, qd = plant.step(t + sub * h, q, qd, cmd.u, h, settings.integrator)
+        if bar is not None and k % max(N // 100, 1) == 0:
+            bar.update(max(N // 100, 1))
+    if bar is not None:
+        bar.close()
+    return SimulationResult(
+        t=t_axis, q=rec_q, qd=rec_qd, u=rec_u, sigma_min=sigma,
+        controller=controller.name, gains=controller.gains.to_dict(), axes=plant_model.axes,
+        settings=settings, reference=reference.describe(),
+        disturbance_info=disturbance.describe(), wall_time_s=time.perf_counter() - start,
+        **rec)
+
+
+def _check_step(t, q, qd, u, e, settings: SimulationSettings) -> None:
+    for name, value in (("q", q), ("qd", qd), ("torque u", u), ("error e", e)):
+        if not np.all(np.isfinite(value)):
+            raise SimulationDivergedError(
+                f"simulation diverged at t = {t:.4f} s: {name} is not finite ({value})", time=t)
+    if np.max(np.abs(qd)) > settings.max_joint_velocity:
+        raise SimulationDivergedError(
+            f"simulation diverged at t = {t:.4f} s: |qd| = {np.max(np.abs(qd)):.3g} rad/s "
+            f"exceeds max_joint_velocity = {settings.max_joint_velocity:g}", time=t)
+    if np.max(np.abs(e)) > settings.max_error:
+        raise SimulationDivergedError(
+            f"simulation diverged at t = {t:.4f} s: tracking error {np.abs(e).max():.3g} m "
+            f"exceeds max_error = {settings.max_error:g} m", time=t)
+
+
+def _progress_bar(total: int, enabled: bool, label: str):
+    if not enabled:
+        return None
+    from tqdm import tqdm
+
+    return tqdm(total=total, desc=f"simulate {label}", unit="step", leave=False)

@@ -1,0 +1,85 @@
+"""The stability conditions of eqs 32-33, evaluated along a simulated motion.
+
+With V = s^T D_x s / 2 the closed loop gives (eq 30)
+
+    dV/dt = s^T (Delta f - K sw(s)) - s^T A s + s^T (dD_x/dt) s / 2,
+
+so the run is inside the proven region when K_i > |Delta f_i| (32) and A - (dD_x/dt)/2 is
+positive definite, which the paper's (33) reduces to A_ii > |dD_x,ii/dt| / 2 for its diagonal
+case. Delta f is everything the model-based feed-forward misses. From the true task-space
+equation D_x xddot + H_x + T_dx = F_true, with F_true = D_x J M^-1 u the force the joint torque
+really produces and F the commanded force, it is
+
+    Delta f = (F^ - D_x xddot_r - H_x - T_dx) + (F_true - F),
+
+the second bracket being the error of mapping F through the estimated Jacobian (zero when the
+kinematics are exact). All true terms come from the plant model.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from taskspace_fsmc.controllers.gains import SlidingGains
+from taskspace_fsmc.model import TaskSpaceModel
+from taskspace_fsmc.simulate import SimulationResult
+
+
+@dataclass(frozen=True)
+class StabilityTrace:
+    """Delta f (N) and dD_x/dt (kg/s) at the sampled ticks (every ``stride``-th)."""
+
+    t: np.ndarray
+    delta_f: np.ndarray  # (n_samples, n_axes)
+    dDx_dt: np.ndarray  # (n_samples, n_axes, n_axes)
+
+
+def stability_trace(
+    result: SimulationResult, plant_model: TaskSpaceModel, lam: np.ndarray, stride: int = 1
+) -> StabilityTrace:
+    """Evaluate Delta f and dD_x/dt along ``result`` with the true model."""
+    idx = np.arange(0, len(result.t), max(int(stride), 1))
+    n = plant_model.n_axes
+    delta_f = np.empty((len(idx), n))
+    dD = np.empty((len(idx), n, n))
+    for row, k in enumerate(idx):
+        q, qd = result.q[k], result.qd[k]
+        terms = plant_model.evaluate(q, qd)
+        edot = result.xdot[k] - result.xdot_d[k]
+        xddot_r = result.xddot_d[k] - lam * edot
+        F_true = terms.D_x @ (terms.Minv_JT.T @ result.u[k])
+        delta_f[row] = (result.F_hat[k] - terms.D_x @ xddot_r - terms.H_x
+                        - result.disturbance[k]) + (F_true - result.F[k])
+        dD[row] = plant_model.task_inertia_time_derivative(q, qd)
+    return StabilityTrace(result.t[idx], delta_f, dD)
+
+
+def stability_margins(trace: StabilityTrace, gains: SlidingGains) -> dict:
+    """Margins of eqs 32-33 along the motion; positive means the condition holds.
+
+    Keys (lists are per task axis):
+        max_abs_delta_f_N, K_margin_N (K_i - max |Delta f_i|),
+        max_abs_dDx_ii_dt (kg/s), A_margin (A_ii - max |dD_x,ii/dt| / 2, N s/m),
+        min_eig_A (N s/m), min_eig_A_minus_half_dDx (min over time, N s/m),
+        satisfied (all margins > 0).
+    """
+    A = np.asarray(gains.A)
+    A_sym = 0.5 * (A + A.T)
+    max_df = np.abs(trace.delta_f).max(axis=0)
+    diag = np.abs(np.diagonal(trace.dDx_dt, axis1=1, axis2=2)).max(axis=0)
+    k_margin = np.asarray(gains.K) - max_df
+    a_margin = np.diag(A) - diag / 2
+    min_eig_a = float(np.linalg.eigvalsh(A_sym).min())
+    min_eig_full = float(min(np.linalg.eigvalsh(A_sym - 0.5 * D).min() for D in trace.dDx_dt))
+    return {
+        "max_abs_delta_f_N": max_df.tolist(),
+        "K_margin_N": k_margin.tolist(),
+        "max_abs_dDx_ii_dt": diag.tolist(),
+        "A_margin": a_margin.tolist(),
+        "min_eig_A": min_eig_a,
+        "min_eig_A_minus_half_dDx": min_eig_full,
+        "satisfied": bool(np.all(k_margin > 0) and np.all(a_margin > 0) and min_eig_a > 0
+                          and min_eig_full > 0),
+    }

@@ -1,0 +1,1 @@
+"""Views of results: matplotlib figures and the Markdown report."""

@@ -1,0 +1,173 @@
+"""report.md: the paper's claims beside our figures, step by step, and where we differ."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from taskspace_fsmc.io import atomic_write_text
+
+
+def _fmt(values, scale=1.0, digits=3) -> str:
+    if values is None:
+        return "never"
+    if isinstance(values, (list, tuple)):
+        return ", ".join(_fmt(v, scale, digits) for v in values)
+    return f"{values * scale:.{digits}g}"
+
+
+def torque_comparison(outcomes: dict) -> dict:
+    """Figures the paper quotes: SMC torque ranges, and the Step 2 -> Step 3 torque change."""
+    smc, fsmc, ofsmc = (outcomes[k].result for k in ("smc", "fsmc", "ofsmc"))
+    settle = outcomes["smc"].metrics.settling_window_s
+    after = smc.t >= settle
+    swing = np.abs(np.diff(smc.u[after], axis=0))
+    change = np.abs(ofsmc.u - fsmc.u)[after]
+    return {
+        "smc_torque_range_Nm": [[float(smc.u[after, j].min()), float(smc.u[after, j].max())]
+                                for j in range(smc.u.shape[1])],
+        "smc_median_step_swing_Nm": np.median(swing, axis=0).tolist(),
+        "smc_max_step_swing_Nm": swing.max(axis=0).tolist(),
+        "fsmc_max_step_swing_Nm": np.abs(np.diff(fsmc.u[after], axis=0)).max(axis=0).tolist(),
+        "step2_to_step3_abs_change_Nm": [[float(np.percentile(change[:, j], 5)),
+                                          float(np.percentile(change[:, j], 95))]
+                                         for j in range(change.shape[1])],
+        "step2_to_step3_rms_change_Nm": (np.sqrt(np.mean(ofsmc.u**2, axis=0))
+                                         - np.sqrt(np.mean(fsmc.u**2, axis=0))).tolist(),
+    }
+
+
+def write_report(path: Path, summary: dict, figures: dict[str, str], outcomes: dict) -> Path:
+    steps = summary["steps"]
+    sc = summary["scenario"]
+    tc = torque_comparison(outcomes)
+    smc, fsmc, ofsmc = steps["smc"], steps["fsmc"], steps["ofsmc"]
+    ratio = [a / b if b > 0 else float("inf")
+             for a, b in zip(smc["chattering_index"], fsmc["chattering_index"], strict=True)]
+    img = lambda key, alt: f"![{alt}]({figures[key]})"  # noqa: E731
+
+    def step_table(step: dict) -> str:
+        rows = [
+            ("max abs error, X / Y (mm)", _fmt(step["max_abs_error_m"], 1e3)),
+            (f"max abs error after {sc['settling_window_s']:g} s (mm)",
+             _fmt(step["max_abs_error_after_settling_m"], 1e3)),
+            ("MRSE, eq 53 (mm)", _fmt(step["mrse_m"], 1e3, 4)),
+            (f"convergence time to {sc['convergence_tol_m'] * 1e3:g} mm (s)",
+             _fmt(step["convergence_time_s"])),
+            ("RMS torque, joints 1 / 2 (N m)", _fmt(step["rms_torque_Nm"])),
+            ("peak torque (N m)", _fmt(step["peak_torque_Nm"])),
+            ("chattering index (N m)", _fmt(step["chattering_index"])),
+            ("K_i - max abs Δf_i (N)", _fmt(step["stability"]["K_margin_N"])),
+            ("A_ii - max abs dD_ii/dt / 2 (N s/m)", _fmt(step["stability"]["A_margin"])),
+            ("min eig A; min over t of eig(A - dD/dt / 2)",
+             f"{step['stability']['min_eig_A']:.3g}; "
+             f"{step['stability']['min_eig_A_minus_half_dDx']:.3g}"),
+            ("stability conditions hold along the run", str(step["stability"]["satisfied"])),
+        ]
+        return "| quantity | ours |\n|---|---|\n" + "\n".join(f"| {a} | {b} |" for a, b in rows)
+
+    traj = sc["trajectory"]
+    text = f"""# Reproduction of the paper's three simulation steps
+
+Paper: *{summary['paper']}*. All numbers below were produced by `taskspace-fsmc reproduce`;
+`metrics.json` beside this file holds them with every setting.
+
+## Scenario (settings the paper leaves open)
+
+- Arm: the paper's two-link arm (Table I), point masses at the link ends, moving in the
+  vertical x-z plane; the controller uses the estimated parameters L1^ = 1.1 m, L2^ = 0.9 m,
+  m1^ = 9.5 kg, m2^ = 7.5 kg. The paper's "X, Y" are world x and z.
+- Trajectory: circle of radius {traj['radius_m']} m about ({_fmt(traj['center_m'])}) m,
+  one lap in {traj['period_s']} s. Start at rest {_fmt(sc['initial_offset_m'], 1e3)} mm off
+  the circle's start, q0 = ({_fmt(sc['initial_q_rad'], 1, 4)}) rad.
+- {sc['duration_s']} s simulated; controller at {sc['controller_rate_Hz']:g} Hz with
+  zero-order hold; plant integrated by {sc['integrator'].upper()} with {sc['substeps']}
+  step(s) per control period, on the true model (Pinocchio's ABA).
+- The tracking error uses the true end-effector position and velocity (task-space
+  sensing); the model terms D_x^, H_x^ and the Jacobian come from the estimated model.
+- Disturbance: constant {_fmt(sc['constant_disturbance_N'])} N per axis in Steps 1-2; in
+  Step 3 the time-varying profile plotted in Fig. 9 (steps at 2 s and 4.5 s, a 0.5 Hz
+  sinusoid, an 8 Hz burst at 7-7.6 s; formula in `ChallengingDisturbance`).
+
+## Step 1: SMC (Table II gains)
+
+Paper: the torques chatter, over 46-786 N m on joint 1 and 24-358 N m on joint 2; max
+tracking error 14e-6 m on X and 32e-5 m on Y.
+
+Ours: the torque after {sc['settling_window_s']:g} s spans
+{_fmt(tc['smc_torque_range_Nm'][0])} N m on joint 1 and {_fmt(tc['smc_torque_range_Nm'][1])}
+N m on joint 2; from one 1 ms sample to the next it jumps by {_fmt(tc['smc_median_step_swing_Nm'])}
+N m (median) and up to {_fmt(tc['smc_max_step_swing_Nm'])} N m (joints 1 / 2): chattering, as
+the paper says. After the settling window the error stays below
+{_fmt(smc['max_abs_error_after_settling_m'], 1e3)} mm (X / Y).
+
+{step_table(smc)}
+
+{img('fig3_trajectory_smc', 'Fig 3')}
+{img('fig4_errors_smc', 'Fig 4')}
+{img('fig5_torques_smc', 'Fig 5')}
+{img('extra_sliding_smc', 's, SMC')}
+
+## Step 2: FSMC (Table II gains)
+
+Paper: no chattering; the X error reaches zero after 0.189 s, the Y error stays below
+8e-7 m.
+
+Ours: no chattering: the largest sample-to-sample torque change after the settling window is
+{_fmt(tc['fsmc_max_step_swing_Nm'])} N m, and the chattering index of SMC is
+{_fmt(ratio)} times FSMC's (joints 1 / 2). The error converges to within
+{sc['convergence_tol_m'] * 1e3:g} mm after {_fmt(fsmc['convergence_time_s'])} s and stays below
+{_fmt(fsmc['max_abs_error_after_settling_m'], 1e3)} mm after {sc['settling_window_s']:g} s. It
+does not reach zero: inside the fuzzy boundary layer (|s| < gamma) the switching term is a
+finite-gain feedback, so the residual uncertainty Δf (up to
+{_fmt(fsmc['stability']['max_abs_delta_f_N'])} N here) leaves a small error, the price of
+removing the chattering.
+
+{step_table(fsmc)}
+
+{img('fig6_errors_fsmc', 'Fig 6')}
+{img('fig7_torques_fsmc', 'Fig 7')}
+{img('extra_sliding_fsmc', 's, FSMC')}
+{img('extra_trajectory_fsmc', 'trajectory FSMC')}
+
+## Step 3: FSMC with Table III gains under the challenging disturbance
+
+Paper: with the SAMBA-tuned gains of Table III, errors are smaller than in Step 2 and the
+torques drop by 42-57 N m (joint 1) and 4.3-7.2 N m (joint 2).
+
+Ours (the paper's Table III gains, simulated on our scenario; our own SAMBA tuning replaces
+them once the tuner lands): MRSE {_fmt(ofsmc['mrse_m'], 1e3, 4)} mm against
+{_fmt(fsmc['mrse_m'], 1e3, 4)} mm in Step 2, max error after settling
+{_fmt(ofsmc['max_abs_error_after_settling_m'], 1e3)} mm. The torque differs from Step 2 by
+{_fmt(tc['step2_to_step3_abs_change_Nm'][0])} N m on joint 1 and
+{_fmt(tc['step2_to_step3_abs_change_Nm'][1])} N m on joint 2 (5th-95th percentile of
+abs(u3 - u2) over time); RMS torque changes by {_fmt(tc['step2_to_step3_rms_change_Nm'])} N m.
+
+{step_table(ofsmc)}
+
+{img('fig9_disturbance_ofsmc', 'Fig 9')}
+{img('fig10_errors_ofsmc', 'Fig 10')}
+{img('fig11_torques_ofsmc', 'Fig 11')}
+
+## Chattering and stability, all steps
+
+{img('extra_torque_zoom', 'torque zoom')}
+{img('extra_stability', 'stability')}
+
+## Where we differ from the paper, and why
+
+- **Trajectory, initial state, duration, step, integrator** are not given in the paper; ours
+  are listed above. Absolute error figures therefore cannot match the paper's digit for digit.
+- **Misprints corrected** (NOTES.md): eqs (55), (57), (61), (63) and the FSMC memberships
+  (37)-(38), read as the standard Z/S splines, continuous for any gamma. The corrected closed
+  form agrees with Pinocchio to round-off (tests/test_paper_closed_form.py).
+- **Frame**: the paper's closed forms live in the rotating tip frame; we track position in the
+  world frame, with D_x,world = R D_x,tip R^T, so the gains act on world X and Y.
+- **Disturbance of Step 3**: Fig. 9 has no formula; ours is documented above.
+- **Step 3 gains**: the paper's Table III, not yet our own SAMBA run (it comes with the tuner).
+- **Errors that never reach exactly zero** in Steps 2-3: a continuous switching law with a
+  finite boundary layer leaves a residual error proportional to the uncertainty; the paper's
+  claim of exact zero error is not reproduced and cannot be with a smooth law.
+"""
+    return atomic_write_text(path, text)
