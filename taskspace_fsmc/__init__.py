@@ -1,5 +1,26 @@
-"""taskspace_fsmc: robust task-space control (SMC, fuzzy SMC, SAMBA-tuned FSMC) on any URDF."""
+"""taskspace_fsmc: robust task-space control (SMC, fuzzy SMC, SAMBA-tuned FSMC) on any URDF.
 
+The data flows one way: URDF -> :func:`load_robot` -> :class:`TaskSpaceModel` -> a controller
+and the plant in :func:`simulate` -> :class:`SimulationResult` -> :func:`compute_metrics`.
+"""
+
+from taskspace_fsmc.controllers import (
+    BoundaryLayerGains,
+    BoundaryLayerSMC,
+    ComputedTorquePD,
+    FSMCGains,
+    FuzzySlidingModeController,
+    PDGains,
+    SlidingGains,
+    SlidingModeController,
+    TaskSpaceController,
+)
+from taskspace_fsmc.disturbances import (
+    CallableDisturbance,
+    ChallengingDisturbance,
+    ConstantDisturbance,
+    NoDisturbance,
+)
 from taskspace_fsmc.errors import (
     FrameNotFoundError,
     InvalidParameterError,
@@ -11,17 +32,52 @@ from taskspace_fsmc.errors import (
     TaskspaceFsmcError,
     UrdfError,
 )
+from taskspace_fsmc.metrics import Metrics, compute_metrics
+from taskspace_fsmc.model import TaskSpaceModel, TaskSpaceTerms
+from taskspace_fsmc.references import CallableReference, Circle, PointToPoint, Reference
+from taskspace_fsmc.robots import Robot, available_robots, load_robot
+from taskspace_fsmc.simulate import SimulationResult, SimulationSettings, simulate
+from taskspace_fsmc.stability import stability_margins, stability_trace
 
 __version__ = "0.1.0"
 
 __all__ = [
+    "BoundaryLayerGains",
+    "BoundaryLayerSMC",
+    "CallableDisturbance",
+    "CallableReference",
+    "ChallengingDisturbance",
+    "Circle",
+    "ComputedTorquePD",
+    "ConstantDisturbance",
+    "FSMCGains",
     "FrameNotFoundError",
+    "FuzzySlidingModeController",
     "InvalidParameterError",
+    "Metrics",
+    "NoDisturbance",
+    "PDGains",
+    "PointToPoint",
+    "Reference",
+    "Robot",
     "RobotNotFoundError",
     "ShapeError",
     "SimulationDivergedError",
     "SimulationError",
+    "SimulationResult",
+    "SimulationSettings",
     "SingularConfigurationError",
+    "SlidingGains",
+    "SlidingModeController",
+    "TaskSpaceController",
+    "TaskSpaceModel",
+    "TaskSpaceTerms",
     "TaskspaceFsmcError",
     "UrdfError",
+    "available_robots",
+    "compute_metrics",
+    "load_robot",
+    "simulate",
+    "stability_margins",
+    "stability_trace",
 ]

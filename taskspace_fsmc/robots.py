@@ -155,8 +155,10 @@ def load_robot(
             f"Known names: {', '.join(available_robots())}; or pass a path to a URDF file"
         )
     if frame is not None:
-        robot.task_model(frame)  # validates the name, listing the frames that exist
-        robot = Robot(**{**robot.__dict__, "frame": frame})
+        robot.task_model(frame, axes="x")  # validates the name, listing the frames that exist
+        from_path = not local.is_file() and key.lower() not in EXAMPLE_ROBOTS
+        task_axes = default_axes(robot.model, frame) if from_path else robot.task_axes
+        robot = Robot(**{**robot.__dict__, "frame": frame, "task_axes": task_axes})
     return robot
 
 
@@ -225,6 +227,22 @@ def _load_example_robot(name: str) -> Robot:
     )
 
 
+def default_axes(model: pin.Model, frame: str) -> tuple[str, ...]:
+    """x, y, z for arms with 3+ joints; else the nv world axes the frame moves along most.
+
+    Measured by the Jacobian's row norms at a fixed generic configuration, so a planar arm
+    in the x-z plane gets ("x", "z").
+    """
+    if model.nv >= 3:
+        return ("x", "y", "z")
+    q = pin.neutral(model) + 0.37 * np.arange(1, model.nq + 1)
+    data = model.createData()
+    fid = model.getFrameId(frame)
+    J = pin.computeFrameJacobian(model, data, q, fid, pin.LOCAL_WORLD_ALIGNED)[:3]
+    best = np.argsort(-np.linalg.norm(J, axis=1), kind="stable")[: model.nv]
+    return tuple("xyz"[i] for i in sorted(best))
+
+
 def _load_urdf_path(path: Path) -> Robot:
     model = build_model(path)
     last_frame = model.frames[len(model.frames) - 1].name  # the tree's last frame: a tip
@@ -233,7 +251,7 @@ def _load_urdf_path(path: Path) -> Robot:
         model=model,
         urdf_path=path,
         frame=last_frame,
-        task_axes=("x", "y", "z"),
+        task_axes=default_axes(model, last_frame),
         home_q=pin.neutral(model),
         package_dirs=(str(path.parent),),
     )

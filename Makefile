@@ -1,0 +1,32 @@
+# Set-up and the two jobs of the README. Everything installs into .venv from PyPI.
+PYTHON ?= python3
+VENV   ?= .venv
+PY     := $(VENV)/bin/python
+OUT    ?= out/reproduce
+
+.PHONY: reproduce test bench lint clean
+
+$(VENV)/.installed: pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade "pip>=24,<27"
+	$(PY) -m pip install --quiet -e ".[test]"
+	touch $@
+
+## reproduce: set up .venv and run the paper's three steps; writes $(OUT)/report.md
+reproduce: $(VENV)/.installed
+	$(VENV)/bin/taskspace-fsmc reproduce --out $(OUT)
+
+## test: set up .venv and run the test suite
+test: $(VENV)/.installed
+	$(PY) -m pytest -q
+
+## bench: benchmarks (installs the peers of the bench extra)
+bench: $(VENV)/.installed
+	$(PY) -m pip install --quiet -e ".[test,bench]"
+	$(PY) benchmarks/optimizers.py
+
+lint: $(VENV)/.installed
+	$(VENV)/bin/ruff check .
+
+clean:
+	rm -rf $(VENV) out .pytest_cache

@@ -1,0 +1,132 @@
+"""Command line: ``taskspace-fsmc reproduce | inspect``.
+
+User errors (bad arguments, unknown robots or frames, bad numbers) print one line and exit 2;
+no traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from taskspace_fsmc.errors import TaskspaceFsmcError
+
+EXIT_USER_ERROR = 2
+
+
+class UserError(Exception):
+    """A bad command-line value, reported in one line."""
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """argparse that reports a bad argument in one line instead of usage plus message."""
+
+    def error(self, message: str):  # noqa: D102
+        raise UserError(f"{self.prog}: {message} (see --help)")
+
+
+def _floats(text: str) -> np.ndarray:
+    try:
+        values = np.array([float(v) for v in text.split(",") if v.strip() != ""])
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"expected comma-separated numbers like 0.5,1.2, got {text!r}") from None
+    if values.size == 0 or not np.all(np.isfinite(values)):
+        raise argparse.ArgumentTypeError(f"expected finite comma-separated numbers, got {text!r}")
+    return values
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = OneLineParser(
+        prog="taskspace-fsmc",
+        description="Robust task-space control of robot arms: SMC, fuzzy SMC, SAMBA tuning.")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=OneLineParser)
+    sub.required = True
+
+    rep = sub.add_parser("reproduce", help="run the paper's three simulation steps",
+                         description="Run Steps 1-3 of the paper on its two-link arm and write "
+                                     "metrics.json, report.md and the figures into --out.")
+    rep.add_argument("--out", required=True, type=Path, help="output folder (created)")
+    rep.add_argument("--progress", action="store_true", help="show a progress bar per run")
+    rep.add_argument("--duration", type=float, default=None,
+                     help="simulated seconds per step (default: the scenario's 10 s)")
+
+    ins = sub.add_parser("inspect", help="print the task-space model terms at a state",
+                         description="Print x, J, Jdot qd, M, h, D_x, H_x (world frame) at (q, qd).")
+    ins.add_argument("--robot", required=True, help="robots/ name, URDF path or "
+                                                     "example-robot-data arm (ur5, panda, ...)")
+    ins.add_argument("--frame", default=None, help="end-effector frame (default: the robot's)")
+    ins.add_argument("--axes", default=None, help="task axes, e.g. xz or xyz (default: robot's)")
+    ins.add_argument("--q", required=True, type=_floats, help="joint positions, comma-separated")
+    ins.add_argument("--qd", type=_floats, default=None, help="joint velocities (default 0)")
+    ins.add_argument("--estimated", action="store_true", help="use the estimated model")
+    ins.add_argument("--json", action="store_true", help="print JSON")
+    return parser
+
+
+def cmd_reproduce(args) -> int:
+    from dataclasses import replace
+
+    from taskspace_fsmc.reproduce import PaperScenario, reproduce
+
+    scenario = PaperScenario()
+    if args.duration is not None:
+        if not (np.isfinite(args.duration) and args.duration > scenario.settling_window_s):
+            raise UserError(f"--duration must be a number of seconds > the settling window "
+                            f"({scenario.settling_window_s} s), got {args.duration}")
+        scenario = replace(scenario, duration_s=args.duration)
+    reproduce(args.out, scenario, progress=args.progress,
+              log=lambda msg: print(msg, file=sys.stderr))
+    print(args.out / "report.md")
+    return 0
+
+
+def cmd_inspect(args) -> int:
+    from taskspace_fsmc.robots import load_robot
+
+    robot = load_robot(args.robot, frame=args.frame, estimated=args.estimated)
+    task = robot.task_model(axes=args.axes)
+    q = args.q
+    qd = np.zeros(task.nv) if args.qd is None else args.qd
+    task.check_state(q, qd)
+    terms = task.evaluate(q, qd)
+    out = {
+        "robot": robot.name, "frame": task.frame, "axes": list(task.axes), "reference_frame":
+        "world (LOCAL_WORLD_ALIGNED)", "q": q.tolist(), "qd": qd.tolist(),
+        "x": terms.x.tolist(), "xdot": terms.xdot.tolist(), "J": terms.J.tolist(),
+        "Jdot_qd": terms.Jdot_qd.tolist(), "M": terms.M.tolist(), "h": terms.h.tolist(),
+        "D_x": terms.D_x.tolist(), "H_x": terms.H_x.tolist(),
+    }
+    if args.json:
+        print(json.dumps(out, indent=2))
+    else:
+        with np.printoptions(precision=6, suppress=True):
+            for key in ("x", "xdot", "J", "Jdot_qd", "M", "h", "D_x", "H_x"):
+                print(f"{key} =\n{np.asarray(out[key])}")
+    return 0
+
+
+COMMANDS = {"reproduce": cmd_reproduce, "inspect": cmd_inspect}
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+        return COMMANDS[args.command](args)
+    except (UserError, TaskspaceFsmcError) as exc:
+        message = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        prefix = "" if isinstance(exc, UserError) else f"taskspace-fsmc: {type(exc).__name__}: "
+        print(f"{prefix}{message}", file=sys.stderr)
+        return EXIT_USER_ERROR
+    except KeyboardInterrupt:
+        print("taskspace-fsmc: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,96 @@
+"""The command line, through main() and as an installed console script."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from taskspace_fsmc.cli import main
+from taskspace_fsmc.robots import load_robot
+
+
+def run(argv, capsys):
+    code = main(argv)
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+def test_inspect_json_matches_api(capsys):
+    code, out, _ = run(["inspect", "--robot", "two_link", "--q", "0.3,1.2", "--qd", "0.1,-0.2",
+                        "--json"], capsys)
+    assert code == 0
+    data = json.loads(out)
+    terms = load_robot("two_link").task_model().evaluate(np.array([0.3, 1.2]),
+                                                         np.array([0.1, -0.2]))
+    for key in ("x", "J", "Jdot_qd", "M", "h", "D_x", "H_x"):
+        assert np.allclose(data[key], getattr(terms, key)), key
+
+
+def test_inspect_text_for_a_spatial_arm(capsys):
+    code, out, _ = run(["inspect", "--robot", "ur5", "--q", "0,-1,1,0,1,0"], capsys)
+    assert code == 0 and "D_x =" in out
+
+
+@pytest.mark.parametrize("argv, fragment", [
+    (["inspect", "--robot", "two_link", "--q", "0.3"], "q must have shape (2,)"),
+    (["inspect", "--robot", "two_link", "--q", "0.3,abc"], "comma-separated numbers"),
+    (["inspect", "--robot", "two_link", "--q", "0.3,nan"], "finite"),
+    (["inspect", "--robot", "nowhere", "--q", "0"], "no robot named 'nowhere'"),
+    (["inspect", "--robot", "two_link", "--frame", "hand", "--q", "0,1"], "frames that exist"),
+    (["inspect", "--robot", "two_link", "--axes", "xyz", "--q", "0,1"], "only 2 joints"),
+    (["inspect", "--q", "0,1"], "required"),
+    (["reproduce"], "required: --out"),
+    (["reproduce", "--out", "x", "--duration", "abc"], "invalid float"),
+    (["reproduce", "--out", "x", "--duration", "0.5"], "--duration"),
+    (["frobnicate"], "invalid choice"),
+])
+def test_bad_arguments_exit_2_with_one_line(argv, fragment, capsys):
+    code, out, err = run(argv, capsys)
+    assert code == 2
+    assert fragment in err
+    assert len(err.strip().splitlines()) == 1, err
+
+
+def test_help_for_every_command():
+    for argv in (["--help"], ["reproduce", "--help"], ["inspect", "--help"]):
+        with pytest.raises(SystemExit) as info:
+            main(argv)
+        assert info.value.code == 0
+
+
+def test_reproduce_short_run_writes_outputs(tmp_path, capsys):
+    code, out, _ = run(["reproduce", "--out", str(tmp_path), "--duration", "1.5"], capsys)
+    assert code == 0
+    data = json.loads((tmp_path / "metrics.json").read_text())
+    assert set(data["steps"]) == {"smc", "fsmc", "ofsmc"}
+    keys = {"max_abs_error_m", "max_abs_error_after_settling_m", "mrse_m", "convergence_time_s",
+            "rms_torque_Nm", "peak_torque_Nm", "chattering_index", "stability"}
+    for step in data["steps"].values():
+        assert keys <= set(step)
+    for key in ("trajectory", "initial_q_rad", "duration_s", "dt_s", "integrator",
+                "challenging_disturbance", "constant_disturbance_N"):
+        assert key in data["scenario"]
+    assert data["scenario"]["duration_s"] == 1.5
+    report = (tmp_path / "report.md").read_text()
+    for fig in ("fig3", "fig4", "fig5", "fig6", "fig7", "fig9", "fig10", "fig11"):
+        assert fig in report
+        assert list(tmp_path.glob(f"{fig}_*.png")), fig
+    assert not list(tmp_path.glob(".*.tmp"))
+
+
+@pytest.mark.skipif(shutil.which("taskspace-fsmc") is None
+                    and not (sys.prefix and shutil.which("taskspace-fsmc",
+                                                         path=f"{sys.prefix}/bin")),
+                    reason="console script not installed")
+def test_console_script_one_line_error():
+    exe = shutil.which("taskspace-fsmc") or shutil.which("taskspace-fsmc",
+                                                         path=f"{sys.prefix}/bin")
+    proc = subprocess.run([exe, "inspect", "--robot", "two_link", "--q", "1"],
+                          capture_output=True, text=True)
+    assert proc.returncode == 2
+    assert "Traceback" not in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
