@@ -56,7 +56,8 @@ def build_parser() -> argparse.ArgumentParser:
                      help="simulated seconds per step (default: the scenario's 10 s)")
 
     ins = sub.add_parser("inspect", help="print the task-space model terms at a state",
-                         description="Print x, J, Jdot qd, M, h, D_x, H_x (world frame) at (q, qd).")
+                         description="Print x, J, Jdot qd, M, h, D_x, H_x (world frame) "
+                                     "at (q, qd).")
     ins.add_argument("--robot", required=True, help="robots/ name, URDF path or "
                                                      "example-robot-data arm (ur5, panda, ...)")
     ins.add_argument("--frame", default=None, help="end-effector frame (default: the robot's)")

@@ -8,6 +8,7 @@ space: the default end-effector frame, the task axes, and a home configuration. 
 from __future__ import annotations
 
 import json
+import site
 import sysconfig
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -91,18 +92,19 @@ class Robot:
 
 
 def example_robot_data_share() -> Path:
-    """The ``share`` folder that holds example-robot-data's robots (its package root)."""
-    candidates = [Path(sysconfig.get_paths()["purelib"]) / "cmeel.prefix" / "share"]
-    try:  # installed elsewhere than the running interpreter's site-packages
-        import example_robot_data  # noqa: F401  (6.x ships no Python loader, so often absent)
-    except ImportError:
-        pass
+    """The ``share`` folder that holds example-robot-data's robots (6.x ships no Python loader).
+
+    Its URDFs say ``package://example-robot-data/...``, so this folder is also the package
+    directory that resolves their meshes.
+    """
+    roots = dict.fromkeys([sysconfig.get_paths()["purelib"], *site.getsitepackages()])
+    candidates = [Path(p) / "cmeel.prefix" / "share" for p in roots]
     for path in candidates:
         if (path / "example-robot-data" / "robots").is_dir():
             return path
     raise RobotNotFoundError(
-        "example-robot-data is not installed where expected "
-        f"({candidates[0]}/example-robot-data/robots); install it with pip install example-robot-data"
+        "example-robot-data is not installed (looked for example-robot-data/robots under "
+        f"{', '.join(map(str, candidates))}); install it with: pip install example-robot-data"
     )
 
 
