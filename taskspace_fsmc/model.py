@@ -1,12 +1,25 @@
-"""Task-space dynamics of an arm, computed by Pinocchio for one frame and a set of axes.
+"""Task-space dynamics of an arm, computed by Pinocchio for one frame and a selection of axes.
 
-For the task X = selected world-frame coordinates of a frame's origin, at (q, qd):
+A task selects rows of the frame's 6-D world-aligned motion: x, y, z (position of the frame
+origin) and rx, ry, rz (orientation). At (q, qd):
 
     xdot = J qd,   xddot = J qdd + Jdot qd,   M qdd + h = u
     D_x = (J M^-1 J^T)^-1,   H_x = D_x (J M^-1 h - Jdot qd),   D_x xddot + H_x = D_x J M^-1 u
 
 For a square, invertible J the last line is the paper's eq (13) with F = J^-T u, and
 D_x = J^-T M J^-1. The general form also holds for redundant arms (more joints than axes).
+
+Orientation rows: the error is the SO(3) log map e_R = log3(R R_d^T) (world frame, rad) and its
+rate is omega - omega_d; no Euler angles.
+
+Near a singularity J M^-1 J^T loses rank and D_x blows up. Below ``damping_threshold`` on
+sigma_min(J) the inverse is damped: with Lambda^-1 = J M^-1 J^T,
+
+    D_x = (Lambda^-2 + mu^2 I)^-1 Lambda^-1,
+    mu^2 = damping * (1 - (sigma_min / threshold)^2) * (trace(Lambda^-1) / n)^2,
+
+which is zero at the threshold and grows continuously as sigma_min -> 0, so the torque has
+no jump when the threshold is crossed and D_x stays bounded (by 1 / (2 mu)).
 """
 
 from __future__ import annotations
@@ -19,29 +32,60 @@ import pinocchio as pin
 
 from taskspace_fsmc.errors import FrameNotFoundError, InvalidParameterError, ShapeError
 
-AXIS_INDEX = {"x": 0, "y": 1, "z": 2}
+AXIS_INDEX = {"x": 0, "y": 1, "z": 2, "rx": 3, "ry": 4, "rz": 5}
+TASK_AXES = {"position": ("x", "y", "z"), "pose": ("x", "y", "z", "rx", "ry", "rz")}
 _WORLD = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 
 
 def parse_axes(axes: str | Sequence[str]) -> tuple[str, ...]:
-    """Normalise a task-axis selection: ``"xz"``, ``"x,z"`` or ``("x", "z")``."""
+    """Normalise a task-axis selection.
+
+    Accepts a task name (``"position"``, ``"pose"``), letters (``"xz"``), comma-separated
+    names (``"x,z,rz"``) or a sequence (``("x", "z")``). Returns names in x, y, z, rx, ry, rz
+    order.
+    """
     if isinstance(axes, str):
-        axes = [a for a in axes.replace(",", "").strip()]
-    names = tuple(str(a).lower() for a in axes)
+        text = axes.strip().lower()
+        if text in TASK_AXES:
+            names: tuple[str, ...] = TASK_AXES[text]
+        elif "," in text:
+            names = tuple(a.strip() for a in text.split(",") if a.strip())
+        else:
+            names = tuple(text)
+    else:
+        names = tuple(str(a).lower() for a in axes)
     bad = [a for a in names if a not in AXIS_INDEX]
     if bad or not names or len(set(names)) != len(names):
         raise InvalidParameterError(
-            f"task axes {axes!r} are not allowed: give distinct names among x, y, z"
+            f"task axes {axes!r} are not allowed: give distinct names among "
+            f"{', '.join(AXIS_INDEX)} or a task name ({', '.join(TASK_AXES)})"
         )
     return tuple(sorted(names, key=AXIS_INDEX.__getitem__))
 
 
 @dataclass(frozen=True)
-class TaskSpaceTerms:
-    """Everything the controller needs at one state, all in the world frame.
+class TaskMeasurement:
+    """The frame's pose and spatial velocity in the world (what a task-space sensor reports).
 
-    Units: x (m), xdot (m/s), J (m/rad), Jdot_qd (m/s^2), M (kg m^2), h (N m),
-    D_x (kg), H_x (N), Minv_JT (M^-1 J^T, rad/(m kg)).
+    Attributes:
+        position: origin (m), shape (3,).
+        rotation: orientation matrix, (3, 3).
+        velocity: [linear (m/s), angular (rad/s)], world-aligned, (6,).
+    """
+
+    position: np.ndarray
+    rotation: np.ndarray
+    velocity: np.ndarray
+
+
+@dataclass(frozen=True)
+class TaskSpaceTerms:
+    """Everything the controller needs at one state, all world-aligned, selected rows.
+
+    Units (translational / rotational rows): x (m / rad, rotation vector of R), xdot
+    (m/s / rad/s), J (m/rad / -), Jdot_qd, M (kg m^2), h (N m), D_x (kg / kg m^2),
+    H_x (N / N m). ``damping`` is the mu^2 used in the inversion (0: exact inverse);
+    ``sigma_min`` is sigma_min(J).
     """
 
     x: np.ndarray
@@ -53,15 +97,39 @@ class TaskSpaceTerms:
     D_x: np.ndarray
     H_x: np.ndarray
     Minv_JT: np.ndarray
+    rotation: np.ndarray
+    sigma_min: float
+    damping: float
+
+    @property
+    def Lambda_inv_condition(self) -> float:
+        """Condition number of J M^-1 J^T."""
+        return float(np.linalg.cond(self.J @ self.Minv_JT))
 
 
 class TaskSpaceModel:
     """A Pinocchio model seen through one end-effector frame and a selection of axes.
 
+    Args:
+        model: the Pinocchio model.
+        frame: end-effector frame name.
+        axes: task axes (see :func:`parse_axes`); default the 3-D position.
+        damping_threshold: sigma_min(J) below which D_x is computed with damping (m/rad);
+            0 disables damping.
+        damping: the relative damping reached at sigma_min = 0 (dimensionless, > 0).
+
     Holds its own ``pinocchio.Data``, so one instance must not be shared between threads.
     """
 
-    def __init__(self, model: pin.Model, frame: str, axes: Sequence[str] = ("x", "y", "z")):
+    def __init__(
+        self,
+        model: pin.Model,
+        frame: str,
+        axes: str | Sequence[str] = "position",
+        *,
+        damping_threshold: float = 0.02,
+        damping: float = 1e-2,
+    ):
         if not model.existFrame(frame):
             names = [f.name for f in model.frames]
             raise FrameNotFoundError(
@@ -74,11 +142,19 @@ class TaskSpaceModel:
         self.frame_id = model.getFrameId(frame)
         self.axes = parse_axes(axes)
         self.rows = np.array([AXIS_INDEX[a] for a in self.axes])
+        self.rot_rows = np.array([i for i, r in enumerate(self.rows) if r >= 3], dtype=int)
+        self.lin_rows = np.array([i for i, r in enumerate(self.rows) if r < 3], dtype=int)
         if len(self.rows) > model.nv:
             raise InvalidParameterError(
                 f"task has {len(self.rows)} axes {self.axes} but the arm has only "
                 f"{model.nv} joints; choose at most {model.nv} axes"
             )
+        if not (damping_threshold >= 0 and np.isfinite(damping_threshold)):
+            raise InvalidParameterError(f"damping_threshold must be >= 0, got {damping_threshold}")
+        if not (damping > 0 and np.isfinite(damping)):
+            raise InvalidParameterError(f"damping must be > 0, got {damping}")
+        self.damping_threshold = float(damping_threshold)
+        self.damping = float(damping)
 
     @property
     def n_axes(self) -> int:
@@ -92,6 +168,19 @@ class TaskSpaceModel:
     def nv(self) -> int:
         return self.model.nv
 
+    @property
+    def has_orientation(self) -> bool:
+        return len(self.rot_rows) > 0
+
+    @property
+    def is_redundant(self) -> bool:
+        return self.nv > self.n_axes
+
+    def with_model(self, model: pin.Model) -> TaskSpaceModel:
+        """The same task (frame, axes, damping) on another model, e.g. an estimated one."""
+        return TaskSpaceModel(model, self.frame, self.axes,
+                              damping_threshold=self.damping_threshold, damping=self.damping)
+
     def check_state(self, q: np.ndarray, qd: np.ndarray | None = None) -> None:
         """Raise :class:`ShapeError` unless q (and qd) have the model's sizes and are finite."""
         for name, value, size in (("q", q, self.nq), ("qd", qd, self.nv)):
@@ -104,22 +193,53 @@ class TaskSpaceModel:
                 raise InvalidParameterError(f"{name} must be finite, got {arr}")
 
     # -- kinematics -------------------------------------------------------------------------
+    def task_coordinates(self, position: np.ndarray, rotation: np.ndarray) -> np.ndarray:
+        """Selected entries of [position, log3(rotation)]: the task's x, for records and plots."""
+        full = np.concatenate([position, pin.log3(rotation) if self.has_orientation
+                               else np.zeros(3)])
+        return full[self.rows]
+
     def position(self, q: np.ndarray) -> np.ndarray:
-        """Selected world coordinates of the frame origin (m)."""
+        """Task coordinates x(q) (m for position rows, rad rotation vector for rotation rows)."""
         pin.framesForwardKinematics(self.model, self.data, q)
-        return self.data.oMf[self.frame_id].translation[self.rows].copy()
+        oMf = self.data.oMf[self.frame_id]
+        return self.task_coordinates(oMf.translation, oMf.rotation)
+
+    def measure(self, q: np.ndarray, qd: np.ndarray) -> TaskMeasurement:
+        """The frame's world pose and spatial velocity: the plant's task-space sensor."""
+        pin.forwardKinematics(self.model, self.data, q, qd)
+        oMf = pin.updateFramePlacement(self.model, self.data, self.frame_id)
+        v = pin.getFrameVelocity(self.model, self.data, self.frame_id, _WORLD)
+        return TaskMeasurement(oMf.translation.copy(), oMf.rotation.copy(), v.vector.copy())
 
     def kinematics(self, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(x, xdot) of the frame in the world frame."""
-        pin.forwardKinematics(self.model, self.data, q, qd)
-        placement = pin.updateFramePlacement(self.model, self.data, self.frame_id)
-        v = pin.getFrameVelocity(self.model, self.data, self.frame_id, _WORLD)
-        return placement.translation[self.rows].copy(), v.linear[self.rows].copy()
+        """(x, xdot) in task coordinates."""
+        m = self.measure(q, qd)
+        return self.task_coordinates(m.position, m.rotation), m.velocity[self.rows]
+
+    def error(self, measurement: TaskMeasurement, ref) -> tuple[np.ndarray, np.ndarray]:
+        """Tracking error e and its rate from a measurement and a reference sample.
+
+        Position rows: x - x_d. Orientation rows: log3(R R_d^T), rate omega - omega_d; they
+        need ``ref.rotation`` (a :class:`~taskspace_fsmc.references.PoseReference` gives it).
+        """
+        e = np.empty(self.n_axes)
+        lin_idx = self.rows[self.lin_rows]
+        e[self.lin_rows] = measurement.position[lin_idx] - ref.x[self.lin_rows]
+        if self.has_orientation:
+            if ref.rotation is None:
+                raise InvalidParameterError(
+                    f"task axes {self.axes} include orientation, so the reference must give a "
+                    "rotation (use PoseReference)")
+            e_rot = pin.log3(measurement.rotation @ ref.rotation.T)
+            e[self.rot_rows] = e_rot[self.rows[self.rot_rows] - 3]
+        edot = measurement.velocity[self.rows] - ref.xdot
+        return e, edot
 
     def jacobian(self, q: np.ndarray) -> np.ndarray:
-        """Task Jacobian J = dx/dq (world-aligned, selected rows)."""
+        """Task Jacobian J (world-aligned, selected rows of the 6-D frame Jacobian)."""
         J6 = pin.computeFrameJacobian(self.model, self.data, q, self.frame_id, _WORLD)
-        return J6[:3][self.rows]
+        return J6[self.rows]
 
     def orientation(self, q: np.ndarray) -> np.ndarray:
         """Rotation matrix of the frame in the world."""
@@ -131,30 +251,43 @@ class TaskSpaceModel:
         M = pin.crba(self.model, self.data, q)
         return np.triu(M) + np.triu(M, 1).T  # crba fills the upper triangle only
 
+    def task_inertia(self, J: np.ndarray, Minv_JT: np.ndarray) -> tuple[np.ndarray, float, float]:
+        """(D_x, mu^2, sigma_min(J)): the exact inverse of J M^-1 J^T, damped near singularity."""
+        lam_inv = J @ Minv_JT
+        lam_inv = 0.5 * (lam_inv + lam_inv.T)
+        sigma = float(np.linalg.svd(J, compute_uv=False)[-1])
+        if sigma >= self.damping_threshold:
+            return np.linalg.inv(lam_inv), 0.0, sigma
+        ratio = sigma / self.damping_threshold
+        scale = np.trace(lam_inv) / len(lam_inv)
+        mu2 = self.damping * (1.0 - ratio * ratio) * scale * scale
+        D = np.linalg.solve(lam_inv @ lam_inv + mu2 * np.eye(len(lam_inv)), lam_inv)
+        return 0.5 * (D + D.T), float(mu2), sigma
+
     def evaluate(self, q: np.ndarray, qd: np.ndarray) -> TaskSpaceTerms:
         """All task-space terms at (q, qd)."""
         model, data, fid = self.model, self.data, self.frame_id
         # One pass with qdd = 0 gives frame velocity and Jdot qd (the classical acceleration).
         pin.forwardKinematics(model, data, q, qd, np.zeros(model.nv))
         placement = pin.updateFramePlacement(model, data, fid)
-        x = placement.translation[self.rows].copy()
-        xdot = pin.getFrameVelocity(model, data, fid, _WORLD).linear[self.rows].copy()
-        Jdot_qd = pin.getFrameClassicalAcceleration(model, data, fid, _WORLD).linear[self.rows]
+        rotation = placement.rotation.copy()
+        x = self.task_coordinates(placement.translation, rotation)
+        xdot = pin.getFrameVelocity(model, data, fid, _WORLD).vector[self.rows]
+        Jdot_qd = pin.getFrameClassicalAcceleration(model, data, fid, _WORLD).vector[self.rows]
         pin.computeJointJacobians(model, data, q)
-        J = pin.getFrameJacobian(model, data, fid, _WORLD)[:3][self.rows]
+        J = pin.getFrameJacobian(model, data, fid, _WORLD)[self.rows]
         M = self.mass_matrix(q)
         h = pin.nonLinearEffects(model, data, q, qd).copy()
         Minv_JT = np.linalg.solve(M, J.T)
-        D_x = np.linalg.inv(J @ Minv_JT)
-        D_x = 0.5 * (D_x + D_x.T)
+        D_x, mu2, sigma = self.task_inertia(J, Minv_JT)
         H_x = D_x @ (Minv_JT.T @ h - Jdot_qd)
-        return TaskSpaceTerms(x, xdot, J, Jdot_qd.copy(), M, h, D_x, H_x, Minv_JT)
+        return TaskSpaceTerms(x, xdot, J, Jdot_qd, M, h, D_x, H_x, Minv_JT, rotation, sigma, mu2)
 
     def jacobian_time_derivative(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
         """Jdot = dJ/dt along qd (world-aligned, selected rows)."""
         pin.computeJointJacobiansTimeVariation(self.model, self.data, q, qd)
         dJ = pin.getFrameJacobianTimeVariation(self.model, self.data, self.frame_id, _WORLD)
-        return dJ[:3][self.rows].copy()
+        return dJ[self.rows].copy()
 
     def mass_matrix_time_derivative(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
         """Mdot = C + C^T, with Pinocchio's Christoffel-consistent Coriolis matrix C."""
@@ -162,13 +295,17 @@ class TaskSpaceModel:
         return C + C.T
 
     def task_inertia_time_derivative(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
-        """dD_x/dt = -D_x d(J M^-1 J^T)/dt D_x (kg/s)."""
+        """dD_x/dt = -D_x d(J M^-1 J^T)/dt D_x (kg/s), with the (damped) D_x of :meth:`evaluate`.
+
+        Exact where no damping acts; under damping it is the same product with the damped
+        D_x, which keeps it bounded near a singularity.
+        """
         J = self.jacobian(q)
         M = self.mass_matrix(q)
         Jdot = self.jacobian_time_derivative(q, qd)
         Mdot = self.mass_matrix_time_derivative(q, qd)
         X = np.linalg.solve(M, J.T)  # M^-1 J^T
-        D_x = np.linalg.inv(J @ X)
+        D_x, _, _ = self.task_inertia(J, X)
         # d/dt (J M^-1 J^T) = Jdot M^-1 J^T + J M^-1 Jdot^T - J M^-1 Mdot M^-1 J^T
         lam_inv_dot = Jdot @ X + X.T @ Jdot.T - X.T @ Mdot @ X
         dD = -D_x @ lam_inv_dot @ D_x

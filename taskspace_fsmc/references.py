@@ -13,11 +13,17 @@ from taskspace_fsmc.errors import InvalidParameterError, ShapeError
 
 @dataclass(frozen=True)
 class ReferenceSample:
-    """x_d (m), its velocity (m/s) and acceleration (m/s^2) at one time."""
+    """x_d, its velocity and acceleration at one time, in task coordinates.
+
+    Position rows in m, m/s, m/s^2; orientation rows in rad (rotation vector of ``rotation``),
+    rad/s (omega_d) and rad/s^2. ``rotation`` is the desired orientation R_d, needed by tasks
+    with orientation rows (their error is log3(R R_d^T)).
+    """
 
     x: np.ndarray
     xdot: np.ndarray
     xddot: np.ndarray
+    rotation: np.ndarray | None = None
 
 
 class Reference(ABC):
@@ -53,9 +59,13 @@ class Circle(Reference):
         period: time for one lap (s), > 0.
         plane: the two task-axis indices (u, v) that span the circle.
         phase: starting angle (rad).
+        ramp: time (s) over which the angular speed rises from 0 to 2 pi / period with a
+            minimum-jerk profile, so an arm at rest on the start point starts without a jump
+            in the reference velocity; 0 (default) starts at full speed.
     """
 
-    def __init__(self, center, radius: float, period: float, plane=(0, 1), phase: float = 0.0):
+    def __init__(self, center, radius: float, period: float, plane=(0, 1), phase: float = 0.0,
+                 ramp: float = 0.0):
         self.center = _vector("center", center)
         self.dim = len(self.center)
         if not radius > 0 or not period > 0:
@@ -64,24 +74,41 @@ class Circle(Reference):
         if len(plane) != 2 or len(set(plane)) != 2 or not all(0 <= i < self.dim for i in plane):
             raise InvalidParameterError(
                 f"plane must be two distinct axis indices in [0, {self.dim}), got {plane}")
+        if not (ramp >= 0 and np.isfinite(ramp)):
+            raise InvalidParameterError(f"ramp must be >= 0 s, got {ramp}")
         self.radius, self.period, self.plane, self.phase = float(radius), float(period), tuple(
             plane), float(phase)
+        self.ramp = float(ramp)
+
+    def _angle(self, t: float) -> tuple[float, float, float]:
+        """Angle, angular speed and angular acceleration of the point on the circle."""
+        w = 2 * np.pi / self.period
+        T = self.ramp
+        if T > 0 and t < T:
+            tau = max(t, 0.0) / T
+            p = 10 * tau**3 - 15 * tau**4 + 6 * tau**5  # speed profile 0 -> 1
+            integral = T * (2.5 * tau**4 - 3 * tau**5 + tau**6)
+            dp = (30 * tau**2 - 60 * tau**3 + 30 * tau**4) / T
+            return self.phase + w * integral, w * p, w * dp
+        return self.phase + w * (t - 0.5 * T), w, 0.0
 
     def sample(self, t: float) -> ReferenceSample:
-        w = 2 * np.pi / self.period
-        a = w * t + self.phase
+        a, ad, add = self._angle(t)
         x, v, acc = self.center.copy(), np.zeros(self.dim), np.zeros(self.dim)
         i, j = self.plane
         r = self.radius
-        x[i] += r * np.cos(a)
-        x[j] += r * np.sin(a)
-        v[i], v[j] = -r * w * np.sin(a), r * w * np.cos(a)
-        acc[i], acc[j] = -r * w**2 * np.cos(a), -r * w**2 * np.sin(a)
+        c, s = np.cos(a), np.sin(a)
+        x[i] += r * c
+        x[j] += r * s
+        v[i], v[j] = -r * ad * s, r * ad * c
+        acc[i] = -r * add * s - r * ad**2 * c
+        acc[j] = r * add * c - r * ad**2 * s
         return ReferenceSample(x, v, acc)
 
     def describe(self) -> dict:
         return {"type": "circle", "center_m": self.center.tolist(), "radius_m": self.radius,
-                "period_s": self.period, "plane_axes": list(self.plane), "phase_rad": self.phase}
+                "period_s": self.period, "plane_axes": list(self.plane), "phase_rad": self.phase,
+                "ramp_s": self.ramp}
 
 
 class PointToPoint(Reference):
@@ -140,3 +167,40 @@ class CallableReference(Reference):
 
     def describe(self) -> dict:
         return {"type": "callable", "function": getattr(self.fn, "__name__", repr(self.fn))}
+
+
+class PoseReference(Reference):
+    """A position reference plus a desired orientation, for tasks with orientation rows.
+
+    Args:
+        position: a 3-D position reference (world x, y, z).
+        rotation: the desired orientation R_d (3x3 rotation matrix, held constant).
+        axes: the task's axes (as TaskSpaceModel.axes), to pick the rows this reference gives.
+    """
+
+    def __init__(self, position: Reference, rotation, axes: tuple[str, ...]):
+        from taskspace_fsmc.model import AXIS_INDEX, parse_axes
+
+        if position.dim != 3:
+            raise ShapeError(f"position reference must be 3-D (x, y, z), got {position.dim}")
+        R = np.asarray(rotation, dtype=float)
+        if R.shape != (3, 3) or not np.allclose(R @ R.T, np.eye(3), atol=1e-9) or not np.isclose(
+                np.linalg.det(R), 1.0, atol=1e-9):
+            raise InvalidParameterError(f"rotation must be a 3x3 rotation matrix, got {R.tolist()}")
+        self.position_ref, self.R = position, R
+        self.axes = parse_axes(axes)
+        self.rows = np.array([AXIS_INDEX[a] for a in self.axes])
+        self.dim = len(self.rows)
+
+    def sample(self, t: float) -> ReferenceSample:
+        import pinocchio as pin
+
+        p = self.position_ref.sample(t)
+        x = np.concatenate([p.x, pin.log3(self.R)])[self.rows]
+        v = np.concatenate([p.xdot, np.zeros(3)])[self.rows]
+        a = np.concatenate([p.xddot, np.zeros(3)])[self.rows]
+        return ReferenceSample(x, v, a, rotation=self.R)
+
+    def describe(self) -> dict:
+        return {"type": "pose", "position": self.position_ref.describe(),
+                "rotation": self.R.tolist(), "axes": list(self.axes)}

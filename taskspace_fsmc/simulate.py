@@ -24,6 +24,7 @@ from taskspace_fsmc.errors import (
 )
 from taskspace_fsmc.model import TaskSpaceModel
 from taskspace_fsmc.references import Reference
+from taskspace_fsmc.uncertainty import PlantEffects
 
 INTEGRATORS = ("rk4", "semi-implicit-euler")
 
@@ -38,7 +39,8 @@ class SimulationSettings:
         substeps: plant integration steps per control period (>= 1).
         integrator: "rk4" (classic fourth order) or "semi-implicit-euler".
         min_singular_value: stop when sigma_min of the true task Jacobian drops below this
-            (m/rad): the arm is at a singularity and D_x is no longer defined.
+            (m/rad): the arm is at a singularity. None: never stop for it, and let the
+            damped inversion of the task inertia carry the run through.
         max_error: stop when |e| on any axis exceeds this (m): the loop has diverged.
         max_joint_velocity: stop when any |qd| exceeds this (rad/s).
     """
@@ -47,12 +49,15 @@ class SimulationSettings:
     dt: float = 1e-3
     substeps: int = 1
     integrator: str = "rk4"
-    min_singular_value: float = 1e-2
+    min_singular_value: float | None = 1e-2
     max_error: float = 2.0
     max_joint_velocity: float = 100.0
 
     def __post_init__(self):
-        for name in ("duration", "dt", "min_singular_value", "max_error", "max_joint_velocity"):
+        names = ["duration", "dt", "max_error", "max_joint_velocity"]
+        if self.min_singular_value is not None:
+            names.append("min_singular_value")
+        for name in names:
             value = getattr(self, name)
             if not (np.isfinite(value) and value > 0):
                 raise InvalidParameterError(f"{name} must be finite and > 0, got {value!r}")
@@ -74,8 +79,12 @@ class SimulationSettings:
 class SimulationResult:
     """Time series of one run, sampled at the control ticks (row k at t = k dt).
 
-    Units: t (s), q (rad), qd (rad/s), x, x_d, e (m), xdot, xdot_d, s (m/s), xddot_d (m/s^2),
-    F, F_hat, disturbance (N), u (N m), sigma_min (m/rad).
+    Units (position rows / orientation rows): t (s), q (rad), qd (rad/s), x, x_d, e (m / rad),
+    xdot, xdot_d, s (m/s / rad/s), xddot_d (m/s^2 / rad/s^2), F, F_hat, disturbance (N / N m),
+    u, tau_null (N m). Singularity log per tick: sigma_min (sigma_min of the true J, m/rad),
+    lambda_condition (condition number of the controller's J M^-1 J^T), damping (mu^2 of the
+    controller's damped inversion, 0 where the exact inverse was used). x of orientation rows
+    is the rotation vector log3(R), for plots; the controller's error uses log3(R R_d^T).
     """
 
     t: np.ndarray
@@ -93,25 +102,38 @@ class SimulationResult:
     u: np.ndarray
     disturbance: np.ndarray
     sigma_min: np.ndarray
+    lambda_condition: np.ndarray
+    damping: np.ndarray
+    tau_null: np.ndarray
     controller: str
     gains: dict
     axes: tuple[str, ...]
     settings: SimulationSettings
     reference: dict = field(default_factory=dict)
     disturbance_info: dict = field(default_factory=dict)
+    plant_effects: dict = field(default_factory=dict)
     wall_time_s: float = 0.0
+
+    @property
+    def damped_steps(self) -> int:
+        """How many control ticks used the damped inversion."""
+        return int(np.count_nonzero(self.damping > 0))
 
 
 class Plant:
-    """The true arm plus the disturbance: joint accelerations for a held torque."""
+    """The true arm plus the disturbance and friction: joint accelerations for a held torque."""
 
-    def __init__(self, model: TaskSpaceModel, disturbance: Disturbance):
+    def __init__(self, model: TaskSpaceModel, disturbance: Disturbance,
+                 effects: PlantEffects | None = None):
         self.model = model
         self.disturbance = disturbance
+        self.effects = effects if effects is not None and effects.has_friction else None
 
     def acceleration(self, t: float, q: np.ndarray, qd: np.ndarray, u: np.ndarray):
         J = self.model.jacobian(q)
         tau = u - J.T @ self.disturbance(t)
+        if self.effects is not None:
+            tau = tau + self.effects.friction_torque(qd)
         return self.model.forward_dynamics(q, qd, tau)
 
     def step(self, t, q, qd, u, h, integrator):
@@ -144,6 +166,7 @@ def simulate(
     q0: np.ndarray,
     qd0: np.ndarray | None = None,
     settings: SimulationSettings | None = None,
+    plant_effects: PlantEffects | None = None,
     progress: bool = False,
 ) -> SimulationResult:
     """Run the closed loop and return its time series.
@@ -155,6 +178,7 @@ def simulate(
         disturbance: task-space force on the plant (default none).
         q0, qd0: initial joint state (rad, rad/s; qd0 defaults to rest).
         settings: duration, rates, integrator and stop criteria.
+        plant_effects: friction in the plant, noise and delay on the measurement.
         progress: show a progress bar (tqdm) on stderr.
 
     Raises:
@@ -174,7 +198,9 @@ def simulate(
     if controller.model.n_axes != n_axes:
         raise ShapeError(f"controller's task has {controller.model.n_axes} axes, the plant's "
                          f"{n_axes}")
-    plant = Plant(plant_model, disturbance)
+    plant = Plant(plant_model, disturbance, plant_effects)
+    sensor = plant_effects.sensor() if plant_effects is not None else None
+    controller.reset()
     N = settings.n_steps
     h = settings.dt / settings.substeps
     rec = {k: np.empty((N + 1, n_axes)) for k in (
@@ -182,24 +208,31 @@ def simulate(
     rec_q = np.empty((N + 1, plant_model.nq))
     rec_qd = np.empty((N + 1, plant_model.nv))
     rec_u = np.empty((N + 1, plant_model.nv))
+    rec_null = np.empty((N + 1, plant_model.nv))
     sigma = np.empty(N + 1)
+    condition = np.empty(N + 1)
+    damping = np.empty(N + 1)
     t_axis = np.arange(N + 1) * settings.dt
     bar = _progress_bar(N, progress, controller.name)
     start = time.perf_counter()
     for k in range(N + 1):
         t = t_axis[k]
-        x, xdot = plant_model.kinematics(q, qd)
+        truth = plant_model.measure(q, qd)
+        x = plant_model.task_coordinates(truth.position, truth.rotation)
+        xdot = truth.velocity[plant_model.rows]
         sigma[k] = plant_model.smallest_singular_value(plant_model.jacobian(q))
-        if sigma[k] < settings.min_singular_value:
+        if settings.min_singular_value is not None and sigma[k] < settings.min_singular_value:
             raise SingularConfigurationError(
                 f"singular configuration at t = {t:.4f} s: sigma_min(J) = {sigma[k]:.3g} < "
                 f"{settings.min_singular_value:g} at q = {np.round(q, 4).tolist()}; keep the "
                 "trajectory away from the singularity (e.g. |sin q2| >= 0.2 for the planar arm)",
                 time=t)
         ref = reference.sample(t)
-        cmd = controller.compute(q, qd, x, xdot, ref)
+        cmd = controller.compute(q, qd, truth if sensor is None else sensor(truth), ref)
         _check_step(t, q, qd, cmd.u, cmd.e, settings)
-        rec_q[k], rec_qd[k], rec_u[k] = q, qd, cmd.u
+        rec_q[k], rec_qd[k], rec_u[k], rec_null[k] = q, qd, cmd.u, cmd.tau_null
+        damping[k] = cmd.damping
+        condition[k] = _condition(cmd, controller)
         for key, value in (("x", x), ("xdot", xdot), ("x_d", ref.x), ("xdot_d", ref.xdot),
                            ("xddot_d", ref.xddot), ("e", cmd.e), ("s", cmd.s), ("F", cmd.F),
                            ("F_hat", cmd.F_hat), ("disturbance", disturbance(t))):
@@ -213,11 +246,19 @@ def simulate(
     if bar is not None:
         bar.close()
     return SimulationResult(
-        t=t_axis, q=rec_q, qd=rec_qd, u=rec_u, sigma_min=sigma,
+        t=t_axis, q=rec_q, qd=rec_qd, u=rec_u, sigma_min=sigma, lambda_condition=condition,
+        damping=damping, tau_null=rec_null,
+        plant_effects=plant_effects.to_dict() if plant_effects is not None else {},
         controller=controller.name, gains=controller.gains.to_dict(), axes=plant_model.axes,
         settings=settings, reference=reference.describe(),
         disturbance_info=disturbance.describe(), wall_time_s=time.perf_counter() - start,
         **rec)
+
+
+def _condition(cmd, controller: TaskSpaceController) -> float:
+    """cond(J M^-1 J^T) of the controller's model at this tick (from its last evaluation)."""
+    terms = controller.last_terms
+    return terms.Lambda_inv_condition if terms is not None else float("nan")
 
 
 def _check_step(t, q, qd, u, e, settings: SimulationSettings) -> None:

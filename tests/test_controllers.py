@@ -15,16 +15,17 @@ TABLE_II = dict(lam=[50, 100], K=[100, 200], A=[[90, 0], [0, 100]])
 def sample_state(rng, plant):
     q = np.array([0.3, 1.2]) + rng.normal(scale=0.1, size=2)
     qd = rng.normal(size=2)
+    meas = plant.measure(q, qd)
     x, xdot = plant.kinematics(q, qd)
     ref = ReferenceSample(x + rng.normal(scale=0.01, size=2), xdot + rng.normal(scale=0.1, size=2),
                           rng.normal(size=2))
-    return q, qd, x, xdot, ref
+    return q, qd, meas, x, xdot, ref
 
 
 def test_smc_law_eq19_20(plant, estimate, rng):
     ctrl = tf.SlidingModeController(estimate, tf.SlidingGains(**TABLE_II))
-    q, qd, x, xdot, ref = sample_state(rng, plant)
-    cmd = ctrl.compute(q, qd, x, xdot, ref)
+    q, qd, meas, x, xdot, ref = sample_state(rng, plant)
+    cmd = ctrl.compute(q, qd, meas, ref)
     g = ctrl.gains
     e, edot = x - ref.x, xdot - ref.xdot
     s = edot + g.lam * e
@@ -38,8 +39,8 @@ def test_fsmc_equals_two_rule_tsk_inference(plant, estimate, rng):
     gains = tf.FSMCGains(**TABLE_II, gamma1=0.2783, gamma2=0.2621)
     ctrl = tf.FuzzySlidingModeController(estimate, gains)
     for _ in range(20):
-        q, qd, x, xdot, ref = sample_state(rng, plant)
-        cmd = ctrl.compute(q, qd, x, xdot, ref)
+        q, qd, meas, x, xdot, ref = sample_state(rng, plant)
+        cmd = ctrl.compute(q, qd, meas, ref)
         F_p = cmd.F_hat + gains.K - gains.A @ cmd.s
         F_n = cmd.F_hat - gains.K - gains.A @ cmd.s
         assert np.allclose(cmd.F, tsk_output(cmd.s, F_p, F_n, 0.2783, 0.2621), atol=1e-9)
@@ -49,31 +50,31 @@ def test_fsmc_reduces_to_smc_outside_the_boundary_layer(plant, estimate, rng):
     smc = tf.SlidingModeController(estimate, tf.SlidingGains(**TABLE_II))
     fsmc = tf.FuzzySlidingModeController(estimate, tf.FSMCGains(**TABLE_II, gamma1=1e-3,
                                                                     gamma2=1e-3))
-    q, qd, x, xdot, ref = sample_state(rng, plant)
-    a, b = smc.compute(q, qd, x, xdot, ref), fsmc.compute(q, qd, x, xdot, ref)
+    q, qd, meas, x, xdot, ref = sample_state(rng, plant)
+    a, b = smc.compute(q, qd, meas, ref), fsmc.compute(q, qd, meas, ref)
     assert np.all(np.abs(a.s) > 1e-3)
     assert np.allclose(a.u, b.u)
 
 
 def test_boundary_layer_and_ct_pd(plant, estimate, rng):
-    q, qd, x, xdot, ref = sample_state(rng, plant)
+    q, qd, meas, x, xdot, ref = sample_state(rng, plant)
     bl = tf.BoundaryLayerSMC(estimate, tf.BoundaryLayerGains(**TABLE_II, phi=1e6))
-    cmd = bl.compute(q, qd, x, xdot, ref)
+    cmd = bl.compute(q, qd, meas, ref)
     assert np.allclose(cmd.F, cmd.F_hat - bl.gains.K * cmd.s / 1e6 - bl.gains.A @ cmd.s)
     pd = tf.ComputedTorquePD(estimate, tf.PDGains(kp=[400, 400], kd=[40, 40]))
-    cmd = pd.compute(q, qd, x, xdot, ref)
+    cmd = pd.compute(q, qd, meas, ref)
     terms = estimate.evaluate(q, qd)
     xdd = ref.xddot - 40 * (xdot - ref.xdot) - 400 * (x - ref.x)
     assert np.allclose(cmd.F, terms.D_x @ xdd + terms.H_x)
 
 
 def test_torque_and_force_limits_clip(plant, estimate, rng):
-    q, qd, x, xdot, ref = sample_state(rng, plant)
+    q, qd, meas, x, xdot, ref = sample_state(rng, plant)
     ctrl = tf.SlidingModeController(estimate, tf.SlidingGains(**TABLE_II), torque_limit=[5, 3])
-    cmd = ctrl.compute(q, qd, x, xdot, ref)
+    cmd = ctrl.compute(q, qd, meas, ref)
     assert np.all(np.abs(cmd.u) <= [5, 3])
     ctrl = tf.SlidingModeController(estimate, tf.SlidingGains(**TABLE_II), force_limit=1.0)
-    assert np.all(np.abs(ctrl.compute(q, qd, x, xdot, ref).F) <= 1.0)
+    assert np.all(np.abs(ctrl.compute(q, qd, meas, ref).F) <= 1.0)
     with pytest.raises(tf.InvalidParameterError, match="torque_limit"):
         tf.SlidingModeController(estimate, tf.SlidingGains(**TABLE_II), torque_limit=[5, -1])
     with pytest.raises(tf.ShapeError, match=r"torque_limit.*\(2,\)"):

@@ -18,11 +18,15 @@ EPS = 1e-6
 FD_RTOL = 1e-6
 
 
-def random_state(task, rng):
+def random_state(task, rng, min_sigma=0.1):
+    """A seeded state at least min_sigma (m/rad) away from singular: no damping acts there."""
     model = task.model
     lower = np.where(np.isfinite(model.lowerPositionLimit), model.lowerPositionLimit, -np.pi)
     upper = np.where(np.isfinite(model.upperPositionLimit), model.upperPositionLimit, np.pi)
-    return rng.uniform(np.maximum(lower, -3), np.minimum(upper, 3)), rng.normal(size=model.nv)
+    while True:
+        q = rng.uniform(np.maximum(lower, -3), np.minimum(upper, 3))
+        if task.smallest_singular_value(task.jacobian(q)) >= min_sigma:
+            return q, rng.normal(size=model.nv)
 
 
 def rel(a, b):

@@ -7,6 +7,7 @@ from taskspace_fsmc.controllers.gains import (
     BoundaryLayerGains,
     FSMCGains,
     PDGains,
+    PostureGains,
     SlidingGains,
 )
 from taskspace_fsmc.controllers.smc import BoundaryLayerSMC, SlidingModeController
@@ -27,6 +28,7 @@ __all__ = [
     "FSMCGains",
     "FuzzySlidingModeController",
     "PDGains",
+    "PostureGains",
     "SlidingGains",
     "SlidingModeController",
     "TaskSpaceController",

@@ -7,8 +7,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from taskspace_fsmc.controllers.gains import PostureGains
 from taskspace_fsmc.errors import InvalidParameterError, ShapeError
-from taskspace_fsmc.model import TaskSpaceModel, TaskSpaceTerms
+from taskspace_fsmc.model import TaskMeasurement, TaskSpaceModel, TaskSpaceTerms
 from taskspace_fsmc.references import ReferenceSample
 
 
@@ -23,6 +24,9 @@ class ControlCommand:
         e: tracking error x - x_d (m), from the measured end-effector.
         edot: its rate (m/s).
         F_hat: the model-based feed-forward F^ = D^ xddot_r + H^ (N).
+        tau_null: the null-space part N^T tau_0 of u (N m); zeros for non-redundant tasks.
+        sigma_min: sigma_min of the controller's J (m/rad).
+        damping: mu^2 of the damped task-inertia inversion (0: exact inverse).
     """
 
     u: np.ndarray
@@ -31,6 +35,9 @@ class ControlCommand:
     e: np.ndarray
     edot: np.ndarray
     F_hat: np.ndarray
+    tau_null: np.ndarray
+    sigma_min: float = 0.0
+    damping: float = 0.0
 
 
 class TaskSpaceController(ABC):
@@ -41,12 +48,16 @@ class TaskSpaceController(ABC):
         gains: the controller's gains; their axis count must match the task's.
         torque_limit: optional per-joint |u| bound (N m); the command is clipped to it.
         force_limit: optional per-axis |F| bound (N), the force-bound memberships of eqs 39-40.
+        posture: null-space posture gains for redundant arms (more joints than task axes);
+            default :class:`PostureGains` (toward the configuration at the first step).
+            Ignored when the task uses every joint.
     """
 
     #: short name used in results, the command line and reports
     name: str = "controller"
 
-    def __init__(self, model: TaskSpaceModel, gains, *, torque_limit=None, force_limit=None):
+    def __init__(self, model: TaskSpaceModel, gains, *, torque_limit=None, force_limit=None,
+                 posture: PostureGains | None = None):
         if gains.n_axes != model.n_axes:
             raise ShapeError(
                 f"{type(gains).__name__} has {gains.n_axes} axes but the task {model.axes} "
@@ -55,6 +66,17 @@ class TaskSpaceController(ABC):
         self.gains = gains
         self.torque_limit = self._limit("torque_limit", torque_limit, model.nv)
         self.force_limit = self._limit("force_limit", force_limit, model.n_axes)
+        self.posture = posture if posture is not None else PostureGains()
+        if self.posture.posture is not None and self.posture.posture.shape != (model.nq,):
+            raise ShapeError(f"posture must have shape ({model.nq},), got "
+                             f"{self.posture.posture.shape}")
+        self._q_posture = self.posture.posture
+        self.last_terms: TaskSpaceTerms | None = None
+
+    def reset(self) -> None:
+        """Forget state from a previous run (the captured posture)."""
+        self._q_posture = self.posture.posture
+        self.last_terms = None
 
     @staticmethod
     def _limit(name: str, value, n: int) -> np.ndarray | None:
@@ -72,21 +94,43 @@ class TaskSpaceController(ABC):
         self,
         q: np.ndarray,
         qd: np.ndarray,
-        x: np.ndarray,
-        xdot: np.ndarray,
+        measurement: TaskMeasurement,
         ref: ReferenceSample,
     ) -> ControlCommand:
-        """Joint torque for joint state (q, qd), measured task state (x, xdot) and reference."""
+        """Joint torque for the joint state (q, qd), the measured end-effector and a reference.
+
+        The model terms come from the controller's own (estimated) model at q; the error from
+        the measurement, so kinematic errors of the model do not bias the tracking.
+        """
         terms = self.model.evaluate(q, qd)
-        e = x - ref.x
-        edot = xdot - ref.xdot
+        self.last_terms = terms
+        e, edot = self.model.error(measurement, ref)
         F, s, F_hat = self.task_force(terms, e, edot, ref)
         if self.force_limit is not None:
             F = np.clip(F, -self.force_limit, self.force_limit)
         u = terms.J.T @ F
+        tau_null = np.zeros(self.model.nv)
+        if self.model.is_redundant:
+            tau_null = self.null_space_torque(terms, q, qd)
+            u = u + tau_null
         if self.torque_limit is not None:
             u = np.clip(u, -self.torque_limit, self.torque_limit)
-        return ControlCommand(u=u, F=F, s=s, e=e, edot=edot, F_hat=F_hat)
+        return ControlCommand(u=u, F=F, s=s, e=e, edot=edot, F_hat=F_hat, tau_null=tau_null,
+                              sigma_min=terms.sigma_min, damping=terms.damping)
+
+    def null_space_torque(self, terms: TaskSpaceTerms, q: np.ndarray, qd: np.ndarray):
+        """N^T tau_0 with the dynamically consistent projector N = I - Jbar J.
+
+        Jbar = M^-1 J^T D_x, so N^T = I - J^T Jbar^T = I - J^T D_x J M^-1; tau_0 is the
+        posture PD M (-kp (q - q_posture) - kd qd). J M^-1 N^T = 0: it adds no task
+        acceleration.
+        """
+        if self._q_posture is None:
+            self._q_posture = np.array(q, dtype=float)
+        p = self.posture
+        tau0 = terms.M @ (-p.kp * (q - self._q_posture) - p.kd * qd)
+        Jbar_T = terms.D_x @ terms.Minv_JT.T  # = D_x J M^-1
+        return tau0 - terms.J.T @ (Jbar_T @ tau0)
 
     @abstractmethod
     def task_force(

@@ -138,3 +138,37 @@ class PDGains(_GainsBase):
     @property
     def n_axes(self) -> int:
         return len(self.kp)
+
+
+@dataclass(frozen=True, eq=False)
+class PostureGains(_GainsBase):
+    """Null-space posture task of a redundant arm: tau_0 = M (-kp (q - posture) - kd qd).
+
+    Acceleration-level gains, so the same values suit arms of any size.
+
+    Attributes:
+        kp: stiffness toward the posture (1/s^2), >= 0.
+        kd: joint damping (1/s), > 0.
+        posture: the joint configuration to hold (rad); None: the configuration at the
+            first control step of each run.
+    """
+
+    kp: float = 25.0
+    kd: float = 10.0
+    posture: np.ndarray | None = None
+
+    def __post_init__(self):
+        kp = float(self.kp)
+        if not (np.isfinite(kp) and kp >= 0):
+            raise InvalidParameterError(f"posture kp must be finite and >= 0, got {self.kp!r}")
+        object.__setattr__(self, "kp", kp)
+        object.__setattr__(self, "kd", _positive_scalar("posture kd", self.kd))
+        if self.posture is not None:
+            arr = np.asarray(self.posture, dtype=float)
+            if arr.ndim != 1 or not np.all(np.isfinite(arr)):
+                raise InvalidParameterError(f"posture must be a finite vector, got {self.posture}")
+            object.__setattr__(self, "posture", arr)
+
+    @property
+    def n_axes(self) -> int:
+        return 0
