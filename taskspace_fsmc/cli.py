@@ -1,4 +1,4 @@
-"""Command line: ``taskspace-fsmc reproduce | inspect``.
+"""Command line: ``taskspace-fsmc reproduce | simulate | inspect``.
 
 User errors (bad arguments, unknown robots or frames, bad numbers) print one line and exit 2;
 no traceback.
@@ -16,6 +16,7 @@ import numpy as np
 from taskspace_fsmc.errors import TaskspaceFsmcError
 
 EXIT_USER_ERROR = 2
+CONTROLLER_NAMES = ("smc", "fsmc", "bl-smc", "ct-pd")
 
 
 class UserError(Exception):
@@ -55,6 +56,37 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--duration", type=float, default=None,
                      help="simulated seconds per step (default: the scenario's 10 s)")
 
+    sim = sub.add_parser(
+        "simulate", help="closed-loop simulation of any arm",
+        description="Simulate a task-space controller on any arm. Every option has a default: "
+                    "a 10 cm circle starting at the end-effector's home position, gains from "
+                    "the task-space inertia, link masses of the estimate 10 %% too heavy, 5 N "
+                    "on each position axis. Writes metrics.json and figures into --out.")
+    sim.add_argument("--robot", default="two_link",
+                     help="robots/ name, URDF path or example-robot-data arm (default two_link)")
+    sim.add_argument("--frame", default=None, help="end-effector frame (default: the robot's)")
+    sim.add_argument("--task", default=None,
+                     help="position, pose, or axes like x,z,rz (default: the robot's position "
+                          "axes)")
+    sim.add_argument("--trajectory", default="circle",
+                     help="circle, point-to-point, or a CSV file (t, then one column per "
+                          "position axis)")
+    sim.add_argument("--controller", default="fsmc", choices=sorted(CONTROLLER_NAMES))
+    sim.add_argument("--gains", type=Path, default=None,
+                     help="JSON gains file (e.g. tune's best_gains.json)")
+    sim.add_argument("--uncertainty", type=Path, default=None,
+                     help='JSON {"model": {mass_scale, com_shift_m, length_scale, payload_kg, '
+                          '...}, "plant": {viscous, coulomb, position_noise_m, delay_steps, '
+                          '...}}')
+    sim.add_argument("--disturbance", default="constant", choices=["constant", "challenging",
+                                                                   "none"])
+    sim.add_argument("--radius", type=float, default=0.1, help="circle radius (m), default 0.1")
+    sim.add_argument("--duration", type=float, default=6.0, help="simulated seconds (default 6)")
+    sim.add_argument("--dt", type=float, default=1e-3, help="control period (s), default 0.001")
+    sim.add_argument("--q0", type=_floats, default=None, help="start configuration (rad)")
+    sim.add_argument("--out", required=True, type=Path, help="output folder (created)")
+    sim.add_argument("--progress", action="store_true", help="show a progress bar")
+
     ins = sub.add_parser("inspect", help="print the task-space model terms at a state",
                          description="Print x, J, Jdot qd, M, h, D_x, H_x (world frame) "
                                      "at (q, qd).")
@@ -86,6 +118,41 @@ def cmd_reproduce(args) -> int:
     return 0
 
 
+def cmd_simulate(args) -> int:
+    from taskspace_fsmc.experiment import (
+        ExperimentSpec,
+        load_gains_file,
+        load_uncertainty_file,
+        run_experiment,
+        write_outputs,
+    )
+
+    gains = None
+    if args.gains is not None:
+        controller, gains = load_gains_file(args.gains)
+        if controller is not None and controller != args.controller:
+            raise UserError(f"--gains file {args.gains} holds {controller} gains but "
+                            f"--controller is {args.controller}")
+    perturbation = plant_effects = None
+    if args.uncertainty is not None:
+        perturbation, plant_effects = load_uncertainty_file(args.uncertainty)
+    spec = ExperimentSpec(
+        robot=args.robot, frame=args.frame, task=args.task, trajectory=args.trajectory,
+        controller=args.controller, gains=gains, perturbation=perturbation,
+        plant_effects=plant_effects, radius_m=args.radius, duration_s=args.duration,
+        dt_s=args.dt, disturbance=args.disturbance,
+        q0=tuple(args.q0) if args.q0 is not None else None,
+        settling_window_s=min(1.0, args.duration / 2))
+    outcome = run_experiment(spec, progress=args.progress)
+    summary = write_outputs(outcome, args.out)
+    after = np.array(summary["max_abs_error_after_settling_m"])
+    print(f"{summary['robot']} {summary['controller']}: max |e| after settling "
+          f"{after.max() * 1e3:.4g} (mm or mrad), MRSE {summary['mrse_m'] * 1e3:.4g} mm, "
+          f"torques within limits: {summary['effort']['within_limits']}; "
+          f"wrote {args.out / 'metrics.json'}")
+    return 0
+
+
 def cmd_inspect(args) -> int:
     from taskspace_fsmc.robots import load_robot
 
@@ -111,7 +178,7 @@ def cmd_inspect(args) -> int:
     return 0
 
 
-COMMANDS = {"reproduce": cmd_reproduce, "inspect": cmd_inspect}
+COMMANDS = {"reproduce": cmd_reproduce, "simulate": cmd_simulate, "inspect": cmd_inspect}
 
 
 def main(argv: list[str] | None = None) -> int:

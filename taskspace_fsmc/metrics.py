@@ -17,7 +17,9 @@ class Metrics:
     Attributes:
         max_abs_error_m: max |e_i| over the whole run.
         max_abs_error_after_settling_m: max |e_i| for t >= settling_window_s.
-        mrse_m: eq (53), the mean over samples of the Euclidean error norm |e(t_k)|.
+        mrse_m: eq (53), the mean over samples of the Euclidean norm of the position error
+            |e(t_k)| (position rows only; orientation rows have their own figure).
+        mrse_orientation_rad: the same for the orientation rows (rad); None without them.
         convergence_time_s: first time after which |e_i| stays <= convergence_tol_m; None
             when the error is above the tolerance at the end.
         rms_torque_Nm, peak_torque_Nm: per joint.
@@ -31,6 +33,7 @@ class Metrics:
     max_abs_error_m: list[float]
     max_abs_error_after_settling_m: list[float]
     mrse_m: float
+    mrse_orientation_rad: float | None
     convergence_time_s: list[float | None]
     rms_torque_Nm: list[float]
     peak_torque_Nm: list[float]
@@ -49,6 +52,11 @@ def chattering_index(u: np.ndarray) -> np.ndarray:
         return np.zeros(u.shape[1])
     d2 = u[2:] - 2 * u[1:-1] + u[:-2]
     return np.sqrt(np.mean(d2**2, axis=0))
+
+
+def mrse(e: np.ndarray) -> float:
+    """Eq (53): (1/N) sum_k |e(t_k)|, the Euclidean norm averaged over the samples."""
+    return float(np.linalg.norm(e, axis=1).mean())
 
 
 def convergence_times(t: np.ndarray, e: np.ndarray, tol: float) -> list[float | None]:
@@ -81,10 +89,13 @@ def compute_metrics(
         raise InvalidParameterError(f"convergence_tol must be > 0 m, got {convergence_tol}")
     after = result.t >= settling_window
     abs_e = np.abs(result.e)
+    rot = [i for i, a in enumerate(result.axes) if a.startswith("r")]
+    lin = [i for i, a in enumerate(result.axes) if not a.startswith("r")]
     return Metrics(
         max_abs_error_m=abs_e.max(axis=0).tolist(),
         max_abs_error_after_settling_m=abs_e[after].max(axis=0).tolist(),
-        mrse_m=float(np.linalg.norm(result.e, axis=1).mean()),
+        mrse_m=mrse(result.e[:, lin]) if len(lin) else 0.0,
+        mrse_orientation_rad=mrse(result.e[:, rot]) if len(rot) else None,
         convergence_time_s=convergence_times(result.t, result.e, convergence_tol),
         rms_torque_Nm=np.sqrt(np.mean(result.u**2, axis=0)).tolist(),
         peak_torque_Nm=np.abs(result.u).max(axis=0).tolist(),

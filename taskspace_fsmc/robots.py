@@ -29,21 +29,25 @@ class ExampleRobotEntry:
 
     urdf: str  # relative to .../share/example-robot-data/robots
     frame: str
+    home_q: tuple[float, ...]  # a well-conditioned start, away from joint limits (rad)
     locked_joints: tuple[str, ...] = ()
 
 
-#: example-robot-data arms with a sensible default end-effector frame each.
+_UR_HOME = (0.0, -1.2, 1.5, -1.9, -1.57, 0.0)
+
+#: example-robot-data arms with a sensible default end-effector frame and start each.
 EXAMPLE_ROBOTS: dict[str, ExampleRobotEntry] = {
-    "ur5": ExampleRobotEntry("ur_description/urdf/ur5_robot.urdf", "tool0"),
-    "ur3": ExampleRobotEntry("ur_description/urdf/ur3_robot.urdf", "tool0"),
-    "ur10": ExampleRobotEntry("ur_description/urdf/ur10_robot.urdf", "tool0"),
+    "ur5": ExampleRobotEntry("ur_description/urdf/ur5_robot.urdf", "tool0", _UR_HOME),
+    "ur3": ExampleRobotEntry("ur_description/urdf/ur3_robot.urdf", "tool0", _UR_HOME),
+    "ur10": ExampleRobotEntry("ur_description/urdf/ur10_robot.urdf", "tool0", _UR_HOME),
     "panda": ExampleRobotEntry(
         "panda_description/urdf/panda.urdf",
         "panda_hand",
+        (0.0, -0.5, 0.0, -2.2, 0.0, 1.7, 0.8),
         ("panda_finger_joint1", "panda_finger_joint2"),
     ),
-    "xarm7": ExampleRobotEntry("xarm_description/urdf/xarm7.urdf", "link_eef"),
-    "z1": ExampleRobotEntry("z1_description/urdf/z1.urdf", "link06"),
+    "xarm7": ExampleRobotEntry("xarm_description/urdf/xarm7.urdf", "link_eef",
+                               (0.0, 0.3, 0.0, 0.8, 0.0, 0.5, 0.0)),
 }
 
 
@@ -217,7 +221,7 @@ def _load_example_robot(name: str) -> Robot:
     if entry.locked_joints:
         ids = [model.getJointId(j) for j in entry.locked_joints if model.existJointName(j)]
         model = pin.buildReducedModel(model, ids, pin.neutral(model))
-    home = pin.neutral(model)
+    home = np.asarray(entry.home_q, dtype=float)
     return Robot(
         name=name,
         model=model,

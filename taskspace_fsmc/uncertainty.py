@@ -11,7 +11,6 @@ Everything random is drawn from ``numpy.random.default_rng(seed)``, so a run rep
 
 from __future__ import annotations
 
-import json
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 
@@ -76,14 +75,6 @@ class ModelPerturbation:
         if "payload_offset_m" in data:
             data["payload_offset_m"] = tuple(data["payload_offset_m"])
         return cls(**data)
-
-    @classmethod
-    def from_file(cls, path: str | Path) -> ModelPerturbation:
-        try:
-            data = json.loads(Path(path).read_text())
-        except (OSError, json.JSONDecodeError) as exc:
-            raise InvalidParameterError(f"cannot read uncertainty file {path}: {exc}") from exc
-        return cls.from_dict(data.get("model", data) if isinstance(data, dict) else {})
 
     def to_dict(self) -> dict:
         return asdict(self)

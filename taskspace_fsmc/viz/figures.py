@@ -25,7 +25,13 @@ STYLE = {
     "lines.linewidth": 1.2,
 }
 #: the paper calls world z "Y"; the labels say both
-AXIS_LABEL = {"x": "X (world x)", "y": "world y", "z": "Y (world z)"}
+AXIS_LABEL = {"x": "X (world x)", "y": "world y", "z": "Y (world z)", "rx": "rot x",
+              "ry": "rot y", "rz": "rot z"}
+
+
+def unit(axis: str, linear: str, angular: str) -> str:
+    """The unit of a task axis: ``linear`` for x, y, z, ``angular`` for rx, ry, rz."""
+    return angular if axis.startswith("r") else linear
 
 
 def save(fig, path: Path) -> Path:
@@ -38,12 +44,16 @@ def save(fig, path: Path) -> Path:
 def trajectory_figure(result: SimulationResult, title: str):
     with plt.rc_context(STYLE):
         fig, ax = plt.subplots(figsize=(5.2, 5.0))
-        i, j = 0, min(1, result.x.shape[1] - 1)
+        # the two position axes along which the reference moves most
+        lin = [k for k, a in enumerate(result.axes) if not a.startswith("r")] or [0]
+        spread = np.ptp(result.x_d[:, lin], axis=0)
+        i, j = sorted(np.array(lin)[np.argsort(-spread, kind="stable")[:2]].tolist()
+                      if len(lin) >= 2 else [lin[0], lin[0]])
         ax.plot(result.x_d[:, i], result.x_d[:, j], "k--", label="desired")
         ax.plot(result.x[:, i], result.x[:, j], "C0", label="actual", alpha=0.85)
         ax.plot(result.x[0, i], result.x[0, j], "o", color="C3", label="start")
-        ax.set_xlabel(f"{AXIS_LABEL[result.axes[i]]} (m)")
-        ax.set_ylabel(f"{AXIS_LABEL[result.axes[j]]} (m)")
+        ax.set_xlabel(f"{AXIS_LABEL[result.axes[i]]} {unit(result.axes[i], '(m)', '(rad)')}")
+        ax.set_ylabel(f"{AXIS_LABEL[result.axes[j]]} {unit(result.axes[j], '(m)', '(rad)')}")
         ax.set_aspect("equal", adjustable="datalim")
         ax.set_title(title)
         ax.legend()
@@ -51,6 +61,7 @@ def trajectory_figure(result: SimulationResult, title: str):
 
 
 def per_axis_figure(t, values, labels, ylabel, title, zoom_after: float | None = None):
+    """``ylabel`` is one unit for all panels or a list with one per panel."""
     """One panel per column; with ``zoom_after`` a second column zooms on t >= zoom_after."""
     n = values.shape[1]
     with plt.rc_context(STYLE):
@@ -59,7 +70,8 @@ def per_axis_figure(t, values, labels, ylabel, title, zoom_after: float | None =
                                  figsize=(9.0 if cols == 2 else 7.0, 2.2 * n + 0.6))
         for r in range(n):
             axes[r, 0].plot(t, values[:, r], color=f"C{r}")
-            axes[r, 0].set_ylabel(f"{labels[r]}\n{ylabel}")
+            unit_r = ylabel[r] if isinstance(ylabel, list) else ylabel
+            axes[r, 0].set_ylabel(f"{labels[r]}\n{unit_r}")
             if zoom_after is not None:
                 mask = t >= zoom_after
                 axes[r, 1].plot(t[mask], values[mask, r], color=f"C{r}")
@@ -73,7 +85,8 @@ def per_axis_figure(t, values, labels, ylabel, title, zoom_after: float | None =
 
 def error_figure(result: SimulationResult, title: str, settle: float):
     labels = [f"e {AXIS_LABEL[a]}" for a in result.axes]
-    return per_axis_figure(result.t, result.e, labels, "(m)", title, zoom_after=settle)
+    units = [unit(a, "(m)", "(rad)") for a in result.axes]
+    return per_axis_figure(result.t, result.e, labels, units, title, zoom_after=settle)
 
 
 def torque_figure(result: SimulationResult, title: str):
@@ -83,12 +96,14 @@ def torque_figure(result: SimulationResult, title: str):
 
 def sliding_figure(result: SimulationResult, title: str, settle: float):
     labels = [f"s {AXIS_LABEL[a]}" for a in result.axes]
-    return per_axis_figure(result.t, result.s, labels, "(m/s)", title, zoom_after=settle)
+    units = [unit(a, "(m/s)", "(rad/s)") for a in result.axes]
+    return per_axis_figure(result.t, result.s, labels, units, title, zoom_after=settle)
 
 
 def disturbance_figure(result: SimulationResult, title: str):
     labels = [f"T_d {AXIS_LABEL[a]}" for a in result.axes]
-    return per_axis_figure(result.t, result.disturbance, labels, "(N)", title)
+    units = [unit(a, "(N)", "(N m)") for a in result.axes]
+    return per_axis_figure(result.t, result.disturbance, labels, units, title)
 
 
 def torque_zoom_figure(results: dict[str, SimulationResult], t0: float, t1: float):

@@ -1,0 +1,337 @@
+"""One closed-loop experiment on any arm, with defaults that work everywhere.
+
+This is what ``taskspace-fsmc simulate`` runs: load the arm, build the controller's estimated
+model (the robot's shipped estimate, an uncertainty file, or by default link masses 10 % too
+heavy), pick a reference around the end-effector's start, derive gains from the task-space
+inertia (controllers/defaults.py), simulate, measure and write the outputs.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from taskspace_fsmc.controllers import CONTROLLERS, FSMCGains, SlidingGains
+from taskspace_fsmc.controllers.defaults import default_gains
+from taskspace_fsmc.controllers.gains import BoundaryLayerGains, PDGains
+from taskspace_fsmc.disturbances import ChallengingDisturbance, ConstantDisturbance, NoDisturbance
+from taskspace_fsmc.errors import InvalidParameterError
+from taskspace_fsmc.io import atomic_write_json
+from taskspace_fsmc.metrics import Metrics, compute_metrics
+from taskspace_fsmc.model import TaskSpaceModel
+from taskspace_fsmc.references import Circle, PointToPoint, PoseReference, Reference
+from taskspace_fsmc.robots import Robot, load_robot
+from taskspace_fsmc.simulate import SimulationResult, SimulationSettings, simulate
+from taskspace_fsmc.stability import stability_margins, stability_trace
+from taskspace_fsmc.uncertainty import ModelPerturbation, PlantEffects
+
+GAINS_CLASSES = {"smc": SlidingGains, "fsmc": FSMCGains, "bl-smc": BoundaryLayerGains,
+                 "ct-pd": PDGains}
+#: the estimate used when the robot ships none and no uncertainty file is given
+DEFAULT_PERTURBATION = ModelPerturbation(mass_scale=1.1)
+TRAJECTORIES = ("circle", "point-to-point")
+DISTURBANCES = ("constant", "challenging", "none")
+
+
+@dataclass(frozen=True)
+class ExperimentSpec:
+    """Everything one experiment needs; defaults work on any arm.
+
+    Attributes:
+        robot: robots/ name, URDF path or example-robot-data arm.
+        frame: end-effector frame (default: the robot's).
+        task: "position", "pose", or axis names (e.g. "x,z,rz").
+        trajectory: "circle", "point-to-point", or a CSV file (columns t, then one per
+            position axis of the task: x, y, z as the task selects them).
+        controller: smc, fsmc, bl-smc or ct-pd.
+        gains: a gains dict; None derives them from the task inertia.
+        perturbation: the estimate's error; None uses the robot's shipped estimate when it
+            has one, else DEFAULT_PERTURBATION.
+        plant_effects: friction, sensor noise and delay in the plant (default none).
+        radius_m, period_s: the circle's size and lap time; the circle starts at the
+            end-effector's start position and ramps its speed up over the first second.
+        duration_s, dt_s: simulated time and control period.
+        disturbance: "constant" (disturbance_N on every translational axis), "challenging"
+            or "none".
+        q0: start configuration (default: the robot's home).
+        settling_window_s: metrics after this time are the "after settling" ones.
+    """
+
+    robot: str = "two_link"
+    frame: str | None = None
+    task: str | None = None
+    trajectory: str = "circle"
+    controller: str = "fsmc"
+    gains: dict | None = None
+    perturbation: ModelPerturbation | None = None
+    plant_effects: PlantEffects | None = None
+    radius_m: float = 0.1
+    period_s: float = 4.0
+    duration_s: float = 6.0
+    dt_s: float = 1e-3
+    disturbance: str = "constant"
+    disturbance_N: float = 5.0
+    q0: tuple[float, ...] | None = None
+    settling_window_s: float = 1.0
+    integrator: str = "rk4"
+    extra: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        if self.controller not in CONTROLLERS:
+            raise InvalidParameterError(
+                f"controller {self.controller!r} is not known; choose one of "
+                f"{', '.join(CONTROLLERS)}")
+        if self.disturbance not in DISTURBANCES:
+            raise InvalidParameterError(
+                f"disturbance {self.disturbance!r} is not known; choose one of "
+                f"{', '.join(DISTURBANCES)}")
+        for name in ("radius_m", "period_s", "duration_s", "dt_s"):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value > 0):
+                raise InvalidParameterError(f"{name} must be finite and > 0, got {value!r}")
+        if not 0 <= self.settling_window_s < self.duration_s:
+            raise InvalidParameterError(
+                f"settling_window_s must be in [0, duration_s = {self.duration_s}), got "
+                f"{self.settling_window_s}")
+
+
+@dataclass(frozen=True)
+class ExperimentOutcome:
+    spec: ExperimentSpec
+    robot: Robot
+    plant: TaskSpaceModel
+    result: SimulationResult
+    metrics: Metrics
+
+
+def build_models(spec: ExperimentSpec) -> tuple[Robot, TaskSpaceModel, TaskSpaceModel]:
+    """(robot, plant task model, the controller's estimated task model)."""
+    robot = load_robot(spec.robot, frame=spec.frame)
+    axes = spec.task or robot.task_axes
+    perturbation = spec.perturbation
+    plant_model = robot.model
+    if perturbation is None:
+        try:
+            estimate = load_robot(spec.robot, frame=spec.frame, estimated=True)
+            est_model = estimate.model
+        except InvalidParameterError:  # no shipped estimate
+            est_model = DEFAULT_PERTURBATION.estimated_model(robot.model)
+    else:
+        est_model = perturbation.estimated_model(robot.model)
+        plant_model = perturbation.true_model(robot.model, robot.frame)
+    plant = TaskSpaceModel(plant_model, robot.frame, axes)
+    return robot, plant, plant.with_model(est_model)
+
+
+def build_reference(spec: ExperimentSpec, plant: TaskSpaceModel, q0: np.ndarray) -> Reference:
+    """The circle or the point-to-point move starts where the end-effector starts."""
+    start = plant.measure(q0, np.zeros(plant.nv))
+    lin_axes = [a for a in plant.axes if a in "xyz"]
+    if not lin_axes:
+        raise InvalidParameterError("the task has no position axis; a trajectory needs one")
+    p0 = start.position[["xyz".index(a) for a in lin_axes]]
+    if Path(spec.trajectory).suffix == ".csv" or Path(spec.trajectory).is_file():
+        position = TabulatedReference.from_csv(spec.trajectory, len(lin_axes))
+    elif spec.trajectory == "circle":
+        # the circle's plane: the last two position axes (y-z for 3-D, x-z for the planar arm)
+        plane = (len(lin_axes) - 2, len(lin_axes) - 1) if len(lin_axes) >= 2 else None
+        if plane is None:
+            raise InvalidParameterError("a circle needs at least two position axes")
+        center = p0.copy()
+        center[plane[0]] -= spec.radius_m
+        position = Circle(center, spec.radius_m, spec.period_s, plane=plane, ramp=1.0)
+    elif spec.trajectory == "point-to-point":
+        goal = p0.copy()
+        goal[0] += spec.radius_m
+        goal[-1] -= spec.radius_m / 2
+        position = PointToPoint(p0, goal, duration=max(spec.duration_s / 2, 0.5), t0=0.2)
+    else:
+        raise InvalidParameterError(
+            f"trajectory {spec.trajectory!r} is neither {' nor '.join(TRAJECTORIES)} nor a CSV "
+            "file that exists")
+    if not plant.has_orientation:
+        return position
+    if len(lin_axes) != 3:
+        raise InvalidParameterError(
+            f"an orientation task needs all three position axes with it, got {plant.axes}")
+    return PoseReference(position, start.rotation, plant.axes)
+
+
+def build_disturbance(spec: ExperimentSpec, plant: TaskSpaceModel):
+    if spec.disturbance == "none":
+        return NoDisturbance(plant.n_axes)
+    if spec.disturbance == "challenging":
+        return ChallengingDisturbance(dim=plant.n_axes)
+    value = np.array([spec.disturbance_N if a in "xyz" else 0.0 for a in plant.axes])
+    return ConstantDisturbance(value)
+
+
+def build_gains(spec: ExperimentSpec, estimate: TaskSpaceModel, q0: np.ndarray):
+    if spec.gains is None:
+        return default_gains(spec.controller, estimate, q0)
+    return GAINS_CLASSES[spec.controller].from_dict(spec.gains)
+
+
+def run_experiment(spec: ExperimentSpec, progress: bool = False) -> ExperimentOutcome:
+    robot, plant, estimate = build_models(spec)
+    q0 = np.asarray(spec.q0 if spec.q0 is not None else robot.home_q, dtype=float)
+    plant.check_state(q0)
+    gains = build_gains(spec, estimate, q0)
+    controller = CONTROLLERS[spec.controller](estimate, gains)
+    reference = build_reference(spec, plant, q0)
+    settings = SimulationSettings(duration=spec.duration_s, dt=spec.dt_s,
+                                  integrator=spec.integrator)
+    result = simulate(plant, controller, reference, build_disturbance(spec, plant), q0=q0,
+                      settings=settings, plant_effects=spec.plant_effects, progress=progress)
+    stability = None
+    if isinstance(gains, SlidingGains):
+        stability = stability_margins(stability_trace(result, plant, gains.lam, stride=10), gains)
+    metrics = compute_metrics(result, settling_window=spec.settling_window_s, stability=stability)
+    return ExperimentOutcome(spec, robot, plant, result, metrics)
+
+
+def effort_report(outcome: ExperimentOutcome) -> dict:
+    """Peak torque per joint against the URDF's effort limits (N m)."""
+    limits = outcome.robot.effort_limits
+    peak = np.array(outcome.metrics.peak_torque_Nm)
+    return {
+        "effort_limit_Nm": [float(v) if np.isfinite(v) else None for v in limits],
+        "peak_over_limit": (peak / limits).tolist(),
+        "within_limits": bool(np.all(peak <= limits)),
+        "joints_over_limit": [int(j) for j in np.nonzero(peak > limits)[0]],
+    }
+
+
+def write_outputs(outcome: ExperimentOutcome, out_dir: str | Path) -> dict:
+    """metrics.json and figures of one experiment; returns the metrics summary."""
+    from taskspace_fsmc.viz.figures import (
+        disturbance_figure,
+        error_figure,
+        save,
+        sliding_figure,
+        torque_figure,
+        trajectory_figure,
+    )
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    r, spec = outcome.result, outcome.spec
+    summary = {
+        "robot": outcome.robot.name, "frame": outcome.plant.frame, "axes": list(r.axes),
+        "nq": outcome.robot.nq, "controller": r.controller, "gains": r.gains,
+        "scenario": {"trajectory": r.reference, "disturbance": r.disturbance_info,
+                     "duration_s": spec.duration_s, "dt_s": spec.dt_s,
+                     "integrator": spec.integrator, "initial_q_rad": r.q[0].tolist(),
+                     "perturbation": (spec.perturbation.to_dict() if spec.perturbation
+                                      else "robot's shipped estimate or mass_scale 1.1"),
+                     "plant_effects": r.plant_effects},
+        "units": "per-axis values in m (position rows) or rad (orientation rows); torques N m",
+        **outcome.metrics.to_dict(),
+        "effort": effort_report(outcome),
+        "singularity": {"min_sigma_min": float(r.sigma_min.min()),
+                        "max_lambda_condition": float(np.nanmax(r.lambda_condition)),
+                        "damped_steps": r.damped_steps},
+        "wall_time_s": r.wall_time_s,
+        "wall_time_per_simulated_s": r.wall_time_s / spec.duration_s,
+    }
+    atomic_write_json(out / "metrics.json", summary)
+    settle = spec.settling_window_s
+    figures = {
+        "trajectory": trajectory_figure(r, f"{outcome.robot.name}: desired and actual"),
+        "errors": error_figure(r, f"{outcome.robot.name}: tracking error", settle),
+        "torques": torque_figure(r, f"{outcome.robot.name}: joint torques"),
+        "disturbance": disturbance_figure(r, f"{outcome.robot.name}: disturbance"),
+    }
+    if r.controller != "ct-pd":
+        figures["sliding"] = sliding_figure(r, f"{outcome.robot.name}: sliding variable", settle)
+    for key, fig in figures.items():
+        save(fig, out / f"{key}.png")
+    return summary
+
+
+class TabulatedReference(Reference):
+    """Positions at given times, interpolated by a C2 cubic spline (SciPy), held after the end.
+
+    Velocity and acceleration are the spline's derivatives (zero after the last sample).
+    """
+
+    def __init__(self, t: np.ndarray, x: np.ndarray):
+        from scipy.interpolate import CubicSpline
+
+        t = np.asarray(t, dtype=float)
+        x = np.asarray(x, dtype=float)
+        if t.ndim != 1 or x.ndim != 2 or len(t) != len(x) or len(t) < 2:
+            raise InvalidParameterError(
+                f"need at least two rows of (t, x...), got t {t.shape} and x {x.shape}")
+        if not np.all(np.isfinite(t)) or not np.all(np.isfinite(x)) or np.any(np.diff(t) <= 0):
+            raise InvalidParameterError("trajectory times must be finite and strictly increasing"
+                                        " and positions finite")
+        self.t0, self.t1 = float(t[0]), float(t[-1])
+        self.spline = CubicSpline(t, x, bc_type="clamped")
+        self.dim = x.shape[1]
+
+    @classmethod
+    def from_csv(cls, path: str | Path, n_axes: int) -> TabulatedReference:
+        try:
+            data = np.loadtxt(path, delimiter=",", comments="#", ndmin=2,
+                              skiprows=_header_rows(path))
+        except (OSError, ValueError) as exc:
+            raise InvalidParameterError(f"cannot read trajectory CSV {path}: {exc}") from exc
+        if data.shape[1] != n_axes + 1:
+            raise InvalidParameterError(
+                f"trajectory CSV {path} has {data.shape[1]} columns; the task needs t plus "
+                f"{n_axes} position columns")
+        return cls(data[:, 0], data[:, 1:])
+
+    def sample(self, t: float):
+        from taskspace_fsmc.references import ReferenceSample
+
+        tc = min(max(t, self.t0), self.t1)
+        moving = self.t0 <= t <= self.t1
+        x = self.spline(tc)
+        v = self.spline(tc, 1) if moving else np.zeros(self.dim)
+        a = self.spline(tc, 2) if moving else np.zeros(self.dim)
+        return ReferenceSample(np.asarray(x), np.asarray(v), np.asarray(a))
+
+    def describe(self) -> dict:
+        return {"type": "tabulated", "t_start_s": self.t0, "t_end_s": self.t1}
+
+
+def _header_rows(path) -> int:
+    with open(path) as fh:
+        first = fh.readline()
+    try:
+        [float(v) for v in first.split(",")]
+        return 0
+    except ValueError:
+        return 1
+
+
+def load_gains_file(path: str | Path) -> tuple[str | None, dict]:
+    """(controller name or None, gains dict) from a JSON file (best_gains.json format)."""
+    try:
+        data = json.loads(Path(path).read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise InvalidParameterError(f"cannot read gains file {path}: {exc}") from exc
+    if not isinstance(data, dict):
+        raise InvalidParameterError(f"gains file {path} must hold a JSON object")
+    if "gains" in data:
+        return data.get("controller"), data["gains"]
+    return None, data
+
+
+def load_uncertainty_file(path: str | Path) -> tuple[ModelPerturbation, PlantEffects | None]:
+    """{"model": {...ModelPerturbation}, "plant": {...PlantEffects}} from JSON."""
+    try:
+        data = json.loads(Path(path).read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise InvalidParameterError(f"cannot read uncertainty file {path}: {exc}") from exc
+    if not isinstance(data, dict) or not set(data) <= {"model", "plant"}:
+        raise InvalidParameterError(
+            f"uncertainty file {path} must be a JSON object with keys 'model' and/or 'plant'")
+    model = ModelPerturbation.from_dict(data.get("model", {}))
+    plant = PlantEffects.from_dict(data["plant"]) if "plant" in data else None
+    return model, plant
