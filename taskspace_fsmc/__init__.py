@@ -11,6 +11,7 @@ from taskspace_fsmc.controllers import (
     FSMCGains,
     FuzzySlidingModeController,
     PDGains,
+    PostureGains,
     SlidingGains,
     SlidingModeController,
     TaskSpaceController,
@@ -34,10 +35,17 @@ from taskspace_fsmc.errors import (
 )
 from taskspace_fsmc.metrics import Metrics, compute_metrics
 from taskspace_fsmc.model import TaskSpaceModel, TaskSpaceTerms
-from taskspace_fsmc.references import CallableReference, Circle, PointToPoint, Reference
+from taskspace_fsmc.references import (
+    CallableReference,
+    Circle,
+    PointToPoint,
+    PoseReference,
+    Reference,
+)
 from taskspace_fsmc.robots import Robot, available_robots, load_robot
 from taskspace_fsmc.simulate import SimulationResult, SimulationSettings, simulate
 from taskspace_fsmc.stability import stability_margins, stability_trace
+from taskspace_fsmc.uncertainty import ModelPerturbation, PlantEffects
 
 __version__ = "0.1.0"
 
@@ -55,8 +63,12 @@ __all__ = [
     "FuzzySlidingModeController",
     "InvalidParameterError",
     "Metrics",
+    "ModelPerturbation",
+    "PlantEffects",
     "NoDisturbance",
     "PDGains",
+    "PostureGains",
+    "PoseReference",
     "PointToPoint",
     "Reference",
     "Robot",

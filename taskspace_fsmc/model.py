@@ -48,6 +48,8 @@ def parse_axes(axes: str | Sequence[str]) -> tuple[str, ...]:
         text = axes.strip().lower()
         if text in TASK_AXES:
             names: tuple[str, ...] = TASK_AXES[text]
+        elif text in AXIS_INDEX:
+            names = (text,)
         elif "," in text:
             names = tuple(a.strip() for a in text.split(",") if a.strip())
         else:

@@ -153,12 +153,8 @@ def write_perturbed_urdf(urdf_path: str | Path, perturbation: ModelPerturbation,
             origin = np.array(joint.origin, dtype=float)
             origin[:3, 3] *= perturbation.length_scale
             joint.origin = origin
-    text = urdf.write_xml_string() if hasattr(urdf, "write_xml_string") else None
-    if text is None:
-        import lxml.etree as etree
-
-        text = etree.tostring(urdf.write_xml(), pretty_print=True).decode()
-    return atomic_write_text(out_path, text)
+    text = urdf.write_xml_string()
+    return atomic_write_text(out_path, text.decode() if isinstance(text, bytes) else text)
 
 
 @dataclass(frozen=True)

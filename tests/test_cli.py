@@ -94,3 +94,69 @@ def test_console_script_one_line_error():
                           capture_output=True, text=True)
     assert proc.returncode == 2
     assert "Traceback" not in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
+
+
+SIM_KEYS = {"max_abs_error_m", "max_abs_error_after_settling_m", "mrse_m", "convergence_time_s",
+            "rms_torque_Nm", "peak_torque_Nm", "chattering_index", "stability", "effort",
+            "singularity"}
+
+
+def test_simulate_defaults_run_on_any_arm(tmp_path, capsys):
+    code, out, _ = run(["simulate", "--robot", "ur5", "--duration", "1.5", "--out",
+                        str(tmp_path)], capsys)
+    assert code == 0, out
+    data = json.loads((tmp_path / "metrics.json").read_text())
+    assert SIM_KEYS <= set(data)
+    assert len(data["rms_torque_Nm"]) == 6 and len(data["max_abs_error_m"]) == 3
+    for fig in ("trajectory", "errors", "torques", "sliding", "disturbance"):
+        assert (tmp_path / f"{fig}.png").stat().st_size > 1000
+
+
+def test_simulate_with_files(tmp_path, capsys):
+    gains = tmp_path / "gains.json"
+    gains.write_text(json.dumps({"controller": "fsmc", "gains": {
+        "lam": [50, 100], "K": [100, 200], "A": [[90, 0], [0, 100]], "gamma1": 0.5,
+        "gamma2": 0.5}}))
+    unc = tmp_path / "unc.json"
+    unc.write_text(json.dumps({"model": {"mass_scale": 0.95},
+                               "plant": {"viscous": 1.0, "position_noise_m": 1e-5}}))
+    traj = tmp_path / "traj.csv"
+    t = np.linspace(0, 2, 21)
+    np.savetxt(traj, np.column_stack([t, 0.9 + 0.05 * np.sin(t), 0.9 + 0.05 * np.cos(t)]),
+               delimiter=",", header="t,x,z", comments="")
+    code, out, err = run(["simulate", "--robot", "two_link", "--gains", str(gains),
+                          "--uncertainty", str(unc), "--trajectory", str(traj),
+                          "--q0", "0.2,1.4", "--duration", "2", "--out",
+                          str(tmp_path / "o")], capsys)
+    assert code == 0, err
+    data = json.loads((tmp_path / "o" / "metrics.json").read_text())
+    assert data["gains"]["K"] == [100.0, 200.0]
+    assert data["scenario"]["trajectory"]["type"] == "tabulated"
+    assert data["scenario"]["plant_effects"]["viscous"] == 1.0
+
+
+@pytest.mark.parametrize("extra, fragment", [
+    (["--frame", "hand"], "frames that exist"),
+    (["--task", "xq"], "task axes"),
+    (["--controller", "pid"], "invalid choice"),
+    (["--gains", "/nonexistent.json"], "cannot read gains file"),
+    (["--uncertainty", "/nonexistent.json"], "cannot read uncertainty file"),
+    (["--trajectory", "spiral"], "neither circle nor point-to-point"),
+    (["--duration", "-1"], "duration_s must be finite and > 0"),
+    (["--dt", "0"], "dt_s must be finite and > 0"),
+    (["--q0", "0.1"], "q must have shape (2,)"),
+    (["--robot", "ur5", "--task", "rz"], "no position axis"),
+])
+def test_simulate_bad_arguments(extra, fragment, tmp_path, capsys):
+    code, _, err = run(["simulate", "--out", str(tmp_path), *extra], capsys)
+    assert code == 2
+    assert fragment in err, err
+    assert len(err.strip().splitlines()) == 1
+
+
+def test_simulate_gains_file_for_another_controller(tmp_path, capsys):
+    gains = tmp_path / "g.json"
+    gains.write_text(json.dumps({"controller": "smc", "gains": {"lam": [1, 1], "K": [1, 1],
+                                                                "A": [1, 1]}}))
+    code, _, err = run(["simulate", "--gains", str(gains), "--out", str(tmp_path)], capsys)
+    assert code == 2 and "holds smc gains" in err
