@@ -1,0 +1,277 @@
+"""What every optimizer here shares: bounds, seeds, budget-counting evaluation, the result.
+
+Nothing in this module knows about robots. An objective is any callable ``fun(x) -> float``
+on a 1-D array (or, with ``vectorized=True``, ``fun(X) -> (n,)`` on an ``(n, dim)`` array).
+
+Determinism: every random number is drawn in the calling process from one
+:class:`numpy.random.Generator`, in a fixed order, and candidate points are generated as a
+whole batch before the batch is evaluated. The evaluation itself (serial, vectorized or
+through ``executor.map``) draws nothing, so the same seed gives the same result whatever the
+executor or number of workers.
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+from scipy.optimize import Bounds
+
+from taskspace_fsmc.errors import InvalidParameterError, ShapeError
+
+__all__ = ["Executor", "OptimizeResult", "reflect_into_bounds"]
+
+
+class Executor(Protocol):
+    """Anything with an order-preserving ``map``: concurrent.futures executors, adapters."""
+
+    def map(self, fn: Callable[..., Any], *iterables: Any) -> Any: ...
+
+
+@dataclass(frozen=True)
+class OptimizeResult:
+    """Outcome of :func:`~taskspace_fsmc.optimize.samba` or :func:`~taskspace_fsmc.optimize.bat`.
+
+    Attributes:
+        x: Best point ever evaluated, shape ``(dim,)``, inside the bounds.
+        fun: ``fun(x)`` exactly as the objective returned it (``inf`` only if no finite
+            value was ever seen).
+        nfev: Number of objective evaluations (never more than ``max_evals``).
+        nit: Number of completed iterations (the initial population is iteration 0).
+        message: Why the run stopped.
+        success: True when the run ended on its budget or iteration limit, False when a
+            callback stopped it.
+        best_history: Best cost after each iteration, shape ``(nit + 1,)`` (entry 0 is the
+            initial population); non-increasing.
+        loudness_history: Mean loudness A of the swarm after each iteration.
+        pulse_rate_history: Mean pulse rate r of the swarm after each iteration.
+        pr1_history, pr2_history: SAMBA only: probability of modification 1 and 2 used in
+            each iteration (entry 0 is the initial 0.5); empty for :func:`bat`.
+    """
+
+    x: np.ndarray
+    fun: float
+    nfev: int
+    nit: int
+    message: str
+    success: bool
+    best_history: np.ndarray = field(repr=False)
+    loudness_history: np.ndarray = field(repr=False)
+    pulse_rate_history: np.ndarray = field(repr=False)
+    pr1_history: np.ndarray = field(repr=False, default_factory=lambda: np.empty(0))
+    pr2_history: np.ndarray = field(repr=False, default_factory=lambda: np.empty(0))
+
+
+class BudgetExhausted(Exception):
+    """Internal: the evaluation budget is spent; the run ends after this batch."""
+
+
+def as_bounds(bounds: Bounds | Sequence[Sequence[float]]) -> tuple[np.ndarray, np.ndarray]:
+    """Return ``(low, high)`` float arrays from (low, high) pairs or ``scipy.optimize.Bounds``.
+
+    Raises:
+        ShapeError: pairs are not of shape ``(dim, 2)`` or Bounds arrays differ in shape.
+        InvalidParameterError: a bound is not finite or ``low >= high``.
+    """
+    if isinstance(bounds, Bounds):
+        low = np.atleast_1d(np.asarray(bounds.lb, dtype=float))
+        high = np.atleast_1d(np.asarray(bounds.ub, dtype=float))
+        if low.shape != high.shape or low.ndim != 1:
+            raise ShapeError(
+                f"Bounds lb and ub must be 1-D of one shape, got {low.shape} and {high.shape}"
+            )
+    else:
+        try:
+            arr = np.asarray(bounds, dtype=float)
+        except (TypeError, ValueError) as exc:
+            raise InvalidParameterError(
+                f"bounds must be a sequence of (low, high) pairs of numbers, got {bounds!r}"
+            ) from exc
+        if arr.ndim != 2 or arr.shape[1] != 2 or arr.shape[0] == 0:
+            raise ShapeError(f"bounds must have shape (dim, 2) with dim >= 1, got {arr.shape}")
+        low, high = arr[:, 0].copy(), arr[:, 1].copy()
+    if low.size == 0:
+        raise ShapeError("bounds must describe at least one dimension, got 0")
+    bad = ~(np.isfinite(low) & np.isfinite(high))
+    if bad.any():
+        j = int(np.flatnonzero(bad)[0])
+        raise InvalidParameterError(
+            f"bounds must be finite, got ({low[j]}, {high[j]}) for dimension {j}"
+        )
+    bad = low >= high
+    if bad.any():
+        j = int(np.flatnonzero(bad)[0])
+        raise InvalidParameterError(
+            f"bounds need low < high, got ({low[j]}, {high[j]}) for dimension {j}"
+        )
+    return low, high
+
+
+def as_generator(seed: int | np.random.Generator | None) -> np.random.Generator:
+    """A Generator from an int, None (fresh entropy) or an existing Generator (used as is)."""
+    if isinstance(seed, np.random.Generator):
+        return seed
+    if seed is None or (isinstance(seed, numbers.Integral) and not isinstance(seed, bool)):
+        if seed is not None and int(seed) < 0:
+            raise InvalidParameterError(f"seed must be a non-negative int, got {seed}")
+        return np.random.default_rng(seed)
+    raise InvalidParameterError(
+        f"seed must be an int, None or numpy.random.Generator, got {type(seed).__name__}"
+    )
+
+
+def check_int(name: str, value: Any, minimum: int) -> int:
+    """``value`` as an int >= minimum, else InvalidParameterError naming it."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < minimum:
+        raise InvalidParameterError(f"{name} must be an int >= {minimum}, got {value!r}")
+    return int(value)
+
+
+def check_real(
+    name: str,
+    value: Any,
+    low: float = -math.inf,
+    high: float = math.inf,
+    *,
+    low_open: bool = False,
+    high_open: bool = False,
+) -> float:
+    """``value`` as a finite float in the stated interval, else InvalidParameterError."""
+    ok = isinstance(value, numbers.Real) and not isinstance(value, bool)
+    v = float(value) if ok else math.nan
+    ok = ok and math.isfinite(v)
+    ok = ok and (v > low if low_open else v >= low) and (v < high if high_open else v <= high)
+    if not ok:
+        lb = "(" if low_open else "["
+        hb = ")" if high_open else "]"
+        raise InvalidParameterError(f"{name} must be a real number in {lb}{low}, {high}{hb}, got {value!r}")
+    return v
+
+
+def reflect_into_bounds(
+    x: np.ndarray, low: np.ndarray, high: np.ndarray, rng: np.random.Generator
+) -> np.ndarray:
+    """Bring points back into the box without piling them on its faces.
+
+    Rule, component by component: a coordinate below ``low`` is mirrored to
+    ``2 low - x`` (above ``high``: ``2 high - x``); a coordinate that is still outside after
+    that one reflection (it overshot by more than the box width) is replaced by a uniform
+    draw in ``[low, high]``. Coordinates inside are untouched. A final clip only removes
+    rounding error. ``rng`` is used once per call, for a full-size uniform array, so the
+    stream of random numbers does not depend on how many coordinates left the box.
+
+    Args:
+        x: Points, shape ``(n, dim)`` (or ``(dim,)``).
+        low, high: Bounds, shape ``(dim,)``.
+        rng: Generator for the resampling draws.
+
+    Returns:
+        A new array of the shape of ``x`` inside ``[low, high]``.
+    """
+    x = np.array(x, dtype=float)
+    fresh = low + rng.random(x.shape) * (high - low)
+    y = np.where(x < low, 2.0 * low - x, x)
+    y = np.where(y > high, 2.0 * high - y, y)
+    outside = (y < low) | (y > high) | ~np.isfinite(y)
+    y = np.where(outside, fresh, y)
+    return np.clip(y, low, high)
+
+
+def _to_cost(value: Any) -> float:
+    """A float cost; NaN, +-inf and non-numbers become +inf (worst), never an error."""
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        arr = np.asarray(value, dtype=float)
+        if arr.size != 1:
+            raise ShapeError(
+                f"the objective must return a scalar, got an array of shape {arr.shape}"
+            ) from None
+        v = float(arr.reshape(()))
+    return v if math.isfinite(v) else math.inf
+
+
+class Evaluator:
+    """Evaluates batches of points under a hard budget and remembers the best point.
+
+    ``evaluate(X)`` evaluates at most ``max_evals - nfev`` rows of ``X`` (the first ones),
+    returns costs for all rows (``inf`` for rows left out) and the number evaluated.
+    Non-finite values count as ``+inf``. The best point keeps the raw value the objective
+    returned, so ``result.fun == fun(result.x)``.
+    """
+
+    def __init__(
+        self,
+        fun: Callable[..., Any],
+        low: np.ndarray,
+        high: np.ndarray,
+        max_evals: int,
+        *,
+        vectorized: bool,
+        executor: Executor | None,
+        args: tuple[Any, ...] = (),
+    ):
+        if not callable(fun):
+            raise InvalidParameterError(f"fun must be callable, got {type(fun).__name__}")
+        if executor is not None and not callable(getattr(executor, "map", None)):
+            raise InvalidParameterError(
+                f"executor must have a map(fn, iterable) method, got {type(executor).__name__}"
+            )
+        if vectorized and executor is not None:
+            raise InvalidParameterError("give either vectorized=True or an executor, not both")
+        self.fun = fun
+        self.args = args
+        self.low, self.high = low, high
+        self.max_evals = max_evals
+        self.vectorized = vectorized
+        self.executor = executor
+        self.nfev = 0
+        self.best_x = (low + high) / 2.0
+        self.best_cost = math.inf
+        self.best_raw: float = math.inf
+        self.has_best = False  # becomes True at the first evaluation
+
+    @property
+    def remaining(self) -> int:
+        return self.max_evals - self.nfev
+
+    def _raw_values(self, X: np.ndarray) -> list[Any]:
+        if self.vectorized:
+            out = np.asarray(self.fun(X, *self.args), dtype=float)
+            if out.shape not in ((X.shape[0],), (X.shape[0], 1)):
+                raise ShapeError(
+                    f"a vectorized objective must return shape ({X.shape[0]},) for "
+                    f"{X.shape[0]} points, got {out.shape}"
+                )
+            return list(out.reshape(-1))
+        rows = [X[i].copy() for i in range(X.shape[0])]
+        if self.executor is None:
+            return [self.fun(r, *self.args) for r in rows]
+        if self.args:
+            return list(self.executor.map(self.fun, rows, *[[a] * len(rows) for a in self.args]))
+        return list(self.executor.map(self.fun, rows))
+
+    def evaluate(self, X: np.ndarray) -> tuple[np.ndarray, int]:
+        """Costs of the rows of ``X`` (``inf`` for rows beyond the budget) and how many ran."""
+        X = np.asarray(X, dtype=float)
+        n = min(X.shape[0], max(self.remaining, 0))
+        costs = np.full(X.shape[0], math.inf)
+        if n == 0:
+            return costs, 0
+        if np.any(X[:n] < self.low) or np.any(X[:n] > self.high):  # a bug here, not user input
+            raise RuntimeError("internal error: a point outside the bounds was about to be evaluated")
+        raw = self._raw_values(X[:n])
+        self.nfev += n
+        for i, value in enumerate(raw):
+            c = _to_cost(value)
+            costs[i] = c
+            if c < self.best_cost or not self.has_best:
+                self.has_best = True
+                self.best_cost = c
+                self.best_raw = float(value)
+                self.best_x = X[i].copy()
+        return costs, n

@@ -1,0 +1,291 @@
+"""Yang's bat algorithm (BA, 2010): the baseline that SAMBA improves on.
+
+One iteration, for every bat i (all N candidates form one batch, evaluated together):
+
+1. Frequency and velocity, eq. (43) of the paper:
+   ``f_i = f_min + phi (f_max - f_min)``, ``v_i <- v_i + f_i (gbest - x_i)``,
+   candidate ``x_i + v_i``. This is the paper's sign (a pull toward the best bat). Yang's
+   text writes ``v_i <- v_i + (x_i - gbest) f_i`` with ``x_i + v_i``, a push away from the
+   best that is linearly unstable (an eigenvalue above 1); with v flipped and ``x_i - v_i``
+   it is the paper's form.
+2. Local random walk, eq. (44), taken when ``rand > r_i``: ``gbest + eps * A_mean * s *
+   (high - low)`` with ``eps`` uniform in [-1, 1] per coordinate, ``A_mean`` the mean
+   loudness and ``s = walk_scale``. Scaling by the bound widths keeps one step size
+   meaningful on any box.
+3. Bounds: :func:`~taskspace_fsmc.optimize._problem.reflect_into_bounds` (mirror at the
+   face; resample uniformly if the mirror image is still outside). Nothing is evaluated
+   outside the box and bats do not pile up on its faces. Velocities are left as they are.
+4. Acceptance, eq. (45) as every implementation reads it: bat i moves to its candidate
+   when ``rand < A_i`` and ``f(candidate) <= f(x_i)``; then, eq. (46),
+   ``A_i <- alpha A_i`` and ``r_i = r0 (1 - exp(-gamma t))`` (t: iteration, from 1).
+5. The global best is updated from every evaluation, accepted or not.
+
+Initial state: positions uniform in the box, ``v = 0``, ``A_i = A0``, ``r_i = r0``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import numpy as np
+from scipy.optimize import Bounds
+
+from taskspace_fsmc.errors import InvalidParameterError, ShapeError
+from taskspace_fsmc.optimize._problem import (
+    Evaluator,
+    Executor,
+    OptimizeResult,
+    as_bounds,
+    as_generator,
+    check_int,
+    check_real,
+    reflect_into_bounds,
+)
+
+__all__ = ["bat", "loudness_update", "pulse_rate"]
+
+Callback = Callable[[OptimizeResult], Any]
+
+
+def loudness_update(loudness: np.ndarray | float, alpha: np.ndarray | float) -> np.ndarray:
+    """Eq. (46), first half: ``A_i <- alpha A_i`` (applied when bat i accepts a move)."""
+    return np.asarray(alpha, dtype=float) * np.asarray(loudness, dtype=float)
+
+
+def pulse_rate(r0: np.ndarray | float, gamma: float, t: int) -> np.ndarray:
+    """Eq. (46), second half: ``r_i(t+1) = r_i(0) (1 - exp(-gamma t))``."""
+    return np.asarray(r0, dtype=float) * (1.0 - math.exp(-gamma * t))
+
+
+class _Swarm:
+    """State and moves common to BA and SAMBA; every draw comes from ``rng`` in order."""
+
+    def __init__(
+        self,
+        ev: Evaluator,
+        rng: np.random.Generator,
+        population: int,
+        *,
+        f_min: float,
+        f_max: float,
+        loudness: float,
+        pulse_rate: float,
+        alpha: float,
+        gamma: float,
+        walk_scale: float,
+        x0: np.ndarray | None,
+    ):
+        self.ev, self.rng = ev, rng
+        self.low, self.high = ev.low, ev.high
+        self.width = ev.high - ev.low
+        self.n = population
+        self.dim = self.low.size
+        self.f_min, self.f_max = f_min, f_max
+        self.r0, self.alpha, self.gamma = pulse_rate, alpha, gamma
+        self.walk_scale = walk_scale
+        self.X = self.low + rng.random((population, self.dim)) * self.width
+        if x0 is not None:
+            self.X[0] = x0
+        self.V = np.zeros_like(self.X)
+        self.A = np.full(population, loudness)
+        self.r = np.full(population, pulse_rate)
+        self.cost, _ = ev.evaluate(self.X)
+        self.t = 0
+
+    def accept(self, idx: np.ndarray, cand: np.ndarray, cand_cost: np.ndarray,
+               evaluated: np.ndarray, alpha: np.ndarray) -> np.ndarray:
+        """Eqs. (45)-(46) for bats ``idx`` with candidates ``cand``; returns the accept mask."""
+        draw = self.rng.random(idx.size)
+        ok = evaluated & (draw < self.A[idx]) & (cand_cost <= self.cost[idx])
+        acc = idx[ok]
+        self.X[acc] = cand[ok]
+        self.cost[acc] = cand_cost[ok]
+        self.A[acc] = loudness_update(self.A[acc], alpha[ok])
+        self.r[acc] = pulse_rate(self.r0, self.gamma, self.t)
+        return ok
+
+    def bat_move(self, alpha: np.ndarray) -> None:
+        """Eqs. (43)-(46) for every bat: one batch of N evaluations."""
+        rng, gbest = self.rng, self.ev.best_x
+        f = self.f_min + (self.f_max - self.f_min) * rng.random(self.n)
+        self.V += f[:, None] * (gbest - self.X)
+        flight = self.X + self.V
+        walk = rng.random(self.n) > self.r
+        eps = rng.uniform(-1.0, 1.0, (self.n, self.dim))
+        step = float(np.mean(self.A)) * self.walk_scale * self.width
+        cand = np.where(walk[:, None], gbest + eps * step, flight)
+        cand = reflect_into_bounds(cand, self.low, self.high, rng)
+        cost, n_done = self.ev.evaluate(cand)
+        evaluated = np.arange(self.n) < n_done
+        self.accept(np.arange(self.n), cand, cost, evaluated, alpha)
+
+
+def prepare(
+    fun: Callable[..., Any],
+    bounds: Bounds | Sequence[Sequence[float]],
+    *,
+    max_evals: int,
+    population: int,
+    max_iter: int | None,
+    seed: int | np.random.Generator | None,
+    callback: Callback | None,
+    vectorized: bool,
+    executor: Executor | None,
+    x0: Any,
+    args: tuple[Any, ...],
+    f_min: float,
+    f_max: float,
+    loudness: float,
+    pulse_rate: float,
+    alpha: float,
+    gamma: float,
+    walk_scale: float,
+) -> tuple[Evaluator, np.random.Generator, dict[str, Any], int | None]:
+    """Validate what BA and SAMBA share; return the evaluator, the generator and swarm kwargs."""
+    low, high = as_bounds(bounds)
+    check_int("max_evals", max_evals, 1)
+    check_int("population", population, 4)
+    if max_iter is not None:
+        check_int("max_iter", max_iter, 1)
+    if callback is not None and not callable(callback):
+        raise InvalidParameterError(f"callback must be callable, got {type(callback).__name__}")
+    f_min = check_real("f_min", f_min)
+    f_max = check_real("f_max", f_max)
+    if f_max < f_min:
+        raise InvalidParameterError(f"need f_min <= f_max, got f_min={f_min}, f_max={f_max}")
+    loudness = check_real("loudness", loudness, 0.0, low_open=True)
+    pulse_rate = check_real("pulse_rate", pulse_rate, 0.0, 1.0)
+    alpha = check_real("alpha", alpha, 0.0, 1.0, low_open=True)
+    gamma = check_real("gamma", gamma, 0.0, low_open=True)
+    walk_scale = check_real("walk_scale", walk_scale, 0.0, low_open=True)
+    if x0 is not None:
+        x0 = np.asarray(x0, dtype=float)
+        if x0.shape != low.shape:
+            raise ShapeError(f"x0 must have shape {low.shape} to match bounds, got {x0.shape}")
+        if not np.all((x0 >= low) & (x0 <= high)):
+            raise InvalidParameterError(f"x0 must lie inside the bounds, got {x0}")
+    if not isinstance(vectorized, bool):
+        raise InvalidParameterError(f"vectorized must be True or False, got {vectorized!r}")
+    ev = Evaluator(fun, low, high, max_evals, vectorized=vectorized, executor=executor,
+                   args=tuple(args))
+    rng = as_generator(seed)
+    swarm_kwargs = dict(f_min=f_min, f_max=f_max, loudness=loudness, pulse_rate=pulse_rate,
+                        alpha=alpha, gamma=gamma, walk_scale=walk_scale, x0=x0)
+    return ev, rng, swarm_kwargs, max_iter
+
+
+class History:
+    """Per-iteration records, turned into arrays for the result."""
+
+    def __init__(self) -> None:
+        self.rows: dict[str, list[float]] = {"best": [], "A": [], "r": [], "pr1": [], "pr2": []}
+
+    def record(self, sw: _Swarm, pr: np.ndarray | None = None) -> None:
+        self.rows["best"].append(sw.ev.best_cost)
+        self.rows["A"].append(float(np.mean(sw.A)))
+        self.rows["r"].append(float(np.mean(sw.r)))
+        if pr is not None:
+            self.rows["pr1"].append(float(pr[0]))
+            self.rows["pr2"].append(float(pr[1]))
+
+    def result(self, sw: _Swarm, message: str, success: bool) -> OptimizeResult:
+        ev = sw.ev
+        return OptimizeResult(
+            x=ev.best_x.copy(), fun=ev.best_raw, nfev=ev.nfev, nit=sw.t, message=message,
+            success=success,
+            best_history=np.array(self.rows["best"]),
+            loudness_history=np.array(self.rows["A"]),
+            pulse_rate_history=np.array(self.rows["r"]),
+            pr1_history=np.array(self.rows["pr1"]),
+            pr2_history=np.array(self.rows["pr2"]),
+        )
+
+
+def run_loop(sw: _Swarm, hist: History, step: Callable[[], np.ndarray | None],
+             max_iter: int | None, callback: Callback | None) -> OptimizeResult:
+    """Iterate ``step`` until the budget, ``max_iter`` or the callback stops the run."""
+    while True:
+        if sw.ev.remaining <= 0:
+            return hist.result(sw, "maximum number of function evaluations reached", True)
+        if max_iter is not None and sw.t >= max_iter:
+            return hist.result(sw, "maximum number of iterations reached", True)
+        sw.t += 1
+        pr = step()
+        hist.record(sw, pr)
+        if callback is not None and callback(hist.result(sw, "in progress", True)) is True:
+            return hist.result(sw, "stopped by the callback (it returned True)", False)
+
+
+def bat(
+    fun: Callable[..., Any],
+    bounds: Bounds | Sequence[Sequence[float]],
+    *,
+    max_evals: int = 10_000,
+    population: int = 40,
+    max_iter: int | None = None,
+    seed: int | np.random.Generator | None = None,
+    callback: Callback | None = None,
+    vectorized: bool = False,
+    executor: Executor | None = None,
+    x0: Any = None,
+    args: tuple[Any, ...] = (),
+    f_min: float = 0.0,
+    f_max: float = 2.0,
+    loudness: float = 1.0,
+    pulse_rate: float = 0.5,
+    alpha: float = 0.9,
+    gamma: float = 0.9,
+    walk_scale: float = 0.1,
+) -> OptimizeResult:
+    """Minimise ``fun`` over a box with Yang's bat algorithm (see the module docstring).
+
+    Args:
+        fun: Objective ``fun(x, *args) -> float`` for ``x`` of shape ``(dim,)``; with
+            ``vectorized=True``, ``fun(X, *args) -> (n,)`` for ``X`` of shape ``(n, dim)``.
+            NaN and infinite values are treated as ``+inf``.
+        bounds: ``(low, high)`` pairs, one per dimension, or ``scipy.optimize.Bounds``;
+            finite with ``low < high``.
+        max_evals: Hard cap on evaluations, initial population included; the last batch is
+            truncated to fit.
+        population: Number of bats N (>= 4).
+        max_iter: Optional cap on iterations (None: only the budget counts).
+        seed: int, None or a ``numpy.random.Generator`` (used as is, not copied).
+        callback: ``callback(intermediate_result)`` after every iteration; returning True
+            stops the run.
+        vectorized: Evaluate each batch with one call on an ``(n, dim)`` array.
+        executor: An object with ``map(fn, iterable)`` (e.g. a concurrent.futures executor)
+            to evaluate each batch; results do not depend on it.
+        x0: Optional starting point (inside the bounds) that replaces the first bat.
+        args: Extra positional arguments for ``fun``.
+        f_min, f_max: Frequency range of eq. (43). Default 0 and 2 (Yang's code).
+        loudness: Initial loudness A0 (> 0). Default 1 (Yang 2010).
+        pulse_rate: Initial and limit pulse rate r0 in [0, 1]. Default 0.5.
+        alpha: Loudness decay of eq. (46) in (0, 1]. Default 0.9 (Yang 2010).
+        gamma: Pulse-rate growth of eq. (46) (> 0). Default 0.9 (Yang 2010).
+        walk_scale: Step of the local walk (44) as a fraction of the bound widths, before
+            the factor ``A_mean``. Default 0.1.
+
+    Returns:
+        :class:`OptimizeResult`; ``pr1_history`` and ``pr2_history`` are empty.
+
+    Raises:
+        InvalidParameterError: bad bounds, budget, population or algorithm parameter.
+        ShapeError: bounds, ``x0`` or a vectorized objective's output of the wrong shape.
+    """
+    ev, rng, kw, max_iter = prepare(
+        fun, bounds, max_evals=max_evals, population=population, max_iter=max_iter, seed=seed,
+        callback=callback, vectorized=vectorized, executor=executor, x0=x0, args=args,
+        f_min=f_min, f_max=f_max, loudness=loudness, pulse_rate=pulse_rate, alpha=alpha,
+        gamma=gamma, walk_scale=walk_scale,
+    )
+    sw = _Swarm(ev, rng, population, **kw)
+    hist = History()
+    hist.record(sw)
+    alphas = np.full(population, sw.alpha)
+
+    def step() -> None:
+        sw.bat_move(alphas)
+
+    return run_loop(sw, hist, step, max_iter, callback)

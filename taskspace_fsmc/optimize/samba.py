@@ -1,0 +1,246 @@
+"""SAMBA: the self-adaptive modified bat algorithm (paper Section 6, Khooban and Niknam 2015).
+
+Read with ``/work/shared/paper/NOTES.md``; each equation is implemented as follows.
+
+One iteration t = 1, 2, ...:
+
+1. Roulette wheel, eq. (50)-(52) and Fig. 1: bat i draws ``u_i`` and takes modification 1
+   if ``u_i <= Pr_1``, else modification 2 (Fig. 1's "i <= Prb_1" is a typo for rand_i).
+2. Bat move for every bat: flight (43) or local walk (44), bounds, acceptance (45) and
+   loudness/pulse update (46), exactly as in :mod:`taskspace_fsmc.optimize.bat`. A bat that
+   took modification 2 uses the adapted alpha of eq. (49) in its loudness update.
+3. Modification 1, eqs. (47)-(48), for the bats that took it: a DE/rand/1 mutant
+   ``x_test = x_m1 + phi1 (x_m2 - x_m3)`` (m1, m2, m3, i distinct; phi1 one scalar in
+   [0, 1] per bat) and two crossover children built coordinate by coordinate, each choice
+   by a fresh comparison of two uniform numbers: ``test1_j = x_ij if phi2 < phi3 else
+   gbest_j`` and ``test2_j = x_test,j if phi3 < phi4 else gbest_j``. Children are brought into
+   the box like every other point; both are evaluated (two evaluations per bat, all children
+   of the iteration in one batch); the better child is the bat's candidate and goes through
+   the acceptance test (45)-(46).
+4. Modification 2, eq. (49): ``alpha_new = (1 / (2 t))^(1/t) alpha_old``. Multiplied in
+   every iteration alpha collapses (about 0.009 by t = 10), so one of two readings:
+
+   - ``alpha_schedule="acceptance"`` (default): the factor ``c_t = (1/(2t))^(1/t)`` takes
+     the place of alpha when a bat that took modification 2 accepts a move:
+     ``A_i <- c_t A_i``. ``c_t`` rises from 0.5 toward 1, so loudness falls fast early and
+     hardly at all late, and acceptance stays alive.
+   - ``alpha_schedule="initial"``: the factor applies to the initial alpha,
+     ``alpha_t = alpha_0 c_t`` (from 0.5 alpha_0 toward alpha_0), used in
+     ``A_i <- alpha_t A_i``.
+
+   Bats that took modification 1 use ``alpha_0``.
+5. Self-adaptation, eqs. (50)-(52): the population is ranked best first (ties by index);
+   rank j gets ``WT_j = log(N - j + 1) / sum_{i=1..N} log(i)`` (the worst gets 0);
+   ``Pr_theta += mean of WT over the bats that took theta`` (nothing added if none did);
+   then both are normalised to sum 1 and floored at ``prob_floor`` (clipped into
+   ``[floor, 1 - floor]``) so neither modification dies out.
+
+The global best is updated from every evaluation. Budgets count evaluations, never
+iterations: an iteration costs ``N + 2 n_1`` evaluations (n_1: bats on modification 1).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from typing import Any, Literal
+
+import numpy as np
+from scipy.optimize import Bounds
+
+from taskspace_fsmc.errors import InvalidParameterError, ShapeError
+from taskspace_fsmc.optimize._problem import (
+    Executor,
+    OptimizeResult,
+    check_int,
+    check_real,
+    reflect_into_bounds,
+)
+from taskspace_fsmc.optimize.bat import Callback, History, _Swarm, prepare, run_loop
+
+__all__ = [
+    "ALPHA_SCHEDULES",
+    "alpha_factor",
+    "rank_weights",
+    "samba",
+    "update_modification_probabilities",
+]
+
+ALPHA_SCHEDULES = ("acceptance", "initial")
+
+
+def alpha_factor(t: int) -> float:
+    """The factor of eq. (49) at iteration t >= 1: ``(1 / (2 t))^(1 / t)``."""
+    t = check_int("t", t, 1)
+    return (1.0 / (2.0 * t)) ** (1.0 / t)
+
+
+def rank_weights(n: int) -> np.ndarray:
+    """Eq. (50): ``WT_j = log(N - j + 1) / sum_{i=1..N} log(i)`` for ranks j = 1..N (best first).
+
+    The weights sum to 1; the worst rank gets 0.
+    """
+    n = check_int("n", n, 2)
+    j = np.arange(1, n + 1)
+    return np.log(n - j + 1.0) / float(np.sum(np.log(np.arange(1, n + 1))))
+
+
+def update_modification_probabilities(
+    probs: Sequence[float] | np.ndarray,
+    choices: Sequence[int] | np.ndarray,
+    costs: Sequence[float] | np.ndarray,
+    floor: float = 0.05,
+) -> np.ndarray:
+    """Eqs. (50)-(52): new ``(Pr_1, Pr_2)`` after one iteration.
+
+    Args:
+        probs: Current ``(Pr_1, Pr_2)``.
+        choices: Modification taken by each bat, 1 or 2, shape ``(N,)``.
+        costs: Each bat's cost after the iteration, shape ``(N,)``; ranked best first,
+            ties broken by index.
+        floor: Lowest probability either may take, in [0, 0.5].
+
+    Returns:
+        ``(Pr_1, Pr_2)``, summing to 1, each in ``[floor, 1 - floor]``.
+    """
+    p = np.array(probs, dtype=float)
+    choices = np.asarray(choices)
+    costs = np.asarray(costs, dtype=float)
+    if p.shape != (2,):
+        raise ShapeError(f"probs must have shape (2,), got {p.shape}")
+    if choices.ndim != 1 or choices.shape != costs.shape:
+        raise ShapeError(
+            f"choices and costs must be 1-D of one shape, got {choices.shape} and {costs.shape}"
+        )
+    if not np.all(np.isin(choices, (1, 2))):
+        raise InvalidParameterError(f"choices must be 1 or 2, got {np.unique(choices)}")
+    floor = check_real("floor", floor, 0.0, 0.5)
+    weights = rank_weights(choices.size)
+    rank = np.empty(choices.size, dtype=int)
+    rank[np.argsort(costs, kind="stable")] = np.arange(choices.size)
+    wt = weights[rank]
+    for k, theta in enumerate((1, 2)):
+        mine = choices == theta
+        if mine.any():
+            p[k] += float(np.mean(wt[mine]))
+    p /= p.sum()
+    p = np.clip(p, floor, 1.0 - floor)
+    return p / p.sum()
+
+
+def samba(
+    fun: Callable[..., Any],
+    bounds: Bounds | Sequence[Sequence[float]],
+    *,
+    max_evals: int = 10_000,
+    population: int = 40,
+    max_iter: int | None = None,
+    seed: int | np.random.Generator | None = None,
+    callback: Callback | None = None,
+    vectorized: bool = False,
+    executor: Executor | None = None,
+    x0: Any = None,
+    args: tuple[Any, ...] = (),
+    f_min: float = 0.0,
+    f_max: float = 2.0,
+    loudness: float = 1.0,
+    pulse_rate: float = 0.5,
+    alpha: float = 0.9,
+    gamma: float = 0.9,
+    walk_scale: float = 0.1,
+    alpha_schedule: Literal["acceptance", "initial"] = "acceptance",
+    prob_floor: float = 0.05,
+) -> OptimizeResult:
+    """Minimise ``fun`` over a box with SAMBA (see the module docstring for every reading).
+
+    Args:
+        fun: Objective ``fun(x, *args) -> float`` for ``x`` of shape ``(dim,)``; with
+            ``vectorized=True``, ``fun(X, *args) -> (n,)`` for ``X`` of shape ``(n, dim)``.
+            NaN and infinite values are treated as ``+inf``.
+        bounds: ``(low, high)`` pairs, one per dimension, or ``scipy.optimize.Bounds``;
+            finite with ``low < high``.
+        max_evals: Hard cap on evaluations, initial population included; the last batch is
+            truncated to fit.
+        population: Number of bats N (>= 4; modification 1 needs three other bats).
+        max_iter: Optional cap on iterations (None: only the budget counts).
+        seed: int, None or a ``numpy.random.Generator`` (used as is, not copied).
+        callback: ``callback(intermediate_result)`` after every iteration; returning True
+            stops the run.
+        vectorized: Evaluate each batch with one call on an ``(n, dim)`` array.
+        executor: An object with ``map(fn, iterable)`` (e.g. a concurrent.futures executor)
+            to evaluate each batch; results do not depend on it.
+        x0: Optional starting point (inside the bounds) that replaces the first bat.
+        args: Extra positional arguments for ``fun``.
+        f_min, f_max: Frequency range of eq. (43). Default 0 and 2 (Yang's code).
+        loudness: Initial loudness A0 (> 0). Default 1 (Yang 2010).
+        pulse_rate: Initial and limit pulse rate r0 in [0, 1]. Default 0.5.
+        alpha: alpha_0 of eqs. (46) and (49) in (0, 1]. Default 0.9 (Yang 2010).
+        gamma: Pulse-rate growth of eq. (46) (> 0). Default 0.9 (Yang 2010).
+        walk_scale: Step of the local walk (44) as a fraction of the bound widths, before
+            the factor ``A_mean``. Default 0.1.
+        alpha_schedule: Reading of eq. (49): ``"acceptance"`` (default) or ``"initial"``.
+        prob_floor: Floor of the modification probabilities, in [0, 0.5]. Default 0.05.
+
+    Returns:
+        :class:`OptimizeResult` with ``pr1_history`` and ``pr2_history`` (entry 0 is 0.5;
+        entry t is the value after iteration t's update).
+
+    Raises:
+        InvalidParameterError: bad bounds, budget, population or algorithm parameter.
+        ShapeError: bounds, ``x0`` or a vectorized objective's output of the wrong shape.
+    """
+    if alpha_schedule not in ALPHA_SCHEDULES:
+        raise InvalidParameterError(
+            f"alpha_schedule must be one of {ALPHA_SCHEDULES}, got {alpha_schedule!r}"
+        )
+    prob_floor = check_real("prob_floor", prob_floor, 0.0, 0.5)
+    ev, rng, kw, max_iter = prepare(
+        fun, bounds, max_evals=max_evals, population=population, max_iter=max_iter, seed=seed,
+        callback=callback, vectorized=vectorized, executor=executor, x0=x0, args=args,
+        f_min=f_min, f_max=f_max, loudness=loudness, pulse_rate=pulse_rate, alpha=alpha,
+        gamma=gamma, walk_scale=walk_scale,
+    )
+    sw = _Swarm(ev, rng, population, **kw)
+    probs = np.array([0.5, 0.5])
+    hist = History()
+    hist.record(sw, probs)
+    n = population
+    others = np.array([[j for j in range(n) if j != i] for i in range(n)])
+
+    def step() -> np.ndarray:
+        nonlocal probs
+        choice = np.where(rng.random(n) <= probs[0], 1, 2)
+        c_t = alpha_factor(sw.t)
+        alpha_mod2 = c_t if alpha_schedule == "acceptance" else sw.alpha * c_t
+        alphas = np.where(choice == 2, alpha_mod2, sw.alpha)
+        sw.bat_move(alphas)
+        idx = np.flatnonzero(choice == 1)
+        if idx.size and ev.remaining > 0:
+            _modification_1(sw, idx, others, alphas)
+        probs = update_modification_probabilities(probs, choice, sw.cost, prob_floor)
+        return probs
+
+    return run_loop(sw, hist, step, max_iter, callback)
+
+
+def _modification_1(sw: _Swarm, idx: np.ndarray, others: np.ndarray, alphas: np.ndarray) -> None:
+    """Eqs. (47)-(48) for bats ``idx``: one batch of 2 children per bat, then acceptance."""
+    rng, gbest, X = sw.rng, sw.ev.best_x, sw.X
+    k, dim = idx.size, sw.dim
+    picks = np.stack([rng.choice(others.shape[1], size=3, replace=False) for _ in range(k)])
+    m = others[idx[:, None], picks]
+    phi1 = rng.random(k)
+    x_test = X[m[:, 0]] + phi1[:, None] * (X[m[:, 1]] - X[m[:, 2]])
+    phi2, phi3, phi4 = (rng.random((k, dim)) for _ in range(3))
+    test1 = np.where(phi2 < phi3, X[idx], gbest)
+    test2 = np.where(phi3 < phi4, x_test, gbest)
+    children = np.empty((2 * k, dim))
+    children[0::2], children[1::2] = test1, test2  # pairs stay whole when the budget cuts
+    children = reflect_into_bounds(children, sw.low, sw.high, rng)
+    cost, n_done = sw.ev.evaluate(children)
+    evaluated = np.arange(2 * k) < n_done
+    c1, c2 = cost[0::2], cost[1::2]
+    e1, e2 = evaluated[0::2], evaluated[1::2]
+    take2 = e2 & (c2 < c1)
+    cand = np.where(take2[:, None], children[1::2], children[0::2])
+    cand_cost = np.where(take2, c2, c1)
+    sw.accept(idx, cand, cand_cost, e1, alphas[idx])
