@@ -1,4 +1,4 @@
-"""Command line: ``taskspace-fsmc reproduce | simulate | inspect``.
+"""Command line: ``taskspace-fsmc reproduce | simulate | tune | inspect``.
 
 User errors (bad arguments, unknown robots or frames, bad numbers) print one line and exit 2;
 no traceback.
@@ -87,6 +87,46 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--out", required=True, type=Path, help="output folder (created)")
     sim.add_argument("--progress", action="store_true", help="show a progress bar")
 
+    tun = sub.add_parser(
+        "tune", help="tune an FSMC with SAMBA",
+        description="Tune lambda, K, A, gamma1, gamma2 of an FSMC with SAMBA inside the box the "
+                    "stability conditions allow. two_link tunes on the paper's scenario (Step "
+                    "3's disturbance); any other arm on simulate's default experiment. Writes "
+                    "best_gains.json (for simulate --gains), iterations.jsonl, convergence.png.")
+    tun.add_argument("--robot", default="two_link", help="robot (default two_link)")
+    tun.add_argument("--frame", default=None, help="end-effector frame")
+    tun.add_argument("--task", default=None, help="position, pose or axes (default position)")
+    tun.add_argument("--budget", type=int, default=200, help="rollouts (default 200)")
+    tun.add_argument("--population", type=int, default=20, help="bats (default 20)")
+    tun.add_argument("--seed", type=int, default=0, help="seed (default 0)")
+    where = tun.add_mutually_exclusive_group()
+    where.add_argument("--workers", type=int, default=None,
+                       help="local worker processes (default: the number of cores)")
+    where.add_argument("--dask-scheduler", default=None, metavar="ADDR",
+                       help="run on an existing Dask cluster, e.g. tcp://10.0.0.5:8786")
+    where.add_argument("--local-dask", type=int, default=None, metavar="N",
+                       help="start a local Dask cluster of N workers on 127.0.0.1")
+    tun.add_argument("--tls-ca", default=None, help="TLS CA file for --dask-scheduler tls://")
+    tun.add_argument("--tls-cert", default=None, help="TLS client certificate")
+    tun.add_argument("--tls-key", default=None, help="TLS client key")
+    tun.add_argument("--duration", type=float, default=None,
+                     help="rollout length (s); default: the scenario's")
+    tun.add_argument("--disturbance", default=None, choices=["constant", "challenging", "none"])
+    tun.add_argument("--full-A", action="store_true", help="tune a full positive-definite A")
+    tun.add_argument("--torque-weight", type=float, default=0.0,
+                     help="cost weight on mean RMS torque (m per N m)")
+    tun.add_argument("--chattering-weight", type=float, default=0.0,
+                     help="cost weight on the chattering index (m per N m)")
+    tun.add_argument("--violation-weight", type=float, default=0.0,
+                     help="cost weight on torque above the URDF limits (m per N m)")
+    tun.add_argument("--samples", type=int, default=0,
+                     help="perturbed plants to take the cost over (masses +-10 %%)")
+    tun.add_argument("--aggregate", default="mean", choices=["mean", "worst"])
+    tun.add_argument("--margin", type=float, default=1.2,
+                     help="stability margin on the K and A lower bounds (default 1.2)")
+    tun.add_argument("--out", required=True, type=Path, help="output folder (created)")
+    tun.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+
     ins = sub.add_parser("inspect", help="print the task-space model terms at a state",
                          description="Print x, J, Jdot qd, M, h, D_x, H_x (world frame) "
                                      "at (q, qd).")
@@ -153,6 +193,80 @@ def cmd_simulate(args) -> int:
     return 0
 
 
+def cmd_tune(args) -> int:
+    import os
+    from dataclasses import replace
+
+    from taskspace_fsmc.io import atomic_write_json
+    from taskspace_fsmc.parallel import make_executor
+    from taskspace_fsmc.tuning import (
+        CostWeights,
+        FSMCParameterization,
+        TuningObjective,
+        stability_bounds,
+        tune,
+        write_tuning_outputs,
+    )
+
+    if args.budget < 1 or args.population < 4:
+        raise UserError("--budget must be >= 1 and --population >= 4")
+    weights = CostWeights(rms_torque=args.torque_weight, chattering=args.chattering_weight,
+                          torque_violation=args.violation_weight)
+    if args.robot == "two_link" and args.task is None and args.frame is None:
+        from taskspace_fsmc import paper
+        from taskspace_fsmc.reproduce import PaperScenario, paper_rollout_spec, table_gains
+
+        rollout = paper_rollout_spec(PaperScenario(), args.disturbance or "challenging",
+                                     args.duration, args.samples, args.aggregate)
+        start = table_gains(paper.TABLE_II, fuzzy=True)
+        limits = load_robot_limits("two_link")
+    else:
+        from taskspace_fsmc.experiment import ExperimentSpec, tuning_setup
+
+        spec = ExperimentSpec(robot=args.robot, frame=args.frame, task=args.task,
+                              disturbance=args.disturbance or "constant")
+        if args.duration is not None:
+            spec = replace(spec, duration_s=args.duration,
+                           settling_window_s=min(1.0, args.duration / 2))
+        rollout, start, limits = tuning_setup(spec, args.samples, args.aggregate)
+    parameterization = FSMCParameterization(len(start.lam), full_A=args.full_A)
+    objective = TuningObjective(rollout, parameterization, weights, torque_limits=limits)
+    print("evaluating the stability bounds along the motion ...", file=sys.stderr)
+    bounds = stability_bounds(objective, start, margin=args.margin)
+    security = None
+    if args.tls_ca or args.tls_cert:
+        from distributed.security import Security
+
+        security = Security(tls_ca_file=args.tls_ca, tls_client_cert=args.tls_cert,
+                            tls_client_key=args.tls_key, require_encryption=True)
+    workers = args.workers if args.workers is not None else (args.local_dask or os.cpu_count())
+    executor = make_executor(workers, args.dask_scheduler, args.local_dask is not None, security)
+    try:
+        print(f"tuning with SAMBA on {executor.description}: budget {args.budget}, "
+              f"population {args.population}, seed {args.seed}", file=sys.stderr)
+        result = tune(objective, bounds, budget=args.budget, population=args.population,
+                      seed=args.seed, executor=executor, start=start,
+                      progress=not args.no_progress, log_dir=args.out)
+    finally:
+        executor.close()
+    write_tuning_outputs(result, args.out)
+    atomic_write_json(args.out / "tuning.json", {
+        "robot": args.robot, "budget": args.budget, "population": args.population,
+        "seed": args.seed, "executor": result.executor, "wall_time_s": result.wall_time_s,
+        "nfev": result.nfev, "failed_rollouts": result.failures, "message": result.message,
+        "weights": weights.__dict__, "best": result.best_gains_json()})
+    print(f"best cost {result.cost:.6g} (MRSE {result.evaluation.mrse_m * 1e3:.4g} mm) after "
+          f"{result.nfev} rollouts in {result.wall_time_s:.1f} s; wrote "
+          f"{args.out / 'best_gains.json'}")
+    return 0
+
+
+def load_robot_limits(name: str):
+    from taskspace_fsmc.robots import load_robot
+
+    return load_robot(name).effort_limits
+
+
 def cmd_inspect(args) -> int:
     from taskspace_fsmc.robots import load_robot
 
@@ -178,7 +292,8 @@ def cmd_inspect(args) -> int:
     return 0
 
 
-COMMANDS = {"reproduce": cmd_reproduce, "simulate": cmd_simulate, "inspect": cmd_inspect}
+COMMANDS = {"reproduce": cmd_reproduce, "simulate": cmd_simulate, "tune": cmd_tune,
+            "inspect": cmd_inspect}
 
 
 def main(argv: list[str] | None = None) -> int:

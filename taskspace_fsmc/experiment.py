@@ -9,7 +9,7 @@ inertia (controllers/defaults.py), simulate, measure and write the outputs.
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -191,6 +191,28 @@ def run_experiment(spec: ExperimentSpec, progress: bool = False) -> ExperimentOu
         stability = stability_margins(stability_trace(result, plant, gains.lam, stride=10), gains)
     metrics = compute_metrics(result, settling_window=spec.settling_window_s, stability=stability)
     return ExperimentOutcome(spec, robot, plant, result, metrics)
+
+
+def tuning_setup(spec: ExperimentSpec, plant_samples: int = 0, aggregate: str = "mean"):
+    """(RolloutSpec, start gains) for tuning an FSMC on ``spec``'s experiment.
+
+    The rollout uses the same arm, estimate, reference, disturbance and start as
+    :func:`run_experiment`; the start gains are the defaults from the task inertia.
+    """
+    from taskspace_fsmc.tuning import RolloutSpec
+
+    robot, plant, estimate = build_models(spec)
+    q0 = np.asarray(spec.q0 if spec.q0 is not None else robot.home_q, dtype=float)
+    plant.check_state(q0)
+    start = build_gains(replace(spec, controller="fsmc"), estimate, q0)
+    rollout = RolloutSpec(
+        robot=spec.robot, frame=spec.frame, axes=plant.axes, estimate=spec.perturbation,
+        reference=build_reference(spec, plant, q0), disturbance=build_disturbance(spec, plant),
+        q0=tuple(q0), settings=SimulationSettings(duration=spec.duration_s, dt=spec.dt_s,
+                                                  integrator=spec.integrator),
+        settling_window_s=spec.settling_window_s, plant_samples=plant_samples,
+        aggregate=aggregate)
+    return rollout, start, robot.effort_limits
 
 
 def effort_report(outcome: ExperimentOutcome) -> dict:

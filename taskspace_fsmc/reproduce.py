@@ -108,6 +108,25 @@ def run_step(scenario: PaperScenario, key: str, title: str, controller_cls, gain
     return StepOutcome(key, title, result, metrics, trace)
 
 
+def paper_rollout_spec(scenario: PaperScenario, disturbance: str = "challenging",
+                       duration_s: float | None = None, plant_samples: int = 0,
+                       aggregate: str = "mean"):
+    """The tuning rollout on the paper's scenario: Step 3's disturbance by default."""
+    from taskspace_fsmc.tuning import RolloutSpec
+
+    dist = (scenario.challenging_disturbance if disturbance == "challenging"
+            else ConstantDisturbance(scenario.constant_disturbance_N))
+    q0, qd0 = scenario.initial_state()
+    settings = scenario.settings()
+    if duration_s is not None:
+        settings = SimulationSettings(duration=duration_s, dt=scenario.dt_s,
+                                      integrator=scenario.integrator, substeps=scenario.substeps)
+    return RolloutSpec(robot=scenario.robot, reference=scenario.reference(), disturbance=dist,
+                       q0=tuple(q0), qd0=tuple(qd0), settings=settings,
+                       settling_window_s=min(scenario.settling_window_s, settings.duration / 2),
+                       plant_samples=plant_samples, aggregate=aggregate)
+
+
 def run_paper_steps(scenario: PaperScenario | None = None, progress: bool = False,
                     log=print) -> dict[str, StepOutcome]:
     """Steps 1-3 of Section 8 on ``scenario``; returns outcomes keyed smc, fsmc, ofsmc."""

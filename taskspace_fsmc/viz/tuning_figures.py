@@ -1,0 +1,33 @@
+"""Figures of tuning runs: best cost against evaluations, and the two SAMBA probabilities."""
+
+from __future__ import annotations
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+
+from taskspace_fsmc.viz.figures import STYLE  # noqa: E402
+
+
+def convergence_figure(runs: dict, title: str = "SAMBA tuning convergence"):
+    """``runs``: label -> list of IterationRecord (nfev, best_cost, pr1, pr2)."""
+    with plt.rc_context(STYLE):
+        fig, (ax, axp) = plt.subplots(2, 1, sharex=True, figsize=(7.0, 5.2),
+                                      gridspec_kw={"height_ratios": [2, 1]})
+        for c, (label, records) in enumerate(runs.items()):
+            nfev = [r.nfev for r in records]
+            ax.plot(nfev, [r.best_cost for r in records], color=f"C{c}", label=label)
+            axp.plot(nfev, [r.pr1 for r in records], color=f"C{c}", label=f"Pr1 {label}")
+            axp.plot(nfev, [r.pr2 for r in records], color=f"C{c}", ls="--",
+                     label=f"Pr2 {label}")
+        ax.set_yscale("log")
+        ax.set_ylabel("best cost (m for MRSE)")
+        ax.set_title(title)
+        ax.legend()
+        axp.set_ylabel("modification\nprobability")
+        axp.set_xlabel("evaluations (rollouts)")
+        axp.set_ylim(0, 1)
+        axp.legend(ncol=2, fontsize=8)
+        fig.tight_layout()
+    return fig
