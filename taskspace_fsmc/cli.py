@@ -17,6 +17,8 @@ from taskspace_fsmc.errors import TaskspaceFsmcError
 
 EXIT_USER_ERROR = 2
 CONTROLLER_NAMES = ("smc", "fsmc", "bl-smc", "ct-pd")
+#: Step 3's SAMBA budget in reproduce: fits the two-minute target on two cores
+DEFAULT_REPRODUCE_BUDGET = 60
 
 
 class UserError(Exception):
@@ -55,6 +57,13 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--progress", action="store_true", help="show a progress bar per run")
     rep.add_argument("--duration", type=float, default=None,
                      help="simulated seconds per step (default: the scenario's 10 s)")
+    rep.add_argument("--budget", type=int, default=None,
+                     help="SAMBA rollouts per tuning run in Step 3 (default: "
+                          f"{DEFAULT_REPRODUCE_BUDGET}); 0 keeps the paper's Table III gains")
+    rep.add_argument("--population", type=int, default=20, help="SAMBA bats (default 20)")
+    rep.add_argument("--seed", type=int, default=0, help="SAMBA seed (default 0)")
+    rep.add_argument("--workers", type=int, default=None,
+                     help="worker processes for tuning (default: one per core)")
 
     sim = sub.add_parser(
         "simulate", help="closed-loop simulation of any arm",
@@ -152,8 +161,15 @@ def cmd_reproduce(args) -> int:
             raise UserError(f"--duration must be a number of seconds > the settling window "
                             f"({scenario.settling_window_s} s), got {args.duration}")
         scenario = replace(scenario, duration_s=args.duration)
+    from taskspace_fsmc.reproduce import TuningPlan
+
+    budget = DEFAULT_REPRODUCE_BUDGET if args.budget is None else args.budget
+    if budget < 0 or args.population < 4:
+        raise UserError("--budget must be >= 0 and --population >= 4")
+    plan = (TuningPlan(budget=budget, population=args.population, seed=args.seed,
+                       workers=args.workers) if budget > 0 else None)
     reproduce(args.out, scenario, progress=args.progress,
-              log=lambda msg: print(msg, file=sys.stderr))
+              log=lambda msg: print(msg, file=sys.stderr), tuning=plan)
     print(args.out / "report.md")
     return 0
 

@@ -127,39 +127,133 @@ def paper_rollout_spec(scenario: PaperScenario, disturbance: str = "challenging"
                        plant_samples=plant_samples, aggregate=aggregate)
 
 
+@dataclass(frozen=True)
+class TuningPlan:
+    """How reproduce's Step 3 runs SAMBA (the paper gives no budget or population).
+
+    Attributes:
+        budget: rollouts per tuning run; population: bats; seed: the run's seed.
+        workers: local worker processes (None: one per core).
+        effort: also tune with an effort weight on the RMS torque, chosen so that at Table
+            II's gains the torque term equals the MRSE term.
+        duration_s: rollout length while tuning (None: the scenario's full run).
+    """
+
+    budget: int = 400
+    population: int = 20
+    seed: int = 0
+    workers: int | None = None
+    effort: bool = True
+    duration_s: float | None = None
+
+
+@dataclass(frozen=True)
+class TuningOutcome:
+    key: str
+    title: str
+    result: object  # tuning.TuningResult
+    weights: dict
+
+
 def run_paper_steps(scenario: PaperScenario | None = None, progress: bool = False,
-                    log=print) -> dict[str, StepOutcome]:
-    """Steps 1-3 of Section 8 on ``scenario``; returns outcomes keyed smc, fsmc, ofsmc."""
+                    log=print, tuning: TuningPlan | None = None):
+    """Steps 1-3 of Section 8 on ``scenario``.
+
+    Returns (outcomes, tunings). Outcomes are keyed smc, fsmc, ofsmc. Without ``tuning``
+    Step 3 uses the paper's Table III gains; with it Step 3 uses our SAMBA-tuned gains and
+    the outcomes also hold step3_table_ii and step3_table_iii (the same scenario with the
+    paper's gains) and, with ``tuning.effort``, ofsmc_effort.
+    """
     scenario = scenario or PaperScenario()
     constant = ConstantDisturbance(scenario.constant_disturbance_N)
+    challenging = scenario.challenging_disturbance
+    fuzzy = FuzzySlidingModeController
     plan = [
         ("smc", "Step 1: SMC, Table II, constant disturbance", SMC,
          table_gains(paper.TABLE_II, fuzzy=False), constant),
-        ("fsmc", "Step 2: FSMC, Table II, constant disturbance", FuzzySlidingModeController,
+        ("fsmc", "Step 2: FSMC, Table II, constant disturbance", fuzzy,
          table_gains(paper.TABLE_II, fuzzy=True), constant),
-        ("ofsmc", "Step 3: FSMC, Table III (paper's SAMBA gains), challenging disturbance",
-         FuzzySlidingModeController, table_gains(paper.TABLE_III, fuzzy=True),
-         scenario.challenging_disturbance),
     ]
+    tunings: dict[str, TuningOutcome] = {}
+    if tuning is None:
+        plan.append(("ofsmc", "Step 3: FSMC, Table III (paper's SAMBA gains), challenging "
+                     "disturbance", fuzzy, table_gains(paper.TABLE_III, fuzzy=True), challenging))
+    else:
+        tunings = run_paper_tuning(scenario, tuning, progress, log)
+        plan += [
+            ("ofsmc", "Step 3: FSMC, our SAMBA-tuned gains (MRSE cost), challenging disturbance",
+             fuzzy, tunings["ofsmc"].result.gains, challenging),
+            ("step3_table_ii", "Step 3 scenario with Table II gains", fuzzy,
+             table_gains(paper.TABLE_II, fuzzy=True), challenging),
+            ("step3_table_iii", "Step 3 scenario with the paper's Table III gains", fuzzy,
+             table_gains(paper.TABLE_III, fuzzy=True), challenging),
+        ]
+        if "ofsmc_effort" in tunings:
+            plan.append(("ofsmc_effort", "Step 3: FSMC, SAMBA-tuned with an effort weight",
+                         fuzzy, tunings["ofsmc_effort"].result.gains, challenging))
     outcomes = {}
     for key, title, cls, gains, dist in plan:
         start = time.perf_counter()
         outcomes[key] = run_step(scenario, key, title, cls, gains, dist, progress)
         log(f"{title}: done in {time.perf_counter() - start:.1f} s, "
             f"MRSE {outcomes[key].metrics.mrse_m * 1e3:.4f} mm")
-    return outcomes
+    return outcomes, tunings
+
+
+def run_paper_tuning(scenario: PaperScenario, plan: TuningPlan, progress: bool,
+                     log) -> dict[str, TuningOutcome]:
+    """SAMBA on Step 3's scenario: MRSE alone, then (optionally) MRSE plus an effort weight."""
+    from taskspace_fsmc.parallel import make_executor
+    from taskspace_fsmc.tuning import (
+        CostWeights,
+        FSMCParameterization,
+        TuningObjective,
+        stability_bounds,
+        tune,
+    )
+
+    spec = paper_rollout_spec(scenario, "challenging", plan.duration_s)
+    start = table_gains(paper.TABLE_II, fuzzy=True)
+    objective = TuningObjective(spec, FSMCParameterization(2))
+    bounds = stability_bounds(objective, start)
+    runs = {"ofsmc": ("SAMBA, MRSE cost", CostWeights())}
+    if plan.effort:
+        reference = objective.evaluate(FSMCParameterization(2).encode(start))
+        weight = reference.mrse_m / reference.rms_torque_Nm
+        runs["ofsmc_effort"] = ("SAMBA, MRSE + effort", CostWeights(rms_torque=weight))
+    import os
+
+    executor = make_executor(plan.workers or os.cpu_count() or 1)
+    out = {}
+    try:
+        for key, (title, weights) in runs.items():
+            log(f"tuning ({title}) with SAMBA: {plan.budget} rollouts, population "
+                f"{plan.population}, seed {plan.seed}, on {executor.description} ...")
+            obj = TuningObjective(spec, objective.parameterization, weights)
+            result = tune(obj, bounds, budget=plan.budget, population=plan.population,
+                          seed=plan.seed, executor=executor, start=start, progress=progress)
+            log(f"  best cost {result.cost:.6g} after {result.nfev} rollouts in "
+                f"{result.wall_time_s:.1f} s ({result.failures} failed rollouts)")
+            out[key] = TuningOutcome(key, title, result, asdict(weights))
+    finally:
+        executor.close()
+    return out
 
 
 def reproduce(out_dir: str | Path, scenario: PaperScenario | None = None,
-              progress: bool = False, log=print) -> dict:
-    """Run the three steps and write metrics.json, the figures and report.md into out_dir."""
+              progress: bool = False, log=print, tuning: TuningPlan | None = None) -> dict:
+    """Run the three steps and write metrics.json, the figures and report.md into out_dir.
+
+    ``tuning`` None keeps the paper's Table III gains for Step 3 (fast); a TuningPlan runs
+    SAMBA for real.
+    """
     from taskspace_fsmc.viz.figures import paper_figures
     from taskspace_fsmc.viz.report import write_report
 
     scenario = scenario or PaperScenario()
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    outcomes = run_paper_steps(scenario, progress=progress, log=log)
+    outcomes, tunings = run_paper_steps(scenario, progress=progress, log=log, tuning=tuning)
     summary = {
         "paper": "A novel self-adaptive modified bat fuzzy sliding mode control of robot "
                  "manipulator in presence of uncertainties in task space",
@@ -167,10 +261,22 @@ def reproduce(out_dir: str | Path, scenario: PaperScenario | None = None,
         "steps": {k: {"title": o.title, "controller": o.result.controller,
                       "gains": o.result.gains, **o.metrics.to_dict()}
                   for k, o in outcomes.items()},
+        "tuning": {k: {"title": t.title, "weights": t.weights, "budget": t.result.nfev,
+                       "wall_time_s": t.result.wall_time_s, "executor": t.result.executor,
+                       "failed_rollouts": t.result.failures, "message": t.result.message,
+                       **t.result.best_gains_json()}
+                   for k, t in tunings.items()},
     }
     atomic_write_json(out / "metrics.json", summary)
     log("writing figures ...")
     figures = paper_figures(outcomes, out)
+    if tunings:
+        from taskspace_fsmc.viz.figures import save
+        from taskspace_fsmc.viz.tuning_figures import convergence_figure
+
+        save(convergence_figure({t.title: t.result.iterations for t in tunings.values()}),
+             out / "step3_tuning_convergence.png")
+        figures["step3_tuning_convergence"] = "step3_tuning_convergence.png"
     write_report(out / "report.md", summary, figures, outcomes)
     log(f"wrote {out / 'metrics.json'}, {out / 'report.md'} and {len(figures)} figures")
     return summary

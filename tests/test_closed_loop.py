@@ -15,7 +15,7 @@ from taskspace_fsmc.reproduce import PaperScenario, run_paper_steps
 
 @pytest.fixture(scope="module")
 def outcomes():
-    return run_paper_steps(PaperScenario(), log=lambda _msg: None)
+    return run_paper_steps(PaperScenario(), log=lambda _msg: None)[0]
 
 
 def test_smc_chatters_at_least_100_times_more_than_fsmc(outcomes):

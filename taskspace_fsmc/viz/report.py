@@ -136,8 +136,8 @@ removing the chattering.
 Paper: with the SAMBA-tuned gains of Table III, errors are smaller than in Step 2 and the
 torques drop by 42-57 N m (joint 1) and 4.3-7.2 N m (joint 2).
 
-Ours (the paper's Table III gains, simulated on our scenario; our own SAMBA tuning replaces
-them once the tuner lands): MRSE {_fmt(ofsmc['mrse_m'], 1e3, 4)} mm against
+Ours ({'our SAMBA-tuned gains, see the tuning section below' if summary.get('tuning') else
+"the paper's Table III gains, simulated on our scenario (run with --budget to tune)"}): MRSE {_fmt(ofsmc['mrse_m'], 1e3, 4)} mm against
 {_fmt(fsmc['mrse_m'], 1e3, 4)} mm in Step 2, max error after settling
 {_fmt(ofsmc['max_abs_error_after_settling_m'], 1e3)} mm. The torque differs from Step 2 by
 {_fmt(tc['step2_to_step3_abs_change_Nm'][0])} N m on joint 1 and
@@ -149,6 +149,8 @@ abs(u3 - u2) over time); RMS torque changes by {_fmt(tc['step2_to_step3_rms_chan
 {img('fig9_disturbance_ofsmc', 'Fig 9')}
 {img('fig10_errors_ofsmc', 'Fig 10')}
 {img('fig11_torques_ofsmc', 'Fig 11')}
+
+{tuning_section(summary, figures)}
 
 ## Chattering and stability, all steps
 
@@ -165,9 +167,71 @@ abs(u3 - u2) over time); RMS torque changes by {_fmt(tc['step2_to_step3_rms_chan
 - **Frame**: the paper's closed forms live in the rotating tip frame; we track position in the
   world frame, with D_x,world = R D_x,tip R^T, so the gains act on world X and Y.
 - **Disturbance of Step 3**: Fig. 9 has no formula; ours is documented above.
-- **Step 3 gains**: the paper's Table III, not yet our own SAMBA run (it comes with the tuner).
+- **Step 3 gains**: with tuning, ours come from our own SAMBA run on our scenario; the paper's
+  Table III gains are simulated beside them. Budget, population and seed are ours (the paper
+  gives none).
 - **Errors that never reach exactly zero** in Steps 2-3: a continuous switching law with a
   finite boundary layer leaves a residual error proportional to the uncertainty; the paper's
   claim of exact zero error is not reproduced and cannot be with a smooth law.
 """
     return atomic_write_text(path, text)
+
+
+def tuning_section(summary: dict, figures: dict[str, str]) -> str:
+    """Step 3's tuning: our SAMBA gains beside Table II and Table III on the same scenario."""
+    tunings = summary.get("tuning") or {}
+    steps = summary["steps"]
+    if not tunings or "step3_table_ii" not in steps:
+        return ""
+    rows = [("ofsmc", "SAMBA, MRSE cost"), ("ofsmc_effort", "SAMBA, MRSE + effort"),
+            ("step3_table_ii", "Table II"), ("step3_table_iii", "Table III (paper's SAMBA)")]
+    lines = ["| gains | MRSE (mm) | max abs e after settling (mm) | RMS torque (N m) | "
+             "chattering index (N m) | lam | K | A diag | gamma1, gamma2 |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for key, label in rows:
+        if key not in steps:
+            continue
+        st = steps[key]
+        g = st["gains"]
+        a_diag = [g["A"][i][i] for i in range(len(g["A"]))]
+        lines.append(
+            f"| {label} | {st['mrse_m'] * 1e3:.4f} | "
+            f"{_fmt(st['max_abs_error_after_settling_m'], 1e3)} | {_fmt(st['rms_torque_Nm'])} | "
+            f"{_fmt(st['chattering_index'])} | {_fmt(g['lam'])} | {_fmt(g['K'])} | "
+            f"{_fmt(a_diag)} | {g['gamma1']:.3g}, {g['gamma2']:.3g} |")
+    tuned, t2, t3 = steps["ofsmc"], steps["step3_table_ii"], steps["step3_table_iii"]
+    gain = 1 - tuned["mrse_m"] / t2["mrse_m"]
+    verdict = [
+        f"- MRSE cost: the tuned gains give {tuned['mrse_m'] * 1e3:.4f} mm against "
+        f"{t2['mrse_m'] * 1e3:.4f} mm with Table II ({gain * 100:.1f} % lower; target 30 %) and "
+        f"{t3['mrse_m'] * 1e3:.4f} mm with Table III "
+        f"({'better' if tuned['mrse_m'] < t3['mrse_m'] else 'not better'})."
+    ]
+    if "ofsmc_effort" in steps:
+        eff = steps["ofsmc_effort"]
+        both = (eff["mrse_m"] < t2["mrse_m"]
+                and np.mean(eff["rms_torque_Nm"]) < np.mean(t2["rms_torque_Nm"]))
+        verdict.append(
+            f"- MRSE + effort (weight {tunings['ofsmc_effort']['weights']['rms_torque']:.3g} m "
+            f"per N m): MRSE {eff['mrse_m'] * 1e3:.4f} mm, mean RMS torque "
+            f"{np.mean(eff['rms_torque_Nm']):.2f} N m against Table II's "
+            f"{np.mean(t2['rms_torque_Nm']):.2f} N m: "
+            + ("better on both at once." if both else
+               "no gains in the box beat Table II on both at once here; the table shows the "
+               "trade-off found (lower torque costs error, or the reverse)."))
+    info = []
+    for key, t in tunings.items():
+        box = dict(zip(t["search_box"]["names"], zip(t["search_box"]["low"],
+                                                      t["search_box"]["high"], strict=True),
+                       strict=True))
+        info.append(f"- {t['title']}: {t['nfev']} rollouts in {t['wall_time_s']:.1f} s on "
+                    f"{t['executor']}, {t['failed_rollouts']} failed; best cost "
+                    f"{t['cost']:.4g}. Search box (stability-derived lower bounds for K and A): "
+                    + ", ".join(f"{k} [{lo:.3g}, {hi:.3g}]" for k, (lo, hi) in box.items()))
+    img = (f"![tuning convergence]({figures['step3_tuning_convergence']})"
+           if "step3_tuning_convergence" in figures else "")
+    return ("## Step 3 tuning: our SAMBA beside the paper's gains\n\n"
+            "All rows on the Step 3 scenario (challenging disturbance). The box for K and A "
+            "comes from eqs 32-33 evaluated along the motion with Table II's gains (x 1.2).\n\n"
+            + "\n".join(lines) + "\n\n" + "\n".join(verdict) + "\n\n" + "\n".join(info)
+            + "\n\n" + img + "\n")
