@@ -64,10 +64,13 @@ def test_help_for_every_command():
 
 
 def test_reproduce_short_run_writes_outputs(tmp_path, capsys):
-    code, out, _ = run(["reproduce", "--out", str(tmp_path), "--duration", "1.5"], capsys)
+    code, out, _ = run(["reproduce", "--out", str(tmp_path), "--duration", "1.5", "--budget",
+                        "8", "--population", "4", "--workers", "1"], capsys)
     assert code == 0
     data = json.loads((tmp_path / "metrics.json").read_text())
-    assert set(data["steps"]) == {"smc", "fsmc", "ofsmc"}
+    assert {"smc", "fsmc", "ofsmc", "step3_table_ii", "step3_table_iii"} <= set(data["steps"])
+    assert data["tuning"]["ofsmc"]["nfev"] == 8
+    assert data["steps"]["ofsmc"]["gains"] == data["tuning"]["ofsmc"]["gains"]
     keys = {"max_abs_error_m", "max_abs_error_after_settling_m", "mrse_m", "convergence_time_s",
             "rms_torque_Nm", "peak_torque_Nm", "chattering_index", "stability"}
     for step in data["steps"].values():
