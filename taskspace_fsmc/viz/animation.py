@@ -461,7 +461,7 @@ def _page(commands: list[dict], info: dict) -> str:
 <style>
   body {{ margin: 0; font-family: system-ui, sans-serif; }}
   #meshcat-pane {{ width: 100vw; height: 100vh; overflow: hidden; }}
-  #caption {{ position: absolute; left: 8px; top: 8px; padding: 4px 8px; font-size: 13px;
+  #caption {{ position: absolute; left: 8px; bottom: 8px; padding: 4px 8px; font-size: 13px;
              background: rgba(255, 255, 255, 0.8); border-radius: 4px; }}
 </style>
 </head>

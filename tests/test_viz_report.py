@@ -1,0 +1,110 @@
+"""report.html: the Markdown report as a page that loads alone, plus the tuning figure."""
+
+from __future__ import annotations
+
+import shutil
+
+import numpy as np
+import pytest
+from browser import Browser
+
+from taskspace_fsmc.reproduce import PaperScenario, run_paper_steps
+from taskspace_fsmc.viz.animation import write_step_animations
+from taskspace_fsmc.viz.figures import save, trajectory_figure, tuning_convergence_figure
+from taskspace_fsmc.viz.html_report import markdown_to_html, write_html_report
+from taskspace_fsmc.viz.report import write_report
+
+FIGURE_KEYS = [
+    "fig3_trajectory_smc", "fig4_errors_smc", "fig5_torques_smc", "fig6_errors_fsmc",
+    "fig7_torques_fsmc", "fig9_disturbance_ofsmc", "fig10_errors_ofsmc",
+    "fig11_torques_ofsmc", "extra_trajectory_fsmc", "extra_sliding_smc",
+    "extra_sliding_fsmc", "extra_torque_zoom", "extra_stability",
+]
+
+
+@pytest.fixture(scope="module")
+def report_dir(tmp_path_factory):
+    """A short reproduction: real steps, report.md and animations; one PNG for each figure."""
+    out = tmp_path_factory.mktemp("report")
+    scenario = PaperScenario(duration_s=1.2)
+    outcomes = run_paper_steps(scenario, log=lambda *_: None)
+    summary = {"paper": "A novel self-adaptive modified bat fuzzy sliding mode control",
+               "scenario": scenario.describe(),
+               "steps": {k: {"title": o.title, "controller": o.result.controller,
+                             "gains": o.result.gains, **o.metrics.to_dict()}
+                         for k, o in outcomes.items()}}
+    save(trajectory_figure(outcomes["smc"].result, "trajectory"), out / "one.png")
+    figures = {}
+    for key in FIGURE_KEYS:  # the figures' content is tested elsewhere; their links here
+        shutil.copy(out / "one.png", out / f"{key}.png")
+        figures[key] = f"{key}.png"
+    rng = np.random.default_rng(1)
+    save(tuning_convergence_figure(rng.uniform(1e-4, 1e-2, 40), cost_label="MRSE (m)"),
+         out / "tuning_convergence.png")
+    figures["tuning_convergence"] = "tuning_convergence.png"
+    write_report(out / "report.md", summary, figures, outcomes)
+    animations = write_step_animations(outcomes, out)
+    write_html_report(out, summary, figures, animations)
+    return out, summary, figures, animations
+
+
+@pytest.fixture(scope="module")
+def browser():
+    b = Browser()
+    yield b
+    b.close()
+
+
+def test_report_html_has_the_claims_figures_and_animations(report_dir):
+    out, summary, figures, animations = report_dir
+    page = (out / "report.html").read_text()
+    assert "<h1>Reproduction of the paper" in page
+    assert "Paper: the torques chatter" in page  # the paper's claim, from report.md
+    assert page.count("<table>") == 3
+    for name in figures.values():
+        assert f'src="{name}"' in page
+    for name in animations.values():
+        assert f'href="{name}"' in page and f'<iframe src="{name}"' in page
+    assert "http://" not in page and "https://" not in page
+    assert page.index("<h2>Animations</h2>") < page.index("<h2>Step 1")
+
+
+def test_report_html_loads_alone_in_a_browser(browser, report_dir):
+    out, _, figures, animations = report_dir
+    page, log = browser.open(out / "report.html", settle_ms=300)
+    page.evaluate("() => { for (const f of document.querySelectorAll('iframe, img')) "
+                  "f.loading = 'eager'; }")
+    page.evaluate("() => window.scrollTo(0, document.body.scrollHeight)")
+    page.wait_for_function("() => Array.from(document.images).every(i => i.complete)")
+    page.wait_for_timeout(1500)
+    widths = page.evaluate("() => Array.from(document.images).map(i => i.naturalWidth)")
+    frames = [f.evaluate("() => typeof TASKSPACE_FSMC_ANIMATION === 'object' && "
+                         "viewer.animator.actions.length > 0")
+              for f in page.frames if f != page.main_frame]
+    page.close()
+    assert log.errors == []
+    assert log.outside_requests == []
+    assert all(r.startswith("file://") for r in log.requests)
+    assert len(widths) == len(figures) and min(widths) > 0  # every figure loaded
+    assert frames == [True] * len(animations)  # every embedded animation ran
+
+
+def test_markdown_converter_covers_the_report_subset():
+    text = ("# T\n\nA *b* **c** `d<e>` [l](x.html)\ncontinued.\n\n- one\n  more\n- two\n\n"
+            "| a | b |\n|---|---|\n| 1 | 2 |\n\n![alt](f.png)\n![alt2](g.png)\n")
+    got = markdown_to_html(text)
+    assert "<h1>T</h1>" in got
+    assert ("<p>A <em>b</em> <strong>c</strong> <code>d&lt;e&gt;</code> "
+            '<a href="x.html">l</a> continued.</p>') in got
+    assert "<ul><li>one more</li><li>two</li></ul>" in got
+    assert "<thead><tr><th>a</th><th>b</th></tr></thead><tbody><tr><td>1</td><td>2</td>" in got
+    assert got.count("<figure>") == 2
+
+
+def test_tuning_convergence_is_the_running_minimum():
+    fig = tuning_convergence_figure([3.0, 5.0, 2.0, np.nan, 4.0, 1.0])
+    (line,) = fig.axes[0].get_lines()
+    np.testing.assert_array_equal(line.get_ydata(), [3, 3, 2, 2, 2, 1])
+    assert fig.axes[0].get_xlabel() == "cost evaluations"
+    with pytest.raises(ValueError, match="shape"):
+        tuning_convergence_figure(np.zeros((2, 2, 2)))
