@@ -141,7 +141,7 @@ def test_ur5_meshes_render_and_track(browser, tmp_path, ur5_run):
     robot, result = ur5_run
     path = write_animation(result, robot, tmp_path / "ur5.html", fps=30)
     assert path.stat().st_size < 6e6
-    page, log = browser.open(path, settle_ms=1500)
+    page, log = browser.open(path, settle_ms=800)
     assert log.errors == [] and log.outside_requests == []
     n_meshes = page.evaluate("() => Object.keys(viewer.scene_tree.find(['meshcat', 'robot', "
                              "'visuals']).children).length")
