@@ -15,6 +15,7 @@ from taskspace_fsmc.reproduce import PaperScenario, run_paper_steps
 NOTEBOOKS = Path(__file__).resolve().parent.parent / "notebooks"
 nbformat = pytest.importorskip("nbformat", reason="pip install nbformat nbclient ipykernel")
 nbclient = pytest.importorskip("nbclient", reason="pip install nbformat nbclient ipykernel")
+pytest.importorskip("ipykernel", reason="pip install ipykernel (the notebooks' kernel)")
 
 
 def run_notebook(name: str, out_dir: Path, duration: float, report: str,

@@ -380,9 +380,10 @@ def animation_html(
     line_idx = np.unique(np.linspace(0, len(result.t) - 1, min(max_path_points, len(result.t)))
                          .round().astype(int))
     actual, _ = _ee_positions(robot, frame_id, q[line_idx])
-    desired = actual.copy()  # axes outside the task follow the actual path
+    desired = actual.copy()  # position axes outside the task follow the actual path
     for col, axis in enumerate(result.axes):
-        desired[:, _AXIS_INDEX[axis]] = result.x_d[line_idx, col]
+        if axis in _AXIS_INDEX:  # orientation rows (rx, ry, rz) are not drawn
+            desired[:, _AXIS_INDEX[axis]] = result.x_d[line_idx, col]
     ee_points, ee_poses = _ee_positions(robot, frame_id, q[idx])
 
     geom_model = pin.buildGeomFromUrdf(robot.model, str(robot.urdf_path), pin.GeometryType.VISUAL,
