@@ -278,5 +278,14 @@ def reproduce(out_dir: str | Path, scenario: PaperScenario | None = None,
              out / "step3_tuning_convergence.png")
         figures["step3_tuning_convergence"] = "step3_tuning_convergence.png"
     write_report(out / "report.md", summary, figures, outcomes)
-    log(f"wrote {out / 'metrics.json'}, {out / 'report.md'} and {len(figures)} figures")
+    from taskspace_fsmc.viz.animation import write_step_animations
+    from taskspace_fsmc.viz.html_report import write_html_report
+
+    log("writing animations and report.html ...")
+    animations = write_step_animations(
+        {k: o for k, o in outcomes.items() if k in ("smc", "fsmc", "ofsmc")}, out,
+        robot=load_robot(scenario.robot))
+    write_html_report(out, summary, figures, animations)
+    log(f"wrote {out / 'metrics.json'}, {out / 'report.md'}, {out / 'report.html'}, "
+        f"{len(figures)} figures and {len(animations)} animations")
     return summary

@@ -10,7 +10,7 @@ from browser import Browser
 
 from taskspace_fsmc.reproduce import PaperScenario, run_paper_steps
 from taskspace_fsmc.viz.animation import write_step_animations
-from taskspace_fsmc.viz.figures import save, trajectory_figure, tuning_convergence_figure
+from taskspace_fsmc.viz.figures import save, trajectory_figure
 from taskspace_fsmc.viz.html_report import markdown_to_html, write_html_report
 from taskspace_fsmc.viz.report import write_report
 
@@ -39,7 +39,12 @@ def report_dir(tmp_path_factory):
         shutil.copy(out / "one.png", out / f"{key}.png")
         figures[key] = f"{key}.png"
     rng = np.random.default_rng(1)
-    save(tuning_convergence_figure(rng.uniform(1e-4, 1e-2, 40), cost_label="MRSE (m)"),
+    from taskspace_fsmc.tuning import IterationRecord
+    from taskspace_fsmc.viz.tuning_figures import convergence_figure
+
+    costs = np.minimum.accumulate(rng.uniform(1e-4, 1e-2, 40))
+    save(convergence_figure({"SAMBA": [IterationRecord(i, i + 1, c, 0.5, 0.5, 0.0)
+                                       for i, c in enumerate(costs)]}),
          out / "tuning_convergence.png")
     figures["tuning_convergence"] = "tuning_convergence.png"
     write_report(out / "report.md", summary, figures, outcomes)
@@ -101,10 +106,15 @@ def test_markdown_converter_covers_the_report_subset():
     assert got.count("<figure>") == 2
 
 
-def test_tuning_convergence_is_the_running_minimum():
-    fig = tuning_convergence_figure([3.0, 5.0, 2.0, np.nan, 4.0, 1.0])
-    (line,) = fig.axes[0].get_lines()
-    np.testing.assert_array_equal(line.get_ydata(), [3, 3, 2, 2, 2, 1])
-    assert fig.axes[0].get_xlabel() == "cost evaluations"
-    with pytest.raises(ValueError, match="shape"):
-        tuning_convergence_figure(np.zeros((2, 2, 2)))
+def test_tuning_convergence_figure_shows_costs_and_probabilities():
+    from taskspace_fsmc.tuning import IterationRecord
+    from taskspace_fsmc.viz.tuning_figures import convergence_figure
+
+    records = [IterationRecord(i, 10 * (i + 1), c, 0.5 + 0.1 * i, 0.5 - 0.1 * i, float(i))
+               for i, c in enumerate([3.0, 2.0, 2.0, 1.0])]
+    fig = convergence_figure({"run": records})
+    cost_line = fig.axes[0].get_lines()[0]
+    np.testing.assert_array_equal(cost_line.get_ydata(), [3, 2, 2, 1])
+    np.testing.assert_array_equal(cost_line.get_xdata(), [10, 20, 30, 40])
+    assert fig.axes[1].get_xlabel() == "evaluations (rollouts)"
+    assert len(fig.axes[1].get_lines()) == 2

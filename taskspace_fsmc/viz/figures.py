@@ -178,34 +178,3 @@ def paper_figures(outcomes: dict, out_dir: Path) -> dict[str, str]:
         save(fig, out_dir / f"{key}.png")
         files[key] = f"{key}.png"
     return files
-
-
-def tuning_convergence_figure(costs, title: str = "Tuning convergence",
-                              cost_label: str = "cost", log_scale: bool = True):
-    """Best cost so far against the number of cost evaluations.
-
-    Args:
-        costs: the cost of each evaluation in the order they were made, shape (n,); or one
-            row per run, shape (runs, n), drawn one line each.
-        cost_label: the cost's name and unit for the y axis, e.g. "MRSE (m)".
-    """
-    from taskspace_fsmc.errors import ShapeError
-
-    costs = np.atleast_2d(np.asarray(costs, dtype=float))
-    if costs.ndim != 2 or costs.shape[1] == 0:
-        raise ShapeError(f"costs must have shape (n,) or (runs, n) with n >= 1, got "
-                         f"{np.shape(costs)}")
-    best = np.fmin.accumulate(np.where(np.isfinite(costs), costs, np.inf), axis=1)
-    evaluations = np.arange(1, costs.shape[1] + 1)
-    with plt.rc_context(STYLE):
-        fig, ax = plt.subplots()
-        for r, row in enumerate(best):
-            label = f"run {r + 1}" if len(best) > 1 else "best so far"
-            ax.step(evaluations, row, where="post", color=f"C{r}", label=label)
-        ax.set_xlabel("cost evaluations")
-        ax.set_ylabel(f"best {cost_label}")
-        if log_scale and np.all(best[np.isfinite(best)] > 0):
-            ax.set_yscale("log")
-        ax.set_title(title)
-        ax.legend()
-    return fig
