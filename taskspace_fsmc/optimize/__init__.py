@@ -8,9 +8,9 @@ whole batches (serially, vectorized or through any ``executor.map``) and return 
 :class:`OptimizeResult`.
 """
 
+from taskspace_fsmc.optimize._bat import bat, loudness_update, pulse_rate
 from taskspace_fsmc.optimize._problem import OptimizeResult, reflect_into_bounds
-from taskspace_fsmc.optimize.bat import bat, loudness_update, pulse_rate
-from taskspace_fsmc.optimize.samba import (
+from taskspace_fsmc.optimize._samba import (
     ALPHA_SCHEDULES,
     alpha_factor,
     rank_weights,

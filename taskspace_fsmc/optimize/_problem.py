@@ -148,7 +148,9 @@ def check_real(
     if not ok:
         lb = "(" if low_open else "["
         hb = ")" if high_open else "]"
-        raise InvalidParameterError(f"{name} must be a real number in {lb}{low}, {high}{hb}, got {value!r}")
+        raise InvalidParameterError(
+            f"{name} must be a real number in {lb}{low}, {high}{hb}, got {value!r}"
+        )
     return v
 
 
@@ -263,7 +265,7 @@ class Evaluator:
         if n == 0:
             return costs, 0
         if np.any(X[:n] < self.low) or np.any(X[:n] > self.high):  # a bug here, not user input
-            raise RuntimeError("internal error: a point outside the bounds was about to be evaluated")
+            raise RuntimeError("internal error: a point outside the bounds was to be evaluated")
         raw = self._raw_values(X[:n])
         self.nfev += n
         for i, value in enumerate(raw):

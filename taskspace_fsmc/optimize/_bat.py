@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -59,6 +60,30 @@ def pulse_rate(r0: np.ndarray | float, gamma: float, t: int) -> np.ndarray:
     return np.asarray(r0, dtype=float) * (1.0 - math.exp(-gamma * t))
 
 
+@dataclass(frozen=True)
+class BatParameters:
+    """The bat algorithm's own parameters, validated on construction (see :func:`bat`)."""
+
+    f_min: float = 0.0
+    f_max: float = 2.0
+    loudness: float = 1.0
+    pulse_rate: float = 0.5
+    alpha: float = 0.9
+    gamma: float = 0.9
+    walk_scale: float = 0.1
+
+    def __post_init__(self) -> None:
+        f_min = check_real("f_min", self.f_min)
+        f_max = check_real("f_max", self.f_max)
+        if f_max < f_min:
+            raise InvalidParameterError(f"need f_min <= f_max, got f_min={f_min}, f_max={f_max}")
+        check_real("loudness", self.loudness, 0.0, low_open=True)
+        check_real("pulse_rate", self.pulse_rate, 0.0, 1.0)
+        check_real("alpha", self.alpha, 0.0, 1.0, low_open=True)
+        check_real("gamma", self.gamma, 0.0, low_open=True)
+        check_real("walk_scale", self.walk_scale, 0.0, low_open=True)
+
+
 class _Swarm:
     """State and moves common to BA and SAMBA; every draw comes from ``rng`` in order."""
 
@@ -67,14 +92,7 @@ class _Swarm:
         ev: Evaluator,
         rng: np.random.Generator,
         population: int,
-        *,
-        f_min: float,
-        f_max: float,
-        loudness: float,
-        pulse_rate: float,
-        alpha: float,
-        gamma: float,
-        walk_scale: float,
+        params: BatParameters,
         x0: np.ndarray | None,
     ):
         self.ev, self.rng = ev, rng
@@ -82,15 +100,15 @@ class _Swarm:
         self.width = ev.high - ev.low
         self.n = population
         self.dim = self.low.size
-        self.f_min, self.f_max = f_min, f_max
-        self.r0, self.alpha, self.gamma = pulse_rate, alpha, gamma
-        self.walk_scale = walk_scale
+        self.f_min, self.f_max = params.f_min, params.f_max
+        self.r0, self.alpha, self.gamma = params.pulse_rate, params.alpha, params.gamma
+        self.walk_scale = params.walk_scale
         self.X = self.low + rng.random((population, self.dim)) * self.width
         if x0 is not None:
             self.X[0] = x0
         self.V = np.zeros_like(self.X)
-        self.A = np.full(population, loudness)
-        self.r = np.full(population, pulse_rate)
+        self.A = np.full(population, params.loudness)
+        self.r = np.full(population, params.pulse_rate)
         self.cost, _ = ev.evaluate(self.X)
         self.t = 0
 
@@ -135,15 +153,8 @@ def prepare(
     executor: Executor | None,
     x0: Any,
     args: tuple[Any, ...],
-    f_min: float,
-    f_max: float,
-    loudness: float,
-    pulse_rate: float,
-    alpha: float,
-    gamma: float,
-    walk_scale: float,
-) -> tuple[Evaluator, np.random.Generator, dict[str, Any], int | None]:
-    """Validate what BA and SAMBA share; return the evaluator, the generator and swarm kwargs."""
+) -> tuple[Evaluator, np.random.Generator, np.ndarray | None]:
+    """Validate what BA and SAMBA share; return the evaluator, the generator and ``x0``."""
     low, high = as_bounds(bounds)
     check_int("max_evals", max_evals, 1)
     check_int("population", population, 4)
@@ -151,15 +162,6 @@ def prepare(
         check_int("max_iter", max_iter, 1)
     if callback is not None and not callable(callback):
         raise InvalidParameterError(f"callback must be callable, got {type(callback).__name__}")
-    f_min = check_real("f_min", f_min)
-    f_max = check_real("f_max", f_max)
-    if f_max < f_min:
-        raise InvalidParameterError(f"need f_min <= f_max, got f_min={f_min}, f_max={f_max}")
-    loudness = check_real("loudness", loudness, 0.0, low_open=True)
-    pulse_rate = check_real("pulse_rate", pulse_rate, 0.0, 1.0)
-    alpha = check_real("alpha", alpha, 0.0, 1.0, low_open=True)
-    gamma = check_real("gamma", gamma, 0.0, low_open=True)
-    walk_scale = check_real("walk_scale", walk_scale, 0.0, low_open=True)
     if x0 is not None:
         x0 = np.asarray(x0, dtype=float)
         if x0.shape != low.shape:
@@ -170,10 +172,7 @@ def prepare(
         raise InvalidParameterError(f"vectorized must be True or False, got {vectorized!r}")
     ev = Evaluator(fun, low, high, max_evals, vectorized=vectorized, executor=executor,
                    args=tuple(args))
-    rng = as_generator(seed)
-    swarm_kwargs = dict(f_min=f_min, f_max=f_max, loudness=loudness, pulse_rate=pulse_rate,
-                        alpha=alpha, gamma=gamma, walk_scale=walk_scale, x0=x0)
-    return ev, rng, swarm_kwargs, max_iter
+    return ev, as_generator(seed), x0
 
 
 class History:
@@ -274,13 +273,11 @@ def bat(
         InvalidParameterError: bad bounds, budget, population or algorithm parameter.
         ShapeError: bounds, ``x0`` or a vectorized objective's output of the wrong shape.
     """
-    ev, rng, kw, max_iter = prepare(
-        fun, bounds, max_evals=max_evals, population=population, max_iter=max_iter, seed=seed,
-        callback=callback, vectorized=vectorized, executor=executor, x0=x0, args=args,
-        f_min=f_min, f_max=f_max, loudness=loudness, pulse_rate=pulse_rate, alpha=alpha,
-        gamma=gamma, walk_scale=walk_scale,
-    )
-    sw = _Swarm(ev, rng, population, **kw)
+    params = BatParameters(f_min, f_max, loudness, pulse_rate, alpha, gamma, walk_scale)
+    ev, rng, x0 = prepare(fun, bounds, max_evals=max_evals, population=population,
+                          max_iter=max_iter, seed=seed, callback=callback, vectorized=vectorized,
+                          executor=executor, x0=x0, args=args)
+    sw = _Swarm(ev, rng, population, params, x0)
     hist = History()
     hist.record(sw)
     alphas = np.full(population, sw.alpha)

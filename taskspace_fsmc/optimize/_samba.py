@@ -7,7 +7,7 @@ One iteration t = 1, 2, ...:
 1. Roulette wheel, eq. (50)-(52) and Fig. 1: bat i draws ``u_i`` and takes modification 1
    if ``u_i <= Pr_1``, else modification 2 (Fig. 1's "i <= Prb_1" is a typo for rand_i).
 2. Bat move for every bat: flight (43) or local walk (44), bounds, acceptance (45) and
-   loudness/pulse update (46), exactly as in :mod:`taskspace_fsmc.optimize.bat`. A bat that
+   loudness/pulse update (46), exactly as in :func:`taskspace_fsmc.optimize.bat`. A bat that
    took modification 2 uses the adapted alpha of eq. (49) in its loudness update.
 3. Modification 1, eqs. (47)-(48), for the bats that took it: a DE/rand/1 mutant
    ``x_test = x_m1 + phi1 (x_m2 - x_m3)`` (m1, m2, m3, i distinct; phi1 one scalar in
@@ -20,13 +20,16 @@ One iteration t = 1, 2, ...:
 4. Modification 2, eq. (49): ``alpha_new = (1 / (2 t))^(1/t) alpha_old``. Multiplied in
    every iteration alpha collapses (about 0.009 by t = 10), so one of two readings:
 
-   - ``alpha_schedule="acceptance"`` (default): the factor ``c_t = (1/(2t))^(1/t)`` takes
-     the place of alpha when a bat that took modification 2 accepts a move:
-     ``A_i <- c_t A_i``. ``c_t`` rises from 0.5 toward 1, so loudness falls fast early and
-     hardly at all late, and acceptance stays alive.
-   - ``alpha_schedule="initial"``: the factor applies to the initial alpha,
-     ``alpha_t = alpha_0 c_t`` (from 0.5 alpha_0 toward alpha_0), used in
-     ``A_i <- alpha_t A_i``.
+   - ``alpha_schedule="initial"`` (default): the factor applies to the initial alpha,
+     ``alpha_t = alpha_0 c_t`` with ``c_t = (1/(2t))^(1/t)`` (from 0.5 alpha_0 toward
+     alpha_0), used in ``A_i <- alpha_t A_i`` when a bat that took modification 2 accepts
+     a move.
+   - ``alpha_schedule="acceptance"``: ``c_t`` itself takes the place of alpha when such a
+     bat accepts a move: ``A_i <- c_t A_i``. Loudness falls fast early and hardly at all
+     late, so acceptance stays alive longer but the local walk (44), whose step is the
+     mean loudness, refines more slowly. On the benchmark (benchmarks/optimizers.py,
+     10,000 evaluations, 10 seeds) "initial" had the lower median on 15 of 20 cases, so it
+     is the default.
 
    Bats that took modification 1 use ``alpha_0``.
 5. Self-adaptation, eqs. (50)-(52): the population is ranked best first (ties by index);
@@ -48,6 +51,14 @@ import numpy as np
 from scipy.optimize import Bounds
 
 from taskspace_fsmc.errors import InvalidParameterError, ShapeError
+from taskspace_fsmc.optimize._bat import (
+    BatParameters,
+    Callback,
+    History,
+    _Swarm,
+    prepare,
+    run_loop,
+)
 from taskspace_fsmc.optimize._problem import (
     Executor,
     OptimizeResult,
@@ -55,7 +66,6 @@ from taskspace_fsmc.optimize._problem import (
     check_real,
     reflect_into_bounds,
 )
-from taskspace_fsmc.optimize.bat import Callback, History, _Swarm, prepare, run_loop
 
 __all__ = [
     "ALPHA_SCHEDULES",
@@ -65,7 +75,7 @@ __all__ = [
     "update_modification_probabilities",
 ]
 
-ALPHA_SCHEDULES = ("acceptance", "initial")
+ALPHA_SCHEDULES = ("initial", "acceptance")
 
 
 def alpha_factor(t: int) -> float:
@@ -147,7 +157,7 @@ def samba(
     alpha: float = 0.9,
     gamma: float = 0.9,
     walk_scale: float = 0.1,
-    alpha_schedule: Literal["acceptance", "initial"] = "acceptance",
+    alpha_schedule: Literal["initial", "acceptance"] = "initial",
     prob_floor: float = 0.05,
 ) -> OptimizeResult:
     """Minimise ``fun`` over a box with SAMBA (see the module docstring for every reading).
@@ -177,7 +187,7 @@ def samba(
         gamma: Pulse-rate growth of eq. (46) (> 0). Default 0.9 (Yang 2010).
         walk_scale: Step of the local walk (44) as a fraction of the bound widths, before
             the factor ``A_mean``. Default 0.1.
-        alpha_schedule: Reading of eq. (49): ``"acceptance"`` (default) or ``"initial"``.
+        alpha_schedule: Reading of eq. (49): ``"initial"`` (default) or ``"acceptance"``.
         prob_floor: Floor of the modification probabilities, in [0, 0.5]. Default 0.05.
 
     Returns:
@@ -193,13 +203,11 @@ def samba(
             f"alpha_schedule must be one of {ALPHA_SCHEDULES}, got {alpha_schedule!r}"
         )
     prob_floor = check_real("prob_floor", prob_floor, 0.0, 0.5)
-    ev, rng, kw, max_iter = prepare(
-        fun, bounds, max_evals=max_evals, population=population, max_iter=max_iter, seed=seed,
-        callback=callback, vectorized=vectorized, executor=executor, x0=x0, args=args,
-        f_min=f_min, f_max=f_max, loudness=loudness, pulse_rate=pulse_rate, alpha=alpha,
-        gamma=gamma, walk_scale=walk_scale,
-    )
-    sw = _Swarm(ev, rng, population, **kw)
+    params = BatParameters(f_min, f_max, loudness, pulse_rate, alpha, gamma, walk_scale)
+    ev, rng, x0 = prepare(fun, bounds, max_evals=max_evals, population=population,
+                          max_iter=max_iter, seed=seed, callback=callback, vectorized=vectorized,
+                          executor=executor, x0=x0, args=args)
+    sw = _Swarm(ev, rng, population, params, x0)
     probs = np.array([0.5, 0.5])
     hist = History()
     hist.record(sw, probs)
@@ -210,7 +218,7 @@ def samba(
         nonlocal probs
         choice = np.where(rng.random(n) <= probs[0], 1, 2)
         c_t = alpha_factor(sw.t)
-        alpha_mod2 = c_t if alpha_schedule == "acceptance" else sw.alpha * c_t
+        alpha_mod2 = sw.alpha * c_t if alpha_schedule == "initial" else c_t
         alphas = np.where(choice == 2, alpha_mod2, sw.alpha)
         sw.bat_move(alphas)
         idx = np.flatnonzero(choice == 1)

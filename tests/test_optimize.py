@@ -1,0 +1,404 @@
+"""Mechanics and quality of taskspace_fsmc.optimize (samba and bat)."""
+
+from __future__ import annotations
+
+import importlib.util
+import math
+import subprocess
+import sys
+from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.optimize import Bounds
+
+from taskspace_fsmc.errors import InvalidParameterError, ShapeError
+from taskspace_fsmc.optimize import (
+    OptimizeResult,
+    alpha_factor,
+    bat,
+    loudness_update,
+    pulse_rate,
+    rank_weights,
+    reflect_into_bounds,
+    samba,
+    update_modification_probabilities,
+)
+
+OPTIMIZERS = [samba, bat]
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def sphere(x):
+    return float(np.sum(np.asarray(x) ** 2))
+
+
+def sphere_rows(X):
+    return np.sum(np.asarray(X) ** 2, axis=1)
+
+
+def far_sphere(x):
+    """Optimum at (3, 3, ...), outside the box [-1, 1]^d: pushes bats against the faces."""
+    return float(np.sum((np.asarray(x) - 3.0) ** 2))
+
+
+def rastrigin(x):
+    x = np.asarray(x)
+    return float(10 * x.size + np.sum(x**2 - 10 * np.cos(2 * np.pi * x)))
+
+
+def rosenbrock(x):
+    x = np.asarray(x)
+    return float(np.sum(100 * (x[1:] - x[:-1] ** 2) ** 2 + (1 - x[:-1]) ** 2))
+
+
+class Recorder:
+    """Wraps an objective and records every point and value."""
+
+    def __init__(self, fun):
+        self.fun, self.points, self.values = fun, [], []
+
+    def __call__(self, x):
+        v = self.fun(x)
+        self.points.append(np.array(x, dtype=float))
+        self.values.append(v)
+        return v
+
+
+BOX3 = [(-1.0, 1.0), (-2.0, 0.5), (0.0, 4.0)]
+
+
+# ----------------------------------------------------------------------------- mechanics
+
+
+@pytest.mark.parametrize("opt", OPTIMIZERS)
+@pytest.mark.parametrize("fun", [sphere, far_sphere])
+def test_every_evaluated_point_is_inside_the_bounds(opt, fun):
+    rec = Recorder(fun)
+    res = opt(rec, BOX3, max_evals=1500, population=12, seed=3)
+    pts = np.array(rec.points)
+    low, high = np.array(BOX3).T
+    assert pts.shape == (res.nfev, 3)
+    assert np.all(pts >= low) and np.all(pts <= high)
+    assert np.all((res.x >= low) & (res.x <= high))
+
+
+@pytest.mark.parametrize("opt", OPTIMIZERS)
+def test_bats_do_not_pile_on_the_faces(opt):
+    rec = Recorder(far_sphere)
+    opt(rec, [(-1.0, 1.0)] * 4, max_evals=2000, population=16, seed=0)
+    on_face = np.isclose(np.abs(np.array(rec.points)), 1.0, rtol=0, atol=1e-12)
+    assert on_face.mean() < 0.01  # clipping would put most coordinates exactly on a face
+
+
+@pytest.mark.parametrize("opt", OPTIMIZERS)
+@pytest.mark.parametrize("max_evals", [1, 7, 137, 1000])
+def test_evaluation_count_never_exceeds_budget(opt, max_evals):
+    rec = Recorder(sphere)
+    res = opt(rec, BOX3, max_evals=max_evals, population=10, seed=1)
+    assert res.nfev == len(rec.points) == max_evals
+    assert res.message == "maximum number of function evaluations reached"
+    assert res.success
+
+
+@pytest.mark.parametrize("opt", OPTIMIZERS)
+def test_fun_is_the_value_at_x_and_the_best_ever_seen(opt):
+    rec = Recorder(rastrigin)
+    res = opt(rec, [(-5.12, 5.12)] * 3, max_evals=900, population=10, seed=4)
+    assert res.fun == rastrigin(res.x)
+    assert res.fun == min(rec.values)
+    assert isinstance(res, OptimizeResult)
+
+
+@pytest.mark.parametrize("opt", OPTIMIZERS)
+def test_history_is_monotone_and_ends_at_fun(opt):
+    res = opt(rastrigin, [(-5.12, 5.12)] * 4, max_evals=1200, population=10, seed=5)
+    h = res.best_history
+    assert h.shape == (res.nit + 1,) == res.loudness_history.shape == res.pulse_rate_history.shape
+    assert np.all(np.diff(h) <= 0)
+    assert h[-1] == res.fun
+    assert h[0] > h[-1]
+
+
+@pytest.mark.parametrize("opt", OPTIMIZERS)
+def test_same_seed_same_result_other_seed_other_result(opt):
+    a = opt(rastrigin, BOX3, max_evals=600, population=8, seed=11)
+    b = opt(rastrigin, BOX3, max_evals=600, population=8, seed=11)
+    c = opt(rastrigin, BOX3, max_evals=600, population=8, seed=12)
+    d = opt(rastrigin, BOX3, max_evals=600, population=8, seed=np.random.default_rng(11))
+    np.testing.assert_array_equal(a.x, b.x)
+    np.testing.assert_array_equal(a.best_history, b.best_history)
+    np.testing.assert_array_equal(a.x, d.x)
+    assert not np.array_equal(a.x, c.x)
+
+
+@pytest.mark.parametrize("opt", OPTIMIZERS)
+def test_vectorized_equals_serial(opt):
+    serial = opt(sphere, BOX3, max_evals=503, population=9, seed=2)
+    vec = opt(sphere_rows, BOX3, max_evals=503, population=9, seed=2, vectorized=True)
+    np.testing.assert_array_equal(serial.x, vec.x)
+    assert serial.fun == vec.fun and serial.nfev == vec.nfev == 503
+
+
+@pytest.mark.parametrize("opt", OPTIMIZERS)
+@pytest.mark.parametrize("pool", [ThreadPoolExecutor, ProcessPoolExecutor])
+def test_executor_gives_the_serial_result(opt, pool):
+    serial = opt(rosenbrock, BOX3, max_evals=300, population=8, seed=9)
+    with pool(max_workers=2) as ex:
+        par = opt(rosenbrock, BOX3, max_evals=300, population=8, seed=9, executor=ex)
+    np.testing.assert_array_equal(serial.x, par.x)
+    np.testing.assert_array_equal(serial.best_history, par.best_history)
+    np.testing.assert_array_equal(serial.pr1_history, par.pr1_history)
+
+
+@pytest.mark.parametrize("opt", OPTIMIZERS)
+def test_callback_sees_progress_and_can_stop(opt):
+    seen = []
+
+    def cb(r):
+        seen.append((r.nit, r.fun))
+        return r.nit == 3
+
+    res = opt(sphere, BOX3, max_evals=10_000, population=8, seed=0, callback=cb)
+    assert [s[0] for s in seen] == [1, 2, 3]
+    assert res.nit == 3 and not res.success
+    assert "callback" in res.message
+
+
+def test_max_iter_stops_the_run():
+    res = samba(sphere, BOX3, max_evals=10_000, population=8, seed=0, max_iter=5)
+    assert res.nit == 5 and res.success and "iterations" in res.message
+    assert 8 + 5 * 8 <= res.nfev <= 8 + 5 * (8 + 2 * 8)  # N per bat move, 2 per modification 1
+
+
+@pytest.mark.parametrize("opt", OPTIMIZERS)
+def test_scipy_bounds_and_x0(opt):
+    res = opt(sphere, Bounds([-1, -1], [1, 2]), max_evals=50, population=5, seed=0,
+              x0=[0.0, 0.0], max_iter=1)
+    assert res.fun == 0.0 and np.array_equal(res.x, [0.0, 0.0])
+
+
+@pytest.mark.parametrize("opt", OPTIMIZERS)
+def test_non_finite_values_are_worst_and_never_best(opt):
+    def holes(x):
+        if x[0] < 0:
+            return math.nan
+        if x[1] < 0:
+            return math.inf
+        return sphere(x)
+
+    rec = Recorder(holes)
+    res = opt(rec, [(-1.0, 1.0)] * 3, max_evals=800, population=10, seed=6)
+    assert math.isfinite(res.fun) and res.x[0] >= 0 and res.x[1] >= 0
+    assert any(math.isnan(v) for v in rec.values)
+    assert np.all(np.isfinite(res.best_history[np.isfinite(res.best_history)]))
+
+
+@pytest.mark.parametrize("opt", OPTIMIZERS)
+def test_all_nan_objective_does_not_crash(opt):
+    res = opt(lambda x: math.nan, BOX3, max_evals=100, population=6, seed=0)
+    assert res.nfev == 100 and math.isnan(res.fun)
+    assert np.all(np.isinf(res.best_history))
+
+
+# ----------------------------------------------------------------------------- validation
+
+
+@pytest.mark.parametrize(
+    "bounds",
+    [
+        [(0.0, 0.0)],
+        [(1.0, -1.0)],
+        [(-np.inf, 1.0)],
+        [(0.0, np.nan)],
+        [(0.0, 1.0, 2.0)],
+        [],
+        "abc",
+        Bounds([0, 0], [1, 0]),
+    ],
+)
+def test_bad_bounds_raise(bounds):
+    with pytest.raises(InvalidParameterError):
+        samba(sphere, bounds, max_evals=10)
+
+
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        {"max_evals": 0},
+        {"max_evals": 2.5},
+        {"population": 3},
+        {"population": True},
+        {"seed": "x"},
+        {"seed": -1},
+        {"f_min": 2.0, "f_max": 1.0},
+        {"loudness": 0.0},
+        {"pulse_rate": 1.5},
+        {"alpha": 0.0},
+        {"alpha": 1.1},
+        {"gamma": -1.0},
+        {"walk_scale": math.nan},
+        {"alpha_schedule": "every-iteration"},
+        {"prob_floor": 0.6},
+        {"max_iter": 0},
+        {"callback": 3},
+        {"executor": object()},
+        {"x0": [5.0, 0.0, 1.0]},
+        {"vectorized": True, "executor": ThreadPoolExecutor},
+    ],
+)
+def test_bad_parameters_raise(kwargs):
+    with pytest.raises(InvalidParameterError):
+        samba(sphere, BOX3, **kwargs)
+
+
+def test_bad_shapes_raise_shape_error():
+    with pytest.raises(ShapeError):
+        samba(sphere, BOX3, x0=[0.0, 0.0])
+    with pytest.raises(ShapeError):
+        samba(lambda X: np.zeros((2, 2)), BOX3, vectorized=True, max_evals=20)
+    with pytest.raises(ShapeError):
+        samba(lambda x: np.ones(3), BOX3, max_evals=20)
+
+
+def test_bat_rejects_samba_options():
+    with pytest.raises(TypeError):
+        bat(sphere, BOX3, alpha_schedule="initial")
+
+
+# ----------------------------------------------------------------------------- small functions
+
+
+def test_pulse_rate_and_loudness_eq_46():
+    assert pulse_rate(0.5, 0.9, 0) == 0.0
+    assert pulse_rate(0.5, 0.9, 1) == pytest.approx(0.5 * (1 - math.exp(-0.9)))
+    assert pulse_rate(0.5, 0.9, 200) == pytest.approx(0.5)
+    np.testing.assert_allclose(loudness_update([1.0, 0.5], 0.9), [0.9, 0.45])
+    np.testing.assert_allclose(loudness_update([1.0, 0.5], [0.9, 0.5]), [0.9, 0.25])
+
+
+def test_alpha_factor_eq_49():
+    assert alpha_factor(1) == pytest.approx(0.5)
+    assert alpha_factor(2) == pytest.approx(0.5)
+    assert alpha_factor(10) == pytest.approx(20.0 ** -0.1)
+    assert alpha_factor(1000) == pytest.approx(2000.0 ** -0.001)
+    c = [alpha_factor(t) for t in range(2, 500)]
+    assert np.all(np.diff(c) > 0) and c[-1] < 1.0  # rises from 0.5 toward 1
+    with pytest.raises(InvalidParameterError):
+        alpha_factor(0)
+
+
+def test_rank_weights_eq_50():
+    w = rank_weights(4)
+    np.testing.assert_allclose(w, np.log([4, 3, 2, 1]) / math.log(24))
+    assert w[-1] == 0.0 and w.sum() == pytest.approx(1.0)
+    assert np.all(np.diff(rank_weights(30)) < 0)
+
+
+def test_probability_update_hand_computed_eq_51_52():
+    # ranks (best first) by cost: bat 2 (0.1), bat 0 (0.5), bat 3 (0.7), bat 1 (0.9)
+    costs = [0.5, 0.9, 0.1, 0.7]
+    choices = [2, 2, 1, 1]
+    wt = np.log([4, 3, 2, 1]) / math.log(24)  # 0.4362, 0.3457, 0.2181, 0
+    p1 = 0.5 + (wt[0] + wt[2]) / 2  # bats 2 and 3 took modification 1: ranks 1 and 3
+    p2 = 0.5 + (wt[1] + wt[3]) / 2  # bats 0 and 1 took modification 2: ranks 2 and 4
+    got = update_modification_probabilities([0.5, 0.5], choices, costs, floor=0.05)
+    np.testing.assert_allclose(got, [p1 / (p1 + p2), p2 / (p1 + p2)])
+    np.testing.assert_allclose(got, [0.55140, 0.44860], atol=5e-5)
+
+
+def test_probability_update_floor_and_unused_modification():
+    got = update_modification_probabilities([0.96, 0.04], [1, 1, 1, 1], [1, 2, 3, 4], floor=0.05)
+    np.testing.assert_allclose(got, [0.95, 0.05])
+    got = update_modification_probabilities([0.5, 0.5], [2, 2, 2], [1, 2, 3], floor=0.0)
+    np.testing.assert_allclose(got, np.array([0.5, 0.5 + 1 / 3]) / (1 + 1 / 3))  # mean weight: 1/3
+    with pytest.raises(InvalidParameterError):
+        update_modification_probabilities([0.5, 0.5], [0, 1], [1.0, 2.0])
+    with pytest.raises(ShapeError):
+        update_modification_probabilities([0.5, 0.5], [1, 2], [1.0])
+
+
+def test_samba_probabilities_sum_to_one_and_stay_above_floor():
+    res = samba(rastrigin, [(-5.12, 5.12)] * 4, max_evals=3000, population=10, seed=0,
+                prob_floor=0.1)
+    p1, p2 = res.pr1_history, res.pr2_history
+    assert p1.shape == (res.nit + 1,) and p1[0] == p2[0] == 0.5
+    np.testing.assert_allclose(p1 + p2, 1.0)
+    assert p1.min() >= 0.1 - 1e-12 and p2.min() >= 0.1 - 1e-12
+    assert np.ptp(p1) > 0  # the probabilities do adapt
+
+
+def test_bat_loudness_and_pulse_rate_follow_eq_46():
+    res = bat(sphere, BOX3, max_evals=400, population=8, seed=0, alpha=1.0, loudness=0.7,
+              pulse_rate=0.4, gamma=0.9)
+    np.testing.assert_allclose(res.loudness_history, 0.7)  # alpha = 1: loudness never falls
+    assert res.pulse_rate_history[0] == 0.4
+    assert np.all(res.pulse_rate_history <= 0.4 + 1e-12)
+    res = bat(sphere, BOX3, max_evals=400, population=8, seed=0, alpha=0.5)
+    assert np.all(np.diff(res.loudness_history) <= 0) and res.loudness_history[-1] < 0.5
+
+
+def test_eq_49_readings():
+    kw = dict(max_evals=1500, population=10, seed=0)
+    a = samba(rastrigin, BOX3, **kw)  # "initial": A_i <- alpha_0 c_t A_i
+    b = samba(rastrigin, BOX3, alpha_schedule="acceptance", **kw)  # A_i <- c_t A_i
+    assert not np.array_equal(a.loudness_history, b.loudness_history)
+    # with alpha_0 = 1 the two readings are the same rule, so the runs coincide
+    a1 = samba(rastrigin, BOX3, alpha=1.0, **kw)
+    b1 = samba(rastrigin, BOX3, alpha=1.0, alpha_schedule="acceptance", **kw)
+    np.testing.assert_array_equal(a1.loudness_history, b1.loudness_history)
+    np.testing.assert_array_equal(a1.x, b1.x)
+
+
+def test_reflect_into_bounds():
+    rng = np.random.default_rng(0)
+    low, high = np.array([0.0, 0.0]), np.array([1.0, 1.0])
+    y = reflect_into_bounds(np.array([[-0.25, 1.25], [0.5, 1.0]]), low, high, rng)
+    np.testing.assert_allclose(y, [[0.25, 0.75], [0.5, 1.0]])
+    far = reflect_into_bounds(np.array([[-5.0, 7.0], [np.inf, np.nan]]), low, high, rng)
+    assert np.all((far >= 0) & (far <= 1)) and np.all(np.isfinite(far))
+    assert np.all(far != 0) and np.all(far != 1)  # resampled, not clipped onto a face
+
+
+# ----------------------------------------------------------------------------- quality
+
+QUALITY = [
+    # function, bounds, dim, budget, samba median must be below, and below bat's median
+    # (measured medians at the time of writing: 1.8e-5, 5.1, 6e-4; bat: 0.038, 19, 0.0096)
+    (sphere, (-5.12, 5.12), 5, 3000, 1e-4),
+    (rastrigin, (-5.12, 5.12), 5, 4000, 8.0),
+    (rosenbrock, (-5.0, 10.0), 2, 3000, 5e-3),
+]
+
+
+@pytest.mark.parametrize(
+    "fun, box, dim, budget, limit", QUALITY, ids=["sphere", "rastrigin", "rosenbrock"]
+)
+def test_samba_quality_over_five_seeds(fun, box, dim, budget, limit):
+    def rows(X):
+        return np.array([fun(x) for x in X])
+
+    ours = [samba(rows, [box] * dim, max_evals=budget, seed=s, vectorized=True).fun
+            for s in range(5)]
+    base = [bat(rows, [box] * dim, max_evals=budget, seed=s, vectorized=True).fun
+            for s in range(5)]
+    assert np.median(ours) < limit
+    assert np.median(ours) < np.median(base)
+
+
+# ----------------------------------------------------------------------------- benchmark smoke
+
+
+@pytest.mark.skipif(
+    importlib.util.find_spec("niapy") is None or importlib.util.find_spec("cma") is None,
+    reason="the benchmark needs niapy and cma (the bench extra)",
+)
+def test_benchmark_quick_runs():
+    out = subprocess.run(
+        [sys.executable, "-m", "benchmarks.optimizers", "--quick", "--seeds", "1"],
+        cwd=ROOT, capture_output=True, text=True, timeout=300, check=False,
+    )
+    assert out.returncode == 0, out.stderr
+    assert "loses to random search on" in out.stdout
+    assert "niapy-HBA" in out.stdout and "cma-IPOP" in out.stdout
