@@ -16,6 +16,7 @@ Usage::
     python -m benchmarks.optimizers                 # 10,000 evaluations, 10 seeds, dims 10,30
     python -m benchmarks.optimizers --quick         # smoke test: small budget, 2 seeds, dim 5
     python -m benchmarks.optimizers --json out.json
+    python -m benchmarks.optimizers --report out.json  # print a saved run again
 
 Needs numpy, scipy, niapy and cma (the ``bench`` extra).
 """
@@ -322,7 +323,15 @@ def main(argv: list[str] | None = None) -> int:
                    help="smoke test: budget 1000, 2 seeds, dim 5 (unless given)")
     p.add_argument("--workers", type=int, default=2, help="processes (2)")
     p.add_argument("--json", metavar="FILE", help="save every run and the summary as JSON")
+    p.add_argument("--report", metavar="FILE",
+                   help="print the table and summary of a file saved with --json; run nothing")
     args = p.parse_args(argv)
+    if args.report:
+        with open(args.report) as fh:
+            saved = json.load(fh)
+        table = saved["table"]
+        print_report(table, list(next(iter(table.values()))), saved["budget"], saved["seeds"])
+        return 0
     if args.quick:
         defaults = {"budget": 10_000, "seeds": 10, "dims": "10,30"}
         args.budget = 1000 if args.budget == defaults["budget"] else args.budget

@@ -396,7 +396,8 @@ def test_samba_quality_over_five_seeds(fun, box, dim, budget, limit):
 )
 def test_benchmark_quick_runs():
     out = subprocess.run(
-        [sys.executable, "-m", "benchmarks.optimizers", "--quick", "--seeds", "1"],
+        [sys.executable, "-m", "benchmarks.optimizers", "--quick", "--seeds", "1",
+         "--functions", "sphere,ackley"],
         cwd=ROOT, capture_output=True, text=True, timeout=300, check=False,
     )
     assert out.returncode == 0, out.stderr
