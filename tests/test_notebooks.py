@@ -45,7 +45,7 @@ def test_reproduce_paper_notebook_matches_reproduce(tmp_path, monkeypatch):
                        '{"mrse_m": mrse_m, "q0": q0.tolist(), "animation": str(animation)}',
                        monkeypatch)
     scenario = PaperScenario(duration_s=duration)
-    outcomes = run_paper_steps(scenario, log=lambda *_: None)
+    outcomes, _ = run_paper_steps(scenario, log=lambda *_: None)
     np.testing.assert_allclose(got["q0"], scenario.initial_state()[0], rtol=0, atol=1e-12)
     for key in ("smc", "fsmc", "ofsmc"):
         assert got["mrse_m"][key] == pytest.approx(outcomes[key].metrics.mrse_m, rel=1e-9)

@@ -27,7 +27,7 @@ def report_dir(tmp_path_factory):
     """A short reproduction: real steps, report.md and animations; one PNG for each figure."""
     out = tmp_path_factory.mktemp("report")
     scenario = PaperScenario(duration_s=1.2)
-    outcomes = run_paper_steps(scenario, log=lambda *_: None)
+    outcomes, _ = run_paper_steps(scenario, log=lambda *_: None)
     summary = {"paper": "A novel self-adaptive modified bat fuzzy sliding mode control",
                "scenario": scenario.describe(),
                "steps": {k: {"title": o.title, "controller": o.result.controller,

@@ -68,6 +68,8 @@ def write_report(path: Path, summary: dict, figures: dict[str, str], outcomes: d
         return "| quantity | ours |\n|---|---|\n" + "\n".join(f"| {a} | {b} |" for a, b in rows)
 
     traj = sc["trajectory"]
+    step3_gains = ("our SAMBA-tuned gains, see the tuning section below" if summary.get("tuning")
+                   else "the paper's Table III gains on our scenario (--budget N tunes them)")
     text = f"""# Reproduction of the paper's three simulation steps
 
 Paper: *{summary['paper']}*. All numbers below were produced by `taskspace-fsmc reproduce`;
@@ -136,8 +138,7 @@ removing the chattering.
 Paper: with the SAMBA-tuned gains of Table III, errors are smaller than in Step 2 and the
 torques drop by 42-57 N m (joint 1) and 4.3-7.2 N m (joint 2).
 
-Ours ({'our SAMBA-tuned gains, see the tuning section below' if summary.get('tuning') else
-"the paper's Table III gains, simulated on our scenario (run with --budget to tune)"}): MRSE {_fmt(ofsmc['mrse_m'], 1e3, 4)} mm against
+Ours ({step3_gains}): MRSE {_fmt(ofsmc['mrse_m'], 1e3, 4)} mm against
 {_fmt(fsmc['mrse_m'], 1e3, 4)} mm in Step 2, max error after settling
 {_fmt(ofsmc['max_abs_error_after_settling_m'], 1e3)} mm. The torque differs from Step 2 by
 {_fmt(tc['step2_to_step3_abs_change_Nm'][0])} N m on joint 1 and
@@ -220,7 +221,7 @@ def tuning_section(summary: dict, figures: dict[str, str]) -> str:
                "no gains in the box beat Table II on both at once here; the table shows the "
                "trade-off found (lower torque costs error, or the reverse)."))
     info = []
-    for key, t in tunings.items():
+    for t in tunings.values():
         box = dict(zip(t["search_box"]["names"], zip(t["search_box"]["low"],
                                                       t["search_box"]["high"], strict=True),
                        strict=True))
