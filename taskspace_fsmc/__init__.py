@@ -46,6 +46,7 @@ from taskspace_fsmc.robots import Robot, available_robots, load_robot
 from taskspace_fsmc.simulate import SimulationResult, SimulationSettings, simulate
 from taskspace_fsmc.stability import stability_margins, stability_trace
 from taskspace_fsmc.uncertainty import ModelPerturbation, PlantEffects
+from taskspace_fsmc.viz.animation import write_animation
 
 __version__ = "0.1.0"
 
@@ -92,4 +93,5 @@ __all__ = [
     "simulate",
     "stability_margins",
     "stability_trace",
+    "write_animation",
 ]

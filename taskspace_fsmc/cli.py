@@ -95,6 +95,9 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--q0", type=_floats, default=None, help="start configuration (rad)")
     sim.add_argument("--out", required=True, type=Path, help="output folder (created)")
     sim.add_argument("--progress", action="store_true", help="show a progress bar")
+    sim.add_argument("--html", type=Path, default=None, metavar="PATH",
+                     help="also write the run as a self-contained HTML animation (opens from "
+                          "file://, no server)")
 
     tun = sub.add_parser(
         "tune", help="tune an FSMC with SAMBA",
@@ -201,6 +204,11 @@ def cmd_simulate(args) -> int:
         settling_window_s=min(1.0, args.duration / 2))
     outcome = run_experiment(spec, progress=args.progress)
     summary = write_outputs(outcome, args.out)
+    if args.html is not None:
+        from taskspace_fsmc.viz.animation import write_animation
+
+        write_animation(outcome.result, outcome.robot, args.html,
+                        title=f"{outcome.robot.name}: {outcome.result.controller}")
     after = np.array(summary["max_abs_error_after_settling_m"])
     print(f"{summary['robot']} {summary['controller']}: max |e| after settling "
           f"{after.max() * 1e3:.4g} (mm or mrad), MRSE {summary['mrse_m'] * 1e3:.4g} mm, "

@@ -106,8 +106,9 @@ SIM_KEYS = {"max_abs_error_m", "max_abs_error_after_settling_m", "mrse_m", "conv
 
 def test_simulate_defaults_run_on_any_arm(tmp_path, capsys):
     code, out, _ = run(["simulate", "--robot", "ur5", "--duration", "1.5", "--out",
-                        str(tmp_path)], capsys)
+                        str(tmp_path), "--html", str(tmp_path / "ur5.html")], capsys)
     assert code == 0, out
+    assert (tmp_path / "ur5.html").stat().st_size > 1e6
     data = json.loads((tmp_path / "metrics.json").read_text())
     assert SIM_KEYS <= set(data)
     assert len(data["rms_torque_Nm"]) == 6 and len(data["max_abs_error_m"]) == 3

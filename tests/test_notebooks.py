@@ -36,7 +36,7 @@ def run_notebook(name: str, out_dir: Path, duration: float, report: str,
 
 def test_notebook_list():
     assert sorted(p.name for p in NOTEBOOKS.glob("*.ipynb")) == [
-        "reproduce_paper.ipynb", "ur5_position_task.ipynb"]
+        "reproduce_paper.ipynb", "tuning_samba.ipynb", "ur5_position_task.ipynb"]
 
 
 def test_reproduce_paper_notebook_matches_reproduce(tmp_path, monkeypatch):
@@ -77,3 +77,20 @@ def test_ur5_notebook_matches_a_direct_run(tmp_path, monkeypatch):
     assert got["mrse_m"] < 0.01  # tracks within a centimetre from the first instant
     size = Path(got["animation"]).stat().st_size
     assert 1e6 < size < 6e6
+
+
+def test_tuning_notebook_matches_a_direct_run(tmp_path, monkeypatch):
+    from taskspace_fsmc import paper
+    from taskspace_fsmc.reproduce import paper_rollout_spec
+    from taskspace_fsmc.tuning import FSMCParameterization, TuningObjective, stability_bounds, tune
+
+    monkeypatch.setenv("TASKSPACE_FSMC_NB_BUDGET", "10")
+    got = run_notebook("tuning_samba.ipynb", tmp_path, 0.3,
+                       '{"tuned_mrse": tuned_mrse, "mrse": mrse}', monkeypatch)
+    objective = TuningObjective(paper_rollout_spec(PaperScenario(), "challenging", 0.3),
+                                FSMCParameterization(2))
+    start = tf.FSMCGains(**paper.TABLE_II)
+    result = tune(objective, stability_bounds(objective, start), budget=10, population=10,
+                  seed=0, start=start)
+    assert got["tuned_mrse"] == pytest.approx(result.evaluation.mrse_m, rel=1e-12)
+    assert got["tuned_mrse"] <= got["mrse"]["Table II"]
