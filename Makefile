@@ -14,7 +14,7 @@ $(VENV)/.installed: pyproject.toml
 
 ## reproduce: set up .venv and run the paper's three steps; writes $(OUT)/report.md
 reproduce: $(VENV)/.installed
-	$(VENV)/bin/taskspace-fsmc reproduce --out $(OUT)
+	$(VENV)/bin/taskspace-fsmc reproduce --out $(OUT) $(ARGS)
 
 ## test: set up .venv and run the test suite
 test: $(VENV)/.installed
