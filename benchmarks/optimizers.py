@@ -17,6 +17,16 @@ Usage::
     python -m benchmarks.optimizers --quick         # smoke test: small budget, 2 seeds, dim 5
     python -m benchmarks.optimizers --json out.json
     python -m benchmarks.optimizers --report out.json  # print a saved run again
+    # re-run only samba (5 seeds); every other column comes from the saved peer runs:
+    python -m benchmarks.optimizers --reuse benchmarks/peers-10k.json --only samba --seeds 5
+    # the same with samba options other than the defaults (a JSON dict of keywords):
+    python -m benchmarks.optimizers --reuse benchmarks/peers-10k.json --only samba \
+        --samba-kw '{"population": 20}'
+
+``--reuse FILE`` takes the per-(case, optimizer, seed) final values of a file saved with
+``--json`` (``benchmarks/peers-10k.json`` holds every peer at the full settings) for every
+optimizer not named by ``--only``; it fails if a needed run is not in the file. The peers
+are deterministic per seed, so a reused column equals a fresh one.
 
 Needs numpy, scipy, niapy and cma (the ``bench`` extra).
 """
@@ -140,8 +150,13 @@ class Budget:
 # --------------------------------------------------------------------------- optimizers
 
 
+#: Extra keywords for the "samba" column (``--samba-kw``); empty: the defaults.
+SAMBA_KW: dict[str, object] = {}
+
+
 def run_samba(f: Budget, lo: np.ndarray, hi: np.ndarray, seed: int, budget: int) -> None:
-    samba(f, list(zip(lo, hi, strict=True)), max_evals=budget, seed=seed, vectorized=True)
+    samba(f, list(zip(lo, hi, strict=True)), max_evals=budget, seed=seed, vectorized=True,
+          **SAMBA_KW)
 
 
 def run_samba_acceptance(f: Budget, lo: np.ndarray, hi: np.ndarray, seed: int, budget: int) -> None:
@@ -222,9 +237,11 @@ class Run:
     seconds: float
 
 
-def run_one(job: tuple[Case, str, int, int]) -> Run:
+def run_one(job: tuple[Case, str, int, int, dict]) -> Run:
     """One optimizer on one case with one seed; never raises for the budget stop."""
-    case, name, seed, budget = job
+    case, name, seed, budget, samba_kw = job
+    SAMBA_KW.clear()
+    SAMBA_KW.update(samba_kw)
     f = Budget(case, budget)
     lo, hi = case.bounds()
     t0 = time.perf_counter()
@@ -325,6 +342,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--json", metavar="FILE", help="save every run and the summary as JSON")
     p.add_argument("--report", metavar="FILE",
                    help="print the table and summary of a file saved with --json; run nothing")
+    p.add_argument("--reuse", metavar="FILE",
+                   help="take the runs of optimizers not named by --only from FILE (--json)")
+    p.add_argument("--only", metavar="NAMES",
+                   help="with --reuse: comma-separated optimizers to run (default: samba)")
+    p.add_argument("--samba-kw", metavar="JSON", default="{}",
+                   help="keywords for the samba column, a JSON dict (default: {})")
     args = p.parse_args(argv)
     if args.report:
         with open(args.report) as fh:
@@ -352,10 +375,43 @@ def main(argv: list[str] | None = None) -> int:
         dims = [int(d) for d in args.dims.split(",")]
     except ValueError:
         p.error(f"--dims must be comma-separated ints, got {args.dims!r}")
+    try:
+        samba_kw = json.loads(args.samba_kw)
+    except json.JSONDecodeError as exc:
+        p.error(f"--samba-kw must be a JSON dict: {exc}")
+    if not isinstance(samba_kw, dict):
+        p.error(f"--samba-kw must be a JSON dict, got {args.samba_kw!r}")
     cases = [Case(fn, d, s) for d in dims for s in (False, True) for fn in functions]
-    jobs = [(c, n, s, args.budget) for c in cases for s in range(args.seeds) for n in names]
-    t0 = time.perf_counter()
     runs: list[Run] = []
+    to_run = names
+    if args.only and not args.reuse:
+        p.error("--only needs --reuse")
+    if args.reuse:
+        to_run = (args.only or "samba").split(",")
+        if any(n not in names for n in to_run):
+            p.error(f"--only must be a subset of the optimizers {names}")
+        with open(args.reuse) as fh:
+            saved = json.load(fh)
+        if saved["budget"] != args.budget:
+            p.error(f"{args.reuse} was run with budget {saved['budget']}, not {args.budget}")
+        by_key = {(r["case"], r["optimizer"], r["seed"]): r for r in saved["runs"]}
+        missing = []
+        for c in cases:
+            for n in names:
+                if n in to_run:
+                    continue
+                for seed in range(args.seeds):
+                    r = by_key.get((c.name, n, seed))
+                    if r is None:
+                        missing.append((c.name, n, seed))
+                    else:
+                        runs.append(Run(**r))
+        if missing:
+            p.error(f"{args.reuse} lacks {len(missing)} runs, e.g. {missing[:3]}; "
+                    "add them to --only or drop them from --optimizers")
+    jobs = [(c, n, s, args.budget, samba_kw)
+            for c in cases for s in range(args.seeds) for n in names if n in to_run]
+    t0 = time.perf_counter()
     ctx = mp.get_context("spawn")
     with ctx.Pool(args.workers) as pool:
         for k, run in enumerate(pool.imap_unordered(run_one, jobs, chunksize=1), 1):
@@ -369,7 +425,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.json:
         with open(args.json, "w") as fh:
             json.dump({"budget": args.budget, "seeds": args.seeds, "dims": dims,
-                       "table": table, "summary": summary,
+                       "samba_kw": samba_kw, "reused_from": args.reuse,
+                       "ran": to_run, "table": table, "summary": summary,
                        "runs": [asdict(r) for r in runs]}, fh, indent=1)
     return 0
 
