@@ -1,7 +1,8 @@
 """Compare SAMBA with other derivative-free optimizers at one evaluation budget.
 
-Peers: our ``samba`` (default reading of eq. 49, "initial", and the other, "acceptance")
-and ``bat``; niapy's BatAlgorithm and HybridBatAlgorithm; SciPy's differential_evolution
+Peers: our ``samba`` with its defaults, with the other reading of eq. 49
+(``samba-acceptance``), with modification 1's greedy selection (``samba-greedy``) and with
+the defaults before the spread-scaled walk (``samba-v1``, see ``SAMBA_V1``); our ``bat``; niapy's BatAlgorithm and HybridBatAlgorithm; SciPy's differential_evolution
 (popsize 5, polish=False); CMA-ES with IPOP restarts (``cma.fmin2``, incpopsize=2); uniform
 random search (the floor).
 
@@ -164,6 +165,23 @@ def run_samba_acceptance(f: Budget, lo: np.ndarray, hi: np.ndarray, seed: int, b
           alpha_schedule="acceptance")
 
 
+#: SAMBA's defaults before the spread-scaled walk (commit 6f865ad): the walk (44) scaled by
+#: 0.1 of the bound widths, velocities updated whether or not a move is accepted, r0 = 0.5,
+#: alpha = 0.9, 40 bats.
+SAMBA_V1 = {"walk": "width", "velocity": "always", "pulse_rate": 0.5, "alpha": 0.9,
+            "population": 40}
+
+
+def run_samba_v1(f: Budget, lo: np.ndarray, hi: np.ndarray, seed: int, budget: int) -> None:
+    samba(f, list(zip(lo, hi, strict=True)), max_evals=budget, seed=seed, vectorized=True,
+          **SAMBA_V1)
+
+
+def run_samba_greedy(f: Budget, lo: np.ndarray, hi: np.ndarray, seed: int, budget: int) -> None:
+    samba(f, list(zip(lo, hi, strict=True)), max_evals=budget, seed=seed, vectorized=True,
+          mod1_selection="greedy")
+
+
 def run_bat(f: Budget, lo: np.ndarray, hi: np.ndarray, seed: int, budget: int) -> None:
     bat(f, list(zip(lo, hi, strict=True)), max_evals=budget, seed=seed, vectorized=True)
 
@@ -218,6 +236,8 @@ def run_random(f: Budget, lo: np.ndarray, hi: np.ndarray, seed: int, budget: int
 OPTIMIZERS: dict[str, Callable[[Budget, np.ndarray, np.ndarray, int, int], None]] = {
     "samba": run_samba,
     "samba-acceptance": run_samba_acceptance,
+    "samba-greedy": run_samba_greedy,
+    "samba-v1": run_samba_v1,
     "bat": run_bat,
     "niapy-BA": _niapy("BatAlgorithm"),
     "niapy-HBA": _niapy("HybridBatAlgorithm"),

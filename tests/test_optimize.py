@@ -25,6 +25,8 @@ from taskspace_fsmc.optimize import (
     samba,
     update_modification_probabilities,
 )
+from taskspace_fsmc.optimize._bat import BatParameters, _Swarm, prepare
+from taskspace_fsmc.optimize._samba import default_population
 
 OPTIMIZERS = [samba, bat]
 ROOT = Path(__file__).resolve().parents[1]
@@ -240,6 +242,10 @@ def test_bad_bounds_raise(bounds):
         {"gamma": -1.0},
         {"walk_scale": math.nan},
         {"alpha_schedule": "every-iteration"},
+        {"walk": "gaussian"},
+        {"walk_scale": 0.0},
+        {"velocity": "never"},
+        {"mod1_selection": "tournament"},
         {"prob_floor": 0.6},
         {"max_iter": 0},
         {"callback": 3},
@@ -351,6 +357,125 @@ def test_eq_49_readings():
     np.testing.assert_array_equal(a1.x, b1.x)
 
 
+class BatchRecorder:
+    """A vectorized objective that records every batch and marks where iterations end."""
+
+    def __init__(self, fun):
+        self.fun, self.batches, self.ends = fun, [], []
+
+    def __call__(self, X):
+        self.batches.append(np.array(X, dtype=float))
+        return np.array([self.fun(x) for x in X])
+
+    def callback(self, _res):
+        self.ends.append(len(self.batches))
+
+    def bat_batches(self):
+        """(gbest before the batch, the batch) for the bat-move batch of every iteration."""
+        starts = [1] + self.ends[:-1]
+        out = []
+        for k in starts:
+            seen = np.concatenate(self.batches[:k])
+            vals = np.array([self.fun(x) for x in seen])
+            out.append((seen[np.argmin(vals)], self.batches[k]))
+        return out
+
+
+def test_default_population():
+    assert default_population(3) == 40 and default_population(20) == 40
+    assert default_population(30) == 60
+    rec = BatchRecorder(sphere)
+    samba(rec, [(-1.0, 1.0)] * 25, max_evals=200, seed=0, vectorized=True)
+    assert rec.batches[0].shape == (50, 25)
+
+
+@pytest.mark.parametrize("walk", ["spread", "width"])
+def test_first_walk_step_eq_44(walk):
+    # r0 = 0: every bat walks in iteration 1, around the best initial bat, with A_mean = A0 = 1
+    rec = BatchRecorder(sphere)
+    samba(rec, BOX3, max_evals=60, population=20, seed=4, vectorized=True, pulse_rate=0.0,
+          walk=walk, walk_scale=0.3, callback=rec.callback)
+    X0, cand = rec.batches[0], rec.batches[1]
+    gbest = X0[np.argmin(sphere_rows(X0))]
+    extent = np.std(X0, axis=0) if walk == "spread" else np.ptp(np.array(BOX3), axis=1)
+    dev = np.abs(cand - gbest)
+    assert np.all(dev <= 0.3 * extent + 1e-12)
+    assert np.all(dev.max(axis=0) > 0.5 * 0.3 * extent)  # eps spans [-1, 1]
+
+
+def test_spread_walk_shrinks_as_the_swarm_contracts():
+    def run(walk):
+        rec = BatchRecorder(sphere)
+        samba(rec, [(-5.0, 5.0)] * 4, max_evals=3000, population=20, seed=1, vectorized=True,
+              pulse_rate=0.0, walk=walk, callback=rec.callback)
+        return [float(np.max(np.abs(b - g))) for g, b in rec.bat_batches()]
+
+    spread, width = run("spread"), run("width")
+    assert spread[-1] < 1e-3 * spread[0]  # geometric: the step follows the swarm
+    assert spread[-1] < 1e-2 * width[-1]  # the width-scaled walk only shrinks with A_mean
+
+
+def test_walk_extent_follows_the_population():
+    ev, rng, _ = prepare(sphere, BOX3, max_evals=100, population=10, max_iter=None, seed=0,
+                         callback=None, vectorized=False, executor=None, x0=None, args=())
+    sw = _Swarm(ev, rng, 10, BatParameters(), None)
+    sw.walk = "spread"
+    wide = sw.walk_extent()
+    np.testing.assert_allclose(wide, np.std(sw.X, axis=0))
+    sw.X = ev.best_x + 0.01 * (sw.X - ev.best_x)
+    np.testing.assert_allclose(sw.walk_extent(), 0.01 * wide)
+    sw.walk = "distance"
+    np.testing.assert_allclose(sw.walk_extent(), np.abs(sw.X - ev.best_x))
+    sw.walk = "width"
+    np.testing.assert_allclose(sw.walk_extent(), np.ptp(np.array(BOX3), axis=1))
+
+
+@pytest.mark.parametrize("velocity", ["accepted", "always"])
+def test_velocity_readings_of_eq_43(velocity):
+    ev, rng, _ = prepare(sphere, BOX3, max_evals=1000, population=10, max_iter=None, seed=0,
+                         callback=None, vectorized=False, executor=None, x0=None, args=())
+    sw = _Swarm(ev, rng, 10, BatParameters(pulse_rate=1.0), None)
+    sw.velocity = velocity
+    sw.A[:] = 1e-300  # the draw of eq. 45 never passes: no bat accepts
+    x_before = sw.X.copy()
+    for t in (1, 2, 3):
+        sw.t = t
+        sw.bat_move(np.full(10, 0.9))
+    np.testing.assert_array_equal(sw.X, x_before)
+    if velocity == "accepted":
+        np.testing.assert_array_equal(sw.V, 0.0)  # a rejected move leaves v_i as it was
+    else:
+        assert np.all(np.linalg.norm(sw.V, axis=1) > 0)  # Yang's code: v_i moves regardless
+    sw.A[:] = 1.0
+    sw.t = 4
+    v_before = sw.V.copy()
+    sw.bat_move(np.full(10, 0.9))
+    moved = np.any(sw.X != x_before, axis=1)
+    assert moved.any()
+    if velocity == "accepted":
+        assert np.all(np.any(sw.V[moved] != 0, axis=1))
+        np.testing.assert_array_equal(sw.V[~moved], v_before[~moved])
+
+
+def test_modification_1_selection_readings():
+    # A0 tiny: the loudness draw of eq. 45 never passes, so only greedy selection moves bats
+    kw = dict(max_evals=2000, population=10, seed=0, loudness=1e-300, max_iter=20)
+    acc = samba(rastrigin, BOX3, mod1_selection="acceptance", **kw)
+    greedy = samba(rastrigin, BOX3, mod1_selection="greedy", **kw)
+    np.testing.assert_array_equal(acc.loudness_history, 1e-300)
+    assert greedy.loudness_history[-1] < 1e-300 * 0.9  # replacements update A_i by eq. 46
+    assert np.all(np.diff(greedy.loudness_history) <= 0)
+
+
+def test_previous_defaults_stay_selectable():
+    old = dict(walk="width", velocity="always", pulse_rate=0.5, alpha=0.9, population=40)
+    a = samba(rastrigin, BOX3, max_evals=1500, seed=2, **old)
+    b = samba(rastrigin, BOX3, max_evals=1500, seed=2, walk_scale=0.1, **old)
+    np.testing.assert_array_equal(a.best_history, b.best_history)  # walk_scale None -> 0.1
+    c = samba(rastrigin, BOX3, max_evals=1500, seed=2)
+    assert not np.array_equal(a.best_history, c.best_history)
+
+
 def test_reflect_into_bounds():
     rng = np.random.default_rng(0)
     low, high = np.array([0.0, 0.0]), np.array([1.0, 1.0])
@@ -365,10 +490,11 @@ def test_reflect_into_bounds():
 
 QUALITY = [
     # function, bounds, dim, budget, samba median must be below, and below bat's median
-    # (measured medians at the time of writing: 1.8e-5, 5.1, 6e-4; bat: 0.038, 19, 0.0096)
-    (sphere, (-5.12, 5.12), 5, 3000, 1e-4),
-    (rastrigin, (-5.12, 5.12), 5, 4000, 8.0),
-    (rosenbrock, (-5.0, 10.0), 2, 3000, 5e-3),
+    # (measured medians with the spread-scaled walk: 2.2e-8, 2.98, 2.9e-8; with the defaults
+    # before it: 1.8e-5, 5.1, 6e-4; bat: 0.038, 19, 0.0096)
+    (sphere, (-5.12, 5.12), 5, 3000, 1e-6),
+    (rastrigin, (-5.12, 5.12), 5, 4000, 5.0),
+    (rosenbrock, (-5.0, 10.0), 2, 3000, 1e-5),
 ]
 
 

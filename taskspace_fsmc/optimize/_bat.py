@@ -103,6 +103,8 @@ class _Swarm:
         self.f_min, self.f_max = params.f_min, params.f_max
         self.r0, self.alpha, self.gamma = params.pulse_rate, params.alpha, params.gamma
         self.walk_scale = params.walk_scale
+        self.walk = "width"  # SAMBA may set "spread" or "distance" (see samba's docstring)
+        self.velocity = "always"  # SAMBA may set "accepted" (see samba's docstring)
         self.X = self.low + rng.random((population, self.dim)) * self.width
         if x0 is not None:
             self.X[0] = x0
@@ -124,20 +126,37 @@ class _Swarm:
         self.r[acc] = pulse_rate(self.r0, self.gamma, self.t)
         return ok
 
+    def walk_extent(self) -> np.ndarray:
+        """Per-coordinate extent of the walk (44), before ``A_mean * walk_scale``.
+
+        ``"width"``: the bound widths, shape ``(dim,)``. ``"spread"``: the population's
+        standard deviation per coordinate, shape ``(dim,)``. ``"distance"``: each bat's
+        ``|x_i - gbest|`` per coordinate, shape ``(N, dim)``.
+        """
+        if self.walk == "spread":
+            return np.std(self.X, axis=0)
+        if self.walk == "distance":
+            return np.abs(self.X - self.ev.best_x)
+        return self.width
+
     def bat_move(self, alpha: np.ndarray) -> None:
         """Eqs. (43)-(46) for every bat: one batch of N evaluations."""
         rng, gbest = self.rng, self.ev.best_x
         f = self.f_min + (self.f_max - self.f_min) * rng.random(self.n)
-        self.V += f[:, None] * (gbest - self.X)
-        flight = self.X + self.V
+        v_new = self.V + f[:, None] * (gbest - self.X)
+        if self.velocity == "always":
+            self.V = v_new
+        flight = self.X + v_new
         walk = rng.random(self.n) > self.r
         eps = rng.uniform(-1.0, 1.0, (self.n, self.dim))
-        step = float(np.mean(self.A)) * self.walk_scale * self.width
+        step = float(np.mean(self.A)) * self.walk_scale * self.walk_extent()
         cand = np.where(walk[:, None], gbest + eps * step, flight)
         cand = reflect_into_bounds(cand, self.low, self.high, rng)
         cost, n_done = self.ev.evaluate(cand)
         evaluated = np.arange(self.n) < n_done
-        self.accept(np.arange(self.n), cand, cost, evaluated, alpha)
+        ok = self.accept(np.arange(self.n), cand, cost, evaluated, alpha)
+        if self.velocity == "accepted":
+            self.V[ok] = v_new[ok]
 
 
 def prepare(

@@ -56,26 +56,43 @@ from taskspace_fsmc.optimize._bat import (
     Callback,
     History,
     _Swarm,
+    loudness_update,
     prepare,
+    pulse_rate,
     run_loop,
 )
 from taskspace_fsmc.optimize._problem import (
     Executor,
     OptimizeResult,
     check_int,
+    as_bounds,
     check_real,
     reflect_into_bounds,
 )
 
 __all__ = [
     "ALPHA_SCHEDULES",
+    "MOD1_SELECTIONS",
+    "VELOCITIES",
+    "WALKS",
     "alpha_factor",
+    "default_population",
     "rank_weights",
     "samba",
     "update_modification_probabilities",
 ]
 
 ALPHA_SCHEDULES = ("initial", "acceptance")
+WALKS = ("spread", "width", "distance")
+VELOCITIES = ("accepted", "always")
+#: walk_scale when None: 0.1 of the bound widths (BA's default), 3 swarm spreads otherwise.
+DEFAULT_WALK_SCALE = {"width": 0.1, "spread": 3.0, "distance": 3.0}
+MOD1_SELECTIONS = ("acceptance", "greedy")
+
+
+def default_population(dim: int) -> int:
+    """SAMBA's default number of bats: ``max(40, 2 dim)`` (chosen on the benchmark)."""
+    return max(40, 2 * check_int("dim", dim, 1))
 
 
 def alpha_factor(t: int) -> float:
@@ -142,7 +159,7 @@ def samba(
     bounds: Bounds | Sequence[Sequence[float]],
     *,
     max_evals: int = 10_000,
-    population: int = 40,
+    population: int | None = None,
     max_iter: int | None = None,
     seed: int | np.random.Generator | None = None,
     callback: Callback | None = None,
@@ -153,12 +170,15 @@ def samba(
     f_min: float = 0.0,
     f_max: float = 2.0,
     loudness: float = 1.0,
-    pulse_rate: float = 0.5,
-    alpha: float = 0.9,
+    pulse_rate: float = 0.1,
+    alpha: float = 0.95,
     gamma: float = 0.9,
-    walk_scale: float = 0.1,
+    walk_scale: float | None = None,
     alpha_schedule: Literal["initial", "acceptance"] = "initial",
     prob_floor: float = 0.05,
+    walk: Literal["spread", "width", "distance"] = "spread",
+    velocity: Literal["accepted", "always"] = "accepted",
+    mod1_selection: Literal["acceptance", "greedy"] = "acceptance",
 ) -> OptimizeResult:
     """Minimise ``fun`` over a box with SAMBA (see the module docstring for every reading).
 
@@ -203,11 +223,25 @@ def samba(
             f"alpha_schedule must be one of {ALPHA_SCHEDULES}, got {alpha_schedule!r}"
         )
     prob_floor = check_real("prob_floor", prob_floor, 0.0, 0.5)
+    if velocity not in VELOCITIES:
+        raise InvalidParameterError(f"velocity must be one of {VELOCITIES}, got {velocity!r}")
+    if walk not in WALKS:
+        raise InvalidParameterError(f"walk must be one of {WALKS}, got {walk!r}")
+    if mod1_selection not in MOD1_SELECTIONS:
+        raise InvalidParameterError(
+            f"mod1_selection must be one of {MOD1_SELECTIONS}, got {mod1_selection!r}"
+        )
+    if walk_scale is None:
+        walk_scale = DEFAULT_WALK_SCALE[walk]
+    if population is None:
+        population = default_population(len(as_bounds(bounds)[0]))
     params = BatParameters(f_min, f_max, loudness, pulse_rate, alpha, gamma, walk_scale)
     ev, rng, x0 = prepare(fun, bounds, max_evals=max_evals, population=population,
                           max_iter=max_iter, seed=seed, callback=callback, vectorized=vectorized,
                           executor=executor, x0=x0, args=args)
     sw = _Swarm(ev, rng, population, params, x0)
+    sw.walk = walk
+    sw.velocity = velocity
     probs = np.array([0.5, 0.5])
     hist = History()
     hist.record(sw, probs)
@@ -223,15 +257,21 @@ def samba(
         sw.bat_move(alphas)
         idx = np.flatnonzero(choice == 1)
         if idx.size and ev.remaining > 0:
-            _modification_1(sw, idx, others, alphas)
+            _modification_1(sw, idx, others, alphas, mod1_selection == "greedy")
         probs = update_modification_probabilities(probs, choice, sw.cost, prob_floor)
         return probs
 
     return run_loop(sw, hist, step, max_iter, callback)
 
 
-def _modification_1(sw: _Swarm, idx: np.ndarray, others: np.ndarray, alphas: np.ndarray) -> None:
-    """Eqs. (47)-(48) for bats ``idx``: one batch of 2 children per bat, then acceptance."""
+def _modification_1(sw: _Swarm, idx: np.ndarray, others: np.ndarray, alphas: np.ndarray,
+                    greedy: bool = False) -> None:
+    """Eqs. (47)-(48) for bats ``idx``: one batch of 2 children per bat, then selection.
+
+    ``greedy=False``: the better child goes through the acceptance test (45)-(46).
+    ``greedy=True``: it replaces the bat whenever ``f(child) <= f(x_i)`` (no loudness draw),
+    and the replacement updates A_i and r_i by (46) like an accepted move.
+    """
     rng, gbest, X = sw.rng, sw.ev.best_x, sw.X
     k, dim = idx.size, sw.dim
     picks = np.stack([rng.choice(others.shape[1], size=3, replace=False) for _ in range(k)])
@@ -251,4 +291,12 @@ def _modification_1(sw: _Swarm, idx: np.ndarray, others: np.ndarray, alphas: np.
     take2 = e2 & (c2 < c1)
     cand = np.where(take2[:, None], children[1::2], children[0::2])
     cand_cost = np.where(take2, c2, c1)
-    sw.accept(idx, cand, cand_cost, e1, alphas[idx])
+    if not greedy:
+        sw.accept(idx, cand, cand_cost, e1, alphas[idx])
+        return
+    ok = e1 & (cand_cost <= sw.cost[idx])
+    acc = idx[ok]
+    sw.X[acc] = cand[ok]
+    sw.cost[acc] = cand_cost[ok]
+    sw.A[acc] = loudness_update(sw.A[acc], alphas[idx][ok])
+    sw.r[acc] = pulse_rate(sw.r0, sw.gamma, sw.t)
