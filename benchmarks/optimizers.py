@@ -2,8 +2,9 @@
 
 Peers: our ``samba`` with its defaults, with the other reading of eq. 49
 (``samba-acceptance``), with modification 1's greedy selection (``samba-greedy``) and with
-the defaults before the spread-scaled walk (``samba-v1``, see ``SAMBA_V1``); our ``bat``; niapy's BatAlgorithm and HybridBatAlgorithm; SciPy's differential_evolution
-(popsize 5, polish=False); CMA-ES with IPOP restarts (``cma.fmin2``, incpopsize=2); uniform
+the defaults before the spread-scaled walk (``samba-v1``, see ``SAMBA_V1``); our ``bat``;
+niapy's BatAlgorithm and HybridBatAlgorithm; SciPy's differential_evolution (popsize 5,
+polish=False); CMA-ES with IPOP restarts (``cma.fmin2``, incpopsize=2); uniform
 random search (the floor).
 
 Cases: sphere, Rosenbrock, Rastrigin, Ackley and Griewank in each of ``--dims``, plain and

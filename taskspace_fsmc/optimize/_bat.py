@@ -11,7 +11,8 @@ One iteration, for every bat i (all N candidates form one batch, evaluated toget
 2. Local random walk, eq. (44), taken when ``rand > r_i``: ``gbest + eps * A_mean * s *
    (high - low)`` with ``eps`` uniform in [-1, 1] per coordinate, ``A_mean`` the mean
    loudness and ``s = walk_scale``. Scaling by the bound widths keeps one step size
-   meaningful on any box.
+   meaningful on any box. (SAMBA can scale by the swarm's spread instead and keep the
+   velocity of a rejected bat; :func:`bat` keeps Yang's choices.)
 3. Bounds: :func:`~taskspace_fsmc.optimize._problem.reflect_into_bounds` (mirror at the
    face; resample uniformly if the mirror image is still outside). Nothing is evaluated
    outside the box and bats do not pile up on its faces. Velocities are left as they are.

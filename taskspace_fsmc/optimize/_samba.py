@@ -7,8 +7,29 @@ One iteration t = 1, 2, ...:
 1. Roulette wheel, eq. (50)-(52) and Fig. 1: bat i draws ``u_i`` and takes modification 1
    if ``u_i <= Pr_1``, else modification 2 (Fig. 1's "i <= Prb_1" is a typo for rand_i).
 2. Bat move for every bat: flight (43) or local walk (44), bounds, acceptance (45) and
-   loudness/pulse update (46), exactly as in :func:`taskspace_fsmc.optimize.bat`. A bat that
-   took modification 2 uses the adapted alpha of eq. (49) in its loudness update.
+   loudness/pulse update (46), as in :func:`taskspace_fsmc.optimize.bat` but for two readings
+   below (``walk`` and ``velocity``). A bat that took modification 2 uses the adapted alpha
+   of eq. (49) in its loudness update.
+
+   - The walk (44), ``gbest + eps * A_mean * s * E`` (``eps`` uniform in [-1, 1] per
+     coordinate, ``s = walk_scale``): NOTES asks for a step that means the same on any box
+     (Griewank's [-600, 600]), which BA gets from the bound widths, ``E = high - low``
+     (``walk="width"``). Then the step only shrinks with ``A_mean``, which falls about as
+     1/t (a bat accepts with probability A_i, and only accepting lowers A_i), so the walk
+     refines slowly. ``walk="spread"`` (default) takes ``E`` = the population's standard
+     deviation per coordinate: as scale-free as the widths (it starts at about
+     width / sqrt(12)), and it contracts geometrically with the swarm, so the walk keeps
+     pace with the search. ``walk="distance"`` takes each bat's ``|x_i - gbest|``. The
+     default ``walk_scale`` is 0.1 for "width" (BA's) and 3 for the others (chosen on the
+     benchmark among 1, 3, 4, 5, 8 and 10: 1 converged too early in 30-D, 5 and more
+     refined more slowly).
+     A coordinate in which every bat agrees gets no walk (the swarm has converged there).
+   - The velocity (43): Yang's code adds ``f_i (gbest - x_i)`` to ``v_i`` in every
+     iteration, moved or not (``velocity="always"``, BA's). A bat that keeps being rejected
+     then piles up velocity and its flights land far outside the swarm (reflected or
+     resampled: random search). ``velocity="accepted"`` (default) reads (43)-(45) as one
+     move of the bat's state ``(x_i, v_i)``: the candidate carries the new velocity and the
+     bat takes it only when the move is accepted (flight or walk); a rejected bat keeps both.
 3. Modification 1, eqs. (47)-(48), for the bats that took it: a DE/rand/1 mutant
    ``x_test = x_m1 + phi1 (x_m2 - x_m3)`` (m1, m2, m3, i distinct; phi1 one scalar in
    [0, 1] per bat) and two crossover children built coordinate by coordinate, each choice
@@ -16,7 +37,12 @@ One iteration t = 1, 2, ...:
    gbest_j`` and ``test2_j = x_test,j if phi3 < phi4 else gbest_j``. Children are brought into
    the box like every other point; both are evaluated (two evaluations per bat, all children
    of the iteration in one batch); the better child is the bat's candidate and goes through
-   the acceptance test (45)-(46).
+   the acceptance test (45)-(46) (``mod1_selection="acceptance"``, default, as NOTES
+   reads it). ``mod1_selection="greedy"`` selects as DE does: the child replaces the bat
+   whenever ``f(child) <= f(x_i)``, with no loudness draw, and the replacement lowers A_i and
+   sets r_i by (46) like an accepted move. It is an option only: with the children's
+   crossover toward gbest it pulls the swarm onto gbest, and on the benchmark it lost to
+   the default on 20 of 20 cases.
 4. Modification 2, eq. (49): ``alpha_new = (1 / (2 t))^(1/t) alpha_old``. Multiplied in
    every iteration alpha collapses (about 0.009 by t = 10), so one of two readings:
 
@@ -28,8 +54,10 @@ One iteration t = 1, 2, ...:
      bat accepts a move: ``A_i <- c_t A_i``. Loudness falls fast early and hardly at all
      late, so acceptance stays alive longer but the local walk (44), whose step is the
      mean loudness, refines more slowly. On the benchmark (benchmarks/optimizers.py,
-     10,000 evaluations, 10 seeds) "initial" had the lower median on 15 of 20 cases, so it
-     is the default.
+     10,000 evaluations, 10 seeds) "initial" had the lower median on 15 of 20 cases with
+     the width-scaled walk but 8 of 20 (2 ties) with the spread-scaled one; it stays the
+     default because it beats more peers (niapy's HybridBatAlgorithm on 9 cases against
+     7; both beat our bat on 19).
 
    Bats that took modification 1 use ``alpha_0``.
 5. Self-adaptation, eqs. (50)-(52): the population is ranked best first (ties by index);
@@ -40,6 +68,15 @@ One iteration t = 1, 2, ...:
 
 The global best is updated from every evaluation. Budgets count evaluations, never
 iterations: an iteration costs ``N + 2 n_1`` evaluations (n_1: bats on modification 1).
+
+Defaults that differ from :func:`~taskspace_fsmc.optimize.bat` (all chosen on the benchmark,
+all within the literature's ranges): ``pulse_rate`` r0 = 0.1 (Yang 2010: "r_i^0 can be
+around zero"; with r0 = 0.5 half the bats fly, and flights rarely improve once the swarm has
+contracted), ``alpha`` = 0.95 (Yang uses 0.9, niapy 0.97; 0.95 did better than 0.9 in 30-D and than
+0.97 overall) and ``population = max(40, 2 dim)`` (of 20, 30, 40 and 60 bats, 40 did best in
+10-D; of 20, 40, 50, 60 and 90, 60 did best in 30-D).
+The defaults before the spread-scaled walk are ``walk="width", velocity="always",
+pulse_rate=0.5, alpha=0.9, population=40`` (bit-identical to the runs of commit 6f865ad).
 """
 
 from __future__ import annotations
@@ -191,6 +228,7 @@ def samba(
         max_evals: Hard cap on evaluations, initial population included; the last batch is
             truncated to fit.
         population: Number of bats N (>= 4; modification 1 needs three other bats).
+            None (default): ``max(40, 2 dim)``, see :func:`default_population`.
         max_iter: Optional cap on iterations (None: only the budget counts).
         seed: int, None or a ``numpy.random.Generator`` (used as is, not copied).
         callback: ``callback(intermediate_result)`` after every iteration; returning True
@@ -202,13 +240,21 @@ def samba(
         args: Extra positional arguments for ``fun``.
         f_min, f_max: Frequency range of eq. (43). Default 0 and 2 (Yang's code).
         loudness: Initial loudness A0 (> 0). Default 1 (Yang 2010).
-        pulse_rate: Initial and limit pulse rate r0 in [0, 1]. Default 0.5.
-        alpha: alpha_0 of eqs. (46) and (49) in (0, 1]. Default 0.9 (Yang 2010).
+        pulse_rate: Initial and limit pulse rate r0 in [0, 1]. Default 0.1 (bat's: 0.5).
+        alpha: alpha_0 of eqs. (46) and (49) in (0, 1]. Default 0.95 (bat's: 0.9).
         gamma: Pulse-rate growth of eq. (46) (> 0). Default 0.9 (Yang 2010).
-        walk_scale: Step of the local walk (44) as a fraction of the bound widths, before
-            the factor ``A_mean``. Default 0.1.
+        walk_scale: Step ``s`` of the local walk (44), in units of its extent ``E`` (see
+            ``walk``), before the factor ``A_mean``. None (default): 0.1 for
+            ``walk="width"``, 3 for "spread" and "distance".
         alpha_schedule: Reading of eq. (49): ``"initial"`` (default) or ``"acceptance"``.
         prob_floor: Floor of the modification probabilities, in [0, 0.5]. Default 0.05.
+        walk: Extent ``E`` of the walk (44) per coordinate: ``"spread"`` (default, the
+            population's standard deviation), ``"width"`` (the bound widths, BA's) or
+            ``"distance"`` (each bat's ``|x_i - gbest|``).
+        velocity: Reading of (43): ``"accepted"`` (default; a bat takes the new velocity
+            only with an accepted move) or ``"always"`` (Yang's code and BA's).
+        mod1_selection: Modification 1's selection: ``"acceptance"`` (default, the test
+            (45)) or ``"greedy"`` (the better child replaces the bat when it is no worse).
 
     Returns:
         :class:`OptimizeResult` with ``pr1_history`` and ``pr2_history`` (entry 0 is 0.5;
