@@ -27,7 +27,9 @@ Usage::
 
 ``--reuse FILE`` takes the per-(case, optimizer, seed) final values of a file saved with
 ``--json`` (``benchmarks/peers-10k.json`` holds every peer at the full settings) for every
-optimizer not named by ``--only``; it fails if a needed run is not in the file. The peers
+optimizer not named by ``--only`` (default ``--only``: the optimizers the file lacks, here
+the four samba columns); without ``--optimizers`` the table has the ``--only`` ones and
+those in the file. It fails if a needed run is not in the file. The peers
 are deterministic per seed, so a reused column equals a fresh one.
 
 Needs numpy, scipy, niapy and cma (the ``bench`` extra).
@@ -354,8 +356,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--budget", type=int, default=10_000, help="evaluations per run (10000)")
     p.add_argument("--seeds", type=int, default=10, help="seeds per case (10)")
     p.add_argument("--dims", default="10,30", help="comma-separated dimensions (10,30)")
-    p.add_argument("--optimizers", default=",".join(OPTIMIZERS),
-                   help="comma-separated subset of: " + ", ".join(OPTIMIZERS))
+    p.add_argument("--optimizers", default=None,
+                   help="comma-separated subset of: " + ", ".join(OPTIMIZERS)
+                   + " (default: all; with --reuse and --only: those named by --only and "
+                   "those saved in the --reuse file)")
     p.add_argument("--functions", default=",".join(FUNCTIONS), help="comma-separated subset")
     p.add_argument("--quick", action="store_true",
                    help="smoke test: budget 1000, 2 seeds, dim 5 (unless given)")
@@ -366,7 +370,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--reuse", metavar="FILE",
                    help="take the runs of optimizers not named by --only from FILE (--json)")
     p.add_argument("--only", metavar="NAMES",
-                   help="with --reuse: comma-separated optimizers to run (default: samba)")
+                   help="with --reuse: comma-separated optimizers to run (default: those "
+                   "not in the --reuse file)")
     p.add_argument("--samba-kw", metavar="JSON", default="{}",
                    help="keywords for the samba column, a JSON dict (default: {})")
     args = p.parse_args(argv)
@@ -381,7 +386,18 @@ def main(argv: list[str] | None = None) -> int:
         args.budget = 1000 if args.budget == defaults["budget"] else args.budget
         args.seeds = 2 if args.seeds == defaults["seeds"] else args.seeds
         args.dims = "5" if args.dims == defaults["dims"] else args.dims
-    names = args.optimizers.split(",")
+    only = args.only.split(",") if args.only else None
+    saved: dict | None = None
+    if args.reuse:
+        with open(args.reuse) as fh:
+            saved = json.load(fh)
+    if args.optimizers is not None:
+        names = args.optimizers.split(",")
+    elif saved is not None and only is not None:
+        have = {r["optimizer"] for r in saved["runs"]} | set(only)
+        names = [n for n in OPTIMIZERS if n in have] + [n for n in only if n not in OPTIMIZERS]
+    else:
+        names = list(OPTIMIZERS)
     unknown = [n for n in names if n not in OPTIMIZERS]
     if unknown:
         p.error(f"unknown optimizers {unknown}; choose from {list(OPTIMIZERS)}")
@@ -407,12 +423,11 @@ def main(argv: list[str] | None = None) -> int:
     to_run = names
     if args.only and not args.reuse:
         p.error("--only needs --reuse")
-    if args.reuse:
-        to_run = (args.only or "samba").split(",")
+    if saved is not None:
+        in_file = {r["optimizer"] for r in saved["runs"]}
+        to_run = only if only is not None else [n for n in names if n not in in_file]
         if any(n not in names for n in to_run):
             p.error(f"--only must be a subset of the optimizers {names}")
-        with open(args.reuse) as fh:
-            saved = json.load(fh)
         if saved["budget"] != args.budget:
             p.error(f"{args.reuse} was run with budget {saved['budget']}, not {args.budget}")
         by_key = {(r["case"], r["optimizer"], r["seed"]): r for r in saved["runs"]}

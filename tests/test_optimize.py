@@ -529,3 +529,28 @@ def test_benchmark_quick_runs():
     assert out.returncode == 0, out.stderr
     assert "loses to random search on" in out.stdout
     assert "niapy-HBA" in out.stdout and "cma-IPOP" in out.stdout
+
+
+def test_benchmark_reuse_reruns_only_the_named_optimizers(tmp_path):
+    saved = tmp_path / "saved.json"
+    base = [sys.executable, "-m", "benchmarks.optimizers", "--quick", "--seeds", "2",
+            "--functions", "sphere", "--workers", "1"]
+    first = subprocess.run(base + ["--optimizers", "samba,bat,random", "--json", str(saved)],
+                           cwd=ROOT, capture_output=True, text=True, timeout=300, check=False)
+    assert first.returncode == 0, first.stderr
+    again = subprocess.run(base + ["--reuse", str(saved), "--only", "samba",
+                                   "--samba-kw", '{"walk": "width"}'],
+                           cwd=ROOT, capture_output=True, text=True, timeout=300, check=False)
+    assert again.returncode == 0, again.stderr
+    rows = {}
+    for out in (first.stdout, again.stdout):
+        for line in out.splitlines():
+            if line.startswith("sphere-5 "):
+                rows.setdefault("sphere-5", []).append(line.split())
+    (a, b) = rows["sphere-5"]
+    assert a[3:] == b[3:]  # bat and random: reused, the same values
+    assert a[1:3] != b[1:3]  # samba: re-run with other options
+    missing = subprocess.run(base + ["--reuse", str(saved), "--only", "samba",
+                                     "--optimizers", "samba,scipy-DE"],
+                             cwd=ROOT, capture_output=True, text=True, timeout=300, check=False)
+    assert missing.returncode != 0 and "lacks" in missing.stderr
