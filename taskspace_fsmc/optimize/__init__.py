@@ -12,7 +12,11 @@ from taskspace_fsmc.optimize._bat import bat, loudness_update, pulse_rate
 from taskspace_fsmc.optimize._problem import OptimizeResult, reflect_into_bounds
 from taskspace_fsmc.optimize._samba import (
     ALPHA_SCHEDULES,
+    MOD1_SELECTIONS,
+    VELOCITIES,
+    WALKS,
     alpha_factor,
+    default_population,
     rank_weights,
     samba,
     update_modification_probabilities,
@@ -20,8 +24,12 @@ from taskspace_fsmc.optimize._samba import (
 
 __all__ = [
     "ALPHA_SCHEDULES",
+    "MOD1_SELECTIONS",
     "OptimizeResult",
+    "VELOCITIES",
+    "WALKS",
     "alpha_factor",
+    "default_population",
     "bat",
     "loudness_update",
     "pulse_rate",

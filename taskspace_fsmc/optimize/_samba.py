@@ -29,7 +29,8 @@ One iteration t = 1, 2, ...:
      then piles up velocity and its flights land far outside the swarm (reflected or
      resampled: random search). ``velocity="accepted"`` (default) reads (43)-(45) as one
      move of the bat's state ``(x_i, v_i)``: the candidate carries the new velocity and the
-     bat takes it only when the move is accepted (flight or walk); a rejected bat keeps both.
+     bat takes it only when the move is accepted (flight or walk); a rejected bat keeps both
+     (modification 1's children carry no velocity: accepting one leaves v_i as it is).
 3. Modification 1, eqs. (47)-(48), for the bats that took it: a DE/rand/1 mutant
    ``x_test = x_m1 + phi1 (x_m2 - x_m3)`` (m1, m2, m3, i distinct; phi1 one scalar in
    [0, 1] per bat) and two crossover children built coordinate by coordinate, each choice
