@@ -1,8 +1,10 @@
 """Compare SAMBA with other derivative-free optimizers at one evaluation budget.
 
-Peers: our ``samba`` (default reading of eq. 49, "initial", and the other, "acceptance")
-and ``bat``; niapy's BatAlgorithm and HybridBatAlgorithm; SciPy's differential_evolution
-(popsize 5, polish=False); CMA-ES with IPOP restarts (``cma.fmin2``, incpopsize=2); uniform
+Peers: our ``samba`` with its defaults, with the other reading of eq. 49
+(``samba-acceptance``), with modification 1's greedy selection (``samba-greedy``) and with
+the defaults before the spread-scaled walk (``samba-v1``, see ``SAMBA_V1``); our ``bat``;
+niapy's BatAlgorithm and HybridBatAlgorithm; SciPy's differential_evolution (popsize 5,
+polish=False); CMA-ES with IPOP restarts (``cma.fmin2``, incpopsize=2); uniform
 random search (the floor).
 
 Cases: sphere, Rosenbrock, Rastrigin, Ackley and Griewank in each of ``--dims``, plain and
@@ -17,6 +19,18 @@ Usage::
     python -m benchmarks.optimizers --quick         # smoke test: small budget, 2 seeds, dim 5
     python -m benchmarks.optimizers --json out.json
     python -m benchmarks.optimizers --report out.json  # print a saved run again
+    # re-run only samba (5 seeds); every other column comes from the saved peer runs:
+    python -m benchmarks.optimizers --reuse benchmarks/peers-10k.json --only samba --seeds 5
+    # the same with samba options other than the defaults (a JSON dict of keywords):
+    python -m benchmarks.optimizers --reuse benchmarks/peers-10k.json --only samba \
+        --samba-kw '{"population": 20}'
+
+``--reuse FILE`` takes the per-(case, optimizer, seed) final values of a file saved with
+``--json`` (``benchmarks/peers-10k.json`` holds every peer at the full settings) for every
+optimizer not named by ``--only`` (default ``--only``: the optimizers the file lacks, here
+the four samba columns); without ``--optimizers`` the table has the ``--only`` ones and
+those in the file. It fails if a needed run is not in the file. The peers
+are deterministic per seed, so a reused column equals a fresh one.
 
 Needs numpy, scipy, niapy and cma (the ``bench`` extra).
 """
@@ -140,13 +154,35 @@ class Budget:
 # --------------------------------------------------------------------------- optimizers
 
 
+#: Extra keywords for the "samba" column (``--samba-kw``); empty: the defaults.
+SAMBA_KW: dict[str, object] = {}
+
+
 def run_samba(f: Budget, lo: np.ndarray, hi: np.ndarray, seed: int, budget: int) -> None:
-    samba(f, list(zip(lo, hi, strict=True)), max_evals=budget, seed=seed, vectorized=True)
+    samba(f, list(zip(lo, hi, strict=True)), max_evals=budget, seed=seed, vectorized=True,
+          **SAMBA_KW)
 
 
 def run_samba_acceptance(f: Budget, lo: np.ndarray, hi: np.ndarray, seed: int, budget: int) -> None:
     samba(f, list(zip(lo, hi, strict=True)), max_evals=budget, seed=seed, vectorized=True,
           alpha_schedule="acceptance")
+
+
+#: SAMBA's defaults before the spread-scaled walk (commit 6f865ad): the walk (44) scaled by
+#: 0.1 of the bound widths, velocities updated whether or not a move is accepted, r0 = 0.5,
+#: alpha = 0.9, 40 bats.
+SAMBA_V1 = {"walk": "width", "velocity": "always", "pulse_rate": 0.5, "alpha": 0.9,
+            "population": 40}
+
+
+def run_samba_v1(f: Budget, lo: np.ndarray, hi: np.ndarray, seed: int, budget: int) -> None:
+    samba(f, list(zip(lo, hi, strict=True)), max_evals=budget, seed=seed, vectorized=True,
+          **SAMBA_V1)
+
+
+def run_samba_greedy(f: Budget, lo: np.ndarray, hi: np.ndarray, seed: int, budget: int) -> None:
+    samba(f, list(zip(lo, hi, strict=True)), max_evals=budget, seed=seed, vectorized=True,
+          mod1_selection="greedy")
 
 
 def run_bat(f: Budget, lo: np.ndarray, hi: np.ndarray, seed: int, budget: int) -> None:
@@ -203,6 +239,8 @@ def run_random(f: Budget, lo: np.ndarray, hi: np.ndarray, seed: int, budget: int
 OPTIMIZERS: dict[str, Callable[[Budget, np.ndarray, np.ndarray, int, int], None]] = {
     "samba": run_samba,
     "samba-acceptance": run_samba_acceptance,
+    "samba-greedy": run_samba_greedy,
+    "samba-v1": run_samba_v1,
     "bat": run_bat,
     "niapy-BA": _niapy("BatAlgorithm"),
     "niapy-HBA": _niapy("HybridBatAlgorithm"),
@@ -222,9 +260,11 @@ class Run:
     seconds: float
 
 
-def run_one(job: tuple[Case, str, int, int]) -> Run:
+def run_one(job: tuple[Case, str, int, int, dict]) -> Run:
     """One optimizer on one case with one seed; never raises for the budget stop."""
-    case, name, seed, budget = job
+    case, name, seed, budget, samba_kw = job
+    SAMBA_KW.clear()
+    SAMBA_KW.update(samba_kw)
     f = Budget(case, budget)
     lo, hi = case.bounds()
     t0 = time.perf_counter()
@@ -316,8 +356,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--budget", type=int, default=10_000, help="evaluations per run (10000)")
     p.add_argument("--seeds", type=int, default=10, help="seeds per case (10)")
     p.add_argument("--dims", default="10,30", help="comma-separated dimensions (10,30)")
-    p.add_argument("--optimizers", default=",".join(OPTIMIZERS),
-                   help="comma-separated subset of: " + ", ".join(OPTIMIZERS))
+    p.add_argument("--optimizers", default=None,
+                   help="comma-separated subset of: " + ", ".join(OPTIMIZERS)
+                   + " (default: all; with --reuse and --only: those named by --only and "
+                   "those saved in the --reuse file)")
     p.add_argument("--functions", default=",".join(FUNCTIONS), help="comma-separated subset")
     p.add_argument("--quick", action="store_true",
                    help="smoke test: budget 1000, 2 seeds, dim 5 (unless given)")
@@ -325,6 +367,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--json", metavar="FILE", help="save every run and the summary as JSON")
     p.add_argument("--report", metavar="FILE",
                    help="print the table and summary of a file saved with --json; run nothing")
+    p.add_argument("--reuse", metavar="FILE",
+                   help="take the runs of optimizers not named by --only from FILE (--json)")
+    p.add_argument("--only", metavar="NAMES",
+                   help="with --reuse: comma-separated optimizers to run (default: those "
+                   "not in the --reuse file)")
+    p.add_argument("--samba-kw", metavar="JSON", default="{}",
+                   help="keywords for the samba column, a JSON dict (default: {})")
     args = p.parse_args(argv)
     if args.report:
         with open(args.report) as fh:
@@ -337,7 +386,18 @@ def main(argv: list[str] | None = None) -> int:
         args.budget = 1000 if args.budget == defaults["budget"] else args.budget
         args.seeds = 2 if args.seeds == defaults["seeds"] else args.seeds
         args.dims = "5" if args.dims == defaults["dims"] else args.dims
-    names = args.optimizers.split(",")
+    only = args.only.split(",") if args.only else None
+    saved: dict | None = None
+    if args.reuse:
+        with open(args.reuse) as fh:
+            saved = json.load(fh)
+    if args.optimizers is not None:
+        names = args.optimizers.split(",")
+    elif saved is not None and only is not None:
+        have = {r["optimizer"] for r in saved["runs"]} | set(only)
+        names = [n for n in OPTIMIZERS if n in have] + [n for n in only if n not in OPTIMIZERS]
+    else:
+        names = list(OPTIMIZERS)
     unknown = [n for n in names if n not in OPTIMIZERS]
     if unknown:
         p.error(f"unknown optimizers {unknown}; choose from {list(OPTIMIZERS)}")
@@ -352,10 +412,42 @@ def main(argv: list[str] | None = None) -> int:
         dims = [int(d) for d in args.dims.split(",")]
     except ValueError:
         p.error(f"--dims must be comma-separated ints, got {args.dims!r}")
+    try:
+        samba_kw = json.loads(args.samba_kw)
+    except json.JSONDecodeError as exc:
+        p.error(f"--samba-kw must be a JSON dict: {exc}")
+    if not isinstance(samba_kw, dict):
+        p.error(f"--samba-kw must be a JSON dict, got {args.samba_kw!r}")
     cases = [Case(fn, d, s) for d in dims for s in (False, True) for fn in functions]
-    jobs = [(c, n, s, args.budget) for c in cases for s in range(args.seeds) for n in names]
-    t0 = time.perf_counter()
     runs: list[Run] = []
+    to_run = names
+    if args.only and not args.reuse:
+        p.error("--only needs --reuse")
+    if saved is not None:
+        in_file = {r["optimizer"] for r in saved["runs"]}
+        to_run = only if only is not None else [n for n in names if n not in in_file]
+        if any(n not in names for n in to_run):
+            p.error(f"--only must be a subset of the optimizers {names}")
+        if saved["budget"] != args.budget:
+            p.error(f"{args.reuse} was run with budget {saved['budget']}, not {args.budget}")
+        by_key = {(r["case"], r["optimizer"], r["seed"]): r for r in saved["runs"]}
+        missing = []
+        for c in cases:
+            for n in names:
+                if n in to_run:
+                    continue
+                for seed in range(args.seeds):
+                    r = by_key.get((c.name, n, seed))
+                    if r is None:
+                        missing.append((c.name, n, seed))
+                    else:
+                        runs.append(Run(**r))
+        if missing:
+            p.error(f"{args.reuse} lacks {len(missing)} runs, e.g. {missing[:3]}; "
+                    "add them to --only or drop them from --optimizers")
+    jobs = [(c, n, s, args.budget, samba_kw)
+            for c in cases for s in range(args.seeds) for n in names if n in to_run]
+    t0 = time.perf_counter()
     ctx = mp.get_context("spawn")
     with ctx.Pool(args.workers) as pool:
         for k, run in enumerate(pool.imap_unordered(run_one, jobs, chunksize=1), 1):
@@ -369,7 +461,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.json:
         with open(args.json, "w") as fh:
             json.dump({"budget": args.budget, "seeds": args.seeds, "dims": dims,
-                       "table": table, "summary": summary,
+                       "samba_kw": samba_kw, "reused_from": args.reuse,
+                       "ran": to_run, "table": table, "summary": summary,
                        "runs": [asdict(r) for r in runs]}, fh, indent=1)
     return 0
 

@@ -7,8 +7,30 @@ One iteration t = 1, 2, ...:
 1. Roulette wheel, eq. (50)-(52) and Fig. 1: bat i draws ``u_i`` and takes modification 1
    if ``u_i <= Pr_1``, else modification 2 (Fig. 1's "i <= Prb_1" is a typo for rand_i).
 2. Bat move for every bat: flight (43) or local walk (44), bounds, acceptance (45) and
-   loudness/pulse update (46), exactly as in :func:`taskspace_fsmc.optimize.bat`. A bat that
-   took modification 2 uses the adapted alpha of eq. (49) in its loudness update.
+   loudness/pulse update (46), as in :func:`taskspace_fsmc.optimize.bat` but for two readings
+   below (``walk`` and ``velocity``). A bat that took modification 2 uses the adapted alpha
+   of eq. (49) in its loudness update.
+
+   - The walk (44), ``gbest + eps * A_mean * s * E`` (``eps`` uniform in [-1, 1] per
+     coordinate, ``s = walk_scale``): NOTES asks for a step that means the same on any box
+     (Griewank's [-600, 600]), which BA gets from the bound widths, ``E = high - low``
+     (``walk="width"``). Then the step only shrinks with ``A_mean``, which falls about as
+     1/t (a bat accepts with probability A_i, and only accepting lowers A_i), so the walk
+     refines slowly. ``walk="spread"`` (default) takes ``E`` = the population's standard
+     deviation per coordinate: as scale-free as the widths (it starts at about
+     width / sqrt(12)), and it contracts geometrically with the swarm, so the walk keeps
+     pace with the search. ``walk="distance"`` takes each bat's ``|x_i - gbest|``. The
+     default ``walk_scale`` is 0.1 for "width" (BA's) and 3 for the others (chosen on the
+     benchmark among 1, 3, 4, 5, 8 and 10: 1 converged too early in 30-D, 5 and more
+     refined more slowly).
+     A coordinate in which every bat agrees gets no walk (the swarm has converged there).
+   - The velocity (43): Yang's code adds ``f_i (gbest - x_i)`` to ``v_i`` in every
+     iteration, moved or not (``velocity="always"``, BA's). A bat that keeps being rejected
+     then piles up velocity and its flights land far outside the swarm (reflected or
+     resampled: random search). ``velocity="accepted"`` (default) reads (43)-(45) as one
+     move of the bat's state ``(x_i, v_i)``: the candidate carries the new velocity and the
+     bat takes it only when the move is accepted (flight or walk); a rejected bat keeps both
+     (modification 1's children carry no velocity: accepting one leaves v_i as it is).
 3. Modification 1, eqs. (47)-(48), for the bats that took it: a DE/rand/1 mutant
    ``x_test = x_m1 + phi1 (x_m2 - x_m3)`` (m1, m2, m3, i distinct; phi1 one scalar in
    [0, 1] per bat) and two crossover children built coordinate by coordinate, each choice
@@ -16,7 +38,12 @@ One iteration t = 1, 2, ...:
    gbest_j`` and ``test2_j = x_test,j if phi3 < phi4 else gbest_j``. Children are brought into
    the box like every other point; both are evaluated (two evaluations per bat, all children
    of the iteration in one batch); the better child is the bat's candidate and goes through
-   the acceptance test (45)-(46).
+   the acceptance test (45)-(46) (``mod1_selection="acceptance"``, default, as NOTES
+   reads it). ``mod1_selection="greedy"`` selects as DE does: the child replaces the bat
+   whenever ``f(child) <= f(x_i)``, with no loudness draw, and the replacement lowers A_i and
+   sets r_i by (46) like an accepted move. It is an option only: with the children's
+   crossover toward gbest it pulls the swarm onto gbest, and on the benchmark it lost to
+   the default on 20 of 20 cases.
 4. Modification 2, eq. (49): ``alpha_new = (1 / (2 t))^(1/t) alpha_old``. Multiplied in
    every iteration alpha collapses (about 0.009 by t = 10), so one of two readings:
 
@@ -28,8 +55,10 @@ One iteration t = 1, 2, ...:
      bat accepts a move: ``A_i <- c_t A_i``. Loudness falls fast early and hardly at all
      late, so acceptance stays alive longer but the local walk (44), whose step is the
      mean loudness, refines more slowly. On the benchmark (benchmarks/optimizers.py,
-     10,000 evaluations, 10 seeds) "initial" had the lower median on 15 of 20 cases, so it
-     is the default.
+     10,000 evaluations, 10 seeds) "initial" had the lower median on 15 of 20 cases with
+     the width-scaled walk but 8 of 20 (2 ties) with the spread-scaled one; it stays the
+     default because it beats more peers (niapy's HybridBatAlgorithm on 9 cases against
+     7; both beat our bat on 19).
 
    Bats that took modification 1 use ``alpha_0``.
 5. Self-adaptation, eqs. (50)-(52): the population is ranked best first (ties by index);
@@ -40,6 +69,15 @@ One iteration t = 1, 2, ...:
 
 The global best is updated from every evaluation. Budgets count evaluations, never
 iterations: an iteration costs ``N + 2 n_1`` evaluations (n_1: bats on modification 1).
+
+Defaults that differ from :func:`~taskspace_fsmc.optimize.bat` (all chosen on the benchmark,
+all within the literature's ranges): ``pulse_rate`` r0 = 0.1 (Yang 2010: "r_i^0 can be
+around zero"; with r0 = 0.5 half the bats fly, and flights rarely improve once the swarm has
+contracted), ``alpha`` = 0.95 (Yang uses 0.9, niapy 0.97; 0.95 did better than 0.9 in 30-D and than
+0.97 overall) and ``population = max(40, 2 dim)`` (of 20, 30, 40 and 60 bats, 40 did best in
+10-D; of 20, 40, 50, 60 and 90, 60 did best in 30-D).
+The defaults before the spread-scaled walk are ``walk="width", velocity="always",
+pulse_rate=0.5, alpha=0.9, population=40`` (bit-identical to the runs of commit 6f865ad).
 """
 
 from __future__ import annotations
@@ -56,26 +94,43 @@ from taskspace_fsmc.optimize._bat import (
     Callback,
     History,
     _Swarm,
+    loudness_update,
     prepare,
+    pulse_rate,
     run_loop,
 )
 from taskspace_fsmc.optimize._problem import (
     Executor,
     OptimizeResult,
     check_int,
+    as_bounds,
     check_real,
     reflect_into_bounds,
 )
 
 __all__ = [
     "ALPHA_SCHEDULES",
+    "MOD1_SELECTIONS",
+    "VELOCITIES",
+    "WALKS",
     "alpha_factor",
+    "default_population",
     "rank_weights",
     "samba",
     "update_modification_probabilities",
 ]
 
 ALPHA_SCHEDULES = ("initial", "acceptance")
+WALKS = ("spread", "width", "distance")
+VELOCITIES = ("accepted", "always")
+#: walk_scale when None: 0.1 of the bound widths (BA's default), 3 swarm spreads otherwise.
+DEFAULT_WALK_SCALE = {"width": 0.1, "spread": 3.0, "distance": 3.0}
+MOD1_SELECTIONS = ("acceptance", "greedy")
+
+
+def default_population(dim: int) -> int:
+    """SAMBA's default number of bats: ``max(40, 2 dim)`` (chosen on the benchmark)."""
+    return max(40, 2 * check_int("dim", dim, 1))
 
 
 def alpha_factor(t: int) -> float:
@@ -142,7 +197,7 @@ def samba(
     bounds: Bounds | Sequence[Sequence[float]],
     *,
     max_evals: int = 10_000,
-    population: int = 40,
+    population: int | None = None,
     max_iter: int | None = None,
     seed: int | np.random.Generator | None = None,
     callback: Callback | None = None,
@@ -153,12 +208,15 @@ def samba(
     f_min: float = 0.0,
     f_max: float = 2.0,
     loudness: float = 1.0,
-    pulse_rate: float = 0.5,
-    alpha: float = 0.9,
+    pulse_rate: float = 0.1,
+    alpha: float = 0.95,
     gamma: float = 0.9,
-    walk_scale: float = 0.1,
+    walk_scale: float | None = None,
     alpha_schedule: Literal["initial", "acceptance"] = "initial",
     prob_floor: float = 0.05,
+    walk: Literal["spread", "width", "distance"] = "spread",
+    velocity: Literal["accepted", "always"] = "accepted",
+    mod1_selection: Literal["acceptance", "greedy"] = "acceptance",
 ) -> OptimizeResult:
     """Minimise ``fun`` over a box with SAMBA (see the module docstring for every reading).
 
@@ -171,6 +229,7 @@ def samba(
         max_evals: Hard cap on evaluations, initial population included; the last batch is
             truncated to fit.
         population: Number of bats N (>= 4; modification 1 needs three other bats).
+            None (default): ``max(40, 2 dim)``, see :func:`default_population`.
         max_iter: Optional cap on iterations (None: only the budget counts).
         seed: int, None or a ``numpy.random.Generator`` (used as is, not copied).
         callback: ``callback(intermediate_result)`` after every iteration; returning True
@@ -182,13 +241,21 @@ def samba(
         args: Extra positional arguments for ``fun``.
         f_min, f_max: Frequency range of eq. (43). Default 0 and 2 (Yang's code).
         loudness: Initial loudness A0 (> 0). Default 1 (Yang 2010).
-        pulse_rate: Initial and limit pulse rate r0 in [0, 1]. Default 0.5.
-        alpha: alpha_0 of eqs. (46) and (49) in (0, 1]. Default 0.9 (Yang 2010).
+        pulse_rate: Initial and limit pulse rate r0 in [0, 1]. Default 0.1 (bat's: 0.5).
+        alpha: alpha_0 of eqs. (46) and (49) in (0, 1]. Default 0.95 (bat's: 0.9).
         gamma: Pulse-rate growth of eq. (46) (> 0). Default 0.9 (Yang 2010).
-        walk_scale: Step of the local walk (44) as a fraction of the bound widths, before
-            the factor ``A_mean``. Default 0.1.
+        walk_scale: Step ``s`` of the local walk (44), in units of its extent ``E`` (see
+            ``walk``), before the factor ``A_mean``. None (default): 0.1 for
+            ``walk="width"``, 3 for "spread" and "distance".
         alpha_schedule: Reading of eq. (49): ``"initial"`` (default) or ``"acceptance"``.
         prob_floor: Floor of the modification probabilities, in [0, 0.5]. Default 0.05.
+        walk: Extent ``E`` of the walk (44) per coordinate: ``"spread"`` (default, the
+            population's standard deviation), ``"width"`` (the bound widths, BA's) or
+            ``"distance"`` (each bat's ``|x_i - gbest|``).
+        velocity: Reading of (43): ``"accepted"`` (default; a bat takes the new velocity
+            only with an accepted move) or ``"always"`` (Yang's code and BA's).
+        mod1_selection: Modification 1's selection: ``"acceptance"`` (default, the test
+            (45)) or ``"greedy"`` (the better child replaces the bat when it is no worse).
 
     Returns:
         :class:`OptimizeResult` with ``pr1_history`` and ``pr2_history`` (entry 0 is 0.5;
@@ -203,11 +270,25 @@ def samba(
             f"alpha_schedule must be one of {ALPHA_SCHEDULES}, got {alpha_schedule!r}"
         )
     prob_floor = check_real("prob_floor", prob_floor, 0.0, 0.5)
+    if velocity not in VELOCITIES:
+        raise InvalidParameterError(f"velocity must be one of {VELOCITIES}, got {velocity!r}")
+    if walk not in WALKS:
+        raise InvalidParameterError(f"walk must be one of {WALKS}, got {walk!r}")
+    if mod1_selection not in MOD1_SELECTIONS:
+        raise InvalidParameterError(
+            f"mod1_selection must be one of {MOD1_SELECTIONS}, got {mod1_selection!r}"
+        )
+    if walk_scale is None:
+        walk_scale = DEFAULT_WALK_SCALE[walk]
+    if population is None:
+        population = default_population(len(as_bounds(bounds)[0]))
     params = BatParameters(f_min, f_max, loudness, pulse_rate, alpha, gamma, walk_scale)
     ev, rng, x0 = prepare(fun, bounds, max_evals=max_evals, population=population,
                           max_iter=max_iter, seed=seed, callback=callback, vectorized=vectorized,
                           executor=executor, x0=x0, args=args)
     sw = _Swarm(ev, rng, population, params, x0)
+    sw.walk = walk
+    sw.velocity = velocity
     probs = np.array([0.5, 0.5])
     hist = History()
     hist.record(sw, probs)
@@ -223,15 +304,21 @@ def samba(
         sw.bat_move(alphas)
         idx = np.flatnonzero(choice == 1)
         if idx.size and ev.remaining > 0:
-            _modification_1(sw, idx, others, alphas)
+            _modification_1(sw, idx, others, alphas, mod1_selection == "greedy")
         probs = update_modification_probabilities(probs, choice, sw.cost, prob_floor)
         return probs
 
     return run_loop(sw, hist, step, max_iter, callback)
 
 
-def _modification_1(sw: _Swarm, idx: np.ndarray, others: np.ndarray, alphas: np.ndarray) -> None:
-    """Eqs. (47)-(48) for bats ``idx``: one batch of 2 children per bat, then acceptance."""
+def _modification_1(sw: _Swarm, idx: np.ndarray, others: np.ndarray, alphas: np.ndarray,
+                    greedy: bool = False) -> None:
+    """Eqs. (47)-(48) for bats ``idx``: one batch of 2 children per bat, then selection.
+
+    ``greedy=False``: the better child goes through the acceptance test (45)-(46).
+    ``greedy=True``: it replaces the bat whenever ``f(child) <= f(x_i)`` (no loudness draw),
+    and the replacement updates A_i and r_i by (46) like an accepted move.
+    """
     rng, gbest, X = sw.rng, sw.ev.best_x, sw.X
     k, dim = idx.size, sw.dim
     picks = np.stack([rng.choice(others.shape[1], size=3, replace=False) for _ in range(k)])
@@ -251,4 +338,12 @@ def _modification_1(sw: _Swarm, idx: np.ndarray, others: np.ndarray, alphas: np.
     take2 = e2 & (c2 < c1)
     cand = np.where(take2[:, None], children[1::2], children[0::2])
     cand_cost = np.where(take2, c2, c1)
-    sw.accept(idx, cand, cand_cost, e1, alphas[idx])
+    if not greedy:
+        sw.accept(idx, cand, cand_cost, e1, alphas[idx])
+        return
+    ok = e1 & (cand_cost <= sw.cost[idx])
+    acc = idx[ok]
+    sw.X[acc] = cand[ok]
+    sw.cost[acc] = cand_cost[ok]
+    sw.A[acc] = loudness_update(sw.A[acc], alphas[idx][ok])
+    sw.r[acc] = pulse_rate(sw.r0, sw.gamma, sw.t)
