@@ -9,7 +9,7 @@ OUT    ?= out/reproduce
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade "pip>=24,<27"
-	$(PY) -m pip install --quiet -e ".[test]"
+	$(PY) -m pip install --quiet -e ".[test,bench]"
 	touch $@
 
 ## reproduce: set up .venv and run the paper's three steps; writes $(OUT)/report.md
@@ -20,10 +20,9 @@ reproduce: $(VENV)/.installed
 test: $(VENV)/.installed
 	$(PY) -m pytest -q
 
-## bench: benchmarks (installs the peers of the bench extra)
+## bench: the optimizer benchmark against its peers (niapy, cma: the bench extra)
 bench: $(VENV)/.installed
-	$(PY) -m pip install --quiet -e ".[test,bench]"
-	$(PY) benchmarks/optimizers.py
+	$(PY) -m benchmarks.optimizers
 
 lint: $(VENV)/.installed
 	$(VENV)/bin/ruff check .
