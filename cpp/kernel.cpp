@@ -1,0 +1,580 @@
+// Compiled closed loop of taskspace_fsmc: whole rollouts of plant + task-space controller.
+//
+// It mirrors taskspace_fsmc/simulate.py, model.py and controllers/ operation by operation
+// (same Pinocchio calls, same order of floating-point operations where it matters), so its
+// trajectories agree with the Python path to round-off. Python samples the reference on the
+// control grid and the disturbance at the integrator's stage times, and allocates every
+// output array; this file only loops. A batch of gain sets is spread over std::threads with
+// the GIL released; each thread owns its pinocchio::Data.
+
+#include <nanobind/nanobind.h>
+#include <nanobind/ndarray.h>
+#include <nanobind/stl/string.h>
+#include <nanobind/stl/vector.h>
+
+#include <pinocchio/multibody.hpp>
+#include <pinocchio/spatial.hpp>
+#include <pinocchio/algorithm/aba.hpp>
+#include <pinocchio/algorithm/crba.hpp>
+#include <pinocchio/algorithm/frames.hpp>
+#include <pinocchio/algorithm/jacobian.hpp>
+#include <pinocchio/algorithm/joint-configuration.hpp>
+#include <pinocchio/algorithm/kinematics.hpp>
+#include <pinocchio/algorithm/rnea.hpp>
+#include <pinocchio/serialization.hpp>
+
+#include <Eigen/Dense>
+
+#include <algorithm>
+#include <atomic>
+#include <chrono>
+#include <cmath>
+#include <cstdint>
+#include <stdexcept>
+#include <string>
+#include <thread>
+#include <vector>
+
+namespace nb = nanobind;
+using pinocchio::Data;
+using pinocchio::Model;
+using Eigen::MatrixXd;
+using Eigen::VectorXd;
+using Eigen::Map;
+using RowMat = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
+
+using In1 = nb::ndarray<const double, nb::ndim<1>, nb::c_contig, nb::device::cpu>;
+using In2 = nb::ndarray<const double, nb::ndim<2>, nb::c_contig, nb::device::cpu>;
+using Out2 = nb::ndarray<double, nb::ndim<2>, nb::c_contig, nb::device::cpu>;
+using Out3 = nb::ndarray<double, nb::ndim<3>, nb::c_contig, nb::device::cpu>;
+using OutI2 = nb::ndarray<int64_t, nb::ndim<2>, nb::c_contig, nb::device::cpu>;
+
+namespace {
+
+constexpr auto kWorld = pinocchio::LOCAL_WORLD_ALIGNED;
+
+enum Kind { SMC = 0, FSMC = 1, BLSMC = 2, CTPD = 3 };
+enum Status { OK = 0, NOT_FINITE = 1, JOINT_VELOCITY = 2, ERROR_BOUND = 3, SINGULAR = 4 };
+
+// Indices into the settings vector handed over by kernel.py (kept in one place there too).
+enum Setting {
+  S_DT, S_SUBSTEPS, S_INTEGRATOR, S_NSTEPS, S_MIN_SIGMA, S_MAX_ERROR, S_MAX_QD,
+  S_SETTLING, S_CONV_TOL, S_POSTURE_KP, S_POSTURE_KD, S_VISCOUS, S_COULOMB, S_COULOMB_V,
+  S_DELAY, S_COUNT
+};
+
+Model load_model(const std::string & text) {
+  Model m;
+  m.loadFromString(text);
+  return m;
+}
+
+// sigma_min of a (rows x nv) matrix, rows <= nv, as numpy's svd(..)[-1].
+double sigma_min(const MatrixXd & J) {
+  Eigen::JacobiSVD<MatrixXd> svd(J);
+  return svd.singularValues()(svd.singularValues().size() - 1);
+}
+
+// zmf of fuzzy.py: 1 below a, 0 above b, two quadratic pieces meeting at (a + b) / 2.
+double zmf(double s, double a, double b) {
+  const double w = b - a;
+  const double mid = 0.5 * (a + b);
+  if (s <= a) return 1.0;
+  if (s <= mid) { const double r = (s - a) / w; return 1.0 - 2.0 * (r * r); }
+  if (s <= b) { const double r = (s - b) / w; return 2.0 * (r * r); }
+  return 0.0;
+}
+
+double fuzzy_switch(double s, double g1, double g2) {
+  const double mu1 = zmf(s, -g1, g1);
+  const double mu2 = 1.0 - zmf(s, -g2, g2);
+  return (mu2 - mu1) / (mu1 + mu2);
+}
+
+double sgn(double s) { return s > 0 ? 1.0 : (s < 0 ? -1.0 : 0.0); }
+
+struct Problem {
+  Model plant, est;
+  pinocchio::FrameIndex fid_plant, fid_est;
+  std::vector<int> rows;            // rows of the 6-D frame motion, in task order
+  std::vector<int> lin, rot;        // task indices of position / orientation rows
+  double damping_threshold, damping;
+  int n, nq, nv;
+
+  Problem(const std::string & plant_text, const std::string & est_text, int fp, int fe,
+          std::vector<int> rows_, double thr, double damp)
+      : plant(load_model(plant_text)), est(load_model(est_text)), fid_plant(fp), fid_est(fe),
+        rows(std::move(rows_)), damping_threshold(thr), damping(damp) {
+    n = static_cast<int>(rows.size());
+    nq = plant.nq;
+    nv = plant.nv;
+    if (est.nq != nq || est.nv != nv)
+      throw std::invalid_argument("plant and estimated models differ in nq/nv");
+    if (fp < 0 || fp >= static_cast<int>(plant.frames.size()) || fe < 0 ||
+        fe >= static_cast<int>(est.frames.size()))
+      throw std::invalid_argument("frame id out of range");
+    for (int i = 0; i < n; ++i) {
+      if (rows[i] < 0 || rows[i] > 5) throw std::invalid_argument("task row out of [0, 6)");
+      (rows[i] < 3 ? lin : rot).push_back(i);
+    }
+  }
+};
+
+// Everything one rollout reads; shared by all threads (read only).
+struct Inputs {
+  int kind;
+  const double * gains;  // (B, P) packed as kernel.py packs them
+  int P;
+  const double * settings;
+  const double * q0;
+  const double * qd0;
+  const double * xr;  // (N+1, n) reference x_d, xdot_d, xddot_d
+  const double * xdr;
+  const double * xddr;
+  const double * Rr;    // (N+1, 9) desired rotation (row-major), or null without orientation
+  const double * dist;  // (N * substeps * stages, n) disturbance at the stage times
+  const double * torque_limit;  // nv or null
+  const double * force_limit;   // n or null
+  const double * posture;       // nq or null (then q0)
+  const double * noise;         // (N+1, 12): position, velocity, rotation noise; or null
+  double * series;              // (B, N+1, W) or null
+  int W;
+  double * metrics;             // (B, MW)
+  int MW;
+  int64_t * status;             // (B, 2): status, tick
+  double * snapshot;            // (B, SW): sigma, q, qd, u, e at the failing tick
+  int SW;
+};
+
+// Workspace of one thread.
+struct Work {
+  Data dp, de;  // plant data, estimated-model data
+  MatrixXd J6, Jp, J, M, MinvJT, lam, D, A;
+  VectorXd q, qd, u, tau, zero, h, jdqd, F, s, e, edot, rhs, tau0, tmp, tau_null;
+  VectorXd a1, a2, a3, a4, v2, v3, v4, q2, q3, q4, qn, qdn, dq;
+  Eigen::PartialPivLU<MatrixXd> luM, luL;
+  Work(const Problem & p)
+      : dp(p.plant), de(p.est), J6(6, p.nv), Jp(p.n, p.nv), J(p.n, p.nv), M(p.nv, p.nv),
+        MinvJT(p.nv, p.n), lam(p.n, p.n), D(p.n, p.n), A(p.n, p.n), q(p.nq), qd(p.nv),
+        u(p.nv), tau(p.nv), zero(VectorXd::Zero(p.nv)), h(p.nv), jdqd(p.n), F(p.n), s(p.n),
+        e(p.n), edot(p.n), rhs(p.n), tau0(p.nv), tmp(p.n), tau_null(p.nv), a1(p.nv),
+        a2(p.nv), a3(p.nv), a4(p.nv), v2(p.nv), v3(p.nv), v4(p.nv), q2(p.nq), q3(p.nq),
+        q4(p.nq), qn(p.nq), qdn(p.nv), dq(p.nv), luM(p.nv), luL(p.n) {}
+};
+
+struct Measurement {
+  Eigen::Vector3d pos;
+  Eigen::Matrix3d R;
+  Eigen::Matrix<double, 6, 1> vel;
+};
+
+// J of the plant at q: selected rows of the world-aligned frame Jacobian (model.jacobian).
+void plant_jacobian(const Problem & p, Work & w, const VectorXd & q) {
+  w.J6.setZero();
+  pinocchio::computeFrameJacobian(p.plant, w.dp, q, p.fid_plant, kWorld, w.J6);
+  for (int i = 0; i < p.n; ++i) w.Jp.row(i) = w.J6.row(p.rows[i]);
+}
+
+// Plant.acceleration: ABA with u - J^T T_dx (+ friction). Uses w.Jp if fresh.
+void acceleration(const Problem & p, Work & w, const Inputs & in, const VectorXd & q,
+                  const VectorXd & qd, const double * d, bool jacobian_fresh, VectorXd & out) {
+  if (!jacobian_fresh) plant_jacobian(p, w, q);
+  Map<const VectorXd> dv(d, p.n);
+  w.tau.noalias() = w.u - w.Jp.transpose() * dv;
+  const double visc = in.settings[S_VISCOUS], coul = in.settings[S_COULOMB];
+  if (visc > 0 || coul > 0) {
+    const double cv = in.settings[S_COULOMB_V];
+    for (int i = 0; i < p.nv; ++i)
+      w.tau[i] = w.tau[i] + (-visc * qd[i] - coul * std::tanh(qd[i] / cv));
+  }
+  out = pinocchio::aba(p.plant, w.dp, q, qd, w.tau);
+}
+
+void run_one(const Problem & p, const Inputs & in, int b) {
+  Work w(p);
+  const double * g = in.gains + static_cast<size_t>(b) * in.P;
+  const int n = p.n, nq = p.nq, nv = p.nv;
+  // packed gains: lam/kp (n), K/kd (n), A (n*n, row-major), gamma1, gamma2, phi
+  Map<const VectorXd> lam(g, n), K(g + n, n);
+  w.A = Map<const RowMat>(g + 2 * n, n, n);
+  const double gamma1 = g[2 * n + n * n], gamma2 = g[2 * n + n * n + 1];
+  const double phi = g[2 * n + n * n + 2];
+  const double * S = in.settings;
+  const double dt = S[S_DT];
+  const int substeps = static_cast<int>(S[S_SUBSTEPS]);
+  const bool euler = S[S_INTEGRATOR] != 0;
+  const int stages = euler ? 1 : 3;
+  const long N = static_cast<long>(S[S_NSTEPS]);
+  const double min_sigma = S[S_MIN_SIGMA];  // <= 0: no stop
+  const double hstep = dt / substeps;
+  const int delay = static_cast<int>(S[S_DELAY]);
+  const bool redundant = nv > n;
+
+  w.q = Map<const VectorXd>(in.q0, nq);
+  w.qd = Map<const VectorXd>(in.qd0, nv);
+  VectorXd q_posture = in.posture ? VectorXd(Map<const VectorXd>(in.posture, nq)) : w.q;
+
+  // running metrics
+  double * met = in.metrics + static_cast<size_t>(b) * in.MW;
+  std::fill(met, met + in.MW, 0.0);
+  double * m_max = met;                 // n
+  double * m_after = met + n;           // n
+  double * m_mrse = met + 2 * n;        // 2: sum |e_lin|, sum |e_rot|
+  double * m_last = met + 2 * n + 2;    // n: last tick with |e_i| > tol (-1: none)
+  double * m_u2 = met + 3 * n + 2;      // nv: sum u^2
+  double * m_peak = m_u2 + nv;          // nv
+  double * m_chat = m_peak + nv;        // nv: sum (second difference)^2
+  for (int i = 0; i < n; ++i) m_last[i] = -1.0;
+  VectorXd u_prev1(nv), u_prev2(nv);
+
+  std::vector<Measurement> ring(delay + 1);
+  int64_t * st = in.status + 2 * static_cast<size_t>(b);
+  st[0] = OK;
+  st[1] = N;
+  double * series_b = in.series ? in.series + static_cast<size_t>(b) * (N + 1) * in.W : nullptr;
+
+  for (long k = 0; k <= N; ++k) {
+    const double t = static_cast<double>(k) * dt;
+    // truth: the plant's task-space sensor (model.measure)
+    pinocchio::forwardKinematics(p.plant, w.dp, w.q, w.qd);
+    const pinocchio::SE3 & oMf = pinocchio::updateFramePlacement(p.plant, w.dp, p.fid_plant);
+    Measurement truth;
+    truth.pos = oMf.translation();
+    truth.R = oMf.rotation();
+    truth.vel = pinocchio::getFrameVelocity(p.plant, w.dp, p.fid_plant, kWorld).toVector();
+    plant_jacobian(p, w, w.q);
+    const double sigma_true = sigma_min(w.Jp);
+    auto fail = [&](int code) {
+      st[0] = code;
+      st[1] = k;
+      double * sn = in.snapshot + static_cast<size_t>(b) * in.SW;
+      sn[0] = sigma_true;
+      Map<VectorXd>(sn + 1, nq) = w.q;
+      Map<VectorXd>(sn + 1 + nq, nv) = w.qd;
+      Map<VectorXd>(sn + 1 + nq + nv, nv) = w.u;
+      Map<VectorXd>(sn + 1 + nq + 2 * nv, n) = w.e;
+    };
+    if (min_sigma > 0 && sigma_true < min_sigma) { w.u.setZero(); w.e.setZero(); fail(SINGULAR); return; }
+    // sensor effects: noise, then delay
+    Measurement meas = truth;
+    if (in.noise) {
+      const double * z = in.noise + 12 * k;
+      meas.pos += Map<const Eigen::Vector3d>(z);
+      meas.vel += Map<const Eigen::Matrix<double, 6, 1>>(z + 3);
+      if (z[9] != 0 || z[10] != 0 || z[11] != 0)
+        meas.R = pinocchio::exp3(Map<const Eigen::Vector3d>(z + 9)) * truth.R;
+    }
+    if (delay > 0) {
+      ring[k % (delay + 1)] = meas;
+      meas = ring[(k < delay ? 0 : k - delay) % (delay + 1)];
+    }
+
+    // controller terms on the estimated model (TaskSpaceModel.evaluate)
+    pinocchio::forwardKinematics(p.est, w.de, w.q, w.qd, w.zero);
+    pinocchio::updateFramePlacement(p.est, w.de, p.fid_est);
+    const Eigen::Matrix<double, 6, 1> acc =
+        pinocchio::getFrameClassicalAcceleration(p.est, w.de, p.fid_est, kWorld).toVector();
+    for (int i = 0; i < n; ++i) w.jdqd[i] = acc[p.rows[i]];
+    pinocchio::computeJointJacobians(p.est, w.de, w.q);
+    w.J6.setZero();
+    pinocchio::getFrameJacobian(p.est, w.de, p.fid_est, kWorld, w.J6);
+    for (int i = 0; i < n; ++i) w.J.row(i) = w.J6.row(p.rows[i]);
+    pinocchio::crba(p.est, w.de, w.q);
+    w.M = w.de.M;
+    w.M.triangularView<Eigen::StrictlyLower>() = w.M.transpose();
+    w.h = pinocchio::nonLinearEffects(p.est, w.de, w.q, w.qd);
+    w.luM.compute(w.M);
+    w.MinvJT = w.luM.solve(w.J.transpose());
+    // task_inertia: exact inverse, damped below the threshold on sigma_min(J)
+    w.lam.noalias() = w.J * w.MinvJT;
+    const MatrixXd lam_raw = w.lam;
+    w.lam = 0.5 * (lam_raw + lam_raw.transpose());
+    const double sigma_est = sigma_min(w.J);
+    double mu2 = 0.0;
+    if (sigma_est >= p.damping_threshold) {
+      w.luL.compute(w.lam);
+      w.D = w.luL.inverse();
+    } else {
+      const double ratio = sigma_est / p.damping_threshold;
+      const double scale = w.lam.trace() / n;
+      mu2 = p.damping * (1.0 - ratio * ratio) * scale * scale;
+      MatrixXd L2 = w.lam * w.lam;
+      L2.diagonal().array() += mu2;
+      w.luL.compute(L2);
+      const MatrixXd Dd = w.luL.solve(w.lam);
+      w.D = 0.5 * (Dd + Dd.transpose());
+    }
+    // H_x = D_x (J M^-1 h - Jdot qd)
+    w.rhs.noalias() = w.MinvJT.transpose() * w.h;
+    w.rhs -= w.jdqd;
+    const VectorXd Hx = w.D * w.rhs;
+
+    // error from the measurement (TaskSpaceModel.error)
+    const double * xr = in.xr + static_cast<size_t>(k) * n;
+    const double * xdr = in.xdr + static_cast<size_t>(k) * n;
+    const double * xddr = in.xddr + static_cast<size_t>(k) * n;
+    for (int i : p.lin) w.e[i] = meas.pos[p.rows[i]] - xr[i];
+    if (!p.rot.empty()) {
+      const Eigen::Matrix3d Rd = Map<const Eigen::Matrix<double, 3, 3, Eigen::RowMajor>>(in.Rr + 9 * k);
+      const Eigen::Matrix3d RRdT = meas.R * Rd.transpose();
+      const Eigen::Vector3d er = pinocchio::log3(RRdT);
+      for (int i : p.rot) w.e[i] = er[p.rows[i] - 3];
+    }
+    for (int i = 0; i < n; ++i) w.edot[i] = meas.vel[p.rows[i]] - xdr[i];
+
+    // task force
+    VectorXd Fhat(n);
+    if (in.kind == CTPD) {
+      for (int i = 0; i < n; ++i) w.tmp[i] = xddr[i] - K[i] * w.edot[i] - lam[i] * w.e[i];
+      w.F = w.D * w.tmp + Hx;
+      Fhat = w.F;
+      w.s.setZero();
+    } else {
+      for (int i = 0; i < n; ++i) {
+        w.s[i] = w.edot[i] + lam[i] * w.e[i];
+        w.tmp[i] = xddr[i] - lam[i] * w.edot[i];
+      }
+      Fhat = w.D * w.tmp + Hx;
+      VectorXd sw(n);
+      for (int i = 0; i < n; ++i) {
+        if (in.kind == SMC) sw[i] = sgn(w.s[i]);
+        else if (in.kind == FSMC) sw[i] = fuzzy_switch(w.s[i], gamma1, gamma2);
+        else sw[i] = std::clamp(w.s[i] / phi, -1.0, 1.0);
+      }
+      VectorXd Ks(n);
+      for (int i = 0; i < n; ++i) Ks[i] = Fhat[i] - K[i] * sw[i];
+      w.F = Ks - w.A * w.s;
+    }
+    if (in.force_limit)
+      for (int i = 0; i < n; ++i)
+        w.F[i] = std::clamp(w.F[i], -in.force_limit[i], in.force_limit[i]);
+    w.u.noalias() = w.J.transpose() * w.F;
+    w.tau_null.setZero();
+    if (redundant) {
+      const double kp = S[S_POSTURE_KP], kd = S[S_POSTURE_KD];
+      VectorXd acc0(nv);
+      for (int i = 0; i < nv; ++i) acc0[i] = -kp * (w.q[i] - q_posture[i]) - kd * w.qd[i];
+      w.tau0.noalias() = w.M * acc0;
+      const MatrixXd JbarT = w.D * w.MinvJT.transpose();
+      const VectorXd y = JbarT * w.tau0;
+      w.tau_null = w.tau0 - w.J.transpose() * y;
+      w.u += w.tau_null;
+    }
+    if (in.torque_limit)
+      for (int i = 0; i < nv; ++i)
+        w.u[i] = std::clamp(w.u[i], -in.torque_limit[i], in.torque_limit[i]);
+
+    // _check_step
+    if (!w.q.allFinite() || !w.qd.allFinite() || !w.u.allFinite() || !w.e.allFinite()) {
+      fail(NOT_FINITE);
+      return;
+    }
+    if (w.qd.cwiseAbs().maxCoeff() > S[S_MAX_QD]) { fail(JOINT_VELOCITY); return; }
+    if (w.e.cwiseAbs().maxCoeff() > S[S_MAX_ERROR]) { fail(ERROR_BOUND); return; }
+
+    // records and running metrics
+    if (series_b) {
+      double * r = series_b + static_cast<size_t>(k) * in.W;
+      Map<VectorXd>(r, nq) = w.q;
+      r += nq;
+      Map<VectorXd>(r, nv) = w.qd;
+      r += nv;
+      for (int i = 0; i < n; ++i) {  // x: selected entries of [position, log3(rotation)]
+        const int row = p.rows[i];
+        r[i] = row < 3 ? truth.pos[row] : 0.0;
+      }
+      if (!p.rot.empty()) {
+        const Eigen::Vector3d lr = pinocchio::log3(truth.R);
+        for (int i : p.rot) r[i] = lr[p.rows[i] - 3];
+      }
+      r += n;
+      for (int i = 0; i < n; ++i) r[i] = truth.vel[p.rows[i]];
+      r += n;
+      Map<VectorXd>(r, n) = w.e; r += n;
+      Map<VectorXd>(r, n) = w.s; r += n;
+      Map<VectorXd>(r, n) = w.F; r += n;
+      Map<VectorXd>(r, n) = Fhat; r += n;
+      Map<VectorXd>(r, nv) = w.u; r += nv;
+      Map<VectorXd>(r, nv) = w.tau_null; r += nv;
+      r[0] = sigma_true;
+      Eigen::JacobiSVD<MatrixXd> svd(lam_raw);  // np.linalg.cond(J @ Minv_JT)
+      const VectorXd sv = svd.singularValues();
+      r[1] = sv[0] / sv[sv.size() - 1];
+      r[2] = mu2;
+    }
+    const bool after = t >= S[S_SETTLING];
+    double e_lin2 = 0.0, e_rot2 = 0.0;
+    for (int i = 0; i < n; ++i) {
+      const double ae = std::abs(w.e[i]);
+      m_max[i] = std::max(m_max[i], ae);
+      if (after) m_after[i] = std::max(m_after[i], ae);
+      if (ae > S[S_CONV_TOL]) m_last[i] = static_cast<double>(k);
+    }
+    for (int i : p.lin) e_lin2 += w.e[i] * w.e[i];
+    for (int i : p.rot) e_rot2 += w.e[i] * w.e[i];
+    m_mrse[0] += std::sqrt(e_lin2);
+    m_mrse[1] += std::sqrt(e_rot2);
+    for (int i = 0; i < nv; ++i) {
+      m_u2[i] += w.u[i] * w.u[i];
+      m_peak[i] = std::max(m_peak[i], std::abs(w.u[i]));
+      if (k >= 2) {
+        const double d2 = w.u[i] - 2 * u_prev1[i] + u_prev2[i];
+        m_chat[i] += d2 * d2;
+      }
+    }
+    u_prev2 = u_prev1;
+    u_prev1 = w.u;
+    if (k == N) break;
+
+    // plant: Plant.step, substeps times, torque held
+    for (int sub = 0; sub < substeps; ++sub) {
+      const double * d = in.dist + (static_cast<size_t>(k) * substeps + sub) * stages * n;
+      const double hh = hstep;
+      const bool fresh = sub == 0;  // w.Jp holds J(q_k) from the sensor step
+      if (euler) {
+        acceleration(p, w, in, w.q, w.qd, d, fresh, w.a1);
+        w.qdn = w.qd + hh * w.a1;
+        w.dq = w.qdn * hh;
+        pinocchio::integrate(p.plant, w.q, w.dq, w.qn);
+      } else {
+        acceleration(p, w, in, w.q, w.qd, d, fresh, w.a1);
+        w.v2 = w.qd + 0.5 * hh * w.a1;
+        w.dq = 0.5 * hh * w.qd;
+        pinocchio::integrate(p.plant, w.q, w.dq, w.q2);
+        acceleration(p, w, in, w.q2, w.v2, d + n, false, w.a2);
+        w.v3 = w.qd + 0.5 * hh * w.a2;
+        w.dq = 0.5 * hh * w.v2;
+        pinocchio::integrate(p.plant, w.q, w.dq, w.q3);
+        acceleration(p, w, in, w.q3, w.v3, d + n, false, w.a3);
+        w.v4 = w.qd + hh * w.a3;
+        w.dq = hh * w.v3;
+        pinocchio::integrate(p.plant, w.q, w.dq, w.q4);
+        acceleration(p, w, in, w.q4, w.v4, d + 2 * n, false, w.a4);
+        w.dq = hh / 6.0 * (w.qd + 2 * w.v2 + 2 * w.v3 + w.v4);
+        pinocchio::integrate(p.plant, w.q, w.dq, w.qn);
+        w.qdn = w.qd + hh / 6.0 * (w.a1 + 2 * w.a2 + 2 * w.a3 + w.a4);
+      }
+      w.q = w.qn;
+      w.qd = w.qdn;
+    }
+  }
+}
+
+template <typename T, typename A>
+const T * opt_ptr(const A & a) {
+  return a.size() == 0 ? nullptr : a.data();
+}
+
+void run(const Problem & p, int kind, In2 gains, In1 settings, In1 q0, In1 qd0, In2 xr,
+         In2 xdr, In2 xddr, In2 Rr, In2 dist, In1 torque_limit, In1 force_limit, In1 posture,
+         In2 noise, Out3 series, Out2 metrics, OutI2 status, Out2 snapshot, int threads) {
+  if (settings.shape(0) != S_COUNT) throw std::invalid_argument("settings has the wrong length");
+  if (kind < SMC || kind > CTPD) throw std::invalid_argument("unknown controller kind");
+  const long N = static_cast<long>(settings(S_NSTEPS));
+  const int substeps = static_cast<int>(settings(S_SUBSTEPS));
+  const int stages = settings(S_INTEGRATOR) != 0 ? 1 : 3;
+  const size_t B = gains.shape(0);
+  auto need = [](bool ok, const char * what) {
+    if (!ok) throw std::invalid_argument(std::string("kernel input has the wrong shape: ") + what);
+  };
+  need(gains.shape(1) == static_cast<size_t>(2 * p.n + p.n * p.n + 3), "gains");
+  need(q0.shape(0) == static_cast<size_t>(p.nq) && qd0.shape(0) == static_cast<size_t>(p.nv), "q0/qd0");
+  for (const In2 * a : {&xr, &xdr, &xddr})
+    need(a->shape(0) == static_cast<size_t>(N + 1) && a->shape(1) == static_cast<size_t>(p.n), "reference");
+  need(p.rot.empty() || (Rr.shape(0) == static_cast<size_t>(N + 1) && Rr.shape(1) == 9), "rotation");
+  need(dist.shape(0) == static_cast<size_t>(N * substeps * stages) && dist.shape(1) == static_cast<size_t>(p.n), "disturbance");
+  need(torque_limit.shape(0) == 0 || torque_limit.shape(0) == static_cast<size_t>(p.nv), "torque_limit");
+  need(force_limit.shape(0) == 0 || force_limit.shape(0) == static_cast<size_t>(p.n), "force_limit");
+  need(posture.shape(0) == 0 || posture.shape(0) == static_cast<size_t>(p.nq), "posture");
+  need(noise.shape(0) == 0 || (noise.shape(0) == static_cast<size_t>(N + 1) && noise.shape(1) == 12), "noise");
+  const int W = p.nq + p.nv + 6 * p.n + 2 * p.nv + 3;
+  const bool keep = series.shape(0) != 0;
+  need(!keep || (series.shape(0) == B && series.shape(1) == static_cast<size_t>(N + 1) &&
+                 series.shape(2) == static_cast<size_t>(W)), "series");
+  const int MW = 3 * p.n + 2 + 3 * p.nv;
+  need(metrics.shape(0) == B && metrics.shape(1) == static_cast<size_t>(MW), "metrics");
+  need(status.shape(0) == B && status.shape(1) == 2, "status");
+  const int SW = 1 + p.nq + 2 * p.nv + p.n;
+  need(snapshot.shape(0) == B && snapshot.shape(1) == static_cast<size_t>(SW), "snapshot");
+
+  Inputs in{kind, gains.data(), static_cast<int>(gains.shape(1)), settings.data(), q0.data(),
+            qd0.data(), xr.data(), xdr.data(), xddr.data(),
+            p.rot.empty() ? nullptr : Rr.data(), dist.data(),
+            opt_ptr<double>(torque_limit), opt_ptr<double>(force_limit),
+            opt_ptr<double>(posture), opt_ptr<double>(noise),
+            keep ? series.data() : nullptr, W, metrics.data(), MW, status.data(),
+            snapshot.data(), SW};
+  const int T = std::max(1, std::min<int>(threads, static_cast<int>(B)));
+  nb::gil_scoped_release release;
+  std::atomic<size_t> next{0};
+  std::vector<std::string> errors(T);
+  auto worker = [&](int id) {
+    try {
+      for (size_t b = next++; b < B; b = next++) run_one(p, in, static_cast<int>(b));
+    } catch (const std::exception & ex) {
+      errors[id] = ex.what();
+      next = B;
+    }
+  };
+  if (T == 1) {
+    worker(0);
+  } else {
+    std::vector<std::thread> pool;
+    for (int i = 0; i < T; ++i) pool.emplace_back(worker, i);
+    for (auto & th : pool) th.join();
+  }
+  for (const auto & e : errors)
+    if (!e.empty()) throw std::runtime_error("kernel rollout failed: " + e);
+}
+
+// The floor: the Pinocchio calls one closed-loop step needs, alone, in a C++ loop.
+// 4 ABA of the plant (RK4 stages), then the estimated model's kinematics with Jdot qd,
+// joint Jacobians, CRBA and nonlinear effects. Returns microseconds per step.
+double floor_us(const Problem & p, In1 q, In1 qd, In1 tau, long iterations) {
+  Data dp(p.plant), de(p.est);
+  const Map<const VectorXd> qv(q.data(), p.nq), vv(qd.data(), p.nv), tv(tau.data(), p.nv);
+  const VectorXd zero = VectorXd::Zero(p.nv);
+  double sink = 0.0;
+  nb::gil_scoped_release release;
+  const auto start = std::chrono::steady_clock::now();
+  for (long i = 0; i < iterations; ++i) {
+    for (int stage = 0; stage < 4; ++stage) sink += pinocchio::aba(p.plant, dp, qv, vv, tv)[0];
+    pinocchio::forwardKinematics(p.est, de, qv, vv, zero);
+    pinocchio::updateFramePlacement(p.est, de, p.fid_est);
+    pinocchio::computeJointJacobians(p.est, de, qv);
+    sink += pinocchio::crba(p.est, de, qv)(0, 0);
+    sink += pinocchio::nonLinearEffects(p.est, de, qv, vv)[0];
+  }
+  const double us = std::chrono::duration<double, std::micro>(
+                        std::chrono::steady_clock::now() - start).count();
+  if (sink == 42.4242) return -1.0;  // keeps the loop from being optimised away
+  return us / static_cast<double>(iterations);
+}
+
+// One ABA of the plant in C++, for the floor table and a sanity check of the model transfer.
+std::vector<double> aba_plant(const Problem & p, In1 q, In1 qd, In1 tau) {
+  Data d(p.plant);
+  const VectorXd a = pinocchio::aba(p.plant, d, Map<const VectorXd>(q.data(), p.nq),
+                                    Map<const VectorXd>(qd.data(), p.nv),
+                                    Map<const VectorXd>(tau.data(), p.nv));
+  return std::vector<double>(a.data(), a.data() + a.size());
+}
+
+}  // namespace
+
+NB_MODULE(_kernel, m) {
+  m.doc() = "Compiled closed-loop rollouts of taskspace_fsmc (see taskspace_fsmc/kernel.py)";
+  m.attr("SETTINGS") = static_cast<int>(S_COUNT);
+  nb::class_<Problem>(m, "Problem")
+      .def(nb::init<const std::string &, const std::string &, int, int, std::vector<int>, double,
+                    double>(),
+           nb::arg("plant"), nb::arg("estimated"), nb::arg("plant_frame"),
+           nb::arg("estimated_frame"), nb::arg("rows"), nb::arg("damping_threshold"),
+           nb::arg("damping"))
+      .def_ro("nq", &Problem::nq)
+      .def_ro("nv", &Problem::nv)
+      .def_ro("n", &Problem::n)
+      .def("run", &run)
+      .def("floor_us", &floor_us)
+      .def("aba", &aba_plant);
+}
