@@ -1,0 +1,216 @@
+"""The compiled kernel gives the Python path's trajectories, metrics and errors.
+
+Agreement is measured per recorded field as max|kernel - python| / max|python| (a normwise
+relative difference, so entries that cross zero do not blow it up) and must stay below 1e-9.
+Both paths run the same Pinocchio calls in the same order; what differs is LAPACK (numpy) vs
+Eigen for the small solves and summation orders, about 1e-16 per step, and the closed loop
+does not amplify it: measured differences are 1e-13 or less.
+
+SMC's sgn(s) could in principle flip where |s| is within round-off of zero at a tick and
+then the runs part by a bounded amount. On the horizons below no flip happens (the measured
+difference stays at 1e-14): it would need |s| < ~1e-13 m/s at one of a few thousand ticks,
+while the chattering SMC's |s| at the ticks is spread over ~1e-3 m/s.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import taskspace_fsmc as tf
+from taskspace_fsmc import kernel, paper
+from taskspace_fsmc.controllers.defaults import default_gains
+from taskspace_fsmc.reproduce import PaperScenario, table_gains
+from taskspace_fsmc.simulate import simulate
+
+needs_kernel = pytest.mark.skipif(not kernel.available(),
+                                  reason=f"compiled kernel not built: {kernel.IMPORT_ERROR}")
+
+TOL = 1e-9
+FIELDS = ("q", "qd", "x", "xdot", "e", "s", "F", "F_hat", "u", "tau_null", "sigma_min",
+          "damping", "disturbance", "x_d", "xdot_d", "xddot_d")
+CLASSES = {"smc": tf.SlidingModeController, "fsmc": tf.FuzzySlidingModeController,
+           "bl-smc": tf.BoundaryLayerSMC, "ct-pd": tf.ComputedTorquePD}
+
+
+def relative_difference(a, b) -> float:
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    scale = np.max(np.abs(b)) if b.size else 0.0
+    diff = np.max(np.abs(a - b)) if b.size else 0.0
+    return float(diff / scale) if scale > 0 else float(diff)
+
+
+def assert_same_run(plant, controller, reference, disturbance, q0, settings, **kw):
+    expected = simulate(plant, controller, reference, disturbance, q0=q0, settings=settings, **kw)
+    got = kernel.simulate_compiled(plant, controller, reference, disturbance, q0=q0,
+                                   settings=settings, **kw)
+    worst = {f: relative_difference(getattr(got, f), getattr(expected, f)) for f in FIELDS}
+    assert max(worst.values()) < TOL, worst
+    # the condition number is a diagnostic computed by another SVD: looser
+    assert relative_difference(got.lambda_condition, expected.lambda_condition) < 1e-7
+    np.testing.assert_array_equal(got.t, expected.t)
+    assert (got.controller, got.gains, got.axes) == (expected.controller, expected.gains,
+                                                     expected.axes)
+    return expected, got
+
+
+def paper_setup():
+    scenario = PaperScenario()
+    plant = tf.load_robot("two_link").task_model()
+    estimate = tf.load_robot("two_link", estimated=True).task_model()
+    q0, _ = scenario.initial_state()
+    return scenario, plant, estimate, q0
+
+
+def arm_setup(name: str):
+    robot = tf.load_robot(name)
+    plant = robot.task_model()
+    estimate = plant.with_model(
+        tf.ModelPerturbation(mass_scale=1.1, length_scale=1.01).estimated_model(robot.model))
+    q0 = robot.home_q
+    x0 = plant.position(q0)
+    reference = tf.Circle(center=x0 + np.array([0.0, 0.05, 0.0]), radius=0.05, period=2.0,
+                          plane=(1, 2), phase=-np.pi / 2, ramp=0.5)
+    return plant, estimate, q0, reference
+
+
+@needs_kernel
+@pytest.mark.parametrize("step", ["smc", "fsmc", "ofsmc"])
+def test_paper_steps_match_python(step):
+    """Steps 1-3 of the paper over 3 s (Step 3 crosses the disturbance's step at t = 2 s)."""
+    scenario, plant, estimate, q0 = paper_setup()
+    table = paper.TABLE_III if step == "ofsmc" else paper.TABLE_II
+    fuzzy = step != "smc"
+    cls = tf.FuzzySlidingModeController if fuzzy else tf.SlidingModeController
+    disturbance = (scenario.challenging_disturbance if step == "ofsmc"
+                   else tf.ConstantDisturbance(scenario.constant_disturbance_N))
+    assert_same_run(plant, cls(estimate, table_gains(table, fuzzy)), scenario.reference(),
+                    disturbance, q0, tf.SimulationSettings(duration=3.0))
+
+
+@needs_kernel
+@pytest.mark.parametrize("kind", ["bl-smc", "ct-pd"])
+def test_paper_arm_baselines_match_python(kind):
+    scenario, plant, estimate, q0 = paper_setup()
+    controller = CLASSES[kind](estimate, default_gains(kind, estimate, q0))
+    assert_same_run(plant, controller, scenario.reference(), scenario.challenging_disturbance,
+                    q0, tf.SimulationSettings(duration=1.0))
+
+
+@needs_kernel
+@pytest.mark.parametrize("arm", ["ur5", "panda"])
+@pytest.mark.parametrize("kind", list(CLASSES))
+def test_spatial_arms_match_python(arm, kind):
+    """3-D position tasks; Panda is redundant, so the null-space posture torque is checked."""
+    plant, estimate, q0, reference = arm_setup(arm)
+    controller = CLASSES[kind](estimate, default_gains(kind, estimate, q0))
+    expected, _ = assert_same_run(plant, controller, reference, tf.ConstantDisturbance([2, 2, 2]),
+                                  q0, tf.SimulationSettings(duration=0.6))
+    if arm == "panda":
+        assert np.max(np.abs(expected.tau_null)) > 0
+
+
+@needs_kernel
+def test_limits_integrators_and_plant_effects_match_python():
+    """Torque and force limits, semi-implicit Euler with substeps, friction, noise, delay."""
+    scenario, plant, estimate, q0 = paper_setup()
+    controller = tf.FuzzySlidingModeController(
+        estimate, table_gains(paper.TABLE_II, True), torque_limit=[1300, 260], force_limit=[120, 1000])
+    effects = tf.PlantEffects(viscous=0.3, coulomb=0.5, position_noise_m=1e-4,
+                              velocity_noise=1e-3, delay_steps=2, seed=3)
+    for integrator, substeps in (("rk4", 2), ("semi-implicit-euler", 3)):
+        settings = tf.SimulationSettings(duration=1.0, integrator=integrator, substeps=substeps)
+        expected, _ = assert_same_run(plant, controller, scenario.reference(),
+                                      scenario.challenging_disturbance, q0, settings,
+                                      plant_effects=effects)
+    assert np.max(np.abs(expected.u[:, 0])) == pytest.approx(1300.0)  # the limit acted
+
+
+@needs_kernel
+def test_pose_task_matches_python():
+    """Orientation rows: log3(R R_d^T) errors, rotation vectors in x, rotation noise."""
+    robot = tf.load_robot("ur5")
+    plant = robot.task_model(axes="pose")
+    q0 = robot.home_q
+    R0 = plant.orientation(q0)
+    reference = tf.PoseReference(tf.Circle(plant.position(q0)[:3], 0.03, 2.0, plane=(1, 2),
+                                           ramp=0.5), R0, plant.axes)
+    controller = tf.FuzzySlidingModeController(plant, default_gains("fsmc", plant, q0))
+    assert_same_run(plant, controller, reference, None, q0, tf.SimulationSettings(duration=0.4),
+                    plant_effects=tf.PlantEffects(rotation_noise_rad=1e-4, seed=1))
+
+
+@needs_kernel
+def test_batch_metrics_match_compute_metrics_and_threads_agree():
+    scenario, plant, estimate, q0 = paper_setup()
+    base = paper.TABLE_III
+    gains = [tf.FSMCGains(**{**base, "K": np.asarray(base["K"]) * f}) for f in (0.5, 1.0, 1.5)]
+    settings = tf.SimulationSettings(duration=1.5)
+    dist = scenario.challenging_disturbance
+    batch = kernel.rollout_batch(plant, estimate, "fsmc", gains, scenario.reference(), dist,
+                                 q0, None, settings, threads=2, settling_window=0.5)
+    serial = kernel.rollout_batch(plant, estimate, "fsmc", gains, scenario.reference(), dist,
+                                  q0, None, settings, threads=1, settling_window=0.5)
+    assert batch == serial  # threads change nothing, to the bit
+    for g, got in zip(gains, batch, strict=True):
+        result = simulate(plant, tf.FuzzySlidingModeController(estimate, g),
+                          scenario.reference(), dist, q0=q0, settings=settings)
+        expected = tf.compute_metrics(result, settling_window=0.5).to_dict()
+        assert got["ok"] and got["error"] is None
+        for key, value in expected.items():
+            if key == "stability":
+                continue
+            if key in ("convergence_time_s", "mrse_orientation_rad"):
+                assert got[key] == value
+                continue
+            assert relative_difference(got[key], value) < TOL, key
+
+
+@needs_kernel
+def test_stops_like_the_python_path():
+    """A bound crossed or a singularity: same error class, time and message as simulate()."""
+    scenario, plant, estimate, q0 = paper_setup()
+    controller = tf.SlidingModeController(estimate, table_gains(paper.TABLE_II, False))
+    for settings in (tf.SimulationSettings(duration=1.0, max_error=0.015),
+                     tf.SimulationSettings(duration=1.0, min_singular_value=0.9),
+                     tf.SimulationSettings(duration=1.0, max_joint_velocity=0.3)):
+        with pytest.raises(tf.SimulationError) as python_error:
+            simulate(plant, controller, scenario.reference(), None, q0=q0, settings=settings)
+        with pytest.raises(type(python_error.value)) as kernel_error:
+            kernel.simulate_compiled(plant, controller, scenario.reference(), None, q0=q0,
+                                     settings=settings)
+        assert str(kernel_error.value) == str(python_error.value)
+        assert kernel_error.value.time == python_error.value.time
+        (entry,) = kernel.rollout_batch(plant, estimate, "smc", [controller.gains],
+                                        scenario.reference(), None, q0, None, settings,
+                                        settling_window=0.5)
+        assert not entry["ok"] and entry["error"] == str(python_error.value)
+        assert entry["error_type"] == type(python_error.value).__name__
+        assert np.isnan(entry["mrse_m"])
+
+
+def test_falls_back_without_the_extension(monkeypatch):
+    _, plant, estimate, _ = paper_setup()
+    controller = tf.SlidingModeController(estimate, table_gains(paper.TABLE_II, False))
+    monkeypatch.setattr(kernel, "_kernel", None)
+    assert not kernel.available()
+    assert not kernel.supports(plant, controller)
+    assert "not built" in kernel.unsupported_reason(plant, controller)
+    with pytest.raises(RuntimeError, match="not available"):
+        kernel.rollout_batch(plant, estimate, "smc", [controller.gains], tf.Circle(
+            [0.9, 0.9], 0.2, 4.0), None, np.zeros(2), None, None)
+
+
+@needs_kernel
+def test_supports_only_the_compiled_controllers():
+    _, plant, estimate, _ = paper_setup()
+
+    class Custom(tf.SlidingModeController):
+        def switching(self, s):
+            return np.tanh(s)
+
+    gains = table_gains(paper.TABLE_II, False)
+    assert kernel.supports(plant, tf.SlidingModeController(estimate, gains))
+    assert not kernel.supports(plant, Custom(estimate, gains))
+    assert "Custom" in kernel.unsupported_reason(plant, Custom(estimate, gains))
+    assert kernel.supports(plant, "ct-pd") and not kernel.supports(plant, "lqr")
