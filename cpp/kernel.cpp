@@ -70,8 +70,8 @@ Model load_model(const std::string & text) {
 }
 
 // sigma_min of a (rows x nv) matrix, rows <= nv, as numpy's svd(..)[-1].
-double sigma_min(const MatrixXd & J) {
-  Eigen::JacobiSVD<MatrixXd> svd(J);
+double sigma_min(Eigen::JacobiSVD<MatrixXd> & svd, const MatrixXd & J) {
+  svd.compute(J);
   return svd.singularValues()(svd.singularValues().size() - 1);
 }
 
@@ -149,15 +149,20 @@ struct Inputs {
 // Workspace of one thread.
 struct Work {
   Data dp, de;  // plant data, estimated-model data
-  MatrixXd J6, Jp, J, M, MinvJT, lam, D, A;
-  VectorXd q, qd, u, tau, zero, h, jdqd, F, s, e, edot, rhs, tau0, tmp, tau_null;
+  MatrixXd J6, Jp, J, M, MinvJT, lam, lam_raw, L2, Dd, D, A, JbarT;
+  VectorXd q, qd, u, tau, zero, h, jdqd, F, s, e, edot, rhs, tau0, tmp, tau_null, Hx, Fhat,
+      sw, y, acc0, u_prev1, u_prev2;
+  Eigen::JacobiSVD<MatrixXd> svd_p, svd_e, svd_l;
   VectorXd a1, a2, a3, a4, v2, v3, v4, q2, q3, q4, qn, qdn, dq;
   Eigen::PartialPivLU<MatrixXd> luM, luL;
   Work(const Problem & p)
       : dp(p.plant), de(p.est), J6(6, p.nv), Jp(p.n, p.nv), J(p.n, p.nv), M(p.nv, p.nv),
-        MinvJT(p.nv, p.n), lam(p.n, p.n), D(p.n, p.n), A(p.n, p.n), q(p.nq), qd(p.nv),
+        MinvJT(p.nv, p.n), lam(p.n, p.n), lam_raw(p.n, p.n), L2(p.n, p.n), Dd(p.n, p.n),
+        D(p.n, p.n), A(p.n, p.n), JbarT(p.n, p.nv), q(p.nq), qd(p.nv),
         u(p.nv), tau(p.nv), zero(VectorXd::Zero(p.nv)), h(p.nv), jdqd(p.n), F(p.n), s(p.n),
-        e(p.n), edot(p.n), rhs(p.n), tau0(p.nv), tmp(p.n), tau_null(p.nv), a1(p.nv),
+        e(p.n), edot(p.n), rhs(p.n), tau0(p.nv), tmp(p.n), tau_null(p.nv), Hx(p.n),
+        Fhat(p.n), sw(p.n), y(p.n), acc0(p.nv), u_prev1(p.nv), u_prev2(p.nv),
+        svd_p(p.n, p.nv), svd_e(p.n, p.nv), svd_l(p.n, p.n), a1(p.nv),
         a2(p.nv), a3(p.nv), a4(p.nv), v2(p.nv), v3(p.nv), v4(p.nv), q2(p.nq), q3(p.nq),
         q4(p.nq), qn(p.nq), qdn(p.nv), dq(p.nv), luM(p.nv), luL(p.n) {}
 };
@@ -178,9 +183,14 @@ void plant_jacobian(const Problem & p, Work & w, const VectorXd & q) {
 // Plant.acceleration: ABA with u - J^T T_dx (+ friction). Uses w.Jp if fresh.
 void acceleration(const Problem & p, Work & w, const Inputs & in, const VectorXd & q,
                   const VectorXd & qd, const double * d, bool jacobian_fresh, VectorXd & out) {
-  if (!jacobian_fresh) plant_jacobian(p, w, q);
   Map<const VectorXd> dv(d, p.n);
-  w.tau.noalias() = w.u - w.Jp.transpose() * dv;
+  if (dv.isZero(0.0)) {  // u - J^T 0 is u, to the bit: no Jacobian needed
+    w.tau = w.u;
+  } else {
+    if (!jacobian_fresh) plant_jacobian(p, w, q);
+    w.tau = w.u;
+    w.tau.noalias() -= w.Jp.transpose() * dv;
+  }
   const double visc = in.settings[S_VISCOUS], coul = in.settings[S_COULOMB];
   if (visc > 0 || coul > 0) {
     const double cv = in.settings[S_COULOMB_V];
@@ -225,7 +235,8 @@ void run_one(const Problem & p, const Inputs & in, int b) {
   double * m_peak = m_u2 + nv;          // nv
   double * m_chat = m_peak + nv;        // nv: sum (second difference)^2
   for (int i = 0; i < n; ++i) m_last[i] = -1.0;
-  VectorXd u_prev1(nv), u_prev2(nv);
+  VectorXd & u_prev1 = w.u_prev1;
+  VectorXd & u_prev2 = w.u_prev2;
 
   std::vector<Measurement> ring(delay + 1);
   int64_t * st = in.status + 2 * static_cast<size_t>(b);
@@ -243,7 +254,7 @@ void run_one(const Problem & p, const Inputs & in, int b) {
     truth.R = oMf.rotation();
     truth.vel = pinocchio::getFrameVelocity(p.plant, w.dp, p.fid_plant, kWorld).toVector();
     plant_jacobian(p, w, w.q);
-    const double sigma_true = sigma_min(w.Jp);
+    const double sigma_true = sigma_min(w.svd_p, w.Jp);
     auto fail = [&](int code) {
       st[0] = code;
       st[1] = k;
@@ -275,7 +286,7 @@ void run_one(const Problem & p, const Inputs & in, int b) {
     const Eigen::Matrix<double, 6, 1> acc =
         pinocchio::getFrameClassicalAcceleration(p.est, w.de, p.fid_est, kWorld).toVector();
     for (int i = 0; i < n; ++i) w.jdqd[i] = acc[p.rows[i]];
-    pinocchio::computeJointJacobians(p.est, w.de, w.q);
+    pinocchio::computeJointJacobians(p.est, w.de);  // oMi of the pass above
     w.J6.setZero();
     pinocchio::getFrameJacobian(p.est, w.de, p.fid_est, kWorld, w.J6);
     for (int i = 0; i < n; ++i) w.J.row(i) = w.J6.row(p.rows[i]);
@@ -286,10 +297,9 @@ void run_one(const Problem & p, const Inputs & in, int b) {
     w.luM.compute(w.M);
     w.MinvJT = w.luM.solve(w.J.transpose());
     // task_inertia: exact inverse, damped below the threshold on sigma_min(J)
-    w.lam.noalias() = w.J * w.MinvJT;
-    const MatrixXd lam_raw = w.lam;
-    w.lam = 0.5 * (lam_raw + lam_raw.transpose());
-    const double sigma_est = sigma_min(w.J);
+    w.lam_raw.noalias() = w.J * w.MinvJT;
+    w.lam = 0.5 * (w.lam_raw + w.lam_raw.transpose());
+    const double sigma_est = sigma_min(w.svd_e, w.J);
     double mu2 = 0.0;
     if (sigma_est >= p.damping_threshold) {
       w.luL.compute(w.lam);
@@ -298,16 +308,17 @@ void run_one(const Problem & p, const Inputs & in, int b) {
       const double ratio = sigma_est / p.damping_threshold;
       const double scale = w.lam.trace() / n;
       mu2 = p.damping * (1.0 - ratio * ratio) * scale * scale;
-      MatrixXd L2 = w.lam * w.lam;
-      L2.diagonal().array() += mu2;
-      w.luL.compute(L2);
-      const MatrixXd Dd = w.luL.solve(w.lam);
-      w.D = 0.5 * (Dd + Dd.transpose());
+      w.L2.noalias() = w.lam * w.lam;
+      w.L2.diagonal().array() += mu2;
+      w.luL.compute(w.L2);
+      w.Dd = w.luL.solve(w.lam);
+      w.D = 0.5 * (w.Dd + w.Dd.transpose());
     }
     // H_x = D_x (J M^-1 h - Jdot qd)
     w.rhs.noalias() = w.MinvJT.transpose() * w.h;
     w.rhs -= w.jdqd;
-    const VectorXd Hx = w.D * w.rhs;
+    w.Hx.noalias() = w.D * w.rhs;
+    const VectorXd & Hx = w.Hx;
 
     // error from the measurement (TaskSpaceModel.error)
     const double * xr = in.xr + static_cast<size_t>(k) * n;
@@ -323,10 +334,11 @@ void run_one(const Problem & p, const Inputs & in, int b) {
     for (int i = 0; i < n; ++i) w.edot[i] = meas.vel[p.rows[i]] - xdr[i];
 
     // task force
-    VectorXd Fhat(n);
+    VectorXd & Fhat = w.Fhat;
     if (in.kind == CTPD) {
       for (int i = 0; i < n; ++i) w.tmp[i] = xddr[i] - K[i] * w.edot[i] - lam[i] * w.e[i];
-      w.F = w.D * w.tmp + Hx;
+      w.F.noalias() = w.D * w.tmp;
+      w.F += Hx;
       Fhat = w.F;
       w.s.setZero();
     } else {
@@ -334,16 +346,16 @@ void run_one(const Problem & p, const Inputs & in, int b) {
         w.s[i] = w.edot[i] + lam[i] * w.e[i];
         w.tmp[i] = xddr[i] - lam[i] * w.edot[i];
       }
-      Fhat = w.D * w.tmp + Hx;
-      VectorXd sw(n);
+      Fhat.noalias() = w.D * w.tmp;
+      Fhat += Hx;
+      VectorXd & sw = w.sw;
       for (int i = 0; i < n; ++i) {
         if (in.kind == SMC) sw[i] = sgn(w.s[i]);
         else if (in.kind == FSMC) sw[i] = fuzzy_switch(w.s[i], gamma1, gamma2);
         else sw[i] = std::clamp(w.s[i] / phi, -1.0, 1.0);
       }
-      VectorXd Ks(n);
-      for (int i = 0; i < n; ++i) Ks[i] = Fhat[i] - K[i] * sw[i];
-      w.F = Ks - w.A * w.s;
+      w.y.noalias() = w.A * w.s;
+      for (int i = 0; i < n; ++i) w.F[i] = (Fhat[i] - K[i] * sw[i]) - w.y[i];
     }
     if (in.force_limit)
       for (int i = 0; i < n; ++i)
@@ -352,12 +364,12 @@ void run_one(const Problem & p, const Inputs & in, int b) {
     w.tau_null.setZero();
     if (redundant) {
       const double kp = S[S_POSTURE_KP], kd = S[S_POSTURE_KD];
-      VectorXd acc0(nv);
-      for (int i = 0; i < nv; ++i) acc0[i] = -kp * (w.q[i] - q_posture[i]) - kd * w.qd[i];
-      w.tau0.noalias() = w.M * acc0;
-      const MatrixXd JbarT = w.D * w.MinvJT.transpose();
-      const VectorXd y = JbarT * w.tau0;
-      w.tau_null = w.tau0 - w.J.transpose() * y;
+      for (int i = 0; i < nv; ++i) w.acc0[i] = -kp * (w.q[i] - q_posture[i]) - kd * w.qd[i];
+      w.tau0.noalias() = w.M * w.acc0;
+      w.JbarT.noalias() = w.D * w.MinvJT.transpose();
+      w.y.noalias() = w.JbarT * w.tau0;
+      w.tau_null = w.tau0;
+      w.tau_null.noalias() -= w.J.transpose() * w.y;
       w.u += w.tau_null;
     }
     if (in.torque_limit)
@@ -397,8 +409,8 @@ void run_one(const Problem & p, const Inputs & in, int b) {
       Map<VectorXd>(r, nv) = w.u; r += nv;
       Map<VectorXd>(r, nv) = w.tau_null; r += nv;
       r[0] = sigma_true;
-      Eigen::JacobiSVD<MatrixXd> svd(lam_raw);  // np.linalg.cond(J @ Minv_JT)
-      const VectorXd sv = svd.singularValues();
+      w.svd_l.compute(w.lam_raw);  // np.linalg.cond(J @ Minv_JT)
+      const VectorXd & sv = w.svd_l.singularValues();
       r[1] = sv[0] / sv[sv.size() - 1];
       r[2] = mu2;
     }

@@ -1,0 +1,162 @@
+"""How fast is a closed-loop step? Baseline loop, toolkit Python path, compiled kernel, floor.
+
+For the paper's arm, UR5 and Panda with SMC and FSMC, prints microseconds per 1 ms control
+step and simulated seconds per wall second for
+
+  (a) baseline  an idiomatic loop a user would write: Python over Pinocchio calls, RK4;
+  (b) python    the toolkit's Python path, taskspace_fsmc.simulate;
+  (c) kernel    the compiled kernel: simulate_compiled (one run, reference and disturbance
+                sampled in Python included) and rollout_batch of 8 gain sets on 1 thread
+                (the per-rollout cost of tuning);
+  (d) floor     the Pinocchio calls one step needs, timed alone in C++ in the same process:
+                4 ABA of the true model (RK4 stages) plus the estimated model's kinematics
+                (with Jdot qd), joint Jacobians, CRBA and nonlinear effects;
+
+with the ratios against (a) and (d), then the batch scaling of 32 rollouts on 1 and 2
+threads. All in one run, so the ratios hold for this machine's load at that time.
+
+    python benchmarks/rollout.py [--duration 2] [--batch 32]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+import pinocchio as pin
+
+import taskspace_fsmc as tf
+from taskspace_fsmc import kernel, paper
+from taskspace_fsmc.controllers.defaults import default_gains
+from taskspace_fsmc.reproduce import PaperScenario, table_gains
+
+
+def baseline_loop(plant: pin.Model, est: pin.Model, frame: str, rows, gains, fuzzy: bool,
+                  reference, disturbance, q0, duration: float, dt: float = 1e-3) -> None:
+    """What a user writes first: the textbook task-space SMC/FSMC and an RK4 plant."""
+    dp, de = plant.createData(), est.createData()
+    fp, fe = plant.getFrameId(frame), est.getFrameId(frame)
+    W = pin.LOCAL_WORLD_ALIGNED
+    lam, K, A = np.asarray(gains.lam), np.asarray(gains.K), np.asarray(gains.A)
+    q, qd = np.array(q0, dtype=float), np.zeros(plant.nv)
+
+    def accel(q, qd, u, t):
+        J = pin.computeFrameJacobian(plant, dp, q, fp, W)[rows]
+        return pin.aba(plant, dp, q, qd, u - J.T @ disturbance(t))
+
+    for k in range(int(round(duration / dt))):
+        t = k * dt
+        pin.forwardKinematics(plant, dp, q, qd)
+        pin.updateFramePlacements(plant, dp)
+        x = dp.oMf[fp].translation[rows]
+        xdot = pin.getFrameVelocity(plant, dp, fp, W).linear[rows]
+        pin.forwardKinematics(est, de, q, qd, np.zeros(est.nv))
+        jdqd = pin.getFrameClassicalAcceleration(est, de, fe, W).linear[rows]
+        J = pin.computeFrameJacobian(est, de, q, fe, W)[rows]
+        M = pin.crba(est, de, q)
+        M = np.triu(M) + np.triu(M, 1).T
+        h = pin.nonLinearEffects(est, de, q, qd)
+        MinvJT = np.linalg.solve(M, J.T)
+        D = np.linalg.inv(J @ MinvJT)
+        H = D @ (MinvJT.T @ h - jdqd)
+        ref = reference.sample(t)
+        e, edot = x - ref.x, xdot - ref.xdot
+        s = edot + lam * e
+        sw = tf.fuzzy.switching_function(s, gains.gamma1, gains.gamma2) if fuzzy else np.sign(s)
+        F = D @ (ref.xddot - lam * edot) + H - K * sw - A @ s
+        u = J.T @ F
+        a1 = accel(q, qd, u, t)
+        v2 = qd + 0.5 * dt * a1
+        a2 = accel(q + 0.5 * dt * qd, v2, u, t + 0.5 * dt)
+        v3 = qd + 0.5 * dt * a2
+        a3 = accel(q + 0.5 * dt * v2, v3, u, t + 0.5 * dt)
+        v4 = qd + dt * a3
+        a4 = accel(q + dt * v3, v4, u, t + dt)
+        q = q + dt / 6 * (qd + 2 * v2 + 2 * v3 + v4)
+        qd = qd + dt / 6 * (a1 + 2 * a2 + 2 * a3 + a4)
+
+
+def scenarios():
+    """(name, plant, estimate, q0, reference, disturbance, gains by kind)."""
+    sc = PaperScenario()
+    q0, _ = sc.initial_state()
+    plant = tf.load_robot("two_link").task_model()
+    est = tf.load_robot("two_link", estimated=True).task_model()
+    yield ("two_link", plant, est, q0, sc.reference(), tf.ConstantDisturbance([5.0, 5.0]),
+           {"smc": table_gains(paper.TABLE_II, False), "fsmc": table_gains(paper.TABLE_III, True)})
+    for name in ("ur5", "panda"):
+        robot = tf.load_robot(name)
+        plant = robot.task_model()
+        est = plant.with_model(tf.ModelPerturbation(mass_scale=1.1).estimated_model(robot.model))
+        q0 = robot.home_q
+        ref = tf.Circle(plant.position(q0) + np.array([0, 0.05, 0]), 0.05, 2.0, plane=(1, 2),
+                        phase=-np.pi / 2, ramp=0.5)
+        yield (name, plant, est, q0, ref, tf.ConstantDisturbance([2.0, 2.0, 2.0]),
+               {k: default_gains(k, est, q0) for k in ("smc", "fsmc")})
+
+
+def timed(fn) -> float:
+    start = time.perf_counter()
+    fn()
+    return time.perf_counter() - start
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--duration", type=float, default=2.0, help="simulated s per run")
+    parser.add_argument("--batch", type=int, default=32, help="rollouts in the scaling test")
+    args = parser.parse_args()
+    if not kernel.available():
+        raise SystemExit(f"the compiled kernel is not built: {kernel.IMPORT_ERROR}")
+    T = args.duration
+    settings = tf.SimulationSettings(duration=T)
+    steps = settings.n_steps
+    cls = {"smc": tf.SlidingModeController, "fsmc": tf.FuzzySlidingModeController}
+    print(f"us per 1 ms closed-loop step ({T:g} s runs; sim s / wall s in brackets)")
+    header = (f"{'arm':9s} {'ctrl':5s} {'(a) base':>14s} {'(b) python':>14s} "
+              f"{'(c) kernel':>14s} {'(c) batch':>14s} {'(d) floor':>10s} "
+              f"{'a/c':>6s} {'b/c':>6s} {'c/d':>6s} {'batch/d':>7s}")
+    print(header)
+    print("-" * len(header))
+    for name, plant, est, q0, ref, dist, gains in scenarios():
+        problem = kernel._problem(plant, est)
+        for kind in ("smc", "fsmc"):
+            g = gains[kind]
+            ctrl = cls[kind](est, g)
+            base = timed(lambda: baseline_loop(plant.model, est.model, plant.frame, plant.rows,
+                                               g, kind == "fsmc", ref, dist, q0, T)) / steps
+            py = timed(lambda: tf.simulate(plant, ctrl, ref, dist, q0=q0,
+                                           settings=settings)) / steps
+            kern = min(timed(lambda: kernel.simulate_compiled(plant, ctrl, ref, dist, q0=q0,
+                                                              settings=settings))
+                       for _ in range(3)) / steps
+            batch = timed(lambda: kernel.rollout_batch(plant, est, kind, [g] * 8, ref, dist,
+                                                       q0, None, settings, threads=1,
+                                                       settling_window=T / 2)) / (8 * steps)
+            floor = problem.floor_us(q0, np.full(plant.nv, 0.1), np.ones(plant.nv), 20000) * 1e-6
+            row = [base, py, kern, batch]
+            cells = " ".join(f"{v * 1e6:7.1f} [{1e-3 / v:4.1f}]" for v in row)
+            print(f"{name:9s} {kind:5s} {cells} {floor * 1e6:10.2f} {base / kern:6.1f} "
+                  f"{py / kern:6.1f} {kern / floor:6.2f} {batch / floor:7.2f}")
+    print()
+    name, plant, est, q0, ref, dist, gains = next(scenarios())
+    B = args.batch
+    base_g = paper.TABLE_III
+    batch = [tf.FSMCGains(**{**base_g, "K": np.asarray(base_g["K"]) * f})
+             for f in np.linspace(0.5, 1.5, B)]
+    times = {}
+    for threads in (1, 2):
+        times[threads] = timed(lambda: kernel.rollout_batch(  # noqa: B023
+            plant, est, "fsmc", batch, ref, dist, q0, None, settings, threads=threads,
+            settling_window=T / 2))
+        print(f"batch of {B} FSMC rollouts ({T:g} s, two_link) on {threads} thread(s): "
+              f"{times[threads]:.3f} s, {times[threads] / (B * steps) * 1e6:.2f} us/step")
+    print(f"speed-up 2 threads / 1: {times[1] / times[2]:.2f}x")
+    per_10s = times[2] / B * (10.0 / T)
+    print(f"estimate for tuning: 1000 evaluations of a 10 s rollout at 1 kHz on 2 threads "
+          f"~ {1000 * per_10s:.0f} s of rollouts")
+
+
+if __name__ == "__main__":
+    main()
