@@ -42,6 +42,11 @@ using Eigen::MatrixXd;
 using Eigen::VectorXd;
 using Eigen::Map;
 using RowMat = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
+// The argument types of the algorithms the wheel's libpinocchio_default instantiates: calls
+// with these types link to the library instead of instantiating the algorithms here, which
+// keeps this translation unit's compile time to about a minute.
+using CRef = Eigen::Ref<const VectorXd>;
+using Matrix6x = pinocchio::Data::Matrix6x;
 
 using In1 = nb::ndarray<const double, nb::ndim<1>, nb::c_contig, nb::device::cpu>;
 using In2 = nb::ndarray<const double, nb::ndim<2>, nb::c_contig, nb::device::cpu>;
@@ -69,10 +74,14 @@ Model load_model(const std::string & text) {
   return m;
 }
 
-// sigma_min of a (rows x nv) matrix, rows <= nv, as numpy's svd(..)[-1].
-double sigma_min(Eigen::JacobiSVD<MatrixXd> & svd, const MatrixXd & J) {
-  svd.compute(J);
-  return svd.singularValues()(svd.singularValues().size() - 1);
+// sigma_min of a (rows x nv) matrix, rows <= nv: numpy's svd(..)[-1], as the square root of
+// the smallest eigenvalue of the Gram matrix J J^T (its relative error, eps cond(J)^2, is
+// 1e-12 or less for the tasks here; the SVD costs several times more).
+double sigma_min(Eigen::SelfAdjointEigenSolver<MatrixXd> & eig, MatrixXd & gram,
+                 const MatrixXd & J) {
+  gram.noalias() = J * J.transpose();
+  eig.compute(gram, Eigen::EigenvaluesOnly);
+  return std::sqrt(std::max(eig.eigenvalues()(0), 0.0));
 }
 
 // zmf of fuzzy.py: 1 below a, 0 above b, two quadratic pieces meeting at (a + b) / 2.
@@ -149,10 +158,13 @@ struct Inputs {
 // Workspace of one thread.
 struct Work {
   Data dp, de;  // plant data, estimated-model data
-  MatrixXd J6, Jp, J, M, MinvJT, lam, lam_raw, L2, Dd, D, A, JbarT;
+  Matrix6x J6;
+  MatrixXd Jp, J, M, MinvJT, lam, lam_raw, L2, Dd, D, A, JbarT;
   VectorXd q, qd, u, tau, zero, h, jdqd, F, s, e, edot, rhs, tau0, tmp, tau_null, Hx, Fhat,
       sw, y, acc0, u_prev1, u_prev2;
-  Eigen::JacobiSVD<MatrixXd> svd_p, svd_e, svd_l;
+  Eigen::JacobiSVD<MatrixXd> svd_l;
+  Eigen::SelfAdjointEigenSolver<MatrixXd> eig;
+  MatrixXd gram;
   VectorXd a1, a2, a3, a4, v2, v3, v4, q2, q3, q4, qn, qdn, dq;
   Eigen::PartialPivLU<MatrixXd> luM, luL;
   Work(const Problem & p)
@@ -162,7 +174,7 @@ struct Work {
         u(p.nv), tau(p.nv), zero(VectorXd::Zero(p.nv)), h(p.nv), jdqd(p.n), F(p.n), s(p.n),
         e(p.n), edot(p.n), rhs(p.n), tau0(p.nv), tmp(p.n), tau_null(p.nv), Hx(p.n),
         Fhat(p.n), sw(p.n), y(p.n), acc0(p.nv), u_prev1(p.nv), u_prev2(p.nv),
-        svd_p(p.n, p.nv), svd_e(p.n, p.nv), svd_l(p.n, p.n), a1(p.nv),
+        svd_l(p.n, p.n), eig(p.n), gram(p.n, p.n), a1(p.nv),
         a2(p.nv), a3(p.nv), a4(p.nv), v2(p.nv), v3(p.nv), v4(p.nv), q2(p.nq), q3(p.nq),
         q4(p.nq), qn(p.nq), qdn(p.nv), dq(p.nv), luM(p.nv), luL(p.n) {}
 };
@@ -176,7 +188,7 @@ struct Measurement {
 // J of the plant at q: selected rows of the world-aligned frame Jacobian (model.jacobian).
 void plant_jacobian(const Problem & p, Work & w, const VectorXd & q) {
   w.J6.setZero();
-  pinocchio::computeFrameJacobian(p.plant, w.dp, q, p.fid_plant, kWorld, w.J6);
+  pinocchio::computeFrameJacobian(p.plant, w.dp, q, p.fid_plant, kWorld, w.J6);  // VectorXs
   for (int i = 0; i < p.n; ++i) w.Jp.row(i) = w.J6.row(p.rows[i]);
 }
 
@@ -197,7 +209,7 @@ void acceleration(const Problem & p, Work & w, const Inputs & in, const VectorXd
     for (int i = 0; i < p.nv; ++i)
       w.tau[i] = w.tau[i] + (-visc * qd[i] - coul * std::tanh(qd[i] / cv));
   }
-  out = pinocchio::aba(p.plant, w.dp, q, qd, w.tau);
+  out = pinocchio::aba(p.plant, w.dp, CRef(q), CRef(qd), CRef(w.tau));
 }
 
 void run_one(const Problem & p, const Inputs & in, int b) {
@@ -247,14 +259,18 @@ void run_one(const Problem & p, const Inputs & in, int b) {
   for (long k = 0; k <= N; ++k) {
     const double t = static_cast<double>(k) * dt;
     // truth: the plant's task-space sensor (model.measure)
-    pinocchio::forwardKinematics(p.plant, w.dp, w.q, w.qd);
+    pinocchio::forwardKinematics(p.plant, w.dp, CRef(w.q), CRef(w.qd));
     const pinocchio::SE3 & oMf = pinocchio::updateFramePlacement(p.plant, w.dp, p.fid_plant);
     Measurement truth;
     truth.pos = oMf.translation();
     truth.R = oMf.rotation();
     truth.vel = pinocchio::getFrameVelocity(p.plant, w.dp, p.fid_plant, kWorld).toVector();
-    plant_jacobian(p, w, w.q);
-    const double sigma_true = sigma_min(w.svd_p, w.Jp);
+    // J(q_k) from the placements of this pass (no second kinematics pass)
+    pinocchio::computeJointJacobians(p.plant, w.dp);
+    w.J6.setZero();
+    pinocchio::getFrameJacobian(p.plant, w.dp, p.fid_plant, kWorld, w.J6);
+    for (int i = 0; i < n; ++i) w.Jp.row(i) = w.J6.row(p.rows[i]);
+    const double sigma_true = sigma_min(w.eig, w.gram, w.Jp);
     auto fail = [&](int code) {
       st[0] = code;
       st[1] = k;
@@ -281,7 +297,7 @@ void run_one(const Problem & p, const Inputs & in, int b) {
     }
 
     // controller terms on the estimated model (TaskSpaceModel.evaluate)
-    pinocchio::forwardKinematics(p.est, w.de, w.q, w.qd, w.zero);
+    pinocchio::forwardKinematics(p.est, w.de, CRef(w.q), CRef(w.qd), CRef(w.zero));
     pinocchio::updateFramePlacement(p.est, w.de, p.fid_est);
     const Eigen::Matrix<double, 6, 1> acc =
         pinocchio::getFrameClassicalAcceleration(p.est, w.de, p.fid_est, kWorld).toVector();
@@ -290,16 +306,16 @@ void run_one(const Problem & p, const Inputs & in, int b) {
     w.J6.setZero();
     pinocchio::getFrameJacobian(p.est, w.de, p.fid_est, kWorld, w.J6);
     for (int i = 0; i < n; ++i) w.J.row(i) = w.J6.row(p.rows[i]);
-    pinocchio::crba(p.est, w.de, w.q);
+    pinocchio::crba(p.est, w.de, CRef(w.q));
     w.M = w.de.M;
     w.M.triangularView<Eigen::StrictlyLower>() = w.M.transpose();
-    w.h = pinocchio::nonLinearEffects(p.est, w.de, w.q, w.qd);
+    w.h = pinocchio::nonLinearEffects(p.est, w.de, CRef(w.q), CRef(w.qd));
     w.luM.compute(w.M);
     w.MinvJT = w.luM.solve(w.J.transpose());
     // task_inertia: exact inverse, damped below the threshold on sigma_min(J)
     w.lam_raw.noalias() = w.J * w.MinvJT;
     w.lam = 0.5 * (w.lam_raw + w.lam_raw.transpose());
-    const double sigma_est = sigma_min(w.svd_e, w.J);
+    const double sigma_est = sigma_min(w.eig, w.gram, w.J);
     double mu2 = 0.0;
     if (sigma_est >= p.damping_threshold) {
       w.luL.compute(w.lam);
@@ -544,18 +560,21 @@ void run(const Problem & p, int kind, In2 gains, In1 settings, In1 q0, In1 qd0, 
 // joint Jacobians, CRBA and nonlinear effects. Returns microseconds per step.
 double floor_us(const Problem & p, In1 q, In1 qd, In1 tau, long iterations) {
   Data dp(p.plant), de(p.est);
-  const Map<const VectorXd> qv(q.data(), p.nq), vv(qd.data(), p.nv), tv(tau.data(), p.nv);
+  const VectorXd qv = Map<const VectorXd>(q.data(), p.nq);
+  const VectorXd vv = Map<const VectorXd>(qd.data(), p.nv);
+  const VectorXd tv = Map<const VectorXd>(tau.data(), p.nv);
   const VectorXd zero = VectorXd::Zero(p.nv);
   double sink = 0.0;
   nb::gil_scoped_release release;
   const auto start = std::chrono::steady_clock::now();
   for (long i = 0; i < iterations; ++i) {
-    for (int stage = 0; stage < 4; ++stage) sink += pinocchio::aba(p.plant, dp, qv, vv, tv)[0];
-    pinocchio::forwardKinematics(p.est, de, qv, vv, zero);
+    for (int stage = 0; stage < 4; ++stage)
+      sink += pinocchio::aba(p.plant, dp, CRef(qv), CRef(vv), CRef(tv))[0];
+    pinocchio::forwardKinematics(p.est, de, CRef(qv), CRef(vv), CRef(zero));
     pinocchio::updateFramePlacement(p.est, de, p.fid_est);
-    pinocchio::computeJointJacobians(p.est, de, qv);
-    sink += pinocchio::crba(p.est, de, qv)(0, 0);
-    sink += pinocchio::nonLinearEffects(p.est, de, qv, vv)[0];
+    pinocchio::computeJointJacobians(p.est, de);
+    sink += pinocchio::crba(p.est, de, CRef(qv))(0, 0);
+    sink += pinocchio::nonLinearEffects(p.est, de, CRef(qv), CRef(vv))[0];
   }
   const double us = std::chrono::duration<double, std::micro>(
                         std::chrono::steady_clock::now() - start).count();
@@ -566,9 +585,10 @@ double floor_us(const Problem & p, In1 q, In1 qd, In1 tau, long iterations) {
 // One ABA of the plant in C++, for the floor table and a sanity check of the model transfer.
 std::vector<double> aba_plant(const Problem & p, In1 q, In1 qd, In1 tau) {
   Data d(p.plant);
-  const VectorXd a = pinocchio::aba(p.plant, d, Map<const VectorXd>(q.data(), p.nq),
-                                    Map<const VectorXd>(qd.data(), p.nv),
-                                    Map<const VectorXd>(tau.data(), p.nv));
+  const VectorXd qv = Map<const VectorXd>(q.data(), p.nq);
+  const VectorXd vv = Map<const VectorXd>(qd.data(), p.nv);
+  const VectorXd tv = Map<const VectorXd>(tau.data(), p.nv);
+  const VectorXd a = pinocchio::aba(p.plant, d, CRef(qv), CRef(vv), CRef(tv));
   return std::vector<double>(a.data(), a.data() + a.size());
 }
 
