@@ -5,15 +5,19 @@ step and simulated seconds per wall second for
 
   (a) baseline  an idiomatic loop a user would write: Python over Pinocchio calls, RK4;
   (b) python    the toolkit's Python path, taskspace_fsmc.simulate;
-  (c) kernel    the compiled kernel: simulate_compiled (one run, reference and disturbance
-                sampled in Python included) and rollout_batch of 8 gain sets on 1 thread
-                (the per-rollout cost of tuning);
+  (c) kernel    the compiled kernel: simulate_compiled (one run, the Python sampling of the
+                reference and disturbance included), and "batch": RolloutPlan.run of 8 gain
+                sets on 1 thread, the scenario sampled once (the per-rollout cost of tuning);
   (d) floor     the Pinocchio calls one step needs, timed alone in C++ in the same process:
                 4 ABA of the true model (RK4 stages) plus the estimated model's kinematics
                 (with Jdot qd), joint Jacobians, CRBA and nonlinear effects;
 
-with the ratios against (a) and (d), then the batch scaling of 32 rollouts on 1 and 2
-threads. All in one run, so the ratios hold for this machine's load at that time.
+and (d+) the floor plus what this formulation needs besides: the plant's kinematics with
+velocity (the task-space sensor) and its frame Jacobian at every RK4 stage (u - J^T T_dx);
+with the ratios against (a), (b) and (d), then the batch scaling of 32 rollouts on 1 and 2
+threads (wall and CPU time: CPU ~ 2 x wall means both threads ran, and a speed-up below 2
+then means the cores were shared with other work). All in one run, so the ratios hold for
+this machine's load at that time.
 
     python benchmarks/rollout.py [--duration 2] [--batch 32]
 """
@@ -22,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import time
+from functools import partial
 
 import numpy as np
 import pinocchio as pin
@@ -115,8 +120,8 @@ def main() -> None:
     cls = {"smc": tf.SlidingModeController, "fsmc": tf.FuzzySlidingModeController}
     print(f"us per 1 ms closed-loop step ({T:g} s runs; sim s / wall s in brackets)")
     header = (f"{'arm':9s} {'ctrl':5s} {'(a) base':>14s} {'(b) python':>14s} "
-              f"{'(c) kernel':>14s} {'(c) batch':>14s} {'(d) floor':>10s} "
-              f"{'a/c':>6s} {'b/c':>6s} {'c/d':>6s} {'batch/d':>7s}")
+              f"{'(c) kernel':>14s} {'(c) batch':>14s} {'(d) floor':>9s} {'(d+)':>6s} "
+              f"{'a/batch':>7s} {'b/batch':>7s} {'c/d':>5s} {'batch/d':>7s} {'batch/d+':>8s}")
     print(header)
     print("-" * len(header))
     for name, plant, est, q0, ref, dist, gains in scenarios():
@@ -124,34 +129,41 @@ def main() -> None:
         for kind in ("smc", "fsmc"):
             g = gains[kind]
             ctrl = cls[kind](est, g)
-            base = timed(lambda: baseline_loop(plant.model, est.model, plant.frame, plant.rows,
-                                               g, kind == "fsmc", ref, dist, q0, T)) / steps
-            py = timed(lambda: tf.simulate(plant, ctrl, ref, dist, q0=q0,
-                                           settings=settings)) / steps
-            kern = min(timed(lambda: kernel.simulate_compiled(plant, ctrl, ref, dist, q0=q0,
-                                                              settings=settings))
-                       for _ in range(3)) / steps
-            batch = timed(lambda: kernel.rollout_batch(plant, est, kind, [g] * 8, ref, dist,
-                                                       q0, None, settings, threads=1,
-                                                       settling_window=T / 2)) / (8 * steps)
-            floor = problem.floor_us(q0, np.full(plant.nv, 0.1), np.ones(plant.nv), 20000) * 1e-6
+            base = timed(partial(baseline_loop, plant.model, est.model, plant.frame,
+                                 plant.rows, g, kind == "fsmc", ref, dist, q0, T)) / steps
+            py = timed(partial(tf.simulate, plant, ctrl, ref, dist, q0=q0,
+                               settings=settings)) / steps
+            compiled = partial(kernel.simulate_compiled, plant, ctrl, ref, dist, q0=q0,
+                               settings=settings)
+            kern = min(timed(compiled) for _ in range(3)) / steps
+            plan = kernel.RolloutPlan(plant, est, kind, ref, dist, q0, None, settings,
+                                      settling_window=T / 2)
+            batch = min(timed(partial(plan.run, [g] * 8, threads=1))
+                        for _ in range(2)) / (8 * steps)
+            args_floor = (q0, np.full(plant.nv, 0.1), np.ones(plant.nv), 20000)
+            floor = min(problem.floor_us(*args_floor) for _ in range(3)) * 1e-6
+            full = min(problem.floor_full_us(*args_floor) for _ in range(3)) * 1e-6
             row = [base, py, kern, batch]
-            cells = " ".join(f"{v * 1e6:7.1f} [{1e-3 / v:4.1f}]" for v in row)
-            print(f"{name:9s} {kind:5s} {cells} {floor * 1e6:10.2f} {base / kern:6.1f} "
-                  f"{py / kern:6.1f} {kern / floor:6.2f} {batch / floor:7.2f}")
+            cells = " ".join(f"{v * 1e6:7.1f} [{1e-3 / v:4.0f}]" for v in row)
+            print(f"{name:9s} {kind:5s} {cells} {floor * 1e6:9.2f} {full * 1e6:6.2f} "
+                  f"{base / batch:7.1f} {py / batch:7.1f} {kern / floor:5.2f} "
+                  f"{batch / floor:7.2f} {batch / full:8.2f}")
     print()
     name, plant, est, q0, ref, dist, gains = next(scenarios())
     B = args.batch
     base_g = paper.TABLE_III
     batch = [tf.FSMCGains(**{**base_g, "K": np.asarray(base_g["K"]) * f})
              for f in np.linspace(0.5, 1.5, B)]
+    plan = kernel.RolloutPlan(plant, est, "fsmc", ref, dist, q0, None, settings,
+                              settling_window=T / 2)
     times = {}
     for threads in (1, 2):
-        times[threads] = timed(lambda: kernel.rollout_batch(  # noqa: B023
-            plant, est, "fsmc", batch, ref, dist, q0, None, settings, threads=threads,
-            settling_window=T / 2))
+        cpu = time.process_time()
+        times[threads] = timed(partial(plan.run, batch, threads=threads))
+        cpu = time.process_time() - cpu
         print(f"batch of {B} FSMC rollouts ({T:g} s, two_link) on {threads} thread(s): "
-              f"{times[threads]:.3f} s, {times[threads] / (B * steps) * 1e6:.2f} us/step")
+              f"{times[threads]:.3f} s wall, {cpu:.3f} s CPU, "
+              f"{times[threads] / (B * steps) * 1e6:.2f} us/step")
     print(f"speed-up 2 threads / 1: {times[1] / times[2]:.2f}x")
     per_10s = times[2] / B * (10.0 / T)
     print(f"estimate for tuning: 1000 evaluations of a 10 s rollout at 1 kHz on 2 threads "

@@ -77,11 +77,26 @@ Model load_model(const std::string & text) {
 // sigma_min of a (rows x nv) matrix, rows <= nv: numpy's svd(..)[-1], as the square root of
 // the smallest eigenvalue of the Gram matrix J J^T (its relative error, eps cond(J)^2, is
 // 1e-12 or less for the tasks here; the SVD costs several times more).
+template <int Size>
+double smallest_eigenvalue(const MatrixXd & gram) {
+  Eigen::SelfAdjointEigenSolver<Eigen::Matrix<double, Size, Size>> eig(
+      Eigen::Matrix<double, Size, Size>(gram), Eigen::EigenvaluesOnly);
+  return eig.eigenvalues()(0);
+}
+
 double sigma_min(Eigen::SelfAdjointEigenSolver<MatrixXd> & eig, MatrixXd & gram,
                  const MatrixXd & J) {
   gram.noalias() = J * J.transpose();
-  eig.compute(gram, Eigen::EigenvaluesOnly);
-  return std::sqrt(std::max(eig.eigenvalues()(0), 0.0));
+  double lmin;
+  if (gram.rows() == 2) {
+    lmin = smallest_eigenvalue<2>(gram);  // fixed sizes: no allocation, unrolled
+  } else if (gram.rows() == 3) {
+    lmin = smallest_eigenvalue<3>(gram);
+  } else {
+    eig.compute(gram, Eigen::EigenvaluesOnly);
+    lmin = eig.eigenvalues()(0);
+  }
+  return std::sqrt(std::max(lmin, 0.0));
 }
 
 // zmf of fuzzy.py: 1 below a, 0 above b, two quadratic pieces meeting at (a + b) / 2.
@@ -166,7 +181,9 @@ struct Work {
   Eigen::SelfAdjointEigenSolver<MatrixXd> eig;
   MatrixXd gram;
   VectorXd a1, a2, a3, a4, v2, v3, v4, q2, q3, q4, qn, qdn, dq;
-  Eigen::PartialPivLU<MatrixXd> luM, luL;
+  Eigen::LLT<MatrixXd> llM;  // M is SPD; numpy's LU and this differ by round-off only
+  Eigen::PartialPivLU<MatrixXd> luL;
+  MatrixXd eye;
   Work(const Problem & p)
       : dp(p.plant), de(p.est), J6(6, p.nv), Jp(p.n, p.nv), J(p.n, p.nv), M(p.nv, p.nv),
         MinvJT(p.nv, p.n), lam(p.n, p.n), lam_raw(p.n, p.n), L2(p.n, p.n), Dd(p.n, p.n),
@@ -176,7 +193,8 @@ struct Work {
         Fhat(p.n), sw(p.n), y(p.n), acc0(p.nv), u_prev1(p.nv), u_prev2(p.nv),
         svd_l(p.n, p.n), eig(p.n), gram(p.n, p.n), a1(p.nv),
         a2(p.nv), a3(p.nv), a4(p.nv), v2(p.nv), v3(p.nv), v4(p.nv), q2(p.nq), q3(p.nq),
-        q4(p.nq), qn(p.nq), qdn(p.nv), dq(p.nv), luM(p.nv), luL(p.n) {}
+        q4(p.nq), qn(p.nq), qdn(p.nv), dq(p.nv), llM(p.nv), luL(p.n),
+        eye(MatrixXd::Identity(p.n, p.n)) {}
 };
 
 struct Measurement {
@@ -310,8 +328,9 @@ void run_one(const Problem & p, const Inputs & in, int b) {
     w.M = w.de.M;
     w.M.triangularView<Eigen::StrictlyLower>() = w.M.transpose();
     w.h = pinocchio::nonLinearEffects(p.est, w.de, CRef(w.q), CRef(w.qd));
-    w.luM.compute(w.M);
-    w.MinvJT = w.luM.solve(w.J.transpose());
+    w.llM.compute(w.M);
+    w.MinvJT = w.J.transpose();
+    w.llM.solveInPlace(w.MinvJT);
     // task_inertia: exact inverse, damped below the threshold on sigma_min(J)
     w.lam_raw.noalias() = w.J * w.MinvJT;
     w.lam = 0.5 * (w.lam_raw + w.lam_raw.transpose());
@@ -319,7 +338,7 @@ void run_one(const Problem & p, const Inputs & in, int b) {
     double mu2 = 0.0;
     if (sigma_est >= p.damping_threshold) {
       w.luL.compute(w.lam);
-      w.D = w.luL.inverse();
+      w.D = w.luL.solve(w.eye);
     } else {
       const double ratio = sigma_est / p.damping_threshold;
       const double scale = w.lam.trace() / n;
@@ -582,6 +601,42 @@ double floor_us(const Problem & p, In1 q, In1 qd, In1 tau, long iterations) {
   return us / static_cast<double>(iterations);
 }
 
+// The floor plus what the formulation needs besides: the plant's kinematics with velocity
+// (the task-space sensor) and its frame Jacobian at each RK4 stage (u - J^T T_dx).
+double floor_full_us(const Problem & p, In1 q, In1 qd, In1 tau, long iterations) {
+  Data dp(p.plant), de(p.est);
+  const VectorXd qv = Map<const VectorXd>(q.data(), p.nq);
+  const VectorXd vv = Map<const VectorXd>(qd.data(), p.nv);
+  const VectorXd tv = Map<const VectorXd>(tau.data(), p.nv);
+  const VectorXd zero = VectorXd::Zero(p.nv);
+  Matrix6x J6 = Matrix6x::Zero(6, p.nv);
+  double sink = 0.0;
+  nb::gil_scoped_release release;
+  const auto start = std::chrono::steady_clock::now();
+  for (long i = 0; i < iterations; ++i) {
+    pinocchio::forwardKinematics(p.plant, dp, CRef(qv), CRef(vv));
+    pinocchio::updateFramePlacement(p.plant, dp, p.fid_plant);
+    sink += pinocchio::getFrameVelocity(p.plant, dp, p.fid_plant, kWorld).linear()[0];
+    pinocchio::computeJointJacobians(p.plant, dp);
+    pinocchio::getFrameJacobian(p.plant, dp, p.fid_plant, kWorld, J6);
+    for (int stage = 0; stage < 4; ++stage) {
+      if (stage > 0) pinocchio::computeFrameJacobian(p.plant, dp, qv, p.fid_plant, kWorld, J6);
+      sink += J6(0, 0) + pinocchio::aba(p.plant, dp, CRef(qv), CRef(vv), CRef(tv))[0];
+    }
+    pinocchio::forwardKinematics(p.est, de, CRef(qv), CRef(vv), CRef(zero));
+    pinocchio::updateFramePlacement(p.est, de, p.fid_est);
+    sink += pinocchio::getFrameClassicalAcceleration(p.est, de, p.fid_est, kWorld).linear()[0];
+    pinocchio::computeJointJacobians(p.est, de);
+    pinocchio::getFrameJacobian(p.est, de, p.fid_est, kWorld, J6);
+    sink += pinocchio::crba(p.est, de, CRef(qv))(0, 0);
+    sink += pinocchio::nonLinearEffects(p.est, de, CRef(qv), CRef(vv))[0];
+  }
+  const double us = std::chrono::duration<double, std::micro>(
+                        std::chrono::steady_clock::now() - start).count();
+  if (sink == 42.4242) return -1.0;
+  return us / static_cast<double>(iterations);
+}
+
 // One ABA of the plant in C++, for the floor table and a sanity check of the model transfer.
 std::vector<double> aba_plant(const Problem & p, In1 q, In1 qd, In1 tau) {
   Data d(p.plant);
@@ -608,5 +663,6 @@ NB_MODULE(_kernel, m) {
       .def_ro("n", &Problem::n)
       .def("run", &run)
       .def("floor_us", &floor_us)
+      .def("floor_full_us", &floor_full_us)
       .def("aba", &aba_plant);
 }

@@ -324,6 +324,119 @@ def _failure(code: int, k: int, snap: np.ndarray, nq: int, nv: int, n: int,
 
 
 # -- entry points ----------------------------------------------------------------------------
+class RolloutPlan:
+    """One scenario, sampled once, ready to be run for any number of gain batches.
+
+    The reference, the disturbance and the sensor noise are sampled and the models handed to
+    the extension when the plan is made; :meth:`run` then costs only the compiled rollouts,
+    which is what a tuner evaluating batch after batch wants. Arguments as for
+    :func:`rollout_batch`.
+    """
+
+    def __init__(
+        self,
+        plant_model: TaskSpaceModel,
+        estimated_model: TaskSpaceModel,
+        controller_kind: str,
+        reference: Reference,
+        disturbance: Disturbance | None,
+        q0: np.ndarray,
+        qd0: np.ndarray | None = None,
+        settings: SimulationSettings | None = None,
+        *,
+        torque_limit=None,
+        force_limit=None,
+        posture: PostureGains | None = None,
+        plant_effects: PlantEffects | None = None,
+        settling_window: float = 1.0,
+        convergence_tol: float = 1e-3,
+    ):
+        if _kernel is None:
+            raise RuntimeError(f"the compiled kernel is not available: {IMPORT_ERROR}")
+        if controller_kind not in KINDS:
+            raise InvalidParameterError(
+                f"controller {controller_kind!r} is not known; choose one of {', '.join(KINDS)}")
+        settings = settings or SimulationSettings()
+        n, nq, nv = plant_model.n_axes, plant_model.nq, plant_model.nv
+        q = np.array(q0, dtype=float)
+        qd = np.zeros(nv) if qd0 is None else np.array(qd0, dtype=float)
+        plant_model.check_state(q, qd)
+        if reference.dim != n:
+            raise ShapeError(f"reference has {reference.dim} axes but the task "
+                             f"{plant_model.axes} has {n}")
+        if estimated_model.n_axes != n:
+            raise ShapeError(f"controller's task has {estimated_model.n_axes} axes, the "
+                             f"plant's {n}")
+        if not convergence_tol > 0:
+            raise InvalidParameterError(f"convergence_tol must be > 0 m, got {convergence_tol}")
+        posture = posture if posture is not None else PostureGains()
+        if posture.posture is not None and np.shape(posture.posture) != (nq,):
+            raise ShapeError(f"posture must have shape ({nq},), got {np.shape(posture.posture)}")
+        self.plant_model, self.kind, self.settings = plant_model, controller_kind, settings
+        self.reference, self.plant_effects = reference, plant_effects
+        self.disturbance = disturbance or NoDisturbance(n)
+        self.settling_window, self.convergence_tol = float(settling_window), convergence_tol
+        self.q0, self.qd0 = q, qd
+        self.refs = sample_reference(reference, settings, plant_model.has_orientation)
+        self.dist = sample_disturbance(self.disturbance, settings, n)
+        self.noise = sample_noise(plant_effects, settings)
+        self.problem = _problem(plant_model, estimated_model)
+        self.settings_vector = _settings_vector(settings, posture, plant_effects,
+                                                settling_window, convergence_tol)
+        self.torque_limit, self.force_limit = _limit(torque_limit, nv), _limit(force_limit, n)
+        self.posture = (np.empty(0) if posture.posture is None
+                        else np.asarray(posture.posture, dtype=float))
+
+    def run(self, gains_list: Sequence, keep_series: bool = False,
+            threads: int | None = None) -> list:
+        """Roll out every gain set; entries as documented in :func:`rollout_batch`."""
+        settings, plant_model = self.settings, self.plant_model
+        if not keep_series and not (0 <= self.settling_window < settings.n_steps * settings.dt):
+            raise InvalidParameterError(
+                f"settling_window must be in [0, {settings.n_steps * settings.dt}) s (the "
+                f"run's length), got {self.settling_window}")
+        gains_objs = [_gains_object(self.kind, g) for g in gains_list]
+        if not gains_objs:
+            return []
+        n, nq, nv = plant_model.n_axes, plant_model.nq, plant_model.nv
+        start = time.perf_counter()
+        B, N = len(gains_objs), settings.n_steps
+        W = nq + nv + 6 * n + 2 * nv + 3
+        series = np.empty((B, N + 1, W) if keep_series else (0, 1, W))
+        metrics = np.empty((B, 3 * n + 2 + 3 * nv))
+        status = np.zeros((B, 2), dtype=np.int64)
+        snapshot = np.zeros((B, 1 + nq + 2 * nv + n))
+        refs = self.refs
+        self.problem.run(
+            KINDS[self.kind][0], _pack_gains(self.kind, gains_objs, n), self.settings_vector,
+            self.q0, self.qd0, refs["x_d"], refs["xdot_d"], refs["xddot_d"], refs["rotation"],
+            self.dist, self.torque_limit, self.force_limit, self.posture, self.noise, series,
+            metrics, status, snapshot,
+            int(threads) if threads is not None else default_threads())
+        wall = (time.perf_counter() - start) / B
+        out: list = []
+        for b, g in enumerate(gains_objs):
+            code, k = int(status[b, 0]), int(status[b, 1])
+            error = _failure(code, k, snapshot[b], nq, nv, n, settings) if code else None
+            if keep_series:
+                out.append(error if error is not None else _result(
+                    series[b], refs, self.dist, self.disturbance, self.reference, plant_model,
+                    self.kind, g, settings, self.plant_effects, wall))
+                continue
+            entry = _metrics_dict(metrics[b], n, nv, plant_model.axes, N, settings.dt,
+                                  self.settling_window, self.convergence_tol)
+            if error is not None:  # a stopped run has no metrics
+                for key in _METRIC_KEYS:
+                    value = entry[key]
+                    entry[key] = ([np.nan] * len(value) if isinstance(value, list)
+                                  else (None if value is None else np.nan))
+            entry.update(ok=error is None, error=str(error) if error else None,
+                         error_type=type(error).__name__ if error else None,
+                         error_time_s=error.time if error else None)
+            out.append(entry)
+        return out
+
+
 def rollout_batch(
     plant_model: TaskSpaceModel,
     estimated_model: TaskSpaceModel,
@@ -363,76 +476,15 @@ def rollout_batch(
         ``error_type`` (exception class name or None) and ``error_time_s``; a run that
         simulate() would stop has ``ok`` False and NaN metrics. With ``keep_series``: a
         SimulationResult, or the SimulationError instance simulate() would have raised.
+
+    For many batches of one scenario, make a :class:`RolloutPlan` once and call its
+    :meth:`~RolloutPlan.run`: the sampling is then done once.
     """
-    if _kernel is None:
-        raise RuntimeError(f"the compiled kernel is not available: {IMPORT_ERROR}")
-    if controller_kind not in KINDS:
-        raise InvalidParameterError(
-            f"controller {controller_kind!r} is not known; choose one of {', '.join(KINDS)}")
-    settings = settings or SimulationSettings()
-    n, nq, nv = plant_model.n_axes, plant_model.nq, plant_model.nv
-    q = np.array(q0, dtype=float)
-    qd = np.zeros(nv) if qd0 is None else np.array(qd0, dtype=float)
-    plant_model.check_state(q, qd)
-    if reference.dim != n:
-        raise ShapeError(f"reference has {reference.dim} axes but the task {plant_model.axes} "
-                         f"has {n}")
-    if estimated_model.n_axes != n:
-        raise ShapeError(f"controller's task has {estimated_model.n_axes} axes, the plant's {n}")
-    if not keep_series and not (0 <= settling_window < settings.n_steps * settings.dt):
-        raise InvalidParameterError(
-            f"settling_window must be in [0, {settings.n_steps * settings.dt}) s (the run's "
-            f"length), got {settling_window}")
-    if not convergence_tol > 0:
-        raise InvalidParameterError(f"convergence_tol must be > 0 m, got {convergence_tol}")
-    gains_objs = [_gains_object(controller_kind, g) for g in gains_list]
-    if not gains_objs:
-        return []
-    posture = posture if posture is not None else PostureGains()
-    if posture.posture is not None and np.shape(posture.posture) != (nq,):
-        raise ShapeError(f"posture must have shape ({nq},), got {np.shape(posture.posture)}")
-    disturbance = disturbance or NoDisturbance(n)
-    start = time.perf_counter()
-    refs = sample_reference(reference, settings, plant_model.has_orientation)
-    dist = sample_disturbance(disturbance, settings, n)
-    noise = sample_noise(plant_effects, settings)
-    problem = _problem(plant_model, estimated_model)
-    B, N = len(gains_objs), settings.n_steps
-    W = nq + nv + 6 * n + 2 * nv + 3
-    series = np.empty((B, N + 1, W) if keep_series else (0, 1, W))
-    metrics = np.empty((B, 3 * n + 2 + 3 * nv))
-    status = np.zeros((B, 2), dtype=np.int64)
-    snapshot = np.zeros((B, 1 + nq + 2 * nv + n))
-    problem.run(
-        KINDS[controller_kind][0], _pack_gains(controller_kind, gains_objs, n),
-        _settings_vector(settings, posture, plant_effects, settling_window, convergence_tol),
-        q, qd, refs["x_d"], refs["xdot_d"], refs["xddot_d"], refs["rotation"], dist,
-        _limit(torque_limit, nv), _limit(force_limit, n),
-        np.empty(0) if posture.posture is None else np.asarray(posture.posture, dtype=float),
-        noise, series, metrics, status, snapshot,
-        int(threads) if threads is not None else default_threads())
-    wall = (time.perf_counter() - start) / B
-    out: list = []
-    for b, g in enumerate(gains_objs):
-        code, k = int(status[b, 0]), int(status[b, 1])
-        error = (_failure(code, k, snapshot[b], nq, nv, n, settings) if code else None)
-        if keep_series:
-            out.append(error if error is not None else _result(
-                series[b], refs, dist, disturbance, reference, plant_model, controller_kind,
-                g, settings, plant_effects, wall))
-            continue
-        entry = _metrics_dict(metrics[b], n, nv, plant_model.axes, N, settings.dt,
-                              settling_window, convergence_tol)
-        if error is not None:  # a stopped run has no metrics
-            for key in _METRIC_KEYS:
-                value = entry[key]
-                entry[key] = ([np.nan] * len(value) if isinstance(value, list)
-                              else (None if value is None else np.nan))
-        entry.update(ok=error is None, error=str(error) if error else None,
-                     error_type=type(error).__name__ if error else None,
-                     error_time_s=error.time if error else None)
-        out.append(entry)
-    return out
+    plan = RolloutPlan(plant_model, estimated_model, controller_kind, reference, disturbance,
+                       q0, qd0, settings, torque_limit=torque_limit, force_limit=force_limit,
+                       posture=posture, plant_effects=plant_effects,
+                       settling_window=settling_window, convergence_tol=convergence_tol)
+    return plan.run(gains_list, keep_series=keep_series, threads=threads)
 
 
 def _result(rows: np.ndarray, refs, dist, disturbance, reference, plant_model, kind, gains,

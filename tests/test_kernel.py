@@ -115,7 +115,8 @@ def test_limits_integrators_and_plant_effects_match_python():
     """Torque and force limits, semi-implicit Euler with substeps, friction, noise, delay."""
     scenario, plant, estimate, q0 = paper_setup()
     controller = tf.FuzzySlidingModeController(
-        estimate, table_gains(paper.TABLE_II, True), torque_limit=[1300, 260], force_limit=[120, 1000])
+        estimate, table_gains(paper.TABLE_II, True), torque_limit=[1300, 260],
+        force_limit=[120, 1000])
     effects = tf.PlantEffects(viscous=0.3, coulomb=0.5, position_noise_m=1e-4,
                               velocity_noise=1e-3, delay_steps=2, seed=3)
     for integrator, substeps in (("rk4", 2), ("semi-implicit-euler", 3)):
