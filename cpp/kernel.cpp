@@ -576,34 +576,10 @@ void run(const Problem & p, int kind, In2 gains, In1 settings, In1 q0, In1 qd0, 
 
 // The floor: the Pinocchio calls one closed-loop step needs, alone, in a C++ loop.
 // 4 ABA of the plant (RK4 stages), then the estimated model's kinematics with Jdot qd,
-// joint Jacobians, CRBA and nonlinear effects. Returns microseconds per step.
-double floor_us(const Problem & p, In1 q, In1 qd, In1 tau, long iterations) {
-  Data dp(p.plant), de(p.est);
-  const VectorXd qv = Map<const VectorXd>(q.data(), p.nq);
-  const VectorXd vv = Map<const VectorXd>(qd.data(), p.nv);
-  const VectorXd tv = Map<const VectorXd>(tau.data(), p.nv);
-  const VectorXd zero = VectorXd::Zero(p.nv);
-  double sink = 0.0;
-  nb::gil_scoped_release release;
-  const auto start = std::chrono::steady_clock::now();
-  for (long i = 0; i < iterations; ++i) {
-    for (int stage = 0; stage < 4; ++stage)
-      sink += pinocchio::aba(p.plant, dp, CRef(qv), CRef(vv), CRef(tv))[0];
-    pinocchio::forwardKinematics(p.est, de, CRef(qv), CRef(vv), CRef(zero));
-    pinocchio::updateFramePlacement(p.est, de, p.fid_est);
-    pinocchio::computeJointJacobians(p.est, de);
-    sink += pinocchio::crba(p.est, de, CRef(qv))(0, 0);
-    sink += pinocchio::nonLinearEffects(p.est, de, CRef(qv), CRef(vv))[0];
-  }
-  const double us = std::chrono::duration<double, std::micro>(
-                        std::chrono::steady_clock::now() - start).count();
-  if (sink == 42.4242) return -1.0;  // keeps the loop from being optimised away
-  return us / static_cast<double>(iterations);
-}
-
-// The floor plus what the formulation needs besides: the plant's kinematics with velocity
-// (the task-space sensor) and its frame Jacobian at each RK4 stage (u - J^T T_dx).
-double floor_full_us(const Problem & p, In1 q, In1 qd, In1 tau, long iterations) {
+// joint Jacobians, CRBA and nonlinear effects. With `full`, also what this formulation needs
+// besides: the plant's kinematics with velocity (the task-space sensor) and its frame
+// Jacobian at each RK4 stage (u - J^T T_dx). Returns microseconds per step.
+double floor_impl(const Problem & p, In1 q, In1 qd, In1 tau, long iterations, bool full) {
   Data dp(p.plant), de(p.est);
   const VectorXd qv = Map<const VectorXd>(q.data(), p.nq);
   const VectorXd vv = Map<const VectorXd>(qd.data(), p.nv);
@@ -614,13 +590,16 @@ double floor_full_us(const Problem & p, In1 q, In1 qd, In1 tau, long iterations)
   nb::gil_scoped_release release;
   const auto start = std::chrono::steady_clock::now();
   for (long i = 0; i < iterations; ++i) {
-    pinocchio::forwardKinematics(p.plant, dp, CRef(qv), CRef(vv));
-    pinocchio::updateFramePlacement(p.plant, dp, p.fid_plant);
-    sink += pinocchio::getFrameVelocity(p.plant, dp, p.fid_plant, kWorld).linear()[0];
-    pinocchio::computeJointJacobians(p.plant, dp);
-    pinocchio::getFrameJacobian(p.plant, dp, p.fid_plant, kWorld, J6);
+    if (full) {
+      pinocchio::forwardKinematics(p.plant, dp, CRef(qv), CRef(vv));
+      pinocchio::updateFramePlacement(p.plant, dp, p.fid_plant);
+      sink += pinocchio::getFrameVelocity(p.plant, dp, p.fid_plant, kWorld).linear()[0];
+      pinocchio::computeJointJacobians(p.plant, dp);
+      pinocchio::getFrameJacobian(p.plant, dp, p.fid_plant, kWorld, J6);
+    }
     for (int stage = 0; stage < 4; ++stage) {
-      if (stage > 0) pinocchio::computeFrameJacobian(p.plant, dp, qv, p.fid_plant, kWorld, J6);
+      if (full && stage > 0)
+        pinocchio::computeFrameJacobian(p.plant, dp, qv, p.fid_plant, kWorld, J6);
       sink += J6(0, 0) + pinocchio::aba(p.plant, dp, CRef(qv), CRef(vv), CRef(tv))[0];
     }
     pinocchio::forwardKinematics(p.est, de, CRef(qv), CRef(vv), CRef(zero));
@@ -633,8 +612,16 @@ double floor_full_us(const Problem & p, In1 q, In1 qd, In1 tau, long iterations)
   }
   const double us = std::chrono::duration<double, std::micro>(
                         std::chrono::steady_clock::now() - start).count();
-  if (sink == 42.4242) return -1.0;
+  if (sink == 42.4242) return -1.0;  // keeps the loop from being optimised away
   return us / static_cast<double>(iterations);
+}
+
+double floor_us(const Problem & p, In1 q, In1 qd, In1 tau, long iterations) {
+  return floor_impl(p, q, qd, tau, iterations, false);
+}
+
+double floor_full_us(const Problem & p, In1 q, In1 qd, In1 tau, long iterations) {
+  return floor_impl(p, q, qd, tau, iterations, true);
 }
 
 // One ABA of the plant in C++, for the floor table and a sanity check of the model transfer.

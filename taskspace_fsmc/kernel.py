@@ -52,7 +52,7 @@ from taskspace_fsmc.errors import (
 )
 from taskspace_fsmc.model import TaskSpaceModel
 from taskspace_fsmc.references import Reference
-from taskspace_fsmc.simulate import SimulationResult, SimulationSettings
+from taskspace_fsmc.simulate import SimulationResult, SimulationSettings, _check_step
 from taskspace_fsmc.uncertainty import PlantEffects
 
 try:  # pinocchio first: it loads libpinocchio_default.so that the extension links to
@@ -308,19 +308,11 @@ def _failure(code: int, k: int, snap: np.ndarray, nq: int, nv: int, n: int,
             f"{settings.min_singular_value:g} at q = {np.round(q, 4).tolist()}; keep the "
             "trajectory away from the singularity (e.g. |sin q2| >= 0.2 for the planar arm)",
             time=t)
-    if code == 1:
-        for name, value in (("q", q), ("qd", qd), ("torque u", u), ("error e", e)):
-            if not np.all(np.isfinite(value)):
-                return SimulationDivergedError(
-                    f"simulation diverged at t = {t:.4f} s: {name} is not finite ({value})",
-                    time=t)
-    if code == 2:
-        return SimulationDivergedError(
-            f"simulation diverged at t = {t:.4f} s: |qd| = {np.max(np.abs(qd)):.3g} rad/s "
-            f"exceeds max_joint_velocity = {settings.max_joint_velocity:g}", time=t)
-    return SimulationDivergedError(
-        f"simulation diverged at t = {t:.4f} s: tracking error {np.abs(e).max():.3g} m "
-        f"exceeds max_error = {settings.max_error:g} m", time=t)
+    try:  # the bounds of _check_step: let it word the error, as simulate() does
+        _check_step(t, q, qd, u, e, settings)
+    except SimulationError as exc:
+        return exc
+    raise RuntimeError(f"internal error: kernel status {code} at t = {t} but the state passes")
 
 
 # -- entry points ----------------------------------------------------------------------------
