@@ -46,7 +46,6 @@ from taskspace_fsmc.disturbances import ConstantDisturbance, Disturbance, NoDist
 from taskspace_fsmc.errors import (
     InvalidParameterError,
     ShapeError,
-    SimulationDivergedError,
     SimulationError,
     SingularConfigurationError,
 )
