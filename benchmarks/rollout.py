@@ -111,6 +111,10 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--duration", type=float, default=2.0, help="simulated s per run")
     parser.add_argument("--batch", type=int, default=32, help="rollouts in the scaling test")
+    parser.add_argument("--tuning-evals", type=int, default=0,
+                        help="also time this many 10 s FSMC rollouts of the paper's Step 3 "
+                             "(challenging disturbance) in batches of 25 on 2 threads, as a "
+                             "tuner would run them (1000 for the issue's target)")
     args = parser.parse_args()
     if not kernel.available():
         raise SystemExit(f"the compiled kernel is not built: {kernel.IMPORT_ERROR}")
@@ -168,6 +172,30 @@ def main() -> None:
     per_10s = times[2] / B * (10.0 / T)
     print(f"estimate for tuning: 1000 evaluations of a 10 s rollout at 1 kHz on 2 threads "
           f"~ {1000 * per_10s:.0f} s of rollouts")
+    if args.tuning_evals:
+        tuning(plant, est, q0, args.tuning_evals)
+
+
+def tuning(plant, est, q0, evals: int) -> None:
+    """Rollouts as SAMBA asks for them: random FSMC gains around Table III, batch by batch."""
+    sc = PaperScenario()
+    rng = np.random.default_rng(0)
+    start = time.perf_counter()
+    plan = kernel.RolloutPlan(plant, est, "fsmc", sc.reference(), sc.challenging_disturbance,
+                              q0, None, tf.SimulationSettings(duration=10.0))
+    prepared = time.perf_counter() - start
+    done, ok = 0, 0
+    while done < evals:
+        size = min(25, evals - done)
+        batch = [tf.FSMCGains(lam=rng.uniform(20, 120, 2), K=rng.uniform(50, 400, 2),
+                              A=np.diag(rng.uniform(20, 200, 2)), gamma1=rng.uniform(0.05, 1),
+                              gamma2=rng.uniform(0.05, 1)) for _ in range(size)]
+        ok += sum(m["ok"] for m in plan.run(batch, threads=2))
+        done += size
+    total = time.perf_counter() - start
+    print(f"tuning: {evals} FSMC rollouts of 10 s at 1 kHz (Step 3, challenging disturbance), "
+          f"batches of 25 on 2 threads: {total:.1f} s ({prepared:.2f} s sampling the scenario "
+          f"once), {ok} ran to the end")
 
 
 if __name__ == "__main__":
