@@ -10,6 +10,14 @@ if(NOT CMAKE_BUILD_TYPE)
   set(CMAKE_BUILD_TYPE Release)
 endif()
 
+# The package works without the kernel (taskspace_fsmc.kernel.available() is then False and
+# everything runs in Python): pip install . -Ccmake.define.TASKSPACE_FSMC_KERNEL=OFF
+option(TASKSPACE_FSMC_KERNEL "build the compiled closed-loop kernel" ON)
+if(NOT TASKSPACE_FSMC_KERNEL)
+  message(WARNING "TASKSPACE_FSMC_KERNEL=OFF: installing without the compiled kernel")
+  return()
+endif()
+
 find_package(Python 3.11 REQUIRED COMPONENTS Interpreter Development.Module)
 
 # Where the cmeel wheels (pin, libpinocchio, cmeel-eigen, cmeel-boost) put their prefix.
