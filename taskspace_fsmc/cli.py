@@ -17,8 +17,9 @@ from taskspace_fsmc.errors import TaskspaceFsmcError
 
 EXIT_USER_ERROR = 2
 CONTROLLER_NAMES = ("smc", "fsmc", "bl-smc", "ct-pd")
-#: Step 3's SAMBA budget in reproduce: fits the two-minute target on two cores
-DEFAULT_REPRODUCE_BUDGET = 60
+#: Step 3's SAMBA budget in reproduce (rollouts per tuning run), with and without the
+#: compiled kernel: both fit the two-minute target on two cores
+DEFAULT_REPRODUCE_BUDGET = {"compiled": 400, "python": 40}
 
 
 class UserError(Exception):
@@ -59,7 +60,9 @@ def build_parser() -> argparse.ArgumentParser:
                      help="simulated seconds per step (default: the scenario's 10 s)")
     rep.add_argument("--budget", type=int, default=None,
                      help="SAMBA rollouts per tuning run in Step 3 (default: "
-                          f"{DEFAULT_REPRODUCE_BUDGET}); 0 keeps the paper's Table III gains")
+                          f"{DEFAULT_REPRODUCE_BUDGET['compiled']} with the compiled kernel, "
+                          f"{DEFAULT_REPRODUCE_BUDGET['python']} without); 0 keeps the paper's "
+                          "Table III gains")
     rep.add_argument("--population", type=int, default=20, help="SAMBA bats (default 20)")
     rep.add_argument("--seed", type=int, default=0, help="SAMBA seed (default 0)")
     rep.add_argument("--workers", type=int, default=None,
@@ -113,7 +116,8 @@ def build_parser() -> argparse.ArgumentParser:
     tun.add_argument("--seed", type=int, default=0, help="seed (default 0)")
     where = tun.add_mutually_exclusive_group()
     where.add_argument("--workers", type=int, default=None,
-                       help="local worker processes (default: the number of cores)")
+                       help="local worker processes (default: one process running the compiled "
+                            "kernel on every core, or one process per core without it)")
     where.add_argument("--dask-scheduler", default=None, metavar="ADDR",
                        help="run on an existing Dask cluster, e.g. tcp://10.0.0.5:8786")
     where.add_argument("--local-dask", type=int, default=None, metavar="N",
@@ -166,7 +170,10 @@ def cmd_reproduce(args) -> int:
         scenario = replace(scenario, duration_s=args.duration)
     from taskspace_fsmc.reproduce import TuningPlan
 
-    budget = DEFAULT_REPRODUCE_BUDGET if args.budget is None else args.budget
+    from taskspace_fsmc import kernel
+
+    engine = "compiled" if kernel.available() else "python"
+    budget = DEFAULT_REPRODUCE_BUDGET[engine] if args.budget is None else args.budget
     if budget < 0 or args.population < 4:
         raise UserError("--budget must be >= 0 and --population >= 4")
     plan = (TuningPlan(budget=budget, population=args.population, seed=args.seed,
@@ -263,7 +270,11 @@ def cmd_tune(args) -> int:
 
         security = Security(tls_ca_file=args.tls_ca, tls_client_cert=args.tls_cert,
                             tls_client_key=args.tls_key, require_encryption=True)
-    workers = args.workers if args.workers is not None else (args.local_dask or os.cpu_count())
+    from taskspace_fsmc import kernel
+
+    # default: the compiled kernel's threads in this process, else one process per core
+    default_workers = 1 if kernel.available() else (os.cpu_count() or 1)
+    workers = args.workers if args.workers is not None else (args.local_dask or default_workers)
     executor = make_executor(workers, args.dask_scheduler, args.local_dask is not None, security)
     try:
         print(f"tuning with SAMBA on {executor.description}: budget {args.budget}, "

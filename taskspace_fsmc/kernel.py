@@ -500,7 +500,7 @@ def _result(rows: np.ndarray, refs, dist, disturbance, reference, plant_model, k
         controller=kind, gains=gains.to_dict(), axes=plant_model.axes, settings=settings,
         reference=reference.describe(), disturbance_info=disturbance.describe(),
         plant_effects=plant_effects.to_dict() if plant_effects is not None else {},
-        wall_time_s=wall)
+        wall_time_s=wall, engine="compiled")
 
 
 def simulate_compiled(

@@ -133,9 +133,13 @@ class TuningPlan:
 
     Attributes:
         budget: rollouts per tuning run; population: bats; seed: the run's seed.
-        workers: local worker processes (None: one per core).
+        workers: local worker processes (None: this process with the compiled kernel on
+            every core, or one process per core without the kernel).
         effort: also tune with an effort weight on the RMS torque, chosen so that at Table
-            II's gains the torque term equals the MRSE term.
+            II's gains the torque term is ``effort_ratio`` times the MRSE term.
+        effort_ratio: see ``effort`` (default 10: the RMS torque hardly depends on the gains,
+            it is mostly gravity and inertia along the path, so a weaker weight leaves it
+            unchanged).
         duration_s: rollout length while tuning (None: the scenario's full run).
     """
 
@@ -144,6 +148,7 @@ class TuningPlan:
     seed: int = 0
     workers: int | None = None
     effort: bool = True
+    effort_ratio: float = 10.0
     duration_s: float | None = None
 
 
@@ -219,11 +224,14 @@ def run_paper_tuning(scenario: PaperScenario, plan: TuningPlan, progress: bool,
     runs = {"ofsmc": ("SAMBA, MRSE cost", CostWeights())}
     if plan.effort:
         reference = objective.evaluate(FSMCParameterization(2).encode(start))
-        weight = reference.mrse_m / reference.rms_torque_Nm
+        weight = plan.effort_ratio * reference.mrse_m / reference.rms_torque_Nm
         runs["ofsmc_effort"] = ("SAMBA, MRSE + effort", CostWeights(rms_torque=weight))
     import os
 
-    executor = make_executor(plan.workers or os.cpu_count() or 1)
+    from taskspace_fsmc import kernel
+
+    default_workers = 1 if kernel.available() else (os.cpu_count() or 1)
+    executor = make_executor(plan.workers or default_workers)
     out = {}
     try:
         for key, (title, weights) in runs.items():
@@ -274,8 +282,8 @@ def reproduce(out_dir: str | Path, scenario: PaperScenario | None = None,
         from taskspace_fsmc.viz.figures import save
         from taskspace_fsmc.viz.tuning_figures import convergence_figure
 
-        save(convergence_figure({t.title: t.result.iterations for t in tunings.values()}),
-             out / "step3_tuning_convergence.png")
+        save(convergence_figure({t.title: t.result.iterations for t in tunings.values()},
+                                relative=True), out / "step3_tuning_convergence.png")
         figures["step3_tuning_convergence"] = "step3_tuning_convergence.png"
     write_report(out / "report.md", summary, figures, outcomes)
     from taskspace_fsmc.viz.animation import write_step_animations

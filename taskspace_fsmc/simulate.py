@@ -27,6 +27,7 @@ from taskspace_fsmc.references import Reference
 from taskspace_fsmc.uncertainty import PlantEffects
 
 INTEGRATORS = ("rk4", "semi-implicit-euler")
+ENGINES = ("auto", "python", "compiled")
 
 
 @dataclass(frozen=True)
@@ -113,6 +114,8 @@ class SimulationResult:
     disturbance_info: dict = field(default_factory=dict)
     plant_effects: dict = field(default_factory=dict)
     wall_time_s: float = 0.0
+    #: "python" (this module's loop) or "compiled" (taskspace_fsmc.kernel)
+    engine: str = "python"
 
     @property
     def damped_steps(self) -> int:
@@ -168,6 +171,7 @@ def simulate(
     settings: SimulationSettings | None = None,
     plant_effects: PlantEffects | None = None,
     progress: bool = False,
+    engine: str = "auto",
 ) -> SimulationResult:
     """Run the closed loop and return its time series.
 
@@ -179,13 +183,31 @@ def simulate(
         q0, qd0: initial joint state (rad, rad/s; qd0 defaults to rest).
         settings: duration, rates, integrator and stop criteria.
         plant_effects: friction in the plant, noise and delay on the measurement.
-        progress: show a progress bar (tqdm) on stderr.
+        progress: show a progress bar (tqdm) on stderr (Python engine; compiled runs take
+            milliseconds).
+        engine: "auto" (default) runs the compiled kernel when it is built and supports the
+            set-up (the four controllers of taskspace_fsmc.controllers), else this module's
+            Python loop; "python" forces the Python loop (the readable reference); "compiled"
+            requires the kernel. Both give the same trajectories (tests/test_kernel.py);
+            ``result.engine`` says which ran.
 
     Raises:
         SimulationDivergedError: a non-finite state or torque, or a bound exceeded; the
             message says when and which quantity.
         SingularConfigurationError: sigma_min(J) fell below its bound.
     """
+    if engine not in ENGINES:
+        raise InvalidParameterError(f"engine {engine!r} is not known; choose one of {ENGINES}")
+    if engine != "python":
+        from taskspace_fsmc import kernel
+
+        reason = kernel.unsupported_reason(plant_model, controller, plant_effects)
+        if reason is None:
+            return kernel.simulate_compiled(plant_model, controller, reference, disturbance,
+                                            q0=q0, qd0=qd0, settings=settings,
+                                            plant_effects=plant_effects)
+        if engine == "compiled":
+            raise InvalidParameterError(f"engine='compiled' cannot run this set-up: {reason}")
     settings = settings or SimulationSettings()
     n_axes = plant_model.n_axes
     disturbance = disturbance or NoDisturbance(n_axes)

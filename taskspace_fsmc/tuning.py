@@ -209,6 +209,7 @@ class Evaluation:
 
 
 _MODEL_CACHE: dict[int, tuple[list[TaskSpaceModel], TaskSpaceModel]] = {}
+_PLAN_CACHE: dict[int, list] = {}
 
 
 class TuningObjective:
@@ -228,44 +229,88 @@ class TuningObjective:
         return _MODEL_CACHE[self.key]
 
     def rollout(self, gains: FSMCGains, plant: TaskSpaceModel, estimate: TaskSpaceModel):
+        """The full time series of one rollout (compiled when the kernel is built)."""
         spec = self.spec
         controller = FuzzySlidingModeController(estimate, gains)
         qd0 = None if spec.qd0 is None else np.asarray(spec.qd0)
         return simulate(plant, controller, spec.reference, spec.disturbance,
                         q0=np.asarray(spec.q0), qd0=qd0, settings=spec.settings)
 
-    def evaluate(self, x: np.ndarray) -> Evaluation:
-        gains = self.parameterization.decode(x)
+    @property
+    def compiled(self) -> bool:
+        """True when the rollouts run in the compiled kernel."""
+        from taskspace_fsmc import kernel
+
+        return kernel.available()
+
+    def _plans(self):
+        """One compiled RolloutPlan per plant sample, sampled once per process."""
+        if self.key not in _PLAN_CACHE:
+            from taskspace_fsmc.kernel import RolloutPlan
+
+            plants, estimate = self.models()
+            spec = self.spec
+            qd0 = None if spec.qd0 is None else np.asarray(spec.qd0)
+            _PLAN_CACHE[self.key] = [
+                RolloutPlan(plant, estimate, "fsmc", spec.reference, spec.disturbance,
+                            np.asarray(spec.q0), qd0, spec.settings,
+                            settling_window=spec.settling_window_s)
+                for plant in plants]
+        return _PLAN_CACHE[self.key]
+
+    def _metrics_python(self, gains: FSMCGains) -> list[dict]:
         plants, estimate = self.models()
-        costs, mrses, rms, chat = [], [], [], []
-        w = self.weights
+        out = []
         for plant in plants:
             try:
                 result = self.rollout(gains, plant, estimate)
             except SimulationError as exc:
-                missed = 1.0 - (exc.time or 0.0) / self.spec.settings.duration
-                return Evaluation(PENALTY + missed, None, None, None,
-                                  f"{type(exc).__name__}: {exc}")
+                out.append({"ok": False, "error": str(exc), "error_type": type(exc).__name__,
+                            "error_time_s": exc.time})
+                continue
             m = compute_metrics(result, settling_window=self.spec.settling_window_s)
-            u_rms = float(np.mean(m.rms_torque_Nm))
-            u_chat = float(np.mean(m.chattering_index))
-            cost = w.mrse * m.mrse_m + w.rms_torque * u_rms + w.chattering * u_chat
+            out.append({"ok": True, **m.to_dict()})
+        return out
+
+    def _evaluation(self, per_plant: list[dict]) -> Evaluation:
+        """The aggregated cost of one gain set from its per-plant metrics."""
+        w = self.weights
+        costs, mrses, rms, chat = [], [], [], []
+        for m in per_plant:
+            if not m["ok"]:
+                missed = 1.0 - (m["error_time_s"] or 0.0) / self.spec.settings.duration
+                return Evaluation(PENALTY + missed, None, None, None,
+                                  f"{m['error_type']}: {m['error']}")
+            u_rms = float(np.mean(m["rms_torque_Nm"]))
+            u_chat = float(np.mean(m["chattering_index"]))
+            cost = w.mrse * m["mrse_m"] + w.rms_torque * u_rms + w.chattering * u_chat
             if w.torque_violation > 0 and self.torque_limits is not None:
-                excess = np.maximum(np.array(m.peak_torque_Nm) - self.torque_limits, 0.0)
+                excess = np.maximum(np.array(m["peak_torque_Nm"]) - self.torque_limits, 0.0)
                 cost += w.torque_violation * float(np.mean(excess))
             costs.append(cost)
-            mrses.append(m.mrse_m)
+            mrses.append(m["mrse_m"])
             rms.append(u_rms)
             chat.append(u_chat)
         pick = np.argmax(costs) if self.spec.aggregate == "worst" else None
         agg = (lambda v: float(v[pick])) if pick is not None else (lambda v: float(np.mean(v)))
         return Evaluation(agg(costs), agg(mrses), agg(rms), agg(chat))
 
+    def evaluate_many(self, X: np.ndarray, threads: int | None = 1) -> list[Evaluation]:
+        """Evaluations of the rows of X; compiled batches over ``threads`` when built."""
+        gains = [self.parameterization.decode(x) for x in X]
+        if not self.compiled:
+            return [self._evaluation(self._metrics_python(g)) for g in gains]
+        per_plant = [plan.run(gains, threads=threads) for plan in self._plans()]
+        return [self._evaluation([rows[i] for rows in per_plant]) for i in range(len(gains))]
+
+    def evaluate(self, x: np.ndarray) -> Evaluation:
+        return self.evaluate_many(np.asarray(x, dtype=float)[None, :])[0]
+
     def __call__(self, x: np.ndarray) -> float:
         return self.evaluate(x).cost
 
     def __getstate__(self):
-        return self.__dict__  # the cache is module-level: nothing heavy is pickled
+        return self.__dict__  # the caches are module-level: nothing heavy is pickled
 
 
 def _evaluate(job: tuple[TuningObjective, np.ndarray]) -> Evaluation:
@@ -378,6 +423,7 @@ def tune(
     start: FSMCGains | None = None,
     progress: bool = False,
     log_dir: str | Path | None = None,
+    threads: int | None = None,
     **samba_options: Any,
 ) -> TuningResult:
     """Run SAMBA on ``objective`` inside ``bounds``.
@@ -386,7 +432,9 @@ def tune(
         budget: evaluations (rollouts per plant sample).
         population: bats.
         seed: the run's seed: same seed, same result on any executor.
-        executor: where batches run (see taskspace_fsmc.parallel); None: this process.
+        executor: where batches run (see taskspace_fsmc.parallel); None: this process, where
+            with the compiled kernel each batch runs as one call spread over ``threads``
+            (default: every core); elsewhere each worker runs its rollouts single-threaded.
         start: a point to seed the first bat with (clipped into the box), e.g. Table II.
         progress: a tqdm bar with evaluations, best cost and elapsed time.
         log_dir: write iterations.jsonl there as the run goes (atomically rewritten).
@@ -405,8 +453,13 @@ def tune(
 
         bar = tqdm(total=budget, desc="tune", unit="eval")
 
+    in_process = isinstance(executor, SerialExecutor) and objective.compiled
+
     def batch(X: np.ndarray) -> np.ndarray:
-        results = executor.map(_evaluate, [(objective, x) for x in X])
+        if in_process:  # one compiled batch over this process's threads
+            results = objective.evaluate_many(X, threads=threads)
+        else:
+            results = executor.map(_evaluate, [(objective, x) for x in X])
         evaluations.extend(results)
         if bar is not None:
             bar.update(len(results))
@@ -439,7 +492,8 @@ def tune(
         parameter_names=p.names(), iterations=records, nfev=int(res.nfev),
         failures=sum(e.failure is not None for e in evaluations), message=res.message,
         wall_time_s=time.perf_counter() - started,
-        executor=getattr(executor, "description", type(executor).__name__))
+        executor=(f"this process, compiled kernel on {threads or 'all'} threads" if in_process
+                  else getattr(executor, "description", type(executor).__name__)))
 
 
 def write_tuning_outputs(result: TuningResult, out_dir: str | Path) -> dict[str, Path]:

@@ -41,7 +41,8 @@ def relative_difference(a, b) -> float:
 
 
 def assert_same_run(plant, controller, reference, disturbance, q0, settings, **kw):
-    expected = simulate(plant, controller, reference, disturbance, q0=q0, settings=settings, **kw)
+    expected = simulate(plant, controller, reference, disturbance, q0=q0, settings=settings,
+                        engine="python", **kw)
     got = kernel.simulate_compiled(plant, controller, reference, disturbance, q0=q0,
                                    settings=settings, **kw)
     worst = {f: relative_difference(getattr(got, f), getattr(expected, f)) for f in FIELDS}
@@ -155,7 +156,8 @@ def test_batch_metrics_match_compute_metrics_and_threads_agree():
     assert batch == serial  # threads change nothing, to the bit
     for g, got in zip(gains, batch, strict=True):
         result = simulate(plant, tf.FuzzySlidingModeController(estimate, g),
-                          scenario.reference(), dist, q0=q0, settings=settings)
+                          scenario.reference(), dist, q0=q0, settings=settings,
+                          engine="python")
         expected = tf.compute_metrics(result, settling_window=0.5).to_dict()
         assert got["ok"] and got["error"] is None
         for key, value in expected.items():
@@ -176,7 +178,8 @@ def test_stops_like_the_python_path():
                      tf.SimulationSettings(duration=1.0, min_singular_value=0.9),
                      tf.SimulationSettings(duration=1.0, max_joint_velocity=0.3)):
         with pytest.raises(tf.SimulationError) as python_error:
-            simulate(plant, controller, scenario.reference(), None, q0=q0, settings=settings)
+            simulate(plant, controller, scenario.reference(), None, q0=q0, settings=settings,
+                     engine="python")
         with pytest.raises(type(python_error.value)) as kernel_error:
             kernel.simulate_compiled(plant, controller, scenario.reference(), None, q0=q0,
                                      settings=settings)
@@ -215,3 +218,18 @@ def test_supports_only_the_compiled_controllers():
     assert not kernel.supports(plant, Custom(estimate, gains))
     assert "Custom" in kernel.unsupported_reason(plant, Custom(estimate, gains))
     assert kernel.supports(plant, "ct-pd") and not kernel.supports(plant, "lqr")
+
+
+@needs_kernel
+def test_simulate_uses_the_kernel_by_default_and_says_so():
+    scenario, plant, estimate, q0 = paper_setup()
+    controller = tf.FuzzySlidingModeController(estimate, table_gains(paper.TABLE_II, True))
+    settings = tf.SimulationSettings(duration=0.3)
+    auto = simulate(plant, controller, scenario.reference(), None, q0=q0, settings=settings)
+    python = simulate(plant, controller, scenario.reference(), None, q0=q0, settings=settings,
+                      engine="python")
+    assert auto.engine == "compiled" and python.engine == "python"
+    assert relative_difference(auto.q, python.q) < TOL
+    with pytest.raises(tf.InvalidParameterError, match="engine"):
+        simulate(plant, controller, scenario.reference(), None, q0=q0, settings=settings,
+                 engine="fast")

@@ -202,11 +202,15 @@ def tuning_section(summary: dict, figures: dict[str, str]) -> str:
             f"{_fmt(a_diag)} | {g['gamma1']:.3g}, {g['gamma2']:.3g} |")
     tuned, t2, t3 = steps["ofsmc"], steps["step3_table_ii"], steps["step3_table_iii"]
     gain = 1 - tuned["mrse_m"] / t2["mrse_m"]
+    chatter = max(tuned["chattering_index"]) / max(t2["chattering_index"])
     verdict = [
         f"- MRSE cost: the tuned gains give {tuned['mrse_m'] * 1e3:.4f} mm against "
         f"{t2['mrse_m'] * 1e3:.4f} mm with Table II ({gain * 100:.1f} % lower; target 30 %) and "
         f"{t3['mrse_m'] * 1e3:.4f} mm with Table III "
-        f"({'better' if tuned['mrse_m'] < t3['mrse_m'] else 'not better'})."
+        f"({'better' if tuned['mrse_m'] < t3['mrse_m'] else 'not better'}). "
+        f"The paper's cost knows nothing of chattering: its optimum has a chattering index "
+        f"{chatter:.3g} times Table II's (gamma near its lower bound makes the switching "
+        "steep), which the effort-weighted run below avoids."
     ]
     if "ofsmc_effort" in steps:
         eff = steps["ofsmc_effort"]
@@ -214,7 +218,7 @@ def tuning_section(summary: dict, figures: dict[str, str]) -> str:
                 and np.mean(eff["rms_torque_Nm"]) < np.mean(t2["rms_torque_Nm"]))
         verdict.append(
             f"- MRSE + effort (weight {tunings['ofsmc_effort']['weights']['rms_torque']:.3g} m "
-            f"per N m): MRSE {eff['mrse_m'] * 1e3:.4f} mm, mean RMS torque "
+            f"per N m, 10 times the MRSE term at Table II's gains): MRSE {eff['mrse_m'] * 1e3:.4f} mm, mean RMS torque "
             f"{np.mean(eff['rms_torque_Nm']):.2f} N m against Table II's "
             f"{np.mean(t2['rms_torque_Nm']):.2f} N m: "
             + ("better on both at once." if both else
