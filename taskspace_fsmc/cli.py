@@ -168,9 +168,8 @@ def cmd_reproduce(args) -> int:
             raise UserError(f"--duration must be a number of seconds > the settling window "
                             f"({scenario.settling_window_s} s), got {args.duration}")
         scenario = replace(scenario, duration_s=args.duration)
-    from taskspace_fsmc.reproduce import TuningPlan
-
     from taskspace_fsmc import kernel
+    from taskspace_fsmc.reproduce import TuningPlan
 
     engine = "compiled" if kernel.available() else "python"
     budget = DEFAULT_REPRODUCE_BUDGET[engine] if args.budget is None else args.budget

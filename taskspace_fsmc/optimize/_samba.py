@@ -102,8 +102,8 @@ from taskspace_fsmc.optimize._bat import (
 from taskspace_fsmc.optimize._problem import (
     Executor,
     OptimizeResult,
-    check_int,
     as_bounds,
+    check_int,
     check_real,
     reflect_into_bounds,
 )
