@@ -153,3 +153,29 @@ def test_tune_command_writes_gains_that_simulate_loads(tmp_path, capsys):
     assert np.allclose(sim["gains"]["K"], best["gains"]["K"])
     capsys.readouterr()
     assert main(["tune", "--budget", "0", "--out", str(tmp_path)]) == 2
+
+
+def test_samba_on_the_reference_scenario_meets_the_papers_claims():
+    """The issue's acceptance case, on Step 3's full 10 s scenario with reproduce's settings.
+
+    Paper's cost (MRSE) and the stability-derived box: at least 30 % below Table II's MRSE
+    and below Table III's. With the effort weight: below Table II on MRSE and RMS torque.
+    """
+    from taskspace_fsmc import kernel
+    from taskspace_fsmc.reproduce import TuningPlan, run_paper_tuning
+
+    if not kernel.available():
+        pytest.skip("400-rollout tuning runs in seconds only with the compiled kernel")
+    plan = TuningPlan(budget=400, population=20, seed=0)
+    tunings = run_paper_tuning(PaperScenario(), plan, progress=False, log=lambda _m: None)
+    spec = paper_rollout_spec(PaperScenario(), "challenging")
+    objective = TuningObjective(spec, FSMCParameterization(2))
+    table = {name: objective.evaluate(objective.parameterization.encode(
+        table_gains(t, fuzzy=True))) for name, t in (("II", paper.TABLE_II),
+                                                      ("III", paper.TABLE_III))}
+    tuned = tunings["ofsmc"].result.evaluation
+    assert tuned.mrse_m <= 0.7 * table["II"].mrse_m
+    assert tuned.mrse_m < table["III"].mrse_m
+    effort = tunings["ofsmc_effort"].result.evaluation
+    assert effort.mrse_m < table["II"].mrse_m
+    assert effort.rms_torque_Nm < table["II"].rms_torque_Nm

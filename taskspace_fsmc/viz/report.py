@@ -218,7 +218,8 @@ def tuning_section(summary: dict, figures: dict[str, str]) -> str:
                 and np.mean(eff["rms_torque_Nm"]) < np.mean(t2["rms_torque_Nm"]))
         verdict.append(
             f"- MRSE + effort (weight {tunings['ofsmc_effort']['weights']['rms_torque']:.3g} m "
-            f"per N m, 10 times the MRSE term at Table II's gains): MRSE {eff['mrse_m'] * 1e3:.4f} mm, mean RMS torque "
+            f"per N m, 10 times the MRSE term at Table II's gains): MRSE "
+            f"{eff['mrse_m'] * 1e3:.4f} mm, mean RMS torque "
             f"{np.mean(eff['rms_torque_Nm']):.2f} N m against Table II's "
             f"{np.mean(t2['rms_torque_Nm']):.2f} N m: "
             + ("better on both at once." if both else
