@@ -4,7 +4,7 @@ For the paper's arm, UR5 and Panda with SMC and FSMC, prints microseconds per 1 
 step and simulated seconds per wall second for
 
   (a) baseline  an idiomatic loop a user would write: Python over Pinocchio calls, RK4;
-  (b) python    the toolkit's Python path, taskspace_fsmc.simulate;
+  (b) python    the toolkit's Python path, taskspace_fsmc.simulate(engine="python");
   (c) kernel    the compiled kernel: simulate_compiled (one run, the Python sampling of the
                 reference and disturbance included), and "batch": RolloutPlan.run of 8 gain
                 sets on 1 thread, the scenario sampled once (the per-rollout cost of tuning);
@@ -135,7 +135,7 @@ def main() -> None:
             ctrl = cls[kind](est, g)
             base = timed(partial(baseline_loop, plant.model, est.model, plant.frame,
                                  plant.rows, g, kind == "fsmc", ref, dist, q0, T)) / steps
-            py = timed(partial(tf.simulate, plant, ctrl, ref, dist, q0=q0,
+            py = timed(partial(tf.simulate, plant, ctrl, ref, dist, q0=q0, engine="python",
                                settings=settings)) / steps
             compiled = partial(kernel.simulate_compiled, plant, ctrl, ref, dist, q0=q0,
                                settings=settings)

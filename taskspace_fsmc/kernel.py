@@ -205,6 +205,13 @@ def sample_reference(reference: Reference, settings: SimulationSettings,
     n = reference.dim
     out = {k: np.empty((N + 1, n)) for k in ("x_d", "xdot_d", "xddot_d")}
     rot = np.empty((N + 1 if has_orientation else 0, 9))
+    if not has_orientation:  # one vectorised call (Reference.sample_grid)
+        x, v, a = reference.sample_grid(t_axis)
+        if x.shape != (N + 1, n):
+            raise ShapeError(f"reference gives shape {x.shape[1:]}, the task has {n} axes")
+        out["x_d"][:], out["xdot_d"][:], out["xddot_d"][:] = x, v, a
+        out["rotation"] = rot
+        return out
     for k, t in enumerate(t_axis.tolist()):
         ref = reference.sample(t)
         out["x_d"][k], out["xdot_d"][k], out["xddot_d"][k] = ref.x, ref.xdot, ref.xddot

@@ -40,6 +40,15 @@ class Reference(ABC):
         """Settings for reports and metrics.json."""
         return {"type": type(self).__name__}
 
+    def sample_grid(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(x_d, xdot_d, xddot_d) at every time of ``t``, each (len(t), dim).
+
+        The compiled kernel samples whole runs this way; subclasses vectorise it.
+        """
+        samples = [self.sample(float(ti)) for ti in np.asarray(t, dtype=float)]
+        return tuple(np.array([getattr(s, k) for s in samples]).reshape(len(samples), self.dim)
+                     for k in ("x", "xdot", "xddot"))  # type: ignore[return-value]
+
 
 def _vector(name: str, value, dim: int | None = None) -> np.ndarray:
     arr = np.atleast_1d(np.asarray(value, dtype=float))
@@ -80,30 +89,39 @@ class Circle(Reference):
             plane), float(phase)
         self.ramp = float(ramp)
 
-    def _angle(self, t: float) -> tuple[float, float, float]:
-        """Angle, angular speed and angular acceleration of the point on the circle."""
+    def _angle(self, t):
+        """Angle, angular speed and angular acceleration at t (a float or an array)."""
         w = 2 * np.pi / self.period
         T = self.ramp
-        if T > 0 and t < T:
-            tau = max(t, 0.0) / T
-            p = 10 * tau**3 - 15 * tau**4 + 6 * tau**5  # speed profile 0 -> 1
-            integral = T * (2.5 * tau**4 - 3 * tau**5 + tau**6)
-            dp = (30 * tau**2 - 60 * tau**3 + 30 * tau**4) / T
-            return self.phase + w * integral, w * p, w * dp
-        return self.phase + w * (t - 0.5 * T), w, 0.0
+        t = np.asarray(t, dtype=float)
+        if T <= 0:
+            return self.phase + w * t, np.full_like(t, w), np.zeros_like(t)
+        tau = np.clip(t, 0.0, None) / T
+        p = 10 * tau**3 - 15 * tau**4 + 6 * tau**5  # speed profile 0 -> 1
+        integral = T * (2.5 * tau**4 - 3 * tau**5 + tau**6)
+        dp = (30 * tau**2 - 60 * tau**3 + 30 * tau**4) / T
+        ramping = t < T
+        return (np.where(ramping, self.phase + w * integral, self.phase + w * (t - 0.5 * T)),
+                np.where(ramping, w * p, w), np.where(ramping, w * dp, 0.0))
 
-    def sample(self, t: float) -> ReferenceSample:
-        a, ad, add = self._angle(t)
-        x, v, acc = self.center.copy(), np.zeros(self.dim), np.zeros(self.dim)
+    def sample_grid(self, t: np.ndarray):
+        a, ad, add = self._angle(np.asarray(t, dtype=float))
+        n = len(a)
+        x = np.tile(self.center, (n, 1))
+        v, acc = np.zeros((n, self.dim)), np.zeros((n, self.dim))
         i, j = self.plane
         r = self.radius
         c, s = np.cos(a), np.sin(a)
-        x[i] += r * c
-        x[j] += r * s
-        v[i], v[j] = -r * ad * s, r * ad * c
-        acc[i] = -r * add * s - r * ad**2 * c
-        acc[j] = r * add * c - r * ad**2 * s
-        return ReferenceSample(x, v, acc)
+        x[:, i] += r * c
+        x[:, j] += r * s
+        v[:, i], v[:, j] = -r * ad * s, r * ad * c
+        acc[:, i] = -r * add * s - r * ad**2 * c
+        acc[:, j] = r * add * c - r * ad**2 * s
+        return x, v, acc
+
+    def sample(self, t: float) -> ReferenceSample:
+        x, v, acc = self.sample_grid(np.array([t]))
+        return ReferenceSample(x[0], v[0], acc[0])
 
     def describe(self) -> dict:
         return {"type": "circle", "center_m": self.center.tolist(), "radius_m": self.radius,
