@@ -171,7 +171,7 @@ def build_disturbance(spec: ExperimentSpec, plant: TaskSpaceModel):
 
 def build_gains(spec: ExperimentSpec, estimate: TaskSpaceModel, q0: np.ndarray):
     if spec.gains is None:
-        return default_gains(spec.controller, estimate, q0)
+        return default_gains(spec.controller, estimate, q0, dt=spec.dt_s)
     return GAINS_CLASSES[spec.controller].from_dict(spec.gains)
 
 

@@ -4,14 +4,22 @@ With D = D_x(q0) (diagonal entries d_i, in kg for position rows and kg m^2 for o
 rows), the defaults put every axis on the same time scales whatever the arm's size:
 
     lam_i = 20 1/s               the sliding surface s = edot + lam e: errors decay in ~50 ms
-    A = 20 1/s * D               damping of s (full matrix): D sdot = -A s decays in ~50 ms on
-                                 every direction, however coupled the axes are
-    K_i = 10 m/s^2 * d_i / rho   switching gain: rejects |Delta f_i| up to 10 m/s^2 times
-                                 d_i / rho (a 5 N push on a 2 kg task inertia is 2.5 m/s^2);
-                                 rho = lambda_max(D^-1 diag(d)) >= 1 keeps the fastest
-                                 eigenvalue of the boundary-layer loop D^-1 2K/gamma at
-                                 2 * 10 / gamma = 400 1/s, a loop gain of 0.4 per 1 ms step
-    gamma = 0.05 (m/s or rad/s)  FSMC boundary layer; phi = 0.05 for the boundary-layer SMC
+    A = 20 1/s * (D + 0.25 diag(mean d))   (mean over the position rows, or the orientation rows)
+                                 damping of s (full matrix): D sdot = -A s decays in ~50 ms or
+                                 faster on every direction, however coupled the axes are; the
+                                 floor keeps an axis of small task inertia (a wrist-driven one)
+                                 from getting almost no damping
+    K_i = 10 m/s^2 * d_i / rho   switching gain: an inertia part (a 5 N push on a 2 kg task
+          + 0.2 |G_i| + 5 N      inertia is 2.5 m/s^2), rho = lambda_max(D^-1 diag(d)) >= 1,
+                                 plus a robust part for the usual Delta f: a 20 % error of the
+                                 task-space gravity force G = H_x(q0, 0) and a 5 N push
+                                 (position rows; 0.5 N m for orientation rows)
+    gamma = max(0.05, 4 dt lambda_max(D^-1 diag(K)))
+                                 FSMC boundary layer (m/s or rad/s); phi the same for the
+                                 boundary-layer SMC. Inside it the switching acts as a gain
+                                 2 K / gamma, so this keeps the fastest eigenvalue of the
+                                 discrete boundary-layer loop, D^-1 2 K / gamma, at or below
+                                 0.5 / dt (0.5 per control step): no chattering
     kp = 400 1/s^2, kd = 40 1/s  computed-torque PD: critically damped at 20 rad/s
 
 Inside the boundary layer the switching term acts like a gain 2 K / gamma on s, so a residual
@@ -34,26 +42,41 @@ from taskspace_fsmc.model import TaskSpaceModel
 LAMBDA = 20.0
 DAMPING_RATE = 20.0
 SWITCHING_ACCEL = 10.0
+GRAVITY_ERROR = 0.2
+INERTIA_FLOOR = 0.25
+PUSH_LINEAR, PUSH_ANGULAR = 5.0, 0.5
 BOUNDARY = 0.05
 KP, KD = 400.0, 40.0
 
 
-def default_gains(kind: str, model: TaskSpaceModel, q0: np.ndarray):
-    """Gains of controller ``kind`` (smc, fsmc, bl-smc, ct-pd) for ``model`` around q0."""
+def default_gains(kind: str, model: TaskSpaceModel, q0: np.ndarray, dt: float = 1e-3):
+    """Gains of controller ``kind`` (smc, fsmc, bl-smc, ct-pd) for ``model`` around q0.
+
+    ``dt`` is the control period (s) the boundary layer is sized for.
+    """
     terms = model.evaluate(np.asarray(q0, dtype=float), np.zeros(model.nv))
     D = terms.D_x
     d = np.abs(np.diag(D))
     n = model.n_axes
-    rho = max(1.0, float(np.max(np.abs(np.linalg.eigvals(np.linalg.solve(D, np.diag(d)))))))
+
+    def fastest(K: np.ndarray) -> float:  # lambda_max(D^-1 diag(K))
+        return float(np.max(np.abs(np.linalg.eigvals(np.linalg.solve(D, np.diag(K))))))
+
+    rho = max(1.0, fastest(d))
     lam = np.full(n, LAMBDA)
-    A = DAMPING_RATE * D
-    K = SWITCHING_ACCEL * d / rho
+    rotational = np.array([a.startswith("r") for a in model.axes])
+    floor = np.where(rotational, np.mean(d[rotational]) if rotational.any() else 0.0,
+                     np.mean(d[~rotational]) if (~rotational).any() else 0.0)
+    A = DAMPING_RATE * (D + INERTIA_FLOOR * np.diag(floor))
+    push = np.array([PUSH_ANGULAR if a.startswith("r") else PUSH_LINEAR for a in model.axes])
+    K = SWITCHING_ACCEL * d / rho + GRAVITY_ERROR * np.abs(terms.H_x) + push
+    gamma = max(BOUNDARY, 4.0 * dt * fastest(K))
     if kind == "smc":
         return SlidingGains(lam=lam, K=K, A=A)
     if kind == "fsmc":
-        return FSMCGains(lam=lam, K=K, A=A, gamma1=BOUNDARY, gamma2=BOUNDARY)
+        return FSMCGains(lam=lam, K=K, A=A, gamma1=gamma, gamma2=gamma)
     if kind == "bl-smc":
-        return BoundaryLayerGains(lam=lam, K=K, A=A, phi=BOUNDARY)
+        return BoundaryLayerGains(lam=lam, K=K, A=A, phi=gamma)
     if kind == "ct-pd":
         return PDGains(kp=np.full(n, KP), kd=np.full(n, KD))
     raise InvalidParameterError(
