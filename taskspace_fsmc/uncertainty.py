@@ -28,6 +28,16 @@ def _check(name: str, value: float, low: float = 0.0, strict: bool = False) -> N
             f"{name} must be finite and {'>' if strict else '>='} {low}, got {value!r}")
 
 
+def _known_keys(cls, data: dict, what: str) -> dict:
+    """A copy of ``data`` after checking its keys are fields of ``cls``."""
+    allowed = {f.name for f in fields(cls)}
+    unknown = set(data) - allowed
+    if unknown:
+        raise InvalidParameterError(
+            f"unknown {what} keys {sorted(unknown)}; allowed: {sorted(allowed)}")
+    return dict(data)
+
+
 @dataclass(frozen=True)
 class ModelPerturbation:
     """How the controller's model differs from the true arm (all links alike, then jittered).
@@ -66,12 +76,7 @@ class ModelPerturbation:
 
     @classmethod
     def from_dict(cls, data: dict) -> ModelPerturbation:
-        allowed = {f.name for f in fields(cls)}
-        unknown = set(data) - allowed
-        if unknown:
-            raise InvalidParameterError(
-                f"unknown uncertainty keys {sorted(unknown)}; allowed: {sorted(allowed)}")
-        data = dict(data)
+        data = _known_keys(cls, data, "uncertainty")
         if "payload_offset_m" in data:
             data["payload_offset_m"] = tuple(data["payload_offset_m"])
         return cls(**data)
@@ -195,12 +200,7 @@ class PlantEffects:
 
     @classmethod
     def from_dict(cls, data: dict) -> PlantEffects:
-        allowed = {f.name for f in fields(cls)}
-        unknown = set(data) - allowed
-        if unknown:
-            raise InvalidParameterError(
-                f"unknown plant keys {sorted(unknown)}; allowed: {sorted(allowed)}")
-        return cls(**data)
+        return cls(**_known_keys(cls, data, "plant"))
 
     def to_dict(self) -> dict:
         return asdict(self)
