@@ -25,6 +25,7 @@ from __future__ import annotations
 import json
 import math
 import time
+import uuid
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -221,7 +222,9 @@ class TuningObjective:
         self.parameterization = parameterization
         self.weights = weights or CostWeights()
         self.torque_limits = torque_limits
-        self.key = hash((repr(spec), id(type(self))))
+        # a token unique to this objective (kept when pickled to workers): a key built from
+        # repr(spec) could collide, since default reprs of references hold memory addresses
+        self.key = uuid.uuid4().int
 
     def models(self):
         if self.key not in _MODEL_CACHE:
