@@ -1,11 +1,14 @@
 """Compare SAMBA with other derivative-free optimizers at one evaluation budget.
 
-Peers: our ``samba`` with its defaults, with the other reading of eq. 49
-(``samba-acceptance``), with modification 1's greedy selection (``samba-greedy``) and with
-the defaults before the spread-scaled walk (``samba-v1``, see ``SAMBA_V1``); our ``bat``;
-niapy's BatAlgorithm and HybridBatAlgorithm; SciPy's differential_evolution (popsize 5,
-polish=False); CMA-ES with IPOP restarts (``cma.fmin2``, incpopsize=2); uniform
-random search (the floor).
+Peers: our ``samba`` with its defaults (the swarm on 80 % of the budget, then an L-BFGS-B
+polish of the best point on the rest), without the polish (``samba-nopolish``, the swarm
+alone on the whole budget), with the other reading of eq. 49 (``samba-acceptance``), with
+modification 1's greedy selection (``samba-greedy``) and with the defaults before the
+spread-scaled walk (``samba-v1``, see ``SAMBA_V1``, no polish); our ``bat``; niapy's
+BatAlgorithm and HybridBatAlgorithm; SciPy's differential_evolution (popsize 5,
+polish=False: SciPy runs its polish after the generations, where this budget leaves it
+nothing); CMA-ES with IPOP restarts (``cma.fmin2``, incpopsize=2); uniform random search
+(the floor).
 
 Cases: sphere, Rosenbrock, Rastrigin, Ackley and Griewank in each of ``--dims``, plain and
 with the optimum moved to a fixed seeded point inside the box (2 x 5 x len(dims) cases).
@@ -28,7 +31,7 @@ Usage::
 ``--reuse FILE`` takes the per-(case, optimizer, seed) final values of a file saved with
 ``--json`` (``benchmarks/peers-10k.json`` holds every peer at the full settings) for every
 optimizer not named by ``--only`` (default ``--only``: the optimizers the file lacks, here
-the four samba columns); without ``--optimizers`` the table has the ``--only`` ones and
+the five samba columns); without ``--optimizers`` the table has the ``--only`` ones and
 those in the file. It fails if a needed run is not in the file. The peers
 are deterministic per seed, so a reused column equals a fresh one.
 
@@ -168,11 +171,16 @@ def run_samba_acceptance(f: Budget, lo: np.ndarray, hi: np.ndarray, seed: int, b
           alpha_schedule="acceptance")
 
 
+def run_samba_nopolish(f: Budget, lo: np.ndarray, hi: np.ndarray, seed: int, budget: int) -> None:
+    samba(f, list(zip(lo, hi, strict=True)), max_evals=budget, seed=seed, vectorized=True,
+          polish=0.0)
+
+
 #: SAMBA's defaults before the spread-scaled walk (commit 6f865ad): the walk (44) scaled by
 #: 0.1 of the bound widths, velocities updated whether or not a move is accepted, r0 = 0.5,
-#: alpha = 0.9, 40 bats.
+#: alpha = 0.9, 40 bats, and (before commit of the polish) no polish.
 SAMBA_V1 = {"walk": "width", "velocity": "always", "pulse_rate": 0.5, "alpha": 0.9,
-            "population": 40}
+            "population": 40, "polish": 0.0}
 
 
 def run_samba_v1(f: Budget, lo: np.ndarray, hi: np.ndarray, seed: int, budget: int) -> None:
@@ -238,6 +246,7 @@ def run_random(f: Budget, lo: np.ndarray, hi: np.ndarray, seed: int, budget: int
 
 OPTIMIZERS: dict[str, Callable[[Budget, np.ndarray, np.ndarray, int, int], None]] = {
     "samba": run_samba,
+    "samba-nopolish": run_samba_nopolish,
     "samba-acceptance": run_samba_acceptance,
     "samba-greedy": run_samba_greedy,
     "samba-v1": run_samba_v1,

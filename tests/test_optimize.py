@@ -89,7 +89,9 @@ def test_every_evaluated_point_is_inside_the_bounds(opt, fun):
 @pytest.mark.parametrize("opt", OPTIMIZERS)
 def test_bats_do_not_pile_on_the_faces(opt):
     rec = Recorder(far_sphere)
-    opt(rec, [(-1.0, 1.0)] * 4, max_evals=2000, population=16, seed=0)
+    # the swarm's bound handling; samba's polish (L-BFGS-B) may end on a face by design
+    kw = {"polish": 0.0} if opt is samba else {}
+    opt(rec, [(-1.0, 1.0)] * 4, max_evals=2000, population=16, seed=0, **kw)
     on_face = np.isclose(np.abs(np.array(rec.points)), 1.0, rtol=0, atol=1e-12)
     assert on_face.mean() < 0.01  # clipping would put most coordinates exactly on a face
 
@@ -100,7 +102,7 @@ def test_evaluation_count_never_exceeds_budget(opt, max_evals):
     rec = Recorder(sphere)
     res = opt(rec, BOX3, max_evals=max_evals, population=10, seed=1)
     assert res.nfev == len(rec.points) == max_evals
-    assert res.message == "maximum number of function evaluations reached"
+    assert res.message.startswith("maximum number of function evaluations reached")
     assert res.success
 
 
@@ -169,9 +171,10 @@ def test_callback_sees_progress_and_can_stop(opt):
 
 
 def test_max_iter_stops_the_run():
-    res = samba(sphere, BOX3, max_evals=10_000, population=8, seed=0, max_iter=5)
+    res = samba(sphere, BOX3, max_evals=10_000, population=8, seed=0, max_iter=5, polish=0)
     assert res.nit == 5 and res.success and "iterations" in res.message
     assert 8 + 5 * 8 <= res.nfev <= 8 + 5 * (8 + 2 * 8)  # N per bat move, 2 per modification 1
+    assert res.polish_nfev == 0
 
 
 @pytest.mark.parametrize("opt", OPTIMIZERS)
@@ -407,7 +410,7 @@ def test_spread_walk_shrinks_as_the_swarm_contracts():
     def run(walk):
         rec = BatchRecorder(sphere)
         samba(rec, [(-5.0, 5.0)] * 4, max_evals=3000, population=20, seed=1, vectorized=True,
-              pulse_rate=0.0, walk=walk, callback=rec.callback)
+              pulse_rate=0.0, walk=walk, callback=rec.callback, polish=0)
         return [float(np.max(np.abs(b - g))) for g, b in rec.bat_batches()]
 
     spread, width = run("spread"), run("width")
@@ -554,3 +557,94 @@ def test_benchmark_reuse_reruns_only_the_named_optimizers(tmp_path):
                                      "--optimizers", "samba,scipy-DE"],
                              cwd=ROOT, capture_output=True, text=True, timeout=300, check=False)
     assert missing.returncode != 0 and "lacks" in missing.stderr
+
+
+# -- the L-BFGS-B polish (taskspace_fsmc.optimize._polish) -----------------------------------
+def _rotated_ellipsoid(X):
+    """An ill-conditioned quadratic (condition 1e4) turned off the axes, minimum 0 at 1.5."""
+    X = np.atleast_2d(X) - 1.5
+    d = X.shape[1]
+    Q = np.linalg.qr(np.random.default_rng(7).standard_normal((d, d)))[0]
+    Y = X @ Q
+    return np.sum(np.logspace(0, 4, d) * Y**2, axis=1)
+
+
+def test_stencil_gradients_match_the_analytic_gradient():
+    # f = sum w_j (x_j - c_j)^2: the forward difference is off by w_j h_j (h ~ 1.5e-8), so
+    # rtol 1e-5 on the components; the central difference is exact for a quadratic up to
+    # rounding (f ~ 1e2 times eps over h ~ 6e-6: ~1e-9), so rtol 1e-7.
+    from taskspace_fsmc.optimize._polish import _Stencil
+    from taskspace_fsmc.optimize._problem import Evaluator
+
+    w, c = np.array([1.0, 10.0, 100.0]), np.array([0.3, -0.2, 0.1])
+    fun = lambda X: np.sum(w * (X - c) ** 2, axis=1)  # noqa: E731
+    low, high = np.full(3, -1.0), np.full(3, 1.0)
+    x = np.array([0.9, 0.5, -0.7])
+    for central, rtol in ((False, 1e-5), (True, 1e-7)):
+        ev = Evaluator(fun, low, high, 100, vectorized=True, executor=None)
+        f0, g = _Stencil(ev, central)(x)
+        assert f0 == pytest.approx(float(fun(x[None])[0]), rel=1e-15)
+        np.testing.assert_allclose(g, 2 * w * (x - c), rtol=rtol)
+        assert ev.nfev == (7 if central else 4)  # one batch: the point and its stencil
+    # at the upper bound the forward step goes inwards and the central one is one-sided
+    x = np.array([1.0, 0.5, -1.0])
+    for central in (False, True):
+        ev = Evaluator(fun, low, high, 100, vectorized=True, executor=None)
+        _, g = _Stencil(ev, central)(x)
+        np.testing.assert_allclose(g, 2 * w * (x - c), rtol=1e-4)
+
+
+def test_polish_refines_what_the_swarm_found():
+    box = [(-5.0, 5.0)] * 6
+    polished = samba(_rotated_ellipsoid, box, max_evals=4000, seed=3, vectorized=True)
+    swarm_only = samba(_rotated_ellipsoid, box, max_evals=4000, seed=3, vectorized=True,
+                       polish=0)
+    assert polished.polish_nfev > 0 and swarm_only.polish_nfev == 0
+    # quasi-Newton precision the swarm lacks (swarm alone: about 1e-6 here)
+    assert polished.fun < 1e-9 and polished.fun < 1e-3 * swarm_only.fun
+    assert polished.nfev == swarm_only.nfev == 4000
+    assert np.all(np.diff(polished.best_history) <= 0)
+    assert len(polished.best_history) == len(polished.pr1_history) == polished.nit + 1
+    assert "L-BFGS-B polish" in polished.message
+
+
+def test_polish_batches_are_whole_stencils_inside_the_box():
+    sizes = []
+
+    def fun(X):
+        assert np.all((X >= -2.0) & (X <= 3.0))
+        sizes.append(len(X))
+        return _rotated_ellipsoid(X)
+
+    res = samba(fun, [(-2.0, 3.0)] * 4, max_evals=2000, population=20, seed=0,
+                vectorized=True)
+    starts = np.concatenate([[0], np.cumsum(sizes)[:-1]])
+    polish = [k for k, at in zip(sizes, starts, strict=True)
+              if 1600 <= at < 1600 + res.polish_nfev]  # the swarm's share is 80 % of 2000
+    assert sum(polish) == res.polish_nfev > 0
+    assert polish[0] == 5 and set(polish) <= {5, 9}  # forward: x + 4; central: x + 8
+
+
+def test_polish_share_is_respected_after_max_iter_and_its_validation():
+    res = samba(sphere, BOX3, max_evals=10_000, population=8, seed=0, max_iter=5)
+    swarm = res.nfev - res.polish_nfev
+    assert 8 + 5 * 8 <= swarm <= 8 + 5 * 24 and 0 < res.polish_nfev <= 2000
+    assert res.nit > 5 and "iterations reached" in res.message
+    for bad in (-0.1, 1.0, math.nan, "0.2"):
+        with pytest.raises(InvalidParameterError, match="polish must be a real number in"):
+            samba(sphere, BOX3, max_evals=100, polish=bad)
+    # too small a share to pay for three gradients: no polish at all
+    assert samba(sphere, BOX3, max_evals=50, population=8, seed=0).polish_nfev == 0
+
+
+def test_callback_can_stop_the_polish():
+    seen = []
+
+    def stop_in_polish(r):
+        seen.append(r.nit)
+        return r.nfev > 1700  # the swarm ends at 1600 evaluations of 2000
+
+    res = samba(_rotated_ellipsoid, [(-5.0, 5.0)] * 3, max_evals=2000, population=20, seed=1,
+                vectorized=True, callback=stop_in_polish)
+    assert not res.success and res.message.startswith("stopped by the callback")
+    assert 0 < res.polish_nfev < 400 and seen[-1] == res.nit

@@ -51,6 +51,7 @@ class OptimizeResult:
         pulse_rate_history: Mean pulse rate r of the swarm after each iteration.
         pr1_history, pr2_history: SAMBA only: probability of modification 1 and 2 used in
             each iteration (entry 0 is the initial 0.5); empty for :func:`bat`.
+        polish_nfev: SAMBA only: evaluations spent by the final local polish (0 if none).
     """
 
     x: np.ndarray
@@ -64,6 +65,7 @@ class OptimizeResult:
     pulse_rate_history: np.ndarray = field(repr=False)
     pr1_history: np.ndarray = field(repr=False, default_factory=lambda: np.empty(0))
     pr2_history: np.ndarray = field(repr=False, default_factory=lambda: np.empty(0))
+    polish_nfev: int = 0
 
 
 class BudgetExhausted(Exception):

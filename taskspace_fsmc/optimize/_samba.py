@@ -70,6 +70,18 @@ One iteration t = 1, 2, ...:
 The global best is updated from every evaluation. Budgets count evaluations, never
 iterations: an iteration costs ``N + 2 n_1`` evaluations (n_1: bats on modification 1).
 
+6. The polish (not in the paper; ``polish=0`` turns it off): the swarm runs on 80 % of the
+   budget, then L-BFGS-B refines the best point on finite-difference gradients with what is
+   left (:mod:`taskspace_fsmc.optimize._polish`; each gradient is one batch, so it runs in
+   parallel like the swarm), and evaluations the polish does not need go back to the
+   swarm. SciPy's ``differential_evolution`` ends the same way (``polish=True``). The
+   reason is measured: the acceptance test (45) lets a bat take an improvement only with
+   probability A_i, so the swarm contracts slowly, and without the polish SAMBA beat
+   niapy's HybridBatAlgorithm on only 9 of the benchmark's 20 cases (it lost every sphere
+   and Rosenbrock case); with it, 17 wins, 3 ties at the floating-point floor and no loss
+   (benchmarks/results-10k.txt). The polish draws no random numbers, so ``polish=0``
+   reproduces the swarm-only runs bit for bit.
+
 Defaults that differ from :func:`~taskspace_fsmc.optimize.bat` (all chosen on the benchmark,
 all within the literature's ranges): ``pulse_rate`` r0 = 0.1 (Yang 2010: "r_i^0 can be
 around zero"; with r0 = 0.5 half the bats fly, and flights rarely improve once the swarm has
@@ -83,6 +95,7 @@ pulse_rate=0.5, alpha=0.9, population=40`` (bit-identical to the runs of commit 
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
+from dataclasses import replace
 from typing import Any, Literal
 
 import numpy as np
@@ -99,6 +112,7 @@ from taskspace_fsmc.optimize._bat import (
     pulse_rate,
     run_loop,
 )
+from taskspace_fsmc.optimize._polish import polish_lbfgsb
 from taskspace_fsmc.optimize._problem import (
     Executor,
     OptimizeResult,
@@ -217,6 +231,7 @@ def samba(
     walk: Literal["spread", "width", "distance"] = "spread",
     velocity: Literal["accepted", "always"] = "accepted",
     mod1_selection: Literal["acceptance", "greedy"] = "acceptance",
+    polish: float = 0.2,
 ) -> OptimizeResult:
     """Minimise ``fun`` over a box with SAMBA (see the module docstring for every reading).
 
@@ -256,10 +271,23 @@ def samba(
             only with an accepted move) or ``"always"`` (Yang's code and BA's).
         mod1_selection: Modification 1's selection: ``"acceptance"`` (default, the test
             (45)) or ``"greedy"`` (the better child replaces the bat when it is no worse).
+        polish: Share of ``max_evals`` kept for a final L-BFGS-B polish of the best point
+            (finite-difference gradients, one batch per gradient; see
+            :mod:`taskspace_fsmc.optimize._polish`), in [0, 1). Default 0.2; 0 turns it
+            off. The swarm runs on the rest of the budget, then the polish on what is left;
+            if the polish converges early, the swarm goes on with its unused evaluations.
+            A run stopped by the callback is not polished; after ``max_iter`` iterations
+            the polish runs on its share only.
+            The polish is skipped when its share cannot pay for three forward-difference
+            gradients (``3 (dim + 1)`` evaluations) or would leave the swarm fewer
+            evaluations than bats.
 
     Returns:
         :class:`OptimizeResult` with ``pr1_history`` and ``pr2_history`` (entry 0 is 0.5;
-        entry t is the value after iteration t's update).
+        entry t is the value after iteration t's update). ``nit`` counts SAMBA's
+        iterations and then the polish's L-BFGS-B iterations (each adds one entry to every
+        history, with the probabilities, loudness and pulse rate left as the swarm ended);
+        ``polish_nfev`` says how many evaluations the polish used.
 
     Raises:
         InvalidParameterError: bad bounds, budget, population or algorithm parameter.
@@ -278,6 +306,7 @@ def samba(
         raise InvalidParameterError(
             f"mod1_selection must be one of {MOD1_SELECTIONS}, got {mod1_selection!r}"
         )
+    polish = check_real("polish", polish, 0.0, 1.0, high_open=True)
     if walk_scale is None:
         walk_scale = DEFAULT_WALK_SCALE[walk]
     if population is None:
@@ -286,6 +315,11 @@ def samba(
     ev, rng, x0 = prepare(fun, bounds, max_evals=max_evals, population=population,
                           max_iter=max_iter, seed=seed, callback=callback, vectorized=vectorized,
                           executor=executor, x0=x0, args=args)
+    dim = ev.low.size
+    reserve = int(round(polish * max_evals))
+    if reserve < 3 * (dim + 1) or max_evals - reserve < population:
+        reserve = 0  # too small to pay for a few gradients, or to leave a whole swarm
+    ev.max_evals = max_evals - reserve  # the swarm's share; the polish gets the rest
     sw = _Swarm(ev, rng, population, params, x0)
     sw.walk = walk
     sw.velocity = velocity
@@ -308,7 +342,41 @@ def samba(
         probs = update_modification_probabilities(probs, choice, sw.cost, prob_floor)
         return probs
 
-    return run_loop(sw, hist, step, max_iter, callback)
+    result = run_loop(sw, hist, step, max_iter, callback)
+    if not result.success or reserve == 0:
+        return result
+    # the polish gets its share (after max_iter) or everything left (after the budget)
+    ev.max_evals = max_evals if max_iter is None else min(max_evals, ev.nfev + reserve)
+    n_swarm = ev.nfev
+    stopped, iterations = _polish(sw, hist, probs, callback)
+    n_polish = ev.nfev - n_swarm
+    summary = f"swarm {n_swarm}, L-BFGS-B polish {n_polish} evaluations in {iterations} iterations"
+    if stopped:
+        return replace(hist.result(sw, f"stopped by the callback (it returned True); {summary}",
+                                   False), polish_nfev=n_polish)
+    if max_iter is None and ev.remaining > 0:
+        # the polish converged early: its unused evaluations go back to the swarm
+        result = run_loop(sw, hist, step, None, callback)
+        summary += f", then swarm {ev.nfev - n_swarm - n_polish}"
+    return replace(hist.result(sw, f"{result.message} ({summary})", result.success),
+                   polish_nfev=n_polish)
+
+
+def _polish(sw: _Swarm, hist: History, probs: np.ndarray,
+            callback: Callback | None) -> tuple[bool, int]:
+    """The L-BFGS-B polish, one history entry per iteration; (stopped by callback, iterations)."""
+    stopped = False
+
+    def on_iteration() -> bool:
+        nonlocal stopped
+        sw.t += 1
+        hist.record(sw, probs)
+        if callback is not None and callback(hist.result(sw, "in progress", True)) is True:
+            stopped = True
+        return stopped
+
+    iterations = polish_lbfgsb(sw.ev, sw.ev.best_x.copy(), on_iteration)
+    return stopped, iterations
 
 
 def _modification_1(sw: _Swarm, idx: np.ndarray, others: np.ndarray, alphas: np.ndarray,

@@ -1,0 +1,125 @@
+"""A local polish of the best point: L-BFGS-B on finite-difference gradients, batch by batch.
+
+Population methods locate the basin of a good minimum quickly and then refine it slowly;
+a quasi-Newton method does the opposite. SciPy's ``differential_evolution`` ends with an
+L-BFGS-B polish for that reason (``polish=True``), and SAMBA does the same with a share of
+its budget (see :func:`taskspace_fsmc.optimize.samba`).
+
+Every function value L-BFGS-B asks for comes with a gradient, and the two are computed as
+one batch: the point and its finite-difference stencil go to the objective together, so a
+vectorised objective or an executor evaluates them at once (the tuner's rollouts run in
+parallel). Two phases:
+
+1. Forward differences (``dim + 1`` points per batch), step ``sqrt(eps) max(1, |x_j|)``
+   taken inwards at an upper bound. Cheap, and accurate to about ``sqrt(eps)`` relative,
+   which is enough until the iterate nears the minimum; there the line search fails
+   (L-BFGS-B reports an abnormal line-search termination) and phase 2 starts from the best
+   point seen.
+2. Central differences (``2 dim + 1`` points), step ``eps^(1/3) max(1, |x_j|)`` clipped to
+   the box (the quotient uses the clipped step): error ``O(h^2)``, so the iterate can go on
+   to the precision of the objective itself.
+
+The polish stops when its share of the budget cannot pay for another batch, when phase 2's
+line search fails as well, when the point's own value is not finite, or when the callback
+asks for it. Nothing is random: the polish draws no random numbers.
+"""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Callable
+
+import numpy as np
+from scipy.optimize import Bounds, minimize
+
+from taskspace_fsmc.optimize._problem import Evaluator
+
+__all__ = ["polish_lbfgsb"]
+
+_EPS = float(np.finfo(float).eps)
+
+
+class _StopPolish(Exception):
+    """Internal: the polish ends here (budget, a non-finite value or the callback)."""
+
+
+class _Stencil:
+    """Function value and finite-difference gradient from one batch of evaluations."""
+
+    def __init__(self, ev: Evaluator, central: bool):
+        self.ev = ev
+        self.central = central
+        self.low, self.high = ev.low, ev.high
+
+    @property
+    def batch_size(self) -> int:
+        dim = self.low.size
+        return 2 * dim + 1 if self.central else dim + 1
+
+    def points(self, x: np.ndarray) -> np.ndarray:
+        dim = x.size
+        scale = np.maximum(1.0, np.abs(x))
+        if not self.central:
+            h = np.sqrt(_EPS) * scale
+            h = np.where(x + h > self.high, -h, h)  # step inwards at the upper bound
+            return np.vstack([x, np.clip(x + np.diag(h), self.low, self.high)])
+        h = _EPS ** (1.0 / 3.0) * scale
+        up = np.clip(x + np.diag(h), self.low, self.high)
+        down = np.clip(x - np.diag(h), self.low, self.high)
+        return np.vstack([x, up, down]).reshape(2 * dim + 1, dim)
+
+    def __call__(self, x: np.ndarray) -> tuple[float, np.ndarray]:
+        x = np.clip(np.asarray(x, dtype=float), self.low, self.high)
+        if self.ev.remaining < self.batch_size:
+            raise _StopPolish
+        P = self.points(x)
+        cost, _ = self.ev.evaluate(P)
+        f0 = float(cost[0])
+        if not np.isfinite(f0):
+            raise _StopPolish
+        dim = x.size
+        if self.central:
+            f_up, f_down = cost[1:dim + 1], cost[dim + 1:]
+            step = P[1:dim + 1].diagonal() - P[dim + 1:].diagonal()
+        else:
+            f_up, f_down = cost[1:], np.full(dim, f0)
+            step = P[1:].diagonal() - x
+        with np.errstate(invalid="ignore", divide="ignore"):
+            g = (f_up - f_down) / step
+        # a coordinate whose neighbour failed (inf) or whose box is narrower than the step
+        g[~np.isfinite(g)] = 0.0
+        return f0, g
+
+
+def polish_lbfgsb(ev: Evaluator, x0: np.ndarray,
+                  on_iteration: Callable[[], bool] | None = None) -> int:
+    """Polish from ``x0`` with the evaluations ``ev`` has left; return the iterations made.
+
+    ``on_iteration()`` runs after every L-BFGS-B iteration; returning True stops the polish.
+    The best point is whatever ``ev`` has seen best, so the polish can only improve it.
+    """
+    iterations = 0
+    stopped = False
+
+    def after_iteration(_xk: np.ndarray) -> None:
+        nonlocal iterations, stopped
+        iterations += 1
+        if on_iteration is not None and on_iteration():
+            stopped = True
+            raise _StopPolish
+
+    box = Bounds(ev.low, ev.high)
+    options = {"maxiter": 10**9, "maxfun": 10**9, "ftol": 0.0, "gtol": 0.0}
+    start = np.asarray(x0, dtype=float)
+    for central in (False, True):
+        stencil = _Stencil(ev, central)
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", RuntimeWarning)
+                minimize(stencil, start, jac=True, method="L-BFGS-B", bounds=box,
+                         callback=after_iteration, options=options)
+        except _StopPolish:
+            if stopped or ev.remaining < stencil.batch_size:
+                break
+        start = ev.best_x.copy()
+    return iterations
