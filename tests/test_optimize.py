@@ -492,28 +492,32 @@ def test_reflect_into_bounds():
 # ----------------------------------------------------------------------------- quality
 
 QUALITY = [
-    # function, bounds, dim, budget, samba median must be below, and below bat's median
-    # (measured medians with the spread-scaled walk: 2.2e-8, 2.98, 2.9e-8; with the defaults
-    # before it: 1.8e-5, 5.1, 6e-4; bat: 0.038, 19, 0.0096)
-    (sphere, (-5.12, 5.12), 5, 3000, 1e-6),
-    (rastrigin, (-5.12, 5.12), 5, 4000, 5.0),
-    (rosenbrock, (-5.0, 10.0), 2, 3000, 1e-5),
+    # function, bounds, dim, budget, the median over 5 seeds must be below: samba (with its
+    # polish), the swarm alone (polish=0), and both below bat's median. Measured medians:
+    # samba 2.5e-43, 1.99, 5.4e-17, 1.4e-16; swarm alone 6.0e-7, 1.99, 4.7e-6, 2.9;
+    # bat 0.038, 19, 0.0096, -
+    (sphere, (-5.12, 5.12), 5, 3000, 1e-30, 1e-6),
+    (rastrigin, (-5.12, 5.12), 5, 4000, 2.0, 5.0),
+    (rosenbrock, (-5.0, 10.0), 2, 3000, 1e-14, 1e-5),
+    (rosenbrock, (-5.0, 10.0), 5, 3000, 1e-12, 5.0),
 ]
 
 
 @pytest.mark.parametrize(
-    "fun, box, dim, budget, limit", QUALITY, ids=["sphere", "rastrigin", "rosenbrock"]
+    "fun, box, dim, budget, limit, swarm_limit", QUALITY,
+    ids=["sphere", "rastrigin", "rosenbrock-2", "rosenbrock-5"]
 )
-def test_samba_quality_over_five_seeds(fun, box, dim, budget, limit):
+def test_samba_quality_over_five_seeds(fun, box, dim, budget, limit, swarm_limit):
     def rows(X):
         return np.array([fun(x) for x in X])
 
-    ours = [samba(rows, [box] * dim, max_evals=budget, seed=s, vectorized=True).fun
-            for s in range(5)]
-    base = [bat(rows, [box] * dim, max_evals=budget, seed=s, vectorized=True).fun
-            for s in range(5)]
-    assert np.median(ours) < limit
-    assert np.median(ours) < np.median(base)
+    def median(opt, **kw):
+        return np.median([opt(rows, [box] * dim, max_evals=budget, seed=s, vectorized=True,
+                              **kw).fun for s in range(5)])
+
+    ours, swarm, base = median(samba), median(samba, polish=0), median(bat)
+    assert ours < limit and swarm < swarm_limit
+    assert ours <= swarm and swarm < base
 
 
 # ----------------------------------------------------------------------------- benchmark smoke
