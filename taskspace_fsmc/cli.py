@@ -107,13 +107,18 @@ def build_parser() -> argparse.ArgumentParser:
         description="Tune lambda, K, A, gamma1, gamma2 of an FSMC with SAMBA inside the box the "
                     "stability conditions allow. two_link tunes on the paper's scenario (Step "
                     "3's disturbance); any other arm on simulate's default experiment. Writes "
-                    "best_gains.json (for simulate --gains), iterations.jsonl, convergence.png.")
-    tun.add_argument("--robot", default="two_link", help="robot (default two_link)")
+                    "best_gains.json (for simulate --gains), iterations.jsonl, failures.jsonl, "
+                    "convergence.png, and a checkpoint after every batch: an interrupted run "
+                    "(Ctrl-C, kill -9, a lost machine) continues with --resume DIR and ends "
+                    "with the result of an uninterrupted one.")
+    # the settings a run's result depends on default to None here, so that --resume can tell
+    # the ones given on its command line (TUNE_DEFAULTS fills in the rest)
+    tun.add_argument("--robot", default=None, help="robot (default two_link)")
     tun.add_argument("--frame", default=None, help="end-effector frame")
     tun.add_argument("--task", default=None, help="position, pose or axes (default position)")
-    tun.add_argument("--budget", type=int, default=200, help="rollouts (default 200)")
-    tun.add_argument("--population", type=int, default=20, help="bats (default 20)")
-    tun.add_argument("--seed", type=int, default=0, help="seed (default 0)")
+    tun.add_argument("--budget", type=int, default=None, help="rollouts (default 200)")
+    tun.add_argument("--population", type=int, default=None, help="bats (default 20)")
+    tun.add_argument("--seed", type=int, default=None, help="seed (default 0)")
     where = tun.add_mutually_exclusive_group()
     where.add_argument("--workers", type=int, default=None,
                        help="local worker processes (default: one process running the compiled "
@@ -128,19 +133,25 @@ def build_parser() -> argparse.ArgumentParser:
     tun.add_argument("--duration", type=float, default=None,
                      help="rollout length (s); default: the scenario's")
     tun.add_argument("--disturbance", default=None, choices=["constant", "challenging", "none"])
-    tun.add_argument("--full-A", action="store_true", help="tune a full positive-definite A")
-    tun.add_argument("--torque-weight", type=float, default=0.0,
+    tun.add_argument("--full-A", action="store_true", default=None,
+                     help="tune a full positive-definite A")
+    tun.add_argument("--torque-weight", type=float, default=None,
                      help="cost weight on mean RMS torque (m per N m)")
-    tun.add_argument("--chattering-weight", type=float, default=0.0,
+    tun.add_argument("--chattering-weight", type=float, default=None,
                      help="cost weight on the chattering index (m per N m)")
-    tun.add_argument("--violation-weight", type=float, default=0.0,
+    tun.add_argument("--violation-weight", type=float, default=None,
                      help="cost weight on torque above the URDF limits (m per N m)")
-    tun.add_argument("--samples", type=int, default=0,
+    tun.add_argument("--samples", type=int, default=None,
                      help="perturbed plants to take the cost over (masses +-10 %%)")
-    tun.add_argument("--aggregate", default="mean", choices=["mean", "worst"])
-    tun.add_argument("--margin", type=float, default=1.2,
+    tun.add_argument("--aggregate", default=None, choices=["mean", "worst"])
+    tun.add_argument("--margin", type=float, default=None,
                      help="stability margin on the K and A lower bounds (default 1.2)")
-    tun.add_argument("--out", required=True, type=Path, help="output folder (created)")
+    tun.add_argument("--out", default=None, type=Path,
+                     help="output folder (created); required unless --resume")
+    tun.add_argument("--resume", default=None, type=Path, metavar="DIR",
+                     help="continue the interrupted run whose --out was DIR, with its settings "
+                          "(executor options may be given anew); the result is the one of an "
+                          "uninterrupted run")
     tun.add_argument("--no-progress", action="store_true", help="hide the progress bar")
 
     ins = sub.add_parser("inspect", help="print the task-space model terms at a state",
@@ -223,6 +234,70 @@ def cmd_simulate(args) -> int:
     return 0
 
 
+#: tune's settings that its result depends on, with their defaults
+TUNE_DEFAULTS = {
+    "robot": "two_link", "frame": None, "task": None, "budget": 200, "population": 20,
+    "seed": 0, "duration": None, "disturbance": None, "full_A": False, "torque_weight": 0.0,
+    "chattering_weight": 0.0, "violation_weight": 0.0, "samples": 0, "aggregate": "mean",
+    "margin": 1.2,
+}
+#: tune's executor options: stored for --resume, which may change them
+TUNE_EXECUTOR_OPTIONS = ("workers", "dask_scheduler", "local_dask", "tls_ca", "tls_cert",
+                         "tls_key")
+#: where tune keeps its command line for --resume
+TUNE_COMMAND_FILE = "tune_command.json"
+
+
+def _option(name: str) -> str:
+    return "--" + name.replace("_", "-").replace("full-a", "full-A")
+
+
+def _tune_settings(args) -> None:
+    """Fill in args from the defaults, or on --resume from the run's stored command line."""
+    from taskspace_fsmc.checkpoint import checkpoint_path
+    from taskspace_fsmc.errors import CheckpointMismatchError, CheckpointNotFoundError
+
+    given = {k: getattr(args, k) for k in TUNE_DEFAULTS if getattr(args, k) is not None}
+    executor = {k: getattr(args, k) for k in TUNE_EXECUTOR_OPTIONS}
+    if args.resume is None:
+        if args.out is None:
+            raise UserError("taskspace-fsmc tune: --out DIR is required (or --resume DIR to "
+                            "continue an interrupted run)")
+        settings = {**TUNE_DEFAULTS, **given}
+    else:
+        folder = args.resume
+        if args.out is not None and Path(args.out).resolve() != Path(folder).resolve():
+            raise UserError(f"taskspace-fsmc tune: --resume {folder} continues the run in "
+                            f"{folder} and writes there; drop --out {args.out}")
+        command = Path(folder) / TUNE_COMMAND_FILE
+        if not command.is_file() or not checkpoint_path(folder).is_file():
+            missing = TUNE_COMMAND_FILE if not command.is_file() else checkpoint_path(
+                folder).name
+            raise CheckpointNotFoundError(
+                f"{folder} holds no tuning run to resume ({missing} is missing); --resume "
+                f"takes the --out folder of an interrupted 'taskspace-fsmc tune' run")
+        try:
+            stored = json.loads(command.read_text())
+            stored_settings, stored_executor = stored["settings"], stored["executor"]
+        except (ValueError, KeyError, TypeError) as exc:
+            raise CheckpointMismatchError(
+                f"{command} is not a tune command file ({type(exc).__name__}: {exc})") from None
+        conflicts = [f"{_option(k)} {v} (the run has {stored_settings.get(k)})"
+                     for k, v in given.items() if stored_settings.get(k) != v]
+        if conflicts:
+            raise CheckpointMismatchError(
+                f"--resume {folder} keeps the run's settings, but {'; '.join(conflicts)}; "
+                f"drop those options (only --workers, --dask-scheduler, --local-dask, --tls-* "
+                f"and --no-progress may change), or start a new run with another --out")
+        settings = {**TUNE_DEFAULTS, **stored_settings}
+        if not any(v is not None for v in executor.values()):
+            executor = {k: stored_executor.get(k) for k in TUNE_EXECUTOR_OPTIONS}
+        args.out = Path(folder)
+    for k, v in {**settings, **executor}.items():
+        setattr(args, k, v)
+    args.settings, args.executor_options = settings, executor
+
+
 def cmd_tune(args) -> int:
     import os
     from dataclasses import replace
@@ -238,6 +313,7 @@ def cmd_tune(args) -> int:
         write_tuning_outputs,
     )
 
+    _tune_settings(args)
     if args.budget < 1 or args.population < 4:
         raise UserError("--budget must be >= 1 and --population >= 4")
     weights = CostWeights(rms_torque=args.torque_weight, chattering=args.chattering_weight,
@@ -269,18 +345,27 @@ def cmd_tune(args) -> int:
 
         security = Security(tls_ca_file=args.tls_ca, tls_client_cert=args.tls_cert,
                             tls_client_key=args.tls_key, require_encryption=True)
-    from taskspace_fsmc import kernel
+    from taskspace_fsmc import __version__, kernel
 
+    if args.resume is None:  # what --resume needs to rebuild this run
+        atomic_write_json(args.out / TUNE_COMMAND_FILE, {
+            "command": "tune", "package_version": __version__, "settings": args.settings,
+            "executor": args.executor_options})
     # default: the compiled kernel's threads in this process, else one process per core
     default_workers = 1 if kernel.available() else (os.cpu_count() or 1)
     workers = args.workers if args.workers is not None else (args.local_dask or default_workers)
     executor = make_executor(workers, args.dask_scheduler, args.local_dask is not None, security)
     try:
-        print(f"tuning with SAMBA on {executor.description}: budget {args.budget}, "
-              f"population {args.population}, seed {args.seed}", file=sys.stderr)
+        print(f"{'resuming' if args.resume else 'tuning'} with SAMBA on "
+              f"{executor.description}: budget {args.budget}, population {args.population}, "
+              f"seed {args.seed}", file=sys.stderr)
         result = tune(objective, bounds, budget=args.budget, population=args.population,
                       seed=args.seed, executor=executor, start=start,
-                      progress=not args.no_progress, log_dir=args.out)
+                      progress=not args.no_progress, log_dir=args.out,
+                      resume_from=args.resume)
+    except KeyboardInterrupt:
+        print(_interrupted_message(args.out), file=sys.stderr)
+        return 130
     finally:
         executor.close()
     write_tuning_outputs(result, args.out)
@@ -288,11 +373,34 @@ def cmd_tune(args) -> int:
         "robot": args.robot, "budget": args.budget, "population": args.population,
         "seed": args.seed, "executor": result.executor, "wall_time_s": result.wall_time_s,
         "nfev": result.nfev, "failed_rollouts": result.failures, "message": result.message,
+        "replayed_evaluations": result.replayed_evaluations,
         "weights": weights.__dict__, "best": result.best_gains_json()})
-    print(f"best cost {result.cost:.6g} (MRSE {result.evaluation.mrse_m * 1e3:.4g} mm) after "
-          f"{result.nfev} rollouts in {result.wall_time_s:.1f} s; wrote "
-          f"{args.out / 'best_gains.json'}")
+    replayed = (f", {result.replayed_evaluations} replayed from the checkpoint"
+                if args.resume else "")
+    print(f"best cost {result.cost:.6g} (MRSE {_mm(result.evaluation.mrse_m)} mm) after "
+          f"{result.nfev} rollouts ({result.failures} failed{replayed}) in "
+          f"{result.wall_time_s:.1f} s; wrote {args.out / 'best_gains.json'}")
     return 0
+
+
+def _mm(value: float | None) -> str:
+    return "n/a" if value is None else f"{value * 1e3:.4g}"
+
+
+def _interrupted_message(out: Path) -> str:
+    """One line: what the checkpoint holds and the command that continues the run."""
+    from taskspace_fsmc.checkpoint import checkpoint_path, read_checkpoint
+    from taskspace_fsmc.errors import ResumeError
+
+    try:
+        nfev = read_checkpoint(out).nfev if checkpoint_path(out).is_file() else 0
+    except ResumeError:
+        nfev = 0
+    if nfev == 0:
+        return (f"taskspace-fsmc: interrupted before the first batch was saved; nothing to "
+                f"resume in {out}, run the command again")
+    return (f"taskspace-fsmc: interrupted; {nfev} evaluations are saved in "
+            f"{checkpoint_path(out)}; continue with: taskspace-fsmc tune --resume {out}")
 
 
 def load_robot_limits(name: str):

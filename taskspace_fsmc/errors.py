@@ -48,3 +48,26 @@ class SimulationDivergedError(SimulationError):
 
 class SingularConfigurationError(SimulationError):
     """The arm reached a configuration where the task Jacobian loses rank."""
+
+
+class WorkerLostError(TaskspaceFsmcError, RuntimeError):
+    """Worker processes kept dying while a batch ran, more often than the retries allow."""
+
+
+class ResumeError(TaskspaceFsmcError):
+    """A tuning run cannot be resumed from the folder it was pointed at."""
+
+
+class CheckpointNotFoundError(ResumeError, FileNotFoundError):
+    """The folder given to resume from holds no tuning checkpoint."""
+
+    def __str__(self) -> str:  # OSError would prefix an errno
+        return str(self.args[0]) if self.args else ""
+
+
+class CheckpointMismatchError(ResumeError, ValueError):
+    """The checkpoint is of another run: its settings differ from the ones given."""
+
+
+class ResumeMismatchError(ResumeError, RuntimeError):
+    """Replaying a checkpoint, the optimizer asked for points other than the journaled ones."""

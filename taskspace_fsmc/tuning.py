@@ -18,6 +18,19 @@ The cost is the paper's MRSE (eq 53, m) plus optional weighted terms, all in the
 averaged (or the worst case taken) over the plant samples. A rollout that diverges, hits a
 singularity or leaves the workspace costs PENALTY plus the fraction of the run it missed, so
 it is worse than any finished one and the optimizer learns which way is worse; it is not fatal.
+Nor is an objective that raises (anything but KeyboardInterrupt and SystemExit) or returns a
+NaN or infinite cost: that evaluation costs PENALTY + 1 and keeps its reason ("raised
+ValueError: ...", "cost was NaN", "diverged at t=0.42 s: ..."); the run goes on, and the
+failures are counted and listed (failures.jsonl) with their points.
+
+Fault tolerance: the executors re-run the work of a worker that dies (see
+:mod:`taskspace_fsmc.parallel`), and :func:`tune` keeps a checkpoint in its ``log_dir``: the
+journal is the state. Every batch the optimizer asks for is journaled (X bit for bit, the
+evaluations) and the checkpoint rewritten atomically after every batch and every
+iteration; ``tune(..., resume_from=DIR)`` re-runs SAMBA from the same seed, serves each batch
+from the journal while the requested points equal the journaled ones, then goes on live.
+SAMBA being deterministic given its seed and the costs, the resumed run reaches the
+uninterrupted run's result bit for bit (details in :mod:`taskspace_fsmc.checkpoint`).
 """
 
 from __future__ import annotations
@@ -25,6 +38,7 @@ from __future__ import annotations
 import json
 import math
 import time
+import traceback
 import uuid
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
@@ -34,7 +48,11 @@ import numpy as np
 
 from taskspace_fsmc.controllers import FSMCGains, FuzzySlidingModeController
 from taskspace_fsmc.disturbances import Disturbance
-from taskspace_fsmc.errors import InvalidParameterError, SimulationError
+from taskspace_fsmc.errors import (
+    InvalidParameterError,
+    ResumeMismatchError,
+    SimulationError,
+)
 from taskspace_fsmc.io import atomic_write_json, atomic_write_text
 from taskspace_fsmc.metrics import compute_metrics
 from taskspace_fsmc.model import TaskSpaceModel
@@ -282,8 +300,7 @@ class TuningObjective:
         for m in per_plant:
             if not m["ok"]:
                 missed = 1.0 - (m["error_time_s"] or 0.0) / self.spec.settings.duration
-                return Evaluation(PENALTY + missed, None, None, None,
-                                  f"{m['error_type']}: {m['error']}")
+                return Evaluation(PENALTY + missed, None, None, None, _stop_reason(m))
             u_rms = float(np.mean(m["rms_torque_Nm"]))
             u_chat = float(np.mean(m["chattering_index"]))
             cost = w.mrse * m["mrse_m"] + w.rms_torque * u_rms + w.chattering * u_chat
@@ -316,9 +333,64 @@ class TuningObjective:
         return self.__dict__  # the caches are module-level: nothing heavy is pickled
 
 
+def _stop_reason(m: dict) -> str:
+    """Why a rollout stopped, e.g. "diverged at t=0.42 s: SimulationDivergedError: ..."."""
+    what = "diverged" if m["error_type"] == "SimulationDivergedError" else "stopped"
+    when = "" if m["error_time_s"] is None else f" at t={m['error_time_s']:.4g} s"
+    return f"{what}{when}: {m['error_type']}: {m['error']}"
+
+
+def _penalised(reason: str) -> Evaluation:
+    """A failed evaluation: worse than any rollout that ran, even one that stopped at t=0."""
+    return Evaluation(PENALTY + 1.0, None, None, None, reason)
+
+
+def _checked(ev: Any) -> Evaluation:
+    """``ev`` if it is an Evaluation with a finite cost, else a penalised one saying why."""
+    if not isinstance(ev, Evaluation):
+        return _penalised(f"returned {type(ev).__name__}, not an Evaluation")
+    try:
+        cost = float(ev.cost)
+    except (TypeError, ValueError):
+        return _penalised(f"cost was not a number: {ev.cost!r}")
+    if math.isnan(cost):
+        return _penalised("cost was NaN")
+    if not math.isfinite(cost):
+        return _penalised(f"cost was {cost}")
+    return ev
+
+
+def _raised(exc: Exception) -> Evaluation:
+    where = traceback.extract_tb(exc.__traceback__)[-1:] if exc.__traceback__ else []
+    at = f" (at {Path(where[0].filename).name}:{where[0].lineno})" if where else ""
+    return _penalised(f"raised {type(exc).__name__}: {exc}{at}")
+
+
+def safe_evaluations(objective: TuningObjective, X: np.ndarray,
+                     threads: int | None = 1) -> list[Evaluation]:
+    """``objective.evaluate_many(X)``, never raising for a bad point.
+
+    An exception (KeyboardInterrupt and SystemExit excepted) makes each point be evaluated
+    alone, so that only the points that raise are penalised; a NaN or infinite cost is
+    penalised too. Each penalised Evaluation says why in ``failure``.
+    """
+    X = np.asarray(X, dtype=float)
+    try:
+        results = list(objective.evaluate_many(X, threads=threads))
+        if len(results) != len(X):
+            raise RuntimeError(f"evaluate_many returned {len(results)} evaluations for "
+                               f"{len(X)} points")
+    except Exception as exc:
+        if len(X) == 1:
+            return [_raised(exc)]
+        return [safe_evaluations(objective, x[None, :], threads)[0] for x in X]
+    return [_checked(e) for e in results]
+
+
 def _evaluate(job: tuple[TuningObjective, np.ndarray]) -> Evaluation:
+    """The executors' job: one point, single-threaded, a failure penalised (not raised)."""
     objective, x = job
-    return objective.evaluate(x)
+    return safe_evaluations(objective, np.asarray(x, dtype=float)[None, :], threads=1)[0]
 
 
 # -- bounds from the stability conditions ----------------------------------------------------
@@ -388,8 +460,22 @@ class IterationRecord:
 
 
 @dataclass(frozen=True)
+class FailureRecord:
+    """A penalised evaluation: its number in the run (from 1), point, cost and reason."""
+
+    evaluation: int
+    x: list[float]
+    cost: float
+    reason: str
+
+
+@dataclass(frozen=True)
 class TuningResult:
-    """Best gains, their evaluation, the search box and the history of the run."""
+    """Best gains, their evaluation, the search box and the history of the run.
+
+    ``failed_evaluations`` lists the penalised evaluations; ``replayed_evaluations`` counts
+    those served from a checkpoint when the run was resumed (not evaluated again).
+    """
 
     gains: FSMCGains
     cost: float
@@ -402,6 +488,9 @@ class TuningResult:
     message: str
     wall_time_s: float
     executor: str
+    seed: int | None = None
+    failed_evaluations: list[FailureRecord] = field(default_factory=list)
+    replayed_evaluations: int = 0
 
     def best_gains_json(self) -> dict:
         """The best_gains.json document (loadable by ``simulate --gains``)."""
@@ -427,6 +516,7 @@ def tune(
     progress: bool = False,
     log_dir: str | Path | None = None,
     threads: int | None = None,
+    resume_from: str | Path | None = None,
     **samba_options: Any,
 ) -> TuningResult:
     """Run SAMBA on ``objective`` inside ``bounds``.
@@ -434,54 +524,125 @@ def tune(
     Args:
         budget: evaluations (rollouts per plant sample).
         population: bats.
-        seed: the run's seed: same seed, same result on any executor.
+        seed: the run's seed: same seed, same result on any executor. None: a fresh one,
+            recorded in the checkpoint (and ``result.seed``) so the run can still be resumed.
         executor: where batches run (see taskspace_fsmc.parallel); None: this process, where
             with the compiled kernel each batch runs as one call spread over ``threads``
             (default: every core); elsewhere each worker runs its rollouts single-threaded.
         start: a point to seed the first bat with (clipped into the box), e.g. Table II.
         progress: a tqdm bar with evaluations, best cost and elapsed time.
-        log_dir: write iterations.jsonl there as the run goes (atomically rewritten).
+        log_dir: the run's folder: checkpoint.npz (after every batch and iteration),
+            iterations.jsonl and failures.jsonl are written there as the run goes, each
+            atomically. Default: ``resume_from``.
+        resume_from: the log_dir of an earlier run with the same settings (seed None: the
+            checkpoint's) to continue; its journaled evaluations are replayed, not re-run.
         samba_options: passed to :func:`taskspace_fsmc.optimize.samba`.
+
+    Raises:
+        CheckpointNotFoundError: ``resume_from`` holds no checkpoint.
+        CheckpointMismatchError: its checkpoint is of a run with other settings.
+        ResumeMismatchError: replaying it, SAMBA asked for other points than it journaled.
     """
+    from taskspace_fsmc.checkpoint import Checkpoint, JournalEntry, check_settings, read_checkpoint
     from taskspace_fsmc.parallel import SerialExecutor
 
     executor = executor or SerialExecutor()
     p = objective.parameterization
-    started = time.perf_counter()
+    x0 = None if start is None else np.clip(p.encode(start), bounds.low, bounds.high)
+    replay = read_checkpoint(resume_from) if resume_from is not None else None
+    if seed is None:
+        seed = (replay.settings.get("seed") if replay is not None
+                else int(np.random.SeedSequence().entropy))
+    if log_dir is None:
+        log_dir = resume_from
+    if (log_dir is not None or replay is not None) and not isinstance(seed, int):
+        raise InvalidParameterError(
+            f"a run with a checkpoint needs an int seed (or None for a fresh one), got "
+            f"{type(seed).__name__}")
+    settings = run_settings(objective, bounds, budget=budget, population=population, seed=seed,
+                            x0=x0, samba_options=samba_options)
+    if replay is not None:
+        check_settings(replay, settings, resume_from)
+    state = Checkpoint(settings=replay.settings if replay is not None else settings)
+    replayed = {"batches": 0, "iterations": 0}
+    started = time.perf_counter() - (replay.elapsed_s if replay is not None else 0.0)
     records: list[IterationRecord] = []
-    evaluations: list[Evaluation] = []
     bar = None
     if progress:
         from tqdm import tqdm
 
-        bar = tqdm(total=budget, desc="tune", unit="eval")
+        bar = tqdm(total=budget, desc="tune", unit="eval",
+                   initial=replay.nfev if replay is not None else 0)
+        if replay is not None and replay.entries:
+            bar.set_postfix(best=f"{min(e.cost for e in replay.entries):.4g}")
 
     in_process = isinstance(executor, SerialExecutor) and objective.compiled
 
+    def save() -> None:
+        if log_dir is None:
+            return
+        state.iterations = [asdict(r) for r in records]
+        state.elapsed_s = time.perf_counter() - started
+        state.write(log_dir)
+
     def batch(X: np.ndarray) -> np.ndarray:
+        X = np.array(X, dtype=float)
+        k = replayed["batches"]
+        if replay is not None and k < len(replay.batches):
+            journaled = replay.batches[k]
+            if X.shape != journaled.shape or X.tobytes() != journaled.tobytes():
+                raise ResumeMismatchError(
+                    f"replaying the checkpoint in {resume_from}, batch {k + 1} asks for other "
+                    f"points than the journal holds (shape {X.shape} against "
+                    f"{journaled.shape}, max difference "
+                    f"{_max_difference(X, journaled)}); the optimizer or the objective is not "
+                    f"the one that wrote it. Resume needs the same code and settings")
+            replayed["batches"] += 1
+            entries = replay.batch_entries(k)
+            state.batches.append(X)
+            state.entries.extend(entries)
+            return np.array([e.cost for e in entries], dtype=float)
         if in_process:  # one compiled batch over this process's threads
-            results = objective.evaluate_many(X, threads=threads)
+            results = safe_evaluations(objective, X, threads=threads)
         else:
-            results = executor.map(_evaluate, [(objective, x) for x in X])
-        evaluations.extend(results)
+            results = [_checked(e) for e in executor.map(_evaluate, [(objective, x) for x in X])]
+        state.batches.append(X)
+        state.entries.extend(JournalEntry(float(e.cost), e.mrse_m, e.rms_torque_Nm,
+                                          e.chattering_Nm, e.failure) for e in results)
+        save()
+        if log_dir is not None and any(e.failure is not None for e in results):
+            atomic_write_text(Path(log_dir) / "failures.jsonl",
+                              _failures_text(_failure_records(state)))
         if bar is not None:
             bar.update(len(results))
-            finite = [e.cost for e in evaluations]
-            bar.set_postfix(best=f"{min(finite):.4g}")
-        return np.array([e.cost for e in results])
+            bar.set_postfix(best=f"{min(e.cost for e in state.entries):.4g}")
+        return np.array([e.cost for e in results], dtype=float)
 
     def on_iteration(intermediate) -> bool:
         pr1 = float(intermediate.pr1_history[-1]) if len(intermediate.pr1_history) else math.nan
         pr2 = float(intermediate.pr2_history[-1]) if len(intermediate.pr2_history) else math.nan
-        records.append(IterationRecord(int(intermediate.nit), int(intermediate.nfev),
-                                       float(intermediate.fun), pr1, pr2,
-                                       time.perf_counter() - started))
+        record = IterationRecord(int(intermediate.nit), int(intermediate.nfev),
+                                 float(intermediate.fun), pr1, pr2,
+                                 time.perf_counter() - started)
+        k = replayed["iterations"]
+        if replay is not None and k < len(replay.iterations):
+            stored = IterationRecord(**replay.iterations[k])
+            if _iteration_key(stored) != _iteration_key(record):
+                raise ResumeMismatchError(
+                    f"replaying the checkpoint in {resume_from}, iteration {record.iteration} "
+                    f"ended at {_iteration_key(record)} (iteration, nfev, best cost, pr1, pr2) "
+                    f"but the journal says {_iteration_key(stored)}; resume needs the same "
+                    f"code and settings")
+            replayed["iterations"] += 1
+            records.append(stored)  # its original wall time
+            return False
+        records.append(record)
+        save()
         if log_dir is not None:
             atomic_write_text(Path(log_dir) / "iterations.jsonl",
                               "".join(json.dumps(asdict(r)) + "\n" for r in records))
         return False
 
-    x0 = None if start is None else np.clip(p.encode(start), bounds.low, bounds.high)
     try:
         res = samba(batch, list(zip(bounds.low, bounds.high, strict=True)), max_evals=budget,
                     population=population, seed=seed, vectorized=True, callback=on_iteration,
@@ -489,18 +650,80 @@ def tune(
     finally:
         if bar is not None:
             bar.close()
-    best = objective.evaluate(res.x)
+    state.finished, state.message = True, res.message
+    save()
+    best = _journaled_evaluation(state, np.asarray(res.x, dtype=float))
+    if best is None:  # the optimizer's best point is always one it evaluated; just in case
+        best = objective.evaluate(res.x)
+    failed = _failure_records(state)
     return TuningResult(
         gains=p.decode(res.x), cost=float(res.fun), evaluation=best, bounds=bounds,
         parameter_names=p.names(), iterations=records, nfev=int(res.nfev),
-        failures=sum(e.failure is not None for e in evaluations), message=res.message,
+        failures=len(failed), message=res.message,
         wall_time_s=time.perf_counter() - started,
         executor=(f"this process, compiled kernel on {threads or 'all'} threads" if in_process
-                  else getattr(executor, "description", type(executor).__name__)))
+                  else getattr(executor, "description", type(executor).__name__)),
+        seed=seed, failed_evaluations=failed,
+        replayed_evaluations=replay.nfev if replay is not None else 0)
+
+
+def run_settings(objective: TuningObjective, bounds: StabilityBounds, *, budget: int,
+                 population: int, seed: int, x0: np.ndarray | None,
+                 samba_options: dict) -> dict:
+    """What a run's result depends on, as the checkpoint records it (executors excluded)."""
+    from taskspace_fsmc import __version__
+    from taskspace_fsmc.checkpoint import describe, normalised
+
+    kind = f"{type(objective).__module__}.{type(objective).__qualname__}"
+    return normalised({
+        "package_version": __version__,
+        "objective": {"type": kind, **{k: describe(v) for k, v in sorted(vars(objective).items())
+                                       if k != "key" and not k.startswith("_")}},
+        "search_box": describe({"low": bounds.low, "high": bounds.high}),
+        "budget": budget, "population": population, "seed": seed,
+        "start": describe(x0), "samba_options": describe(samba_options),
+    })
+
+
+def _max_difference(X: np.ndarray, Y: np.ndarray) -> str:
+    if X.shape != Y.shape:
+        return "n/a"
+    return f"{float(np.max(np.abs(X - Y))):.3g}" if X.size else "0"
+
+
+def _iteration_key(r: IterationRecord) -> tuple:
+    """What a replayed iteration must reproduce (NaN compared as equal to NaN)."""
+
+    def exact(v: float) -> float | str:
+        return "nan" if math.isnan(v) else v
+
+    return (r.iteration, r.nfev, exact(r.best_cost), exact(r.pr1), exact(r.pr2))
+
+
+def _rows(state) -> list[np.ndarray]:
+    return [x for b in state.batches for x in b]
+
+
+def _journaled_evaluation(state, x: np.ndarray) -> Evaluation | None:
+    """The journal's evaluation of the point ``x`` (bit for bit), or None."""
+    for row, e in zip(_rows(state), state.entries, strict=True):
+        if row.tobytes() == x.tobytes():
+            return Evaluation(e.cost, e.mrse_m, e.rms_torque_Nm, e.chattering_Nm, e.failure)
+    return None
+
+
+def _failure_records(state) -> list[FailureRecord]:
+    return [FailureRecord(i + 1, x.tolist(), e.cost, e.failure)
+            for i, (x, e) in enumerate(zip(_rows(state), state.entries, strict=True))
+            if e.failure is not None]
+
+
+def _failures_text(records: list[FailureRecord]) -> str:
+    return "".join(json.dumps(asdict(f)) + "\n" for f in records)
 
 
 def write_tuning_outputs(result: TuningResult, out_dir: str | Path) -> dict[str, Path]:
-    """best_gains.json, iterations.jsonl and convergence.png in out_dir."""
+    """best_gains.json, iterations.jsonl, failures.jsonl and convergence.png in out_dir."""
     from taskspace_fsmc.viz.figures import save
     from taskspace_fsmc.viz.tuning_figures import convergence_figure
 
@@ -510,6 +733,8 @@ def write_tuning_outputs(result: TuningResult, out_dir: str | Path) -> dict[str,
         "best_gains": atomic_write_json(out / "best_gains.json", result.best_gains_json()),
         "iterations": atomic_write_text(out / "iterations.jsonl", "".join(
             json.dumps(asdict(r)) + "\n" for r in result.iterations)),
+        "failures": atomic_write_text(out / "failures.jsonl",
+                                      _failures_text(result.failed_evaluations)),
     }
     files["convergence"] = save(convergence_figure({"SAMBA": result.iterations}),
                                 out / "convergence.png")

@@ -76,7 +76,8 @@ def test_failed_rollout_is_penalised_not_fatal():
                        settling_window_s=0.5)
     obj = TuningObjective(spec, FSMCParameterization(2))
     ev = obj.evaluate(obj.parameterization.encode(table_gains(paper.TABLE_II, fuzzy=True)))
-    assert ev.cost > PENALTY and ev.failure.startswith("SingularConfigurationError")
+    assert ev.cost > PENALTY
+    assert ev.failure.startswith("stopped at t=0.231 s: SingularConfigurationError: singular")
 
 
 def test_cost_weights(objective):

@@ -1,0 +1,222 @@
+"""The tuner's checkpoint: a journal of every evaluation, written atomically as a run goes.
+
+The journal is the state. SAMBA draws every random number from its seed in a fixed order and
+otherwise depends only on the costs it is given, so a run is a pure function of its settings
+and of the answers of its objective. The journal records the answers: every batch the
+optimizer asked for (X, bit for bit), the evaluations returned (cost, metrics, failure
+reason) and the iteration records. To resume, the optimizer is started again from the same
+seed and every batch it asks for is served from the journal, as long as it asks for exactly
+the journaled points (:class:`~taskspace_fsmc.errors.ResumeMismatchError` otherwise); after
+the last journaled batch the run continues live. The swarm, the loudness, the adapted
+probabilities and the random stream are thereby rebuilt exactly, with no knowledge of the
+optimizer's internals, and the resumed run ends with the result of an uninterrupted one, bit
+for bit (evaluations are deterministic functions of the point).
+
+A checkpoint is one file, ``DIR/checkpoint.npz`` (numpy's zip format, no pickles): the
+arrays of the journal and a JSON header with the run's settings (objective, search box,
+budget, population, seed, start point, optimizer options, package version). A run resumes
+only with the settings it was started with (:class:`~taskspace_fsmc.errors.
+CheckpointMismatchError` names those that differ). The file is replaced atomically (see
+:mod:`taskspace_fsmc.io`), so a run killed at any moment leaves the previous checkpoint whole.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import io
+import json
+import math
+import zipfile
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from taskspace_fsmc.errors import CheckpointMismatchError, CheckpointNotFoundError
+from taskspace_fsmc.io import atomic_write_bytes
+
+CHECKPOINT_NAME = "checkpoint.npz"
+FORMAT = "taskspace-fsmc tuning checkpoint"
+FORMAT_VERSION = 1
+
+
+def describe(obj: Any) -> Any:
+    """A JSON description of a setting that is equal for equal settings in any process.
+
+    Dataclasses and plain objects become their type and fields (reprs may hold memory
+    addresses); arrays their dtype and values; floats stay exact (JSON floats round-trip).
+    """
+    if obj is None or isinstance(obj, bool | int | str):
+        return obj
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else repr(obj)
+    if isinstance(obj, np.generic):
+        return describe(obj.item())
+    if isinstance(obj, np.ndarray):
+        return {"dtype": str(obj.dtype), "shape": list(obj.shape),
+                "values": describe(obj.ravel().tolist())}
+    if isinstance(obj, list | tuple):
+        return [describe(v) for v in obj]
+    if isinstance(obj, dict):
+        return {str(k): describe(v) for k, v in sorted(obj.items(), key=lambda kv: str(kv[0]))}
+    if isinstance(obj, Path):
+        return str(obj)
+    kind = f"{type(obj).__module__}.{type(obj).__qualname__}"
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        return {"type": kind, **{f.name: describe(getattr(obj, f.name))
+                                 for f in dataclasses.fields(obj)}}
+    if callable(obj) and hasattr(obj, "__qualname__"):  # a function or class
+        return {"callable": f"{getattr(obj, '__module__', '?')}.{obj.__qualname__}"}
+    if hasattr(obj, "__dict__"):
+        return {"type": kind, **{k: describe(v) for k, v in sorted(vars(obj).items())
+                                 if not k.startswith("_")}}
+    return {"type": kind, "repr": repr(obj)}
+
+
+def normalised(settings: dict) -> dict:
+    """``settings`` as they read back from JSON (tuples become lists, and so on)."""
+    return json.loads(json.dumps(settings, allow_nan=False))
+
+
+@dataclass(frozen=True)
+class JournalEntry:
+    """One evaluation as the journal keeps it (the fields of tuning.Evaluation)."""
+
+    cost: float
+    mrse_m: float | None
+    rms_torque_Nm: float | None
+    chattering_Nm: float | None
+    failure: str | None
+
+
+@dataclass
+class Checkpoint:
+    """A run's settings and journal.
+
+    Attributes:
+        settings: the run's settings (see :func:`describe`), as JSON reads them back.
+        batches: the points of every batch, in the order the optimizer asked for them.
+        entries: the evaluations of all batches, concatenated.
+        iterations: the iteration records (dicts of tuning.IterationRecord's fields).
+        elapsed_s: wall time of the run when the checkpoint was written.
+        finished: the optimizer had returned; ``message`` says why it stopped.
+    """
+
+    settings: dict
+    batches: list[np.ndarray] = field(default_factory=list)
+    entries: list[JournalEntry] = field(default_factory=list)
+    iterations: list[dict] = field(default_factory=list)
+    elapsed_s: float = 0.0
+    finished: bool = False
+    message: str | None = None
+
+    @property
+    def nfev(self) -> int:
+        return len(self.entries)
+
+    def batch_entries(self, k: int) -> list[JournalEntry]:
+        start = sum(len(b) for b in self.batches[:k])
+        return self.entries[start:start + len(self.batches[k])]
+
+    def to_bytes(self) -> bytes:
+        dim = self.batches[0].shape[1] if self.batches else 0
+        X = np.concatenate(self.batches) if self.batches else np.empty((0, dim))
+
+        def column(name: str) -> np.ndarray:
+            return np.array([math.nan if getattr(e, name) is None else getattr(e, name)
+                             for e in self.entries], dtype=float)
+
+        header = {
+            "format": FORMAT, "format_version": FORMAT_VERSION, "settings": self.settings,
+            "nfev": self.nfev, "iterations": self.iterations, "elapsed_s": self.elapsed_s,
+            "finished": self.finished, "message": self.message,
+            "failures": [[i, e.failure] for i, e in enumerate(self.entries)
+                         if e.failure is not None],
+        }
+        buf = io.BytesIO()
+        np.savez(buf, header=np.frombuffer(json.dumps(header).encode("utf-8"), dtype=np.uint8),
+                 X=np.asarray(X, dtype=float),
+                 batch_sizes=np.array([len(b) for b in self.batches], dtype=np.int64),
+                 cost=column("cost"), mrse_m=column("mrse_m"),
+                 rms_torque_Nm=column("rms_torque_Nm"), chattering_Nm=column("chattering_Nm"))
+        return buf.getvalue()
+
+    def write(self, folder: str | Path) -> Path:
+        return atomic_write_bytes(Path(folder) / CHECKPOINT_NAME, self.to_bytes())
+
+
+def checkpoint_path(folder: str | Path) -> Path:
+    return Path(folder) / CHECKPOINT_NAME
+
+
+def read_checkpoint(folder: str | Path) -> Checkpoint:
+    """The checkpoint in ``folder``.
+
+    Raises:
+        CheckpointNotFoundError: the folder or its checkpoint.npz does not exist.
+        CheckpointMismatchError: the file is not a tuning checkpoint this version reads.
+    """
+    path = checkpoint_path(folder)
+    if not path.is_file():
+        raise CheckpointNotFoundError(
+            f"no tuning checkpoint in {folder} ({CHECKPOINT_NAME} is missing); resume needs "
+            f"the --out folder of a tuning run started by this version of taskspace-fsmc")
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            header = json.loads(bytes(data["header"]).decode("utf-8"))
+            X, sizes = data["X"], data["batch_sizes"]
+            cols = {k: data[k] for k in ("cost", "mrse_m", "rms_torque_Nm", "chattering_Nm")}
+    except (OSError, ValueError, KeyError, zipfile.BadZipFile) as exc:
+        raise CheckpointMismatchError(
+            f"{path} is not a readable tuning checkpoint ({type(exc).__name__}: {exc})") from exc
+    if header.get("format") != FORMAT or header.get("format_version") != FORMAT_VERSION:
+        raise CheckpointMismatchError(
+            f"{path} is not a tuning checkpoint of format version {FORMAT_VERSION} (found "
+            f"{header.get('format')!r} version {header.get('format_version')!r})")
+    failures = {int(i): str(reason) for i, reason in header["failures"]}
+
+    def value(name: str, i: int) -> float | None:
+        v = float(cols[name][i])
+        return None if math.isnan(v) else v
+
+    entries = [JournalEntry(float(cols["cost"][i]), value("mrse_m", i),
+                            value("rms_torque_Nm", i), value("chattering_Nm", i),
+                            failures.get(i)) for i in range(len(cols["cost"]))]
+    bounds = np.concatenate([[0], np.cumsum(sizes)]).astype(int)
+    batches = [X[a:b].copy() for a, b in zip(bounds[:-1], bounds[1:], strict=True)]
+    return Checkpoint(header["settings"], batches, entries, header["iterations"],
+                      float(header["elapsed_s"]), bool(header["finished"]), header["message"])
+
+
+def settings_differences(stored: dict, given: dict) -> list[str]:
+    """The names of the settings that differ, each with both values (shortened)."""
+
+    def short(v: Any) -> str:
+        text = json.dumps(v)
+        return text if len(text) <= 80 else text[:77] + "..."
+
+    out = []
+    for key in sorted(set(stored) | set(given)):
+        if stored.get(key) != given.get(key):
+            a, b = stored.get(key), given.get(key)
+            if isinstance(a, dict) and isinstance(b, dict):
+                inner = [k for k in sorted(set(a) | set(b)) if a.get(k) != b.get(k)]
+                out.append(f"{key} ({', '.join(inner)})")
+            else:
+                out.append(f"{key} (checkpoint {short(a)}, given {short(b)})")
+    return out
+
+
+def check_settings(checkpoint: Checkpoint, given: dict, folder: str | Path,
+                   ignore: Sequence[str] = ()) -> None:
+    """Raise CheckpointMismatchError unless ``given`` equals the checkpoint's settings."""
+    stored = {k: v for k, v in checkpoint.settings.items() if k not in ignore}
+    given = {k: v for k, v in normalised(given).items() if k not in ignore}
+    diff = settings_differences(stored, given)
+    if diff:
+        raise CheckpointMismatchError(
+            f"the checkpoint in {folder} is of another run: {'; '.join(diff)} differ. A run "
+            f"resumes only with the settings it was started with; start a new run in another "
+            f"folder to change them")
