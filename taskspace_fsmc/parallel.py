@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import concurrent.futures as cf
 import multiprocessing
+import signal
 from collections.abc import Callable, Iterable
 from concurrent.futures.process import BrokenProcessPool
 from typing import Any
@@ -46,6 +47,12 @@ class SerialExecutor:
 
     def close(self) -> None:
         pass
+
+
+def _ignore_sigint() -> None:
+    """In a pool worker: Ctrl-C in a terminal reaches the whole process group; only the
+    tuning process should stop (it saves its checkpoint and shuts the pool down)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 class ProcessExecutor:
@@ -71,7 +78,8 @@ class ProcessExecutor:
         self.description = f"{self.workers} local worker processes"
 
     def _new_pool(self) -> cf.ProcessPoolExecutor:
-        return cf.ProcessPoolExecutor(max_workers=self.workers, mp_context=self._context)
+        return cf.ProcessPoolExecutor(max_workers=self.workers, mp_context=self._context,
+                                      initializer=_ignore_sigint)
 
     def map(self, fn: Callable, items: Iterable) -> list:
         items = list(items)
