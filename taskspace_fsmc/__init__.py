@@ -31,7 +31,10 @@ from taskspace_fsmc.errors import (
     SimulationError,
     SingularConfigurationError,
     TaskspaceFsmcError,
+    TrajectoryError,
+    TrajectorySingularError,
     UrdfError,
+    WorkspaceError,
 )
 from taskspace_fsmc.metrics import Metrics, compute_metrics
 from taskspace_fsmc.model import TaskSpaceModel, TaskSpaceTerms
@@ -86,7 +89,10 @@ __all__ = [
     "TaskSpaceModel",
     "TaskSpaceTerms",
     "TaskspaceFsmcError",
+    "TrajectoryError",
+    "TrajectorySingularError",
     "UrdfError",
+    "WorkspaceError",
     "available_robots",
     "compute_metrics",
     "load_robot",

@@ -98,6 +98,9 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--q0", type=_floats, default=None, help="start configuration (rad)")
     sim.add_argument("--out", required=True, type=Path, help="output folder (created)")
     sim.add_argument("--progress", action="store_true", help="show a progress bar")
+    sim.add_argument("--no-reference-check", action="store_true",
+                     help="skip the check, before the run, that the trajectory stays within "
+                          "the arm's reach and away from singularities")
     sim.add_argument("--html", type=Path, default=None, metavar="PATH",
                      help="also write the run as a self-contained HTML animation (opens from "
                           "file://, no server)")
@@ -207,7 +210,8 @@ def cmd_simulate(args) -> int:
         plant_effects=plant_effects, radius_m=args.radius, duration_s=args.duration,
         dt_s=args.dt, disturbance=args.disturbance,
         q0=tuple(args.q0) if args.q0 is not None else None,
-        settling_window_s=min(1.0, args.duration / 2))
+        settling_window_s=min(1.0, args.duration / 2),
+        check_reference=not args.no_reference_check)
     outcome = run_experiment(spec, progress=args.progress)
     summary = write_outputs(outcome, args.out)
     if args.html is not None:
@@ -257,7 +261,8 @@ def cmd_tune(args) -> int:
                               disturbance=args.disturbance or "constant")
         if args.duration is not None:
             spec = replace(spec, duration_s=args.duration,
-                           settling_window_s=min(1.0, args.duration / 2))
+                           settling_window_s=min(1.0, args.duration / 2),
+        check_reference=not args.no_reference_check)
         rollout, start, limits = tuning_setup(spec, args.samples, args.aggregate)
     parameterization = FSMCParameterization(len(start.lam), full_A=args.full_A)
     objective = TuningObjective(rollout, parameterization, weights, torque_limits=limits)

@@ -48,3 +48,23 @@ class SimulationDivergedError(SimulationError):
 
 class SingularConfigurationError(SimulationError):
     """The arm reached a configuration where the task Jacobian loses rank."""
+
+
+class TrajectoryError(InvalidParameterError):
+    """The reference cannot be followed; found before the run, at ``time`` (s) and ``point``.
+
+    ``point`` holds the reference's task coordinates at that time (m, rad).
+    """
+
+    def __init__(self, message: str, time: float | None = None, point=None):
+        super().__init__(message)
+        self.time = time
+        self.point = point
+
+
+class WorkspaceError(TrajectoryError):
+    """The reference leaves the arm's reachable workspace."""
+
+
+class TrajectorySingularError(TrajectoryError):
+    """Following the reference takes the arm through (or too near) a singular configuration."""

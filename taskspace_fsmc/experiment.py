@@ -58,6 +58,8 @@ class ExperimentSpec:
             or "none".
         q0: start configuration (default: the robot's home).
         settling_window_s: metrics after this time are the "after settling" ones.
+        check_reference: check the reference against the arm's reach and singularities
+            before the run (SimulationSettings.check_reference).
     """
 
     robot: str = "two_link"
@@ -78,6 +80,7 @@ class ExperimentSpec:
     settling_window_s: float = 1.0
     integrator: str = "rk4"
     extra: dict = field(default_factory=dict)
+    check_reference: bool = True
 
     def __post_init__(self):
         if self.controller not in CONTROLLERS:
@@ -88,10 +91,17 @@ class ExperimentSpec:
             raise InvalidParameterError(
                 f"disturbance {self.disturbance!r} is not known; choose one of "
                 f"{', '.join(DISTURBANCES)}")
+        for name in ("radius_m", "period_s", "duration_s", "dt_s", "disturbance_N",
+                     "settling_window_s"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float, np.number)):
+                raise InvalidParameterError(f"{name} must be a number, got {value!r}")
         for name in ("radius_m", "period_s", "duration_s", "dt_s"):
             value = getattr(self, name)
             if not (np.isfinite(value) and value > 0):
                 raise InvalidParameterError(f"{name} must be finite and > 0, got {value!r}")
+        if not np.isfinite(self.disturbance_N):
+            raise InvalidParameterError(f"disturbance_N must be finite, got {self.disturbance_N}")
         if not 0 <= self.settling_window_s < self.duration_s:
             raise InvalidParameterError(
                 f"settling_window_s must be in [0, duration_s = {self.duration_s}), got "
@@ -183,7 +193,8 @@ def run_experiment(spec: ExperimentSpec, progress: bool = False) -> ExperimentOu
     controller = CONTROLLERS[spec.controller](estimate, gains)
     reference = build_reference(spec, plant, q0)
     settings = SimulationSettings(duration=spec.duration_s, dt=spec.dt_s,
-                                  integrator=spec.integrator)
+                                  integrator=spec.integrator,
+                                  check_reference=spec.check_reference)
     result = simulate(plant, controller, reference, build_disturbance(spec, plant), q0=q0,
                       settings=settings, plant_effects=spec.plant_effects, progress=progress)
     stability = None
@@ -300,8 +311,18 @@ class TabulatedReference(Reference):
         try:
             data = np.loadtxt(path, delimiter=",", comments="#", ndmin=2,
                               skiprows=_header_rows(path))
-        except (OSError, ValueError) as exc:
-            raise InvalidParameterError(f"cannot read trajectory CSV {path}: {exc}") from exc
+        except OSError as exc:
+            raise InvalidParameterError(
+                f"cannot read trajectory CSV {path}: {exc.strerror or exc}; pass an existing CSV "
+                f"file (t, then one column per position axis) or one of "
+                f"{', '.join(TRAJECTORIES)}") from None
+        except (ValueError, UnicodeError) as exc:
+            raise InvalidParameterError(
+                f"cannot read trajectory CSV {path}: {str(exc).splitlines()[0]}; it must hold "
+                "comma-separated numbers (an optional header row first)") from None
+        if data.size == 0:
+            raise InvalidParameterError(f"trajectory CSV {path} holds no rows; give at least "
+                                        "two rows of t, then one column per position axis")
         if data.shape[1] != n_axes + 1:
             raise InvalidParameterError(
                 f"trajectory CSV {path} has {data.shape[1]} columns; the task needs t plus "

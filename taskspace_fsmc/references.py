@@ -50,8 +50,22 @@ class Reference(ABC):
                      for k in ("x", "xdot", "xddot"))  # type: ignore[return-value]
 
 
+def _scalar(name: str, value) -> float:
+    """A finite float, or :class:`InvalidParameterError` naming the bad value."""
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        raise InvalidParameterError(f"{name} must be a number, got {value!r}") from None
+    if not np.isfinite(number):
+        raise InvalidParameterError(f"{name} must be finite, got {value!r}")
+    return number
+
+
 def _vector(name: str, value, dim: int | None = None) -> np.ndarray:
-    arr = np.atleast_1d(np.asarray(value, dtype=float))
+    try:
+        arr = np.atleast_1d(np.asarray(value, dtype=float))
+    except (TypeError, ValueError):
+        raise InvalidParameterError(f"{name} must be a vector of numbers, got {value!r}") from None
     if arr.ndim != 1 or (dim is not None and arr.shape != (dim,)):
         raise ShapeError(f"{name} must have shape ({dim if dim else 'n'},), got {arr.shape}")
     if not np.all(np.isfinite(arr)):
@@ -77,13 +91,17 @@ class Circle(Reference):
                  ramp: float = 0.0):
         self.center = _vector("center", center)
         self.dim = len(self.center)
+        radius, period, phase = (_scalar(n, v) for n, v in (("radius", radius),
+                                                             ("period", period),
+                                                             ("phase", phase)))
         if not radius > 0 or not period > 0:
             raise InvalidParameterError(
-                f"radius and period must be > 0, got radius={radius}, period={period}")
+                f"radius and period must be finite and > 0, got radius={radius}, "
+                f"period={period}")
         if len(plane) != 2 or len(set(plane)) != 2 or not all(0 <= i < self.dim for i in plane):
             raise InvalidParameterError(
                 f"plane must be two distinct axis indices in [0, {self.dim}), got {plane}")
-        if not (ramp >= 0 and np.isfinite(ramp)):
+        if not (_scalar("ramp", ramp) >= 0 and np.isfinite(ramp)):
             raise InvalidParameterError(f"ramp must be >= 0 s, got {ramp}")
         self.radius, self.period, self.plane, self.phase = float(radius), float(period), tuple(
             plane), float(phase)
@@ -140,8 +158,9 @@ class PointToPoint(Reference):
         self.start = _vector("start", start)
         self.goal = _vector("goal", goal, len(self.start))
         self.dim = len(self.start)
+        duration, t0 = _scalar("duration", duration), _scalar("t0", t0)
         if not duration > 0:
-            raise InvalidParameterError(f"duration must be > 0 s, got {duration}")
+            raise InvalidParameterError(f"duration must be finite and > 0 s, got {duration}")
         self.duration, self.t0 = float(duration), float(t0)
 
     def sample(self, t: float) -> ReferenceSample:
@@ -169,7 +188,10 @@ class CallableReference(Reference):
     def __init__(self, fn: Callable[[float], object], h: float = 1e-4):
         if not callable(fn):
             raise InvalidParameterError(f"fn must be callable, got {type(fn).__name__}")
-        self.fn, self.h = fn, float(h)
+        h = _scalar("h", h)
+        if not h > 0:
+            raise InvalidParameterError(f"h must be finite and > 0 s, got {h}")
+        self.fn, self.h = fn, h
         first = fn(0.0)
         self._full = isinstance(first, tuple)
         self.dim = len(np.atleast_1d(first[0] if self._full else first))

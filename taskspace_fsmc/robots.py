@@ -18,6 +18,7 @@ import pinocchio as pin
 
 from taskspace_fsmc.errors import InvalidParameterError, RobotNotFoundError, UrdfError
 from taskspace_fsmc.model import TaskSpaceModel, parse_axes
+from taskspace_fsmc.urdf import capture_native_stderr, check_urdf, locate
 
 #: The repository's robots/ folder (a source checkout or an editable install).
 ROBOTS_DIR = Path(__file__).resolve().parent.parent / "robots"
@@ -178,13 +179,58 @@ def _local_with_estimate() -> str:
 
 
 def build_model(urdf_path: Path, package_dirs: tuple[str, ...] = ()) -> pin.Model:
-    """Parse a URDF into a Pinocchio model, turning parser failures into :class:`UrdfError`."""
+    """Parse a URDF into a Pinocchio model; any problem with the file is a :class:`UrdfError`.
+
+    The text is checked first (:func:`taskspace_fsmc.urdf.check_urdf`: well-formed XML, names,
+    links that exist, one tree, finite numbers), so a mistake is reported with its line. What
+    Pinocchio's parser still rejects is reported with the parser's own message. The model
+    must have at least one joint that moves.
+    """
+    urdf_path = Path(urdf_path)
     if not urdf_path.is_file():
-        raise UrdfError(f"URDF file not found: {urdf_path}")
+        what = "is a folder, not a file" if urdf_path.is_dir() else "does not exist"
+        raise UrdfError(f"URDF file not found: {urdf_path} {what}; pass the path of a .urdf "
+                        f"file or a robot name ({', '.join(available_robots())})")
     try:
-        return pin.buildModelFromUrdf(str(urdf_path))
-    except (RuntimeError, ValueError) as exc:  # the parser's message says where it failed
-        raise UrdfError(f"cannot parse URDF {urdf_path}: {exc}") from exc
+        data = urdf_path.read_bytes()
+    except OSError as exc:
+        raise UrdfError(f"cannot read URDF {urdf_path}: {exc.strerror or exc}") from None
+    root = check_urdf(data, str(urdf_path))
+    with capture_native_stderr() as native:
+        try:
+            model = pin.buildModelFromUrdf(str(urdf_path))
+            failure = None
+        except Exception as exc:  # noqa: BLE001 - the binding raises ValueError or RuntimeError
+            failure = exc
+    said = _parser_message(native[0] if native else "")
+    if failure is not None:
+        detail = said if said else str(failure).splitlines()[0]
+        raise UrdfError(f"cannot parse URDF {urdf_path}: {locate(root, detail)}{detail} "
+                        "(Pinocchio's URDF parser)") from failure
+    if said:  # the parser complained but returned a model: part of the file was dropped
+        raise UrdfError(f"invalid URDF {urdf_path}: {locate(root, said)}{said} (Pinocchio's "
+                        "URDF parser)")
+    _check_model(model, urdf_path)
+    return model
+
+
+def _parser_message(text: str) -> str:
+    """The parser's error lines (urdfdom prints 'Error: ...' and 'at line N in file.cpp')."""
+    lines = [ln.strip() for ln in text.splitlines() if ln.strip()]
+    errors = [ln.removeprefix("Error:").strip() for ln in lines if ln.startswith("Error:")]
+    return "; ".join(dict.fromkeys(errors)) if errors else ""
+
+
+def _check_model(model: pin.Model, urdf_path: Path) -> None:
+    if model.nv == 0:
+        raise UrdfError(f"URDF {urdf_path} has no joint that moves (only fixed joints); the "
+                        "toolkit needs an arm with at least one revolute, continuous or "
+                        "prismatic joint")
+    for j in range(1, model.njoints):
+        if not (np.all(np.isfinite(model.jointPlacements[j].homogeneous))
+                and np.all(np.isfinite(model.inertias[j].toDynamicParameters()))):
+            raise UrdfError(f"URDF {urdf_path}: joint {model.names[j]!r} has a non-finite "
+                            "origin, mass or inertia; every number must be finite")
 
 
 def _load_local(spec_path: Path, estimated: bool) -> Robot:

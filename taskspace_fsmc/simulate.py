@@ -44,6 +44,9 @@ class SimulationSettings:
             damped inversion of the task inertia carry the run through.
         max_error: stop when |e| on any axis exceeds this (m): the loop has diverged.
         max_joint_velocity: stop when any |qd| exceeds this (rad/s).
+        check_reference: before the run, check that the reference stays within the arm's
+            reach and (tasks with as many axes as joints) that following it keeps
+            sigma_min(J) >= min_singular_value (taskspace_fsmc.workspace); False skips both.
     """
 
     duration: float = 10.0
@@ -53,13 +56,19 @@ class SimulationSettings:
     min_singular_value: float | None = 1e-2
     max_error: float = 2.0
     max_joint_velocity: float = 100.0
+    check_reference: bool = True
 
     def __post_init__(self):
+        if not isinstance(self.check_reference, (bool, np.bool_)):
+            raise InvalidParameterError(
+                f"check_reference must be True or False, got {self.check_reference!r}")
         names = ["duration", "dt", "max_error", "max_joint_velocity"]
         if self.min_singular_value is not None:
             names.append("min_singular_value")
         for name in names:
             value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float, np.number)):
+                raise InvalidParameterError(f"{name} must be a number, got {value!r}")
             if not (np.isfinite(value) and value > 0):
                 raise InvalidParameterError(f"{name} must be finite and > 0, got {value!r}")
         if self.dt > self.duration:
@@ -195,9 +204,23 @@ def simulate(
         SimulationDivergedError: a non-finite state or torque, or a bound exceeded; the
             message says when and which quantity.
         SingularConfigurationError: sigma_min(J) fell below its bound.
+        WorkspaceError, TrajectorySingularError: found before the run (unless
+            ``settings.check_reference`` is False): the reference leaves the arm's reach, or
+            following it passes a singular configuration; the message gives time and point.
     """
     if engine not in ENGINES:
         raise InvalidParameterError(f"engine {engine!r} is not known; choose one of {ENGINES}")
+    settings = settings or SimulationSettings()
+    if settings.check_reference:
+        from taskspace_fsmc.workspace import check_reference
+
+        q_start = np.asarray(q0, dtype=float)
+        plant_model.check_state(q_start, qd0)
+        if reference.dim != plant_model.n_axes:
+            raise ShapeError(f"reference has {reference.dim} axes but the task "
+                             f"{plant_model.axes} has {plant_model.n_axes}")
+        check_reference(plant_model, reference, q_start, settings.duration, settings.dt,
+                        settings.min_singular_value)
     if engine != "python":
         from taskspace_fsmc import kernel
 
@@ -208,7 +231,6 @@ def simulate(
                                             plant_effects=plant_effects)
         if engine == "compiled":
             raise InvalidParameterError(f"engine='compiled' cannot run this set-up: {reason}")
-    settings = settings or SimulationSettings()
     n_axes = plant_model.n_axes
     disturbance = disturbance or NoDisturbance(n_axes)
     q = np.array(q0, dtype=float)

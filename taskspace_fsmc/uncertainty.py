@@ -21,16 +21,34 @@ from taskspace_fsmc.errors import InvalidParameterError
 from taskspace_fsmc.model import TaskMeasurement
 
 
+def _number(name: str, value) -> float:
+    """``value`` as a float, or :class:`InvalidParameterError` naming it."""
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise InvalidParameterError(f"{name} must be a number, got {value!r}")
+    return float(value)
+
+
 def _check(name: str, value: float, low: float = 0.0, strict: bool = False) -> None:
+    value = _number(name, value)
     ok = np.isfinite(value) and (value > low if strict else value >= low)
     if not ok:
         raise InvalidParameterError(
             f"{name} must be finite and {'>' if strict else '>='} {low}, got {value!r}")
 
 
+def _integer(name: str, value, low: int) -> None:
+    number = _number(name, value)
+    if not np.isfinite(number) or int(number) != number or number < low:
+        raise InvalidParameterError(f"{name} must be an integer >= {low}, got {value!r}")
+
+
 def _known_keys(cls, data: dict, what: str) -> dict:
     """A copy of ``data`` after checking its keys are fields of ``cls``."""
     allowed = {f.name for f in fields(cls)}
+    if not isinstance(data, dict):
+        raise InvalidParameterError(
+            f"the {what} settings must be a JSON object with keys among {sorted(allowed)}, got "
+            f"{type(data).__name__}: {data!r}")
     unknown = set(data) - allowed
     if unknown:
         raise InvalidParameterError(
@@ -69,15 +87,19 @@ class ModelPerturbation:
         _check("length_scale", self.length_scale, strict=True)
         _check("com_shift_m", self.com_shift_m)
         _check("payload_kg", self.payload_kg)
-        if not 0 <= self.mass_jitter < 1:
+        if not 0 <= _number("mass_jitter", self.mass_jitter) < 1:
             raise InvalidParameterError(f"mass_jitter must be in [0, 1), got {self.mass_jitter}")
-        if len(self.payload_offset_m) != 3:
-            raise InvalidParameterError("payload_offset_m must be three numbers (m)")
+        offset = self.payload_offset_m
+        if (not isinstance(offset, (tuple, list, np.ndarray)) or len(offset) != 3
+                or not all(np.isfinite(_number("payload_offset_m", v)) for v in offset)):
+            raise InvalidParameterError(
+                f"payload_offset_m must be three finite numbers (m), got {offset!r}")
+        _integer("seed", self.seed, 0)
 
     @classmethod
     def from_dict(cls, data: dict) -> ModelPerturbation:
         data = _known_keys(cls, data, "uncertainty")
-        if "payload_offset_m" in data:
+        if isinstance(data.get("payload_offset_m"), list):
             data["payload_offset_m"] = tuple(data["payload_offset_m"])
         return cls(**data)
 
@@ -136,9 +158,21 @@ def write_perturbed_urdf(urdf_path: str | Path, perturbation: ModelPerturbation,
     """
     import yourdfpy
 
+    from taskspace_fsmc.errors import UrdfError
     from taskspace_fsmc.io import atomic_write_text
+    from taskspace_fsmc.urdf import check_urdf
 
-    urdf = yourdfpy.URDF.load(str(urdf_path), build_scene_graph=False, load_meshes=False)
+    path = Path(urdf_path)
+    if not path.is_file():
+        raise UrdfError(f"URDF file not found: {path}; pass the path of an existing .urdf file")
+    try:
+        check_urdf(path.read_bytes(), str(path))
+        urdf = yourdfpy.URDF.load(str(path), build_scene_graph=False, load_meshes=False)
+    except UrdfError:
+        raise
+    except Exception as exc:  # noqa: BLE001 - yourdfpy raises lxml, value and key errors
+        raise UrdfError(f"cannot parse URDF {path} with yourdfpy: {type(exc).__name__}: "
+                        f"{str(exc).splitlines()[0] if str(exc) else ''}") from exc
     rng = np.random.default_rng(perturbation.seed)
     for link in urdf.robot.links:
         if link.inertial is None or link.inertial.mass is None:
@@ -194,9 +228,8 @@ class PlantEffects:
                      "rotation_noise_rad"):
             _check(name, getattr(self, name))
         _check("coulomb_velocity", self.coulomb_velocity, strict=True)
-        if int(self.delay_steps) != self.delay_steps or self.delay_steps < 0:
-            raise InvalidParameterError(f"delay_steps must be an integer >= 0, got "
-                                        f"{self.delay_steps}")
+        _integer("delay_steps", self.delay_steps, 0)
+        _integer("seed", self.seed, 0)
 
     @classmethod
     def from_dict(cls, data: dict) -> PlantEffects:

@@ -132,8 +132,9 @@ def test_trajectory_through_singularity_completes_bounded_with_damping_recorded(
     ctrl = tf.FuzzySlidingModeController(
         estimate, tf.FSMCGains(lam=[50, 100], K=[100, 200], A=[[90, 0], [0, 100]]),
         torque_limit=2000)
+    # the line ends beyond reach, which the pre-run check refuses: this tests the damping
     res = tf.simulate(plant, ctrl, ref, q0=q0, settings=tf.SimulationSettings(
-        duration=2.0, max_error=10, min_singular_value=None))
+        duration=2.0, max_error=10, min_singular_value=None, check_reference=False))
     assert res.sigma_min.min() < 0.005
     assert res.damped_steps > 0 and np.all(res.damping[res.damping > 0] > 0)
     assert np.all(np.isfinite(res.u)) and np.abs(res.u).max() <= 2000

@@ -174,8 +174,10 @@ def test_stops_like_the_python_path():
     """A bound crossed or a singularity: same error class, time and message as simulate()."""
     scenario, plant, estimate, q0 = paper_setup()
     controller = tf.SlidingModeController(estimate, table_gains(paper.TABLE_II, False))
+    # check_reference=False: the pre-run check would refuse min_singular_value=0.9 first
     for settings in (tf.SimulationSettings(duration=1.0, max_error=0.015),
-                     tf.SimulationSettings(duration=1.0, min_singular_value=0.9),
+                     tf.SimulationSettings(duration=1.0, min_singular_value=0.9,
+                                           check_reference=False),
                      tf.SimulationSettings(duration=1.0, max_joint_velocity=0.3)):
         with pytest.raises(tf.SimulationError) as python_error:
             simulate(plant, controller, scenario.reference(), None, q0=q0, settings=settings,

@@ -78,13 +78,15 @@ def test_result_holds_every_series(plant, estimate):
 
 
 def test_singular_trajectory_stops_with_diagnosis(plant, estimate):
-    # a line that pulls the tip out to full reach (|x| = L1 + L2 = 1.8 m): sin q2 -> 0
+    # a line that pulls the tip out to full reach (|x| = L1 + L2 = 1.8 m): sin q2 -> 0;
+    # the pre-run check would refuse it (tests/test_errors.py), so this tests the run-time one
     ref = tf.PointToPoint([1.2, 0.3], [1.85, 0.0], duration=1.0)
     q0 = paper.inverse_kinematics(paper.TRUE_PARAMETERS, np.array([1.2, 0.3]))
     with pytest.raises(tf.SingularConfigurationError, match=r"singular configuration at t = ") \
             as info:
         tf.simulate(plant, tf.FuzzySlidingModeController(estimate, GAINS), ref, q0=q0,
-                    settings=tf.SimulationSettings(duration=2.0, max_error=10))
+                    settings=tf.SimulationSettings(duration=2.0, max_error=10,
+                                                   check_reference=False))
     assert 0 < info.value.time < 2.0
 
 

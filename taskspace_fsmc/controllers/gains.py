@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, fields
+from dataclasses import MISSING, asdict, dataclass, fields
 from typing import Any
 
 import numpy as np
@@ -10,8 +10,17 @@ import numpy as np
 from taskspace_fsmc.errors import InvalidParameterError, ShapeError
 
 
+def _as_floats(name: str, value: Any) -> np.ndarray:
+    """``value`` as a float array, or :class:`InvalidParameterError` naming the bad value."""
+    try:
+        return np.array(value, dtype=float)
+    except (TypeError, ValueError):
+        raise InvalidParameterError(
+            f"{name} must be a number or an array of numbers, got {value!r}") from None
+
+
 def _positive_vector(name: str, value: Any, n: int | None = None) -> np.ndarray:
-    arr = np.atleast_1d(np.asarray(value, dtype=float))
+    arr = np.atleast_1d(_as_floats(name, value))
     if arr.ndim != 1 or (n is not None and arr.shape != (n,)):
         expected = f"({n},)" if n is not None else "(n,)"
         raise ShapeError(f"{name} must have shape {expected}, got {arr.shape}")
@@ -22,7 +31,7 @@ def _positive_vector(name: str, value: Any, n: int | None = None) -> np.ndarray:
 
 
 def _positive_definite(name: str, value: Any, n: int) -> np.ndarray:
-    arr = np.asarray(value, dtype=float)
+    arr = _as_floats(name, value)
     if arr.ndim == 1 and arr.shape == (n,):  # a diagonal given as a vector
         arr = np.diag(arr)
     if arr.shape != (n, n):
@@ -41,7 +50,10 @@ def _positive_definite(name: str, value: Any, n: int) -> np.ndarray:
 
 
 def _positive_scalar(name: str, value: Any) -> float:
-    v = float(value)
+    arr = _as_floats(name, value)
+    if arr.ndim != 0:
+        raise ShapeError(f"{name} must be a single number, got shape {arr.shape}: {value!r}")
+    v = float(arr)
     if not np.isfinite(v) or v <= 0:
         raise InvalidParameterError(f"{name} must be finite and > 0, got {value!r}")
     return v
@@ -55,11 +67,21 @@ class _GainsBase:
     @classmethod
     def from_dict(cls, data: dict[str, Any]):
         allowed = {f.name for f in fields(cls)}  # type: ignore[arg-type]
+        if not isinstance(data, dict):
+            raise InvalidParameterError(
+                f"{cls.__name__} gains must be a mapping of names to values ({sorted(allowed)}),"
+                f" got {type(data).__name__}: {data!r}")
         unknown = set(data) - allowed
         if unknown:
             raise InvalidParameterError(
                 f"unknown gain names {sorted(unknown)} for {cls.__name__}; allowed: "
                 f"{sorted(allowed)}")
+        required = [f.name for f in fields(cls)  # type: ignore[arg-type]
+                    if f.default is MISSING and f.default_factory is MISSING]
+        missing = [k for k in required if k not in data]
+        if missing:
+            raise InvalidParameterError(
+                f"{cls.__name__} gains lack {missing}; required: {required}")
         return cls(**data)
 
     @property

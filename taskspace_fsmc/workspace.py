@@ -1,0 +1,216 @@
+"""Checks of a reference before a run: does it stay within reach and away from singularities?
+
+Two checks, both cheap next to the run they guard, both run by
+:func:`~taskspace_fsmc.simulate.simulate` unless ``SimulationSettings(check_reference=False)``:
+
+Reach (every arm whose chain to the task frame has only revolute and bounded prismatic
+joints). Consecutive joint origins of such a chain keep their distance l_k whatever q is, so
+the frame stays within R = sum l_k (+ the prismatic strokes) of the first joint's origin b,
+and, with revolute joints only, at least max(0, 2 l_max - sum l_k) from it. A reference
+point further than R from b (in the task's position axes) cannot be reached by any q; with
+all three position axes, neither can one nearer than the inner bound. For a planar arm (every
+joint axis along the one position axis the task leaves out, like the paper's arm in x-z) the
+same bounds hold with the in-plane link lengths, which are exact: the annulus |L1 - L2| <= r
+<= L1 + L2 of a two-link arm. These bounds are necessary conditions, so they never reject a
+reference that an arm can follow; they may miss one that leaves a workspace with holes.
+
+Singularity (tasks with as many axes as joints, position or pose). The joint path that
+follows the reference is unique once the start is fixed (the arm cannot change branch
+without passing a singularity), so an inverse kinematics that starts at q0 and tracks the
+sampled reference with warm starts follows the arm's path; sigma_min(J) below the run's
+``min_singular_value`` along it is reported before the run. Redundant arms (more joints
+than axes) have no unique path, so only the reach check applies; the run-time check of
+sigma_min stays on for every arm.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+
+from taskspace_fsmc.errors import TrajectorySingularError, WorkspaceError
+from taskspace_fsmc.model import TaskSpaceModel
+from taskspace_fsmc.references import PoseReference, Reference
+
+_REVOLUTE = ("JointModelRX", "JointModelRY", "JointModelRZ", "JointModelRevoluteUnaligned",
+             "JointModelRUBX", "JointModelRUBY", "JointModelRUBZ",
+             "JointModelRevoluteUnboundedUnaligned")
+_PRISMATIC = ("JointModelPX", "JointModelPY", "JointModelPZ", "JointModelPrismaticUnaligned")
+#: reference samples the inverse kinematics follows at most, and their spacing (s) at least
+IK_MAX_SAMPLES = 2000
+IK_MIN_STEP_S = 0.02
+
+
+@dataclass(frozen=True)
+class Reach:
+    """Where the task frame can be, in the task's position axes.
+
+    Attributes:
+        axes: the task's position axes, e.g. ("x", "z").
+        base: the first joint's origin in those axes (m).
+        outer: the arm's reach from ``base`` (m).
+        inner: the distance from ``base`` the frame cannot come nearer than (m); 0 if none.
+        how: which bound this is, for messages.
+    """
+
+    axes: tuple[str, ...]
+    base: np.ndarray
+    outer: float
+    inner: float
+    how: str
+
+
+def reach(task: TaskSpaceModel) -> Reach | None:
+    """The reach bounds of ``task`` (see the module text), or None where they do not apply."""
+    model = task.model
+    lin_axes = tuple(a for a in task.axes if a in ("x", "y", "z"))
+    frame = model.frames[task.frame_id]
+    chain = list(model.supports[frame.parentJoint])[1:]
+    if not lin_axes or not chain:
+        return None
+    kinds = [model.joints[j].shortname() for j in chain]
+    if any(k not in _REVOLUTE + _PRISMATIC for k in kinds):
+        return None
+    stroke = 0.0
+    for j, kind in zip(chain, kinds, strict=True):
+        if kind in _PRISMATIC:
+            i = model.joints[j].idx_q
+            lo, hi = model.lowerPositionLimit[i], model.upperPositionLimit[i]
+            if not (np.isfinite(lo) and np.isfinite(hi)):
+                return None
+            stroke += max(abs(lo), abs(hi))
+    # world positions of the joint origins and the frame at the neutral configuration
+    data = model.createData()
+    q = pin.neutral(model)
+    pin.forwardKinematics(model, data, q)
+    pin.updateFramePlacements(model, data)
+    points = np.array([data.oMi[j].translation for j in chain]
+                      + [data.oMf[task.frame_id].translation])
+    links = np.diff(points, axis=0)
+    rows = ["xyz".index(a) for a in lin_axes]
+    prismatic = stroke > 0 or any(k in _PRISMATIC for k in kinds)
+    left_out = [i for i in range(3) if i not in rows]
+    if len(rows) == 2 and not prismatic:
+        J = pin.computeJointJacobians(model, data, q)
+        axes = np.array([J[3:, model.joints[j].idx_v] for j in chain])
+        normal = np.eye(3)[left_out[0]]
+        if np.allclose(np.abs(axes @ normal), 1.0, atol=1e-9):  # a planar arm in the task plane
+            lengths = np.linalg.norm(links[:, rows], axis=1)
+            lmax, total = float(lengths.max(initial=0.0)), float(lengths.sum())
+            return Reach(lin_axes, points[0, rows], total, max(0.0, 2 * lmax - total),
+                         "planar arm: sum of the in-plane link lengths")
+    lengths = np.linalg.norm(links, axis=1)
+    total = float(lengths.sum()) + stroke
+    inner = 0.0
+    if len(rows) == 3 and not prismatic:
+        inner = max(0.0, 2 * float(lengths.max(initial=0.0)) - total)
+    how = "sum of the link lengths" + (" and prismatic strokes" if stroke else "")
+    return Reach(lin_axes, points[0, rows], total, inner, how)
+
+
+def sample_positions(reference: Reference, task: TaskSpaceModel,
+                     t: np.ndarray) -> np.ndarray:
+    """The reference's position rows (the task's x, y, z) at the times ``t``, (len(t), k)."""
+    if isinstance(reference, PoseReference):
+        x, _, _ = reference.position_ref.sample_grid(t)
+        return x[:, ["xyz".index(a) for a in task.axes if a in ("x", "y", "z")]]
+    if task.has_orientation:
+        x = np.array([reference.sample(float(ti)).x for ti in t])
+    else:
+        x, _, _ = reference.sample_grid(t)
+    return np.asarray(x)[:, task.lin_rows]
+
+
+def _point(axes, values) -> str:
+    return (f"({', '.join(axes)}) = ({', '.join(f'{v:.4g}' for v in values)})")
+
+
+def check_reach(task: TaskSpaceModel, reference: Reference, t: np.ndarray) -> None:
+    """Raise :class:`WorkspaceError` at the first time the reference is out of reach."""
+    bounds = reach(task)
+    if bounds is None:
+        return
+    x = sample_positions(reference, task, t)
+    r = np.linalg.norm(x - bounds.base, axis=1)
+    slack = 1e-9 * max(bounds.outer, 1.0)
+    bad = np.nonzero((r > bounds.outer + slack) | (r < bounds.inner - slack))[0]
+    if not len(bad):
+        return
+    k = int(bad[0])
+    beyond = r[k] > bounds.outer
+    limit = (f"beyond the arm's reach of {bounds.outer:.4g} m" if beyond else
+             f"nearer than the {bounds.inner:.4g} m the arm cannot come inside")
+    raise WorkspaceError(
+        f"the reference leaves the workspace at t = {t[k]:.4f} s: point "
+        f"{_point(bounds.axes, x[k])} m is {r[k]:.4g} m from the first joint at "
+        f"{_point(bounds.axes, bounds.base)} m, {limit} ({bounds.how}); keep it within "
+        f"{bounds.inner:.4g} m <= distance <= {bounds.outer:.4g} m, or pass "
+        "SimulationSettings(check_reference=False) (command line: --no-reference-check) to "
+        "skip this check", time=float(t[k]), point=x[k].copy())
+
+
+def check_singularities(task: TaskSpaceModel, reference: Reference, q0: np.ndarray,
+                        duration: float, dt: float, min_singular_value: float) -> None:
+    """Track the reference by inverse kinematics from q0; raise where sigma_min(J) is too small.
+
+    Only for square tasks (as many axes as joints) on arms whose configuration is a plain
+    vector (nq == nv). Stops silently where the tracking loses the path (no convergence with
+    sigma_min still large), since from there on it says nothing about the arm.
+    """
+    if task.n_axes != task.nv or task.nq != task.nv:
+        return
+    step = max(dt, IK_MIN_STEP_S, duration / IK_MAX_SAMPLES)
+    times = np.append(np.arange(0.0, duration, step), duration)
+    q = np.array(q0, dtype=float)
+    rest = np.zeros(task.nv)
+    for k, t in enumerate(times.tolist()):
+        ref = reference.sample(t)
+        q, converged = _track(task, q, ref, rest, iterations=100 if k == 0 else 20)
+        if k == 0 and not converged:
+            return  # the start is too far from the reference to pin down the arm's branch
+        sigma = task.smallest_singular_value(task.jacobian(q))
+        if sigma < min_singular_value:
+            raise TrajectorySingularError(
+                f"the reference passes a singular configuration at t = {t:.4f} s: following "
+                f"it from q0 the arm reaches q = {np.round(q, 4).tolist()} at point "
+                f"{_point(task.axes, ref.x)} where sigma_min(J) = {sigma:.3g} < "
+                f"min_singular_value = {min_singular_value:g}; keep the reference away from "
+                "there, or pass SimulationSettings(check_reference=False) (command line: "
+                "--no-reference-check) to skip this check",
+                time=float(t), point=np.asarray(ref.x).copy())
+        if not converged:
+            return
+
+
+def _track(task: TaskSpaceModel, q: np.ndarray, ref, rest: np.ndarray, iterations: int,
+           tol: float = 1e-7) -> tuple[np.ndarray, bool]:
+    """Damped Gauss-Newton steps from q toward the reference sample; (q, converged)."""
+    for _ in range(iterations):
+        e, _ = task.error(task.measure(q, rest), ref)
+        if np.linalg.norm(e) < tol:
+            return q, True
+        J = task.jacobian(q)
+        dq = -J.T @ np.linalg.solve(J @ J.T + 1e-8 * np.eye(len(e)), e)
+        norm = np.linalg.norm(dq)
+        if norm > 0.3:  # keep each step small, so the iteration stays on the arm's branch
+            dq *= 0.3 / norm
+        q = pin.integrate(task.model, q, dq)
+    e, _ = task.error(task.measure(q, rest), ref)
+    return q, bool(np.linalg.norm(e) < 1e-5)
+
+
+def check_reference(task: TaskSpaceModel, reference: Reference, q0: np.ndarray,
+                    duration: float, dt: float, min_singular_value: float | None) -> None:
+    """Both checks of the module text, at the run's control ticks (reach) and along an IK path.
+
+    Raises:
+        WorkspaceError: the reference leaves the reachable workspace; the message gives the
+            time, the point and the limit.
+        TrajectorySingularError: following it passes sigma_min(J) < min_singular_value.
+    """
+    n = int(round(duration / dt))
+    check_reach(task, reference, np.arange(n + 1) * dt)
+    if min_singular_value is not None:
+        check_singularities(task, reference, q0, duration, dt, min_singular_value)
