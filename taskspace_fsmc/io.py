@@ -1,4 +1,10 @@
-"""Atomic file output: a file either has its complete new content or its old one."""
+"""Atomic file output: a file either has its complete new content or its old one.
+
+Every file the package writes (JSON, JSON lines, Markdown, HTML, PNG, URDF) goes through
+:func:`atomic_write_bytes`: the data goes to a temporary ``.<name>.<random>.tmp`` beside the
+target, is flushed to disk, and is renamed over the target with ``os.replace``, so a run that
+is interrupted or fails never leaves a half-written file under the final name.
+"""
 
 from __future__ import annotations
 
@@ -20,10 +26,25 @@ def atomic_write_bytes(path: str | Path, data: bytes) -> Path:
             os.fsync(fh.fileno())
         os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; give the usual file mode
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException:  # KeyboardInterrupt included: never leave the temporary file
         Path(tmp).unlink(missing_ok=True)
         raise
+    _fsync_dir(path.parent)
     return path
+
+
+def _fsync_dir(folder: Path) -> None:
+    """Make the rename itself durable (best effort: not every platform can open a folder)."""
+    try:
+        fd = os.open(folder, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
 
 
 def atomic_write_text(path: str | Path, text: str) -> Path:
