@@ -20,6 +20,7 @@ import math
 import os
 import sys
 import tempfile
+import threading
 import xml.parsers.expat
 from collections.abc import Iterator
 from dataclasses import dataclass, field
@@ -29,6 +30,8 @@ from taskspace_fsmc.errors import UrdfError
 JOINT_TYPES = ("revolute", "continuous", "prismatic", "fixed", "floating", "planar")
 #: joint types whose <limit> urdfdom requires (with effort and velocity)
 LIMITED_TYPES = ("revolute", "prismatic")
+#: fd 2 is one per process: two threads redirecting it at once would restore it wrongly
+_STDERR_LOCK = threading.Lock()
 _INERTIA_KEYS = ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")
 _SHAPES = {"box": (("size", 3),), "cylinder": (("radius", 1), ("length", 1)),
            "sphere": (("radius", 1),), "capsule": (("radius", 1), ("length", 1)), "mesh": ()}
@@ -318,12 +321,17 @@ def capture_native_stderr() -> Iterator[list[str]]:
     nothing when fd 2 cannot be duplicated (e.g. no stderr at all).
     """
     out: list[str] = []
-    try:
-        sys.stderr.flush()
-        saved = os.dup(2)
-    except (OSError, ValueError, AttributeError):
-        yield out
-        return
+    with _STDERR_LOCK:
+        try:
+            sys.stderr.flush()
+            saved = os.dup(2)
+        except (OSError, ValueError, AttributeError):
+            yield out
+            return
+        yield from _redirected(saved, out)
+
+
+def _redirected(saved: int, out: list[str]) -> Iterator[list[str]]:
     with tempfile.TemporaryFile() as tmp:
         os.dup2(tmp.fileno(), 2)
         try:
