@@ -178,15 +178,16 @@ def test_writers_go_through_io():
             name = func.attr if isinstance(func, ast.Attribute) else getattr(func, "id", "")
             owner = (func.value.id if isinstance(func, ast.Attribute)
                      and isinstance(func.value, ast.Name) else "")
-            if (name in ("write_text", "write_bytes", "savez", "savez_compressed", "savetxt",
-                         "to_csv", "write_html", "tofile")
+            target = node.args[0] if node.args else None
+            into_memory = isinstance(target, ast.Name) and target.id == "buf"
+            if name in ("savefig", "savez", "savez_compressed"):  # only into memory buffers
+                if not into_memory:
+                    offenders.append(f"{path.relative_to(root)}:{node.lineno} {name}")
+            elif (name in ("write_text", "write_bytes", "savetxt", "to_csv", "write_html",
+                           "tofile")
                     or (owner == "json" and name == "dump") or (owner == "np" and name == "save")
                     or owner in ("shutil", "pickle")):
                 offenders.append(f"{path.relative_to(root)}:{node.lineno} {owner}.{name}")
-            if name == "savefig":  # only into memory buffers
-                target = node.args[0] if node.args else None
-                if not (isinstance(target, ast.Name) and target.id == "buf"):
-                    offenders.append(f"{path.relative_to(root)}:{node.lineno} savefig")
             if name == "open" and isinstance(node.func, ast.Name):
                 modes = [a.value for a in node.args[1:2] if isinstance(a, ast.Constant)]
                 modes += [k.value.value for k in node.keywords
