@@ -151,6 +151,9 @@ def build_parser() -> argparse.ArgumentParser:
                      help="stability margin on the K and A lower bounds (default 1.2)")
     tun.add_argument("--out", default=None, type=Path,
                      help="output folder (created); required unless --resume")
+    tun.add_argument("--overwrite", action="store_true",
+                     help="start a new run in --out even if it holds an unfinished one "
+                     "(its checkpoint is discarded; without this flag the run is refused)")
     tun.add_argument("--resume", default=None, type=Path, metavar="DIR",
                      help="continue the interrupted run whose --out was DIR, with its settings "
                           "(executor options may be given anew); the result is the one of an "
@@ -256,6 +259,22 @@ def _option(name: str) -> str:
     return "--" + name.replace("_", "-").replace("full-a", "full-A")
 
 
+def _refuse_to_discard(out: Path) -> None:
+    """A new run would overwrite the checkpoint of an unfinished one: say how to keep it."""
+    from taskspace_fsmc.checkpoint import read_checkpoint
+    from taskspace_fsmc.errors import CheckpointExistsError, ResumeError
+
+    try:
+        saved = read_checkpoint(out)
+    except ResumeError:
+        return  # not a checkpoint we could resume: nothing to keep
+    if not saved.finished:
+        raise CheckpointExistsError(
+            f"{out} holds an unfinished tuning run ({saved.nfev} evaluations saved); continue "
+            f"it with 'taskspace-fsmc tune --resume {out}', or pass --overwrite to discard it "
+            f"and start a new run there")
+
+
 def _tune_settings(args) -> None:
     """Fill in args from the defaults, or on --resume from the run's stored command line."""
     from taskspace_fsmc.checkpoint import checkpoint_path
@@ -268,6 +287,8 @@ def _tune_settings(args) -> None:
             raise UserError("taskspace-fsmc tune: --out DIR is required (or --resume DIR to "
                             "continue an interrupted run)")
         settings = {**TUNE_DEFAULTS, **given}
+        if checkpoint_path(args.out).is_file() and not args.overwrite:
+            _refuse_to_discard(args.out)
     else:
         folder = args.resume
         if args.out is not None and Path(args.out).resolve() != Path(folder).resolve():

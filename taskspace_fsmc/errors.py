@@ -65,6 +65,13 @@ class CheckpointNotFoundError(ResumeError, FileNotFoundError):
         return str(self.args[0]) if self.args else ""
 
 
+class CheckpointExistsError(ResumeError, FileExistsError):
+    """A new run would overwrite the checkpoint of an unfinished run in the same folder."""
+
+    def __str__(self) -> str:  # OSError would prefix an errno
+        return str(self.args[0]) if self.args else ""
+
+
 class CheckpointMismatchError(ResumeError, ValueError):
     """The checkpoint is of another run: its settings differ from the ones given."""
 

@@ -270,6 +270,12 @@ def test_a_killed_tuning_run_resumes_to_the_uninterrupted_result(sig, cli_refere
                         f"{checkpoint_path(out)}; continue with: taskspace-fsmc tune --resume "
                         f"{out}")
     assert not (out / "best_gains.json").exists()
+    # starting the same command again would discard the saved work: refused, unless asked
+    assert main([*CLI_ARGS, "--out", str(out)]) == 2
+    refused = capsys.readouterr().err.strip()
+    assert "CheckpointExistsError" in refused and f"tune --resume {out}" in refused
+    assert "--overwrite" in refused and len(refused.splitlines()) == 1
+    assert read_checkpoint(out).nfev == saved.nfev
     assert main(["tune", "--resume", str(out), "--no-progress"]) == 0
     assert f"{saved.nfev} replayed from the checkpoint" in capsys.readouterr().out
     assert outputs(out) == outputs(cli_reference)
