@@ -292,3 +292,40 @@ def test_cli_resume_refuses_conflicting_settings_and_empty_folders(cli_reference
     assert "CheckpointNotFoundError" in capsys.readouterr().err
     assert main(["tune", "--budget", "8"]) == 2
     assert "--out DIR is required" in capsys.readouterr().err
+
+
+class InterruptedAfter(TuningObjective):
+    """Ctrl-C (KeyboardInterrupt) at the first batch that starts after ``after`` evaluations.
+
+    The trigger is class state, not fields, so the objective's settings (which the checkpoint
+    compares on resume) are those of a plain TuningObjective of the same class.
+    """
+
+    after = float("inf")
+    seen = 0
+
+    def evaluate_many(self, X, threads=1):
+        if InterruptedAfter.seen >= InterruptedAfter.after:
+            raise KeyboardInterrupt
+        InterruptedAfter.seen += len(X)
+        return super().evaluate_many(X, threads=threads)
+
+
+def test_a_run_interrupted_in_samba_polish_resumes_to_the_same_result(spec, bounds, tmp_path):
+    # 150 evaluations: the swarm gets 120, SAMBA's L-BFGS-B polish the last 30 (8 parameters:
+    # batches of 9 points); the interruption falls in the polish, whose line search must be
+    # replayed exactly for the points to match the journal
+    kw = {"budget": 150, "population": POPULATION, "seed": SEED, "start": START}
+    reference = tune(TuningObjective(spec, FSMCParameterization(2)), bounds, **kw)
+    swarm = 120
+    assert "swarm 120, L-BFGS-B polish 27 evaluations" in reference.message
+    InterruptedAfter.after, InterruptedAfter.seen = swarm + 9, 0
+    with pytest.raises(KeyboardInterrupt):
+        tune(InterruptedAfter(spec, FSMCParameterization(2)), bounds, log_dir=tmp_path, **kw)
+    saved = read_checkpoint(tmp_path)
+    assert swarm < saved.nfev < reference.nfev and not saved.finished
+    InterruptedAfter.after = float("inf")
+    resumed = tune(InterruptedAfter(spec, FSMCParameterization(2)), bounds, log_dir=tmp_path,
+                   resume_from=tmp_path, **kw)
+    assert resumed.replayed_evaluations == saved.nfev
+    assert_same_run(resumed, reference)
