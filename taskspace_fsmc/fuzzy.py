@@ -21,8 +21,9 @@ def zmf(s: np.ndarray, a: float | np.ndarray, b: float | np.ndarray) -> np.ndarr
     s = np.asarray(s, dtype=float)
     w = b - a
     mid = 0.5 * (a + b)
-    rising = 1.0 - 2.0 * ((s - a) / w) ** 2
-    falling = 2.0 * ((s - b) / w) ** 2
+    t = np.clip(s, a, b)  # the pieces are only used on [a, b]: no overflow for huge |s|
+    rising = 1.0 - 2.0 * ((t - a) / w) ** 2
+    falling = 2.0 * ((t - b) / w) ** 2
     return np.where(s <= a, 1.0, np.where(s <= mid, rising, np.where(s <= b, falling, 0.0)))
 
 

@@ -40,8 +40,15 @@ def _positive_definite(name: str, value: Any, n: int) -> np.ndarray:
     return arr
 
 
+def _scalar(name: str, value: Any) -> float:
+    arr = np.asarray(value, dtype=float)
+    if arr.shape != ():
+        raise ShapeError(f"{name} must be a scalar, got shape {arr.shape}")
+    return float(arr)
+
+
 def _positive_scalar(name: str, value: Any) -> float:
-    v = float(value)
+    v = _scalar(name, value)
     if not np.isfinite(v) or v <= 0:
         raise InvalidParameterError(f"{name} must be finite and > 0, got {value!r}")
     return v
@@ -158,14 +165,16 @@ class PostureGains(_GainsBase):
     posture: np.ndarray | None = None
 
     def __post_init__(self):
-        kp = float(self.kp)
+        kp = _scalar("posture kp", self.kp)
         if not (np.isfinite(kp) and kp >= 0):
             raise InvalidParameterError(f"posture kp must be finite and >= 0, got {self.kp!r}")
         object.__setattr__(self, "kp", kp)
         object.__setattr__(self, "kd", _positive_scalar("posture kd", self.kd))
         if self.posture is not None:
             arr = np.asarray(self.posture, dtype=float)
-            if arr.ndim != 1 or not np.all(np.isfinite(arr)):
+            if arr.ndim != 1:
+                raise ShapeError(f"posture must be a vector, got shape {arr.shape}")
+            if not np.all(np.isfinite(arr)):
                 raise InvalidParameterError(f"posture must be a finite vector, got {self.posture}")
             object.__setattr__(self, "posture", arr)
 
