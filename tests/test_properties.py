@@ -370,10 +370,11 @@ def test_switching_function_is_odd_for_equal_widths(data, g):
 # Monotone by construction: mu1 is non-increasing and mu2 non-decreasing in s, so where
 # mu1 > 0, phi = (r - 1) / (r + 1) with r = mu2 / mu1 non-decreasing; where mu1 = 0, phi = 1.
 @budget(300)
-@given(data=st.data(), g1=gammas, g2=gammas)
-def test_switching_function_is_non_decreasing(data, g1, g2):
-    s = np.sort(data.draw(st.lists(s_near(max(g1, g2)), min_size=2, max_size=20), label="s"))
-    phi = switching_function(np.array(s), g1, g2)
+@given(data=st.data(), g1=gammas, g2=gammas, h_rel=reals(1e-12, 1.0))
+def test_switching_function_is_non_decreasing(data, g1, g2, h_rel):
+    s = np.array(data.draw(st.lists(s_near(max(g1, g2)), min_size=1, max_size=20), label="s"))
+    s = np.sort(np.concatenate([s, s + h_rel * min(g1, g2)]))  # far pairs and close ones
+    phi = switching_function(s, g1, g2)
     assert np.all(np.diff(phi) >= -1e-12)
 
 
@@ -396,6 +397,8 @@ def boxes(draw) -> list[tuple[float, float]]:
         if kind == "tiny":  # one to a few thousand ulps wide
             high = low
             for _ in range(draw(st.integers(1, 3000))):
+                if math.nextafter(high, math.inf) > MAX_ABS_BOUND:
+                    break
                 high = math.nextafter(high, math.inf)
         elif kind == "unit":
             low = draw(reals(-10.0, 10.0))
@@ -403,8 +406,11 @@ def boxes(draw) -> list[tuple[float, float]]:
         else:
             high = draw(reals(-MAX_ABS_BOUND, MAX_ABS_BOUND))
             low, high = min(low, high), max(low, high)
-        if not high > low:
-            high = math.nextafter(low, math.inf)
+        if not high > low:  # drawn equal: widen by one ulp, toward 0
+            if low < 0:
+                high = math.nextafter(low, math.inf)
+            else:
+                low = math.nextafter(high, -math.inf)
         out.append((low, high))
     return out
 
