@@ -480,7 +480,7 @@ OBJECTIVES = ["smooth", "smooth", "plateaus", "nonfinite", "all-nan", "all-minus
 
 # samba's walk="spread" takes np.std of the swarm, which overflows (RuntimeWarning) once
 # coordinates exceed ~1e154; the run stays correct (the walk's inf steps are resampled).
-@pytest.mark.filterwarnings("ignore:overflow encountered in square:RuntimeWarning")
+@pytest.mark.filterwarnings("ignore:overflow encountered in (square|reduce):RuntimeWarning")
 @pytest.mark.parametrize("optimizer", [samba, bat])
 @budget(150)
 @given(
