@@ -221,11 +221,18 @@ def test_all_nan_objective_does_not_crash(opt):
         [],
         "abc",
         Bounds([0, 0], [1, 0]),
+        [(-1e308, 1e308)],  # finite ends, but a width of inf
     ],
 )
 def test_bad_bounds_raise(bounds):
-    with pytest.raises(InvalidParameterError):
-        samba(sphere, bounds, max_evals=10)
+    for opt in OPTIMIZERS:
+        with pytest.raises(InvalidParameterError):
+            opt(sphere, bounds, max_evals=10)
+
+
+def test_an_overflowing_width_is_named():
+    with pytest.raises(InvalidParameterError, match=r"width high - low below 1\.798e\+308"):
+        bat(sphere, [(0.0, 1.0), (-1e308, 1e308)], max_evals=10)
 
 
 @pytest.mark.parametrize(
@@ -546,7 +553,7 @@ def test_benchmark_reuse_reruns_only_the_named_optimizers(tmp_path):
                            cwd=ROOT, capture_output=True, text=True, timeout=300, check=False)
     assert first.returncode == 0, first.stderr
     again = subprocess.run(base + ["--reuse", str(saved), "--only", "samba",
-                                   "--samba-kw", '{"walk": "width"}'],
+                                   "--samba-kw", '{"walk": "width", "polish": 0}'],
                            cwd=ROOT, capture_output=True, text=True, timeout=300, check=False)
     assert again.returncode == 0, again.stderr
     rows = {}
@@ -607,7 +614,7 @@ def test_polish_refines_what_the_swarm_found():
     # quasi-Newton precision the swarm lacks (swarm alone: about 1e-6 here)
     assert polished.fun < 1e-9 and polished.fun < 1e-3 * swarm_only.fun
     assert polished.nfev == swarm_only.nfev == 4000
-    assert np.all(np.diff(polished.best_history) <= 0)
+    assert np.all(np.diff(polished.best_history) <= 0) and polished.best_history[-1] == polished.fun
     assert len(polished.best_history) == len(polished.pr1_history) == polished.nit + 1
     assert "L-BFGS-B polish" in polished.message
 

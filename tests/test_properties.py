@@ -380,9 +380,8 @@ def test_switching_function_is_non_decreasing(data, g1, g2, h_rel):
 
 # ======================================================================= SAMBA and bat
 
-# Widths are kept below the largest float: a box such as [-1e308, 1e308] has a width of inf
-# and both optimizers raise "internal error: a point outside the bounds..." (reported, not
-# fixed here: taskspace_fsmc/optimize is edited elsewhere). Widen MAX_ABS_BOUND once fixed.
+# Widths are kept below the largest float: a box such as [-1e308, 1e308] has a width of inf,
+# which the optimizers refuse with InvalidParameterError (tests/test_optimize.py).
 MAX_ABS_BOUND = 1e307
 
 

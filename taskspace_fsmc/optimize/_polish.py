@@ -108,16 +108,25 @@ def polish_lbfgsb(ev: Evaluator, x0: np.ndarray,
             stopped = True
             raise _StopPolish
 
-    box = Bounds(ev.low, ev.high)
+    # L-BFGS-B starts from an identity Hessian, so it works in box units u = (x - low) / width:
+    # a unit step means the same in every coordinate (gains of 100s beside widths of 0.1)
+    low, width = ev.low, ev.high - ev.low
+    unit_box = Bounds(np.zeros_like(low), np.ones_like(low))
     options = {"maxiter": 10**9, "maxfun": 10**9, "ftol": 0.0, "gtol": 0.0}
     start = np.asarray(x0, dtype=float)
     for central in (False, True):
         stencil = _Stencil(ev, central)
+
+        def in_box_units(u: np.ndarray, stencil: _Stencil = stencil) -> tuple[float, np.ndarray]:
+            f, g = stencil(low + u * width)
+            return f, g * width  # chain rule; the stencil's steps stay relative to x
+
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", RuntimeWarning)
-                minimize(stencil, start, jac=True, method="L-BFGS-B", bounds=box,
-                         callback=after_iteration, options=options)
+                minimize(in_box_units, np.clip((start - low) / width, 0.0, 1.0), jac=True,
+                         method="L-BFGS-B", bounds=unit_box, callback=after_iteration,
+                         options=options)
         except _StopPolish:
             if stopped or ev.remaining < stencil.batch_size:
                 break

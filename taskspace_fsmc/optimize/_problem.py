@@ -110,6 +110,14 @@ def as_bounds(bounds: Bounds | Sequence[Sequence[float]]) -> tuple[np.ndarray, n
         raise InvalidParameterError(
             f"bounds need low < high, got ({low[j]}, {high[j]}) for dimension {j}"
         )
+    with np.errstate(over="ignore"):
+        bad = ~np.isfinite(high - low)
+    if bad.any():  # sampling and reflection work with the width
+        j = int(np.flatnonzero(bad)[0])
+        raise InvalidParameterError(
+            f"bounds need a width high - low below {np.finfo(float).max:.4g} (the largest "
+            f"float), got ({low[j]}, {high[j]}) for dimension {j}"
+        )
     return low, high
 
 

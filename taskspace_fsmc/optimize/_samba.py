@@ -286,7 +286,8 @@ def samba(
         :class:`OptimizeResult` with ``pr1_history`` and ``pr2_history`` (entry 0 is 0.5;
         entry t is the value after iteration t's update). ``nit`` counts SAMBA's
         iterations and then the polish's L-BFGS-B iterations (each adds one entry to every
-        history, with the probabilities, loudness and pulse rate left as the swarm ended);
+        history, with the probabilities, loudness and pulse rate left as the swarm ended;
+        evaluations after the last one get one more entry);
         ``polish_nfev`` says how many evaluations the polish used.
 
     Raises:
@@ -366,16 +367,20 @@ def _polish(sw: _Swarm, hist: History, probs: np.ndarray,
             callback: Callback | None) -> tuple[bool, int]:
     """The L-BFGS-B polish, one history entry per iteration; (stopped by callback, iterations)."""
     stopped = False
+    recorded_at = sw.ev.nfev
 
     def on_iteration() -> bool:
-        nonlocal stopped
+        nonlocal stopped, recorded_at
         sw.t += 1
         hist.record(sw, probs)
+        recorded_at = sw.ev.nfev
         if callback is not None and callback(hist.result(sw, "in progress", True)) is True:
             stopped = True
         return stopped
 
     iterations = polish_lbfgsb(sw.ev, sw.ev.best_x.copy(), on_iteration)
+    if not stopped and sw.ev.nfev > recorded_at:
+        on_iteration()  # the evaluations after the last L-BFGS-B iteration get an entry too
     return stopped, iterations
 
 

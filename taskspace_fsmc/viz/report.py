@@ -232,7 +232,8 @@ def tuning_section(summary: dict, figures: dict[str, str]) -> str:
                        strict=True))
         info.append(f"- {t['title']}: {t['nfev']} rollouts in {t['wall_time_s']:.1f} s on "
                     f"{t['executor']}, {t['failed_rollouts']} failed; best cost "
-                    f"{t['cost']:.4g}. Search box (stability-derived lower bounds for K and A): "
+                    f"{t['cost']:.4g} ({t.get('message', '')}). Search box (stability-derived "
+                    "lower bounds for K and A): "
                     + ", ".join(f"{k} [{lo:.3g}, {hi:.3g}]" for k, (lo, hi) in box.items()))
     img = (f"![tuning convergence]({figures['step3_tuning_convergence']})"
            if "step3_tuning_convergence" in figures else "")
