@@ -78,8 +78,10 @@ iterations: an iteration costs ``N + 2 n_1`` evaluations (n_1: bats on modificat
    reason is measured: the acceptance test (45) lets a bat take an improvement only with
    probability A_i, so the swarm contracts slowly, and without the polish SAMBA beat
    niapy's HybridBatAlgorithm on only 9 of the benchmark's 20 cases (it lost every sphere
-   and Rosenbrock case); with it, 17 wins, 3 ties at the floating-point floor and no loss
-   (benchmarks/results-10k.txt). The polish draws no random numbers, so ``polish=0``
+   and Rosenbrock case); with it, 16 wins, 3 ties at the floating-point floor and one loss
+   (benchmarks/results-10k.txt). It works in box units, ``u = (x - low) / width``, because
+   L-BFGS-B starts from an identity Hessian: the first steps then mean the same in every
+   coordinate, as the swarm's walk does. The polish draws no random numbers, so ``polish=0``
    reproduces the swarm-only runs bit for bit.
 
 Defaults that differ from :func:`~taskspace_fsmc.optimize.bat` (all chosen on the benchmark,
