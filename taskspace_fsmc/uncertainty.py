@@ -11,7 +11,7 @@ Everything random is drawn from ``numpy.random.default_rng(seed)``, so a run rep
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
@@ -19,6 +19,7 @@ import pinocchio as pin
 
 from taskspace_fsmc.errors import InvalidParameterError
 from taskspace_fsmc.model import TaskMeasurement
+from taskspace_fsmc.validation import known_keys
 
 
 def _number(name: str, value) -> float:
@@ -40,20 +41,6 @@ def _integer(name: str, value, low: int) -> None:
     number = _number(name, value)
     if not np.isfinite(number) or int(number) != number or number < low:
         raise InvalidParameterError(f"{name} must be an integer >= {low}, got {value!r}")
-
-
-def _known_keys(cls, data: dict, what: str) -> dict:
-    """A copy of ``data`` after checking its keys are fields of ``cls``."""
-    allowed = {f.name for f in fields(cls)}
-    if not isinstance(data, dict):
-        raise InvalidParameterError(
-            f"the {what} settings must be a JSON object with keys among {sorted(allowed)}, got "
-            f"{type(data).__name__}: {data!r}")
-    unknown = set(data) - allowed
-    if unknown:
-        raise InvalidParameterError(
-            f"unknown {what} keys {sorted(unknown)}; allowed: {sorted(allowed)}")
-    return dict(data)
 
 
 @dataclass(frozen=True)
@@ -98,7 +85,7 @@ class ModelPerturbation:
 
     @classmethod
     def from_dict(cls, data: dict) -> ModelPerturbation:
-        data = _known_keys(cls, data, "uncertainty")
+        data = known_keys(cls, data, "the uncertainty settings", "uncertainty keys")
         if isinstance(data.get("payload_offset_m"), list):
             data["payload_offset_m"] = tuple(data["payload_offset_m"])
         return cls(**data)
@@ -233,7 +220,7 @@ class PlantEffects:
 
     @classmethod
     def from_dict(cls, data: dict) -> PlantEffects:
-        return cls(**_known_keys(cls, data, "plant"))
+        return cls(**known_keys(cls, data, "the plant settings", "plant keys"))
 
     def to_dict(self) -> dict:
         return asdict(self)

@@ -8,6 +8,7 @@ from typing import Any
 import numpy as np
 
 from taskspace_fsmc.errors import InvalidParameterError, ShapeError
+from taskspace_fsmc.validation import known_keys
 
 
 def _as_floats(name: str, value: Any) -> np.ndarray:
@@ -70,16 +71,7 @@ class _GainsBase:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]):
-        allowed = {f.name for f in fields(cls)}  # type: ignore[arg-type]
-        if not isinstance(data, dict):
-            raise InvalidParameterError(
-                f"{cls.__name__} gains must be a mapping of names to values ({sorted(allowed)}),"
-                f" got {type(data).__name__}: {data!r}")
-        unknown = set(data) - allowed
-        if unknown:
-            raise InvalidParameterError(
-                f"unknown gain names {sorted(unknown)} for {cls.__name__}; allowed: "
-                f"{sorted(allowed)}")
+        data = known_keys(cls, data, f"{cls.__name__} gains", "gain names")  # type: ignore[arg-type]
         required = [f.name for f in fields(cls)  # type: ignore[arg-type]
                     if f.default is MISSING and f.default_factory is MISSING]
         missing = [k for k in required if k not in data]
