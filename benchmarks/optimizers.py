@@ -166,16 +166,6 @@ def run_samba(f: Budget, lo: np.ndarray, hi: np.ndarray, seed: int, budget: int)
           **SAMBA_KW)
 
 
-def run_samba_acceptance(f: Budget, lo: np.ndarray, hi: np.ndarray, seed: int, budget: int) -> None:
-    samba(f, list(zip(lo, hi, strict=True)), max_evals=budget, seed=seed, vectorized=True,
-          alpha_schedule="acceptance")
-
-
-def run_samba_nopolish(f: Budget, lo: np.ndarray, hi: np.ndarray, seed: int, budget: int) -> None:
-    samba(f, list(zip(lo, hi, strict=True)), max_evals=budget, seed=seed, vectorized=True,
-          polish=0.0)
-
-
 #: SAMBA's defaults before the spread-scaled walk (commit 6f865ad): the walk (44) scaled by
 #: 0.1 of the bound widths, velocities updated whether or not a move is accepted, r0 = 0.5,
 #: alpha = 0.9, 40 bats, and (before commit of the polish) no polish.
@@ -183,14 +173,14 @@ SAMBA_V1 = {"walk": "width", "velocity": "always", "pulse_rate": 0.5, "alpha": 0
             "population": 40, "polish": 0.0}
 
 
-def run_samba_v1(f: Budget, lo: np.ndarray, hi: np.ndarray, seed: int, budget: int) -> None:
-    samba(f, list(zip(lo, hi, strict=True)), max_evals=budget, seed=seed, vectorized=True,
-          **SAMBA_V1)
+def _samba_variant(**options: object) -> Callable[[Budget, np.ndarray, np.ndarray, int, int], None]:
+    """A samba column with fixed options other than the defaults."""
 
+    def run(f: Budget, lo: np.ndarray, hi: np.ndarray, seed: int, budget: int) -> None:
+        samba(f, list(zip(lo, hi, strict=True)), max_evals=budget, seed=seed, vectorized=True,
+              **options)
 
-def run_samba_greedy(f: Budget, lo: np.ndarray, hi: np.ndarray, seed: int, budget: int) -> None:
-    samba(f, list(zip(lo, hi, strict=True)), max_evals=budget, seed=seed, vectorized=True,
-          mod1_selection="greedy")
+    return run
 
 
 def run_bat(f: Budget, lo: np.ndarray, hi: np.ndarray, seed: int, budget: int) -> None:
@@ -246,10 +236,10 @@ def run_random(f: Budget, lo: np.ndarray, hi: np.ndarray, seed: int, budget: int
 
 OPTIMIZERS: dict[str, Callable[[Budget, np.ndarray, np.ndarray, int, int], None]] = {
     "samba": run_samba,
-    "samba-nopolish": run_samba_nopolish,
-    "samba-acceptance": run_samba_acceptance,
-    "samba-greedy": run_samba_greedy,
-    "samba-v1": run_samba_v1,
+    "samba-nopolish": _samba_variant(polish=0.0),
+    "samba-acceptance": _samba_variant(alpha_schedule="acceptance"),
+    "samba-greedy": _samba_variant(mod1_selection="greedy"),
+    "samba-v1": _samba_variant(**SAMBA_V1),
     "bat": run_bat,
     "niapy-BA": _niapy("BatAlgorithm"),
     "niapy-HBA": _niapy("HybridBatAlgorithm"),
