@@ -211,16 +211,16 @@ def simulate(
     if engine not in ENGINES:
         raise InvalidParameterError(f"engine {engine!r} is not known; choose one of {ENGINES}")
     settings = settings or SimulationSettings()
+    n_axes = plant_model.n_axes
+    plant_model.check_state(np.asarray(q0, dtype=float), qd0)
+    if reference.dim != n_axes:
+        raise ShapeError(f"reference has {reference.dim} axes but the task {plant_model.axes} "
+                         f"has {n_axes}")
     if settings.check_reference:
         from taskspace_fsmc.workspace import check_reference
 
-        q_start = np.asarray(q0, dtype=float)
-        plant_model.check_state(q_start, qd0)
-        if reference.dim != plant_model.n_axes:
-            raise ShapeError(f"reference has {reference.dim} axes but the task "
-                             f"{plant_model.axes} has {plant_model.n_axes}")
-        check_reference(plant_model, reference, q_start, settings.duration, settings.dt,
-                        settings.min_singular_value)
+        check_reference(plant_model, reference, np.asarray(q0, dtype=float), settings.duration,
+                        settings.dt, settings.min_singular_value)
     if engine != "python":
         from taskspace_fsmc import kernel
 
@@ -231,14 +231,9 @@ def simulate(
                                             plant_effects=plant_effects)
         if engine == "compiled":
             raise InvalidParameterError(f"engine='compiled' cannot run this set-up: {reason}")
-    n_axes = plant_model.n_axes
     disturbance = disturbance or NoDisturbance(n_axes)
     q = np.array(q0, dtype=float)
     qd = np.zeros(plant_model.nv) if qd0 is None else np.array(qd0, dtype=float)
-    plant_model.check_state(q, qd)
-    if reference.dim != n_axes:
-        raise ShapeError(f"reference has {reference.dim} axes but the task {plant_model.axes} "
-                         f"has {n_axes}")
     if controller.model.n_axes != n_axes:
         raise ShapeError(f"controller's task has {controller.model.n_axes} axes, the plant's "
                          f"{n_axes}")

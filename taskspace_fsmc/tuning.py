@@ -245,17 +245,34 @@ class TuningObjective:
         self.key = uuid.uuid4().int
 
     def models(self):
+        """(plants, estimate), built once per process; the reference is checked then.
+
+        The check (reach and singularities, when ``spec.settings.check_reference``) depends
+        on the reference, the start and the kinematics only, which every plant sample and
+        gain set share, so it runs here once and never per rollout.
+        """
         if self.key not in _MODEL_CACHE:
-            _MODEL_CACHE[self.key] = self.spec.build()
+            plants, estimate = self.spec.build()
+            settings = self.spec.settings
+            if settings.check_reference:
+                from taskspace_fsmc.workspace import check_reference
+
+                check_reference(plants[0], self.spec.reference, np.asarray(self.spec.q0),
+                                settings.duration, settings.dt, settings.min_singular_value)
+            _MODEL_CACHE[self.key] = (plants, estimate)
         return _MODEL_CACHE[self.key]
 
     def rollout(self, gains: FSMCGains, plant: TaskSpaceModel, estimate: TaskSpaceModel):
-        """The full time series of one rollout (compiled when the kernel is built)."""
+        """The full time series of one rollout (compiled when the kernel is built).
+
+        ``plant`` and ``estimate`` come from :meth:`models`, which has checked the reference.
+        """
         spec = self.spec
         controller = FuzzySlidingModeController(estimate, gains)
         qd0 = None if spec.qd0 is None else np.asarray(spec.qd0)
         return simulate(plant, controller, spec.reference, spec.disturbance,
-                        q0=np.asarray(spec.q0), qd0=qd0, settings=spec.settings)
+                        q0=np.asarray(spec.q0), qd0=qd0,
+                        settings=replace(spec.settings, check_reference=False))
 
     @property
     def compiled(self) -> bool:
@@ -547,6 +564,7 @@ def tune(
     from taskspace_fsmc.parallel import SerialExecutor
 
     executor = executor or SerialExecutor()
+    objective.models()  # a scenario error (e.g. an unreachable reference) stops here, once
     p = objective.parameterization
     x0 = None if start is None else np.clip(p.encode(start), bounds.low, bounds.high)
     replay = read_checkpoint(resume_from) if resume_from is not None else None

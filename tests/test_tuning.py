@@ -17,6 +17,7 @@ from taskspace_fsmc.tuning import (
     FSMCParameterization,
     GainBounds,
     RolloutSpec,
+    StabilityBounds,
     TuningObjective,
     stability_bounds,
     tune,
@@ -71,13 +72,31 @@ def test_stability_bounds_that_cannot_be_met(objective):
 def test_failed_rollout_is_penalised_not_fatal():
     ref = tf.PointToPoint([1.2, 0.3], [1.85, 0.0], duration=0.3)
     q0 = paper.inverse_kinematics(paper.TRUE_PARAMETERS, np.array([1.2, 0.3]))
+    # the reference leaves the reach (1.85 > 1.8 m): without the check before the run, the
+    # rollout reaches the singularity and stops there
     spec = RolloutSpec(robot="two_link", reference=ref, disturbance=tf.NoDisturbance(2),
-                       q0=tuple(q0), settings=tf.SimulationSettings(duration=1.0),
+                       q0=tuple(q0), settings=tf.SimulationSettings(duration=1.0,
+                                                                    check_reference=False),
                        settling_window_s=0.5)
     obj = TuningObjective(spec, FSMCParameterization(2))
     ev = obj.evaluate(obj.parameterization.encode(table_gains(paper.TABLE_II, fuzzy=True)))
     assert ev.cost > PENALTY
     assert ev.failure.startswith("stopped at t=0.231 s: SingularConfigurationError: singular")
+
+
+def test_an_unreachable_reference_is_refused_once_before_any_rollout():
+    ref = tf.PointToPoint([1.2, 0.3], [1.85, 0.0], duration=0.3)
+    q0 = paper.inverse_kinematics(paper.TRUE_PARAMETERS, np.array([1.2, 0.3]))
+    spec = RolloutSpec(robot="two_link", reference=ref, disturbance=tf.NoDisturbance(2),
+                       q0=tuple(q0), settings=tf.SimulationSettings(duration=1.0),
+                       settling_window_s=0.5)
+    obj = TuningObjective(spec, FSMCParameterization(2))
+    x = obj.parameterization.encode(table_gains(paper.TABLE_II, fuzzy=True))
+    with pytest.raises(tf.WorkspaceError, match="reach"):
+        obj.evaluate_many(np.array([x]))  # a property of the scenario, not of the gains
+    box = StabilityBounds([0.0, 0.0], [0.0, 0.0], 1.0, low=x * 0.9, high=x * 1.1)
+    with pytest.raises(tf.WorkspaceError, match="reach"):  # fatal in tune, not penalised
+        tune(TuningObjective(spec, FSMCParameterization(2)), box, budget=16, population=4)
 
 
 def test_cost_weights(objective):
