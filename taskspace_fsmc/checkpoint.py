@@ -81,14 +81,17 @@ def normalised(settings: dict) -> dict:
 
 
 @dataclass(frozen=True)
-class JournalEntry:
-    """One evaluation as the journal keeps it (the fields of tuning.Evaluation)."""
+class Evaluation:
+    """One cost evaluation: the cost, the metrics it came from, and why it failed if it did.
+
+    Defined here, where the journal stores it, and used by :mod:`taskspace_fsmc.tuning`.
+    """
 
     cost: float
     mrse_m: float | None
     rms_torque_Nm: float | None
     chattering_Nm: float | None
-    failure: str | None
+    failure: str | None = None
 
 
 @dataclass
@@ -106,7 +109,7 @@ class Checkpoint:
 
     settings: dict
     batches: list[np.ndarray] = field(default_factory=list)
-    entries: list[JournalEntry] = field(default_factory=list)
+    entries: list[Evaluation] = field(default_factory=list)
     iterations: list[dict] = field(default_factory=list)
     elapsed_s: float = 0.0
     finished: bool = False
@@ -116,7 +119,7 @@ class Checkpoint:
     def nfev(self) -> int:
         return len(self.entries)
 
-    def batch_entries(self, k: int) -> list[JournalEntry]:
+    def batch_entries(self, k: int) -> list[Evaluation]:
         start = sum(len(b) for b in self.batches[:k])
         return self.entries[start:start + len(self.batches[k])]
 
@@ -181,7 +184,7 @@ def read_checkpoint(folder: str | Path) -> Checkpoint:
         v = float(cols[name][i])
         return None if math.isnan(v) else v
 
-    entries = [JournalEntry(float(cols["cost"][i]), value("mrse_m", i),
+    entries = [Evaluation(float(cols["cost"][i]), value("mrse_m", i),
                             value("rms_torque_Nm", i), value("chattering_Nm", i),
                             failures.get(i)) for i in range(len(cols["cost"]))]
     bounds = np.concatenate([[0], np.cumsum(sizes)]).astype(int)

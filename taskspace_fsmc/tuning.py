@@ -46,6 +46,7 @@ from typing import Any
 
 import numpy as np
 
+from taskspace_fsmc.checkpoint import Evaluation
 from taskspace_fsmc.controllers import FSMCGains, FuzzySlidingModeController
 from taskspace_fsmc.disturbances import Disturbance
 from taskspace_fsmc.errors import (
@@ -214,17 +215,6 @@ class RolloutSpec:
                                          .estimated_model(robot.model))
                       for k in range(self.plant_samples)]
         return plants, nominal.with_model(est_model)
-
-
-@dataclass(frozen=True)
-class Evaluation:
-    """One cost evaluation: the cost, the metrics it came from, and why it failed if it did."""
-
-    cost: float
-    mrse_m: float | None
-    rms_torque_Nm: float | None
-    chattering_Nm: float | None
-    failure: str | None = None
 
 
 _MODEL_CACHE: dict[int, tuple[list[TaskSpaceModel], TaskSpaceModel]] = {}
@@ -560,7 +550,7 @@ def tune(
         CheckpointMismatchError: its checkpoint is of a run with other settings.
         ResumeMismatchError: replaying it, SAMBA asked for other points than it journaled.
     """
-    from taskspace_fsmc.checkpoint import Checkpoint, JournalEntry, check_settings, read_checkpoint
+    from taskspace_fsmc.checkpoint import Checkpoint, check_settings, read_checkpoint
     from taskspace_fsmc.parallel import SerialExecutor
 
     executor = executor or SerialExecutor()
@@ -625,8 +615,7 @@ def tune(
         else:
             results = [_checked(e) for e in executor.map(_evaluate, [(objective, x) for x in X])]
         state.batches.append(X)
-        state.entries.extend(JournalEntry(float(e.cost), e.mrse_m, e.rms_torque_Nm,
-                                          e.chattering_Nm, e.failure) for e in results)
+        state.entries.extend(results)
         save()
         if log_dir is not None and any(e.failure is not None for e in results):
             atomic_write_text(Path(log_dir) / "failures.jsonl",
@@ -726,7 +715,7 @@ def _journaled_evaluation(state, x: np.ndarray) -> Evaluation | None:
     """The journal's evaluation of the point ``x`` (bit for bit), or None."""
     for row, e in zip(_rows(state), state.entries, strict=True):
         if row.tobytes() == x.tobytes():
-            return Evaluation(e.cost, e.mrse_m, e.rms_torque_Nm, e.chattering_Nm, e.failure)
+            return e
     return None
 
 
