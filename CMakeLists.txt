@@ -10,6 +10,10 @@ if(NOT CMAKE_BUILD_TYPE)
   set(CMAKE_BUILD_TYPE Release)
 endif()
 
+# The robots/ folder ships inside the package (taskspace_fsmc/robots_data), so a wheel install
+# loads the paper's arm through importlib.resources; a source checkout reads robots/ itself.
+install(DIRECTORY robots/ DESTINATION taskspace_fsmc/robots_data)
+
 # The package works without the kernel (taskspace_fsmc.kernel.available() is then False and
 # everything runs in Python): pip install . -Ccmake.define.TASKSPACE_FSMC_KERNEL=OFF
 option(TASKSPACE_FSMC_KERNEL "build the compiled closed-loop kernel" ON)

@@ -32,9 +32,10 @@ import numpy as np
 import pinocchio as pin
 
 import taskspace_fsmc as tf
-from taskspace_fsmc import kernel, paper
-from taskspace_fsmc.controllers.defaults import default_gains
-from taskspace_fsmc.reproduce import PaperScenario, table_gains
+from taskspace_fsmc.controllers import default_gains
+from taskspace_fsmc.paper import arm as paper
+from taskspace_fsmc.paper.scenario import PaperScenario, table_gains
+from taskspace_fsmc.simulation import compiled as kernel
 
 
 def baseline_loop(plant: pin.Model, est: pin.Model, frame: str, rows, gains, fuzzy: bool,

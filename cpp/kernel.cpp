@@ -58,15 +58,124 @@ namespace {
 
 constexpr auto kWorld = pinocchio::LOCAL_WORLD_ALIGNED;
 
-enum Kind { SMC = 0, FSMC = 1, BLSMC = 2, CTPD = 3 };
-enum Status { OK = 0, NOT_FINITE = 1, JOINT_VELOCITY = 2, ERROR_BOUND = 3, SINGULAR = 4 };
+// Every array that crosses between Python and this file is laid out by one of the tables
+// below (X-macros: the enum, the names and the sizes are written once) and the module exports
+// the tables, so simulation/compiled.py reads the offsets instead of repeating them.
 
-// Indices into the settings vector handed over by kernel.py (kept in one place there too).
-enum Setting {
-  S_DT, S_SUBSTEPS, S_INTEGRATOR, S_NSTEPS, S_MIN_SIGMA, S_MAX_ERROR, S_MAX_QD,
-  S_SETTLING, S_CONV_TOL, S_POSTURE_KP, S_POSTURE_KD, S_VISCOUS, S_COULOMB, S_COULOMB_V,
-  S_DELAY, S_COUNT
+// The control laws (simulation/compiled.py maps controller classes to them by name).
+#define TF_LAWS(X) X(sliding_sign) X(sliding_fuzzy) X(sliding_saturation) X(computed_torque_pd)
+enum Law {
+#define TF_ENUM(name) LAW_##name,
+  TF_LAWS(TF_ENUM)
+#undef TF_ENUM
+  LAW_COUNT
 };
+const char * const kLawNames[] = {
+#define TF_NAME(name) #name,
+    TF_LAWS(TF_NAME)
+#undef TF_NAME
+};
+
+// Why a rollout stopped (status[b, 0]); the tick is status[b, 1].
+#define TF_STATUS(X) X(ok) X(not_finite) X(joint_velocity) X(error_bound) X(singular)
+enum Status {
+#define TF_ENUM(name) ST_##name,
+  TF_STATUS(TF_ENUM)
+#undef TF_ENUM
+  ST_COUNT
+};
+const char * const kStatusNames[] = {
+#define TF_NAME(name) #name,
+    TF_STATUS(TF_NAME)
+#undef TF_NAME
+};
+
+// The settings vector, one number per entry.
+#define TF_SETTINGS(X)                                                                  \
+  X(dt) X(substeps) X(integrator) X(n_steps) X(min_sigma) X(max_error) X(max_qd)         \
+  X(settling) X(conv_tol) X(posture_kp) X(posture_kd) X(viscous) X(coulomb)             \
+  X(coulomb_velocity) X(delay)
+enum Setting {
+#define TF_ENUM(name) S_##name,
+  TF_SETTINGS(TF_ENUM)
+#undef TF_ENUM
+  S_COUNT
+};
+const char * const kSettingNames[] = {
+#define TF_NAME(name) #name,
+    TF_SETTINGS(TF_NAME)
+#undef TF_NAME
+};
+
+// Sizes of the fields of a row: one number, nq, nv, n (task axes) or n * n.
+enum Size { ONE, NQ, NV, NA, NN };
+const char * const kSizeNames[] = {"1", "nq", "nv", "n", "n*n"};
+
+// A packed gain set (one row of `gains`): every law reads the fields it needs.
+#define TF_GAINS(X) X(lam, NA) X(K, NA) X(A, NN) X(gamma1, ONE) X(gamma2, ONE) X(phi, ONE) \
+  X(kp, NA) X(kd, NA)
+// One tick of the time series (one row of `series[b]`).
+#define TF_SERIES(X) X(q, NQ) X(qd, NV) X(x, NA) X(xdot, NA) X(e, NA) X(s, NA) X(F, NA)    \
+  X(F_hat, NA) X(u, NV) X(tau_null, NV) X(sigma_min, ONE) X(lambda_condition, ONE)         \
+  X(damping, ONE)
+// The running metrics of one rollout (one row of `metrics`).
+#define TF_METRICS(X) X(max_abs_error, NA) X(max_abs_error_after_settling, NA)            \
+  X(sum_error_norm_linear, ONE) X(sum_error_norm_angular, ONE) X(last_tick_above_tol, NA) \
+  X(sum_u_squared, NV) X(peak_abs_u, NV) X(sum_u_second_difference_squared, NV)
+// The state at the tick where a rollout stopped (one row of `snapshot`).
+#define TF_SNAPSHOT(X) X(sigma_min, ONE) X(q, NQ) X(qd, NV) X(u, NV) X(e, NA)
+
+#define TF_FIELD_ROW(name, size) {#name, size},
+struct FieldSpec { const char * name; Size size; };
+
+enum GainField {
+#define TF_G(name, size) G_##name,
+  TF_GAINS(TF_G)
+#undef TF_G
+  G_COUNT
+};
+const FieldSpec kGainFields[] = {TF_GAINS(TF_FIELD_ROW)};
+enum SeriesField {
+#define TF_R(name, size) R_##name,
+  TF_SERIES(TF_R)
+#undef TF_R
+  R_COUNT
+};
+const FieldSpec kSeriesFields[] = {TF_SERIES(TF_FIELD_ROW)};
+enum MetricField {
+#define TF_M(name, size) M_##name,
+  TF_METRICS(TF_M)
+#undef TF_M
+  M_COUNT
+};
+const FieldSpec kMetricFields[] = {TF_METRICS(TF_FIELD_ROW)};
+enum SnapshotField {
+#define TF_P(name, size) P_##name,
+  TF_SNAPSHOT(TF_P)
+#undef TF_P
+  P_COUNT
+};
+const FieldSpec kSnapshotFields[] = {TF_SNAPSHOT(TF_FIELD_ROW)};
+
+// Offsets of a table's fields for one problem's sizes; offset[count] is the row width.
+template <int Count>
+struct Layout {
+  int offset[Count + 1];
+  Layout(const FieldSpec * fields, int nq, int nv, int n) {
+    offset[0] = 0;
+    for (int i = 0; i < Count; ++i) {
+      const Size z = fields[i].size;
+      const int len = z == ONE ? 1 : z == NQ ? nq : z == NV ? nv : z == NA ? n : n * n;
+      offset[i + 1] = offset[i] + len;
+    }
+  }
+  int operator[](int field) const { return offset[field]; }
+  int width() const { return offset[Count]; }
+};
+using GainLayout = Layout<G_COUNT>;
+using SeriesLayout = Layout<R_COUNT>;
+using MetricLayout = Layout<M_COUNT>;
+using SnapshotLayout = Layout<P_COUNT>;
 
 Model load_model(const std::string & text) {
   Model m;
@@ -146,8 +255,8 @@ struct Problem {
 
 // Everything one rollout reads; shared by all threads (read only).
 struct Inputs {
-  int kind;
-  const double * gains;  // (B, P) packed as kernel.py packs them
+  int law;
+  const double * gains;  // (B, gains width): rows laid out by kGainFields
   int P;
   const double * settings;
   const double * q0;
@@ -161,13 +270,14 @@ struct Inputs {
   const double * force_limit;   // n or null
   const double * posture;       // nq or null (then q0)
   const double * noise;         // (N+1, 12): position, velocity, rotation noise; or null
-  double * series;              // (B, N+1, W) or null
-  int W;
-  double * metrics;             // (B, MW)
-  int MW;
+  double * series;              // (B, N+1, W) or null: rows laid out by kSeriesFields
+  double * metrics;             // (B, MW): kMetricFields
   int64_t * status;             // (B, 2): status, tick
-  double * snapshot;            // (B, SW): sigma, q, qd, u, e at the failing tick
-  int SW;
+  double * snapshot;            // (B, SW): kSnapshotFields, at the failing tick
+  GainLayout gl;
+  SeriesLayout sl;
+  MetricLayout ml;
+  SnapshotLayout pl;
 };
 
 // Workspace of one thread.
@@ -221,9 +331,9 @@ void acceleration(const Problem & p, Work & w, const Inputs & in, const VectorXd
     w.tau = w.u;
     w.tau.noalias() -= w.Jp.transpose() * dv;
   }
-  const double visc = in.settings[S_VISCOUS], coul = in.settings[S_COULOMB];
+  const double visc = in.settings[S_viscous], coul = in.settings[S_coulomb];
   if (visc > 0 || coul > 0) {
-    const double cv = in.settings[S_COULOMB_V];
+    const double cv = in.settings[S_coulomb_velocity];
     for (int i = 0; i < p.nv; ++i)
       w.tau[i] = w.tau[i] + (-visc * qd[i] - coul * std::tanh(qd[i] / cv));
   }
@@ -234,20 +344,20 @@ void run_one(const Problem & p, const Inputs & in, int b) {
   Work w(p);
   const double * g = in.gains + static_cast<size_t>(b) * in.P;
   const int n = p.n, nq = p.nq, nv = p.nv;
-  // packed gains: lam/kp (n), K/kd (n), A (n*n, row-major), gamma1, gamma2, phi
-  Map<const VectorXd> lam(g, n), K(g + n, n);
-  w.A = Map<const RowMat>(g + 2 * n, n, n);
-  const double gamma1 = g[2 * n + n * n], gamma2 = g[2 * n + n * n + 1];
-  const double phi = g[2 * n + n * n + 2];
+  const GainLayout & gl = in.gl;
+  Map<const VectorXd> lam(g + gl[G_lam], n), K(g + gl[G_K], n);
+  Map<const VectorXd> kp(g + gl[G_kp], n), kd(g + gl[G_kd], n);
+  w.A = Map<const RowMat>(g + gl[G_A], n, n);  // row-major
+  const double gamma1 = g[gl[G_gamma1]], gamma2 = g[gl[G_gamma2]], phi = g[gl[G_phi]];
   const double * S = in.settings;
-  const double dt = S[S_DT];
-  const int substeps = static_cast<int>(S[S_SUBSTEPS]);
-  const bool euler = S[S_INTEGRATOR] != 0;
+  const double dt = S[S_dt];
+  const int substeps = static_cast<int>(S[S_substeps]);
+  const bool euler = S[S_integrator] != 0;
   const int stages = euler ? 1 : 3;
-  const long N = static_cast<long>(S[S_NSTEPS]);
-  const double min_sigma = S[S_MIN_SIGMA];  // <= 0: no stop
+  const long N = static_cast<long>(S[S_n_steps]);
+  const double min_sigma = S[S_min_sigma];  // <= 0: no stop
   const double hstep = dt / substeps;
-  const int delay = static_cast<int>(S[S_DELAY]);
+  const int delay = static_cast<int>(S[S_delay]);
   const bool redundant = nv > n;
 
   w.q = Map<const VectorXd>(in.q0, nq);
@@ -255,24 +365,28 @@ void run_one(const Problem & p, const Inputs & in, int b) {
   VectorXd q_posture = in.posture ? VectorXd(Map<const VectorXd>(in.posture, nq)) : w.q;
 
   // running metrics
-  double * met = in.metrics + static_cast<size_t>(b) * in.MW;
-  std::fill(met, met + in.MW, 0.0);
-  double * m_max = met;                 // n
-  double * m_after = met + n;           // n
-  double * m_mrse = met + 2 * n;        // 2: sum |e_lin|, sum |e_rot|
-  double * m_last = met + 2 * n + 2;    // n: last tick with |e_i| > tol (-1: none)
-  double * m_u2 = met + 3 * n + 2;      // nv: sum u^2
-  double * m_peak = m_u2 + nv;          // nv
-  double * m_chat = m_peak + nv;        // nv: sum (second difference)^2
+  const MetricLayout & ml = in.ml;
+  double * met = in.metrics + static_cast<size_t>(b) * ml.width();
+  std::fill(met, met + ml.width(), 0.0);
+  double * m_max = met + ml[M_max_abs_error];
+  double * m_after = met + ml[M_max_abs_error_after_settling];
+  double * m_lin = met + ml[M_sum_error_norm_linear];
+  double * m_rot = met + ml[M_sum_error_norm_angular];
+  double * m_last = met + ml[M_last_tick_above_tol];  // -1: never above the tolerance
+  double * m_u2 = met + ml[M_sum_u_squared];
+  double * m_peak = met + ml[M_peak_abs_u];
+  double * m_chat = met + ml[M_sum_u_second_difference_squared];
   for (int i = 0; i < n; ++i) m_last[i] = -1.0;
   VectorXd & u_prev1 = w.u_prev1;
   VectorXd & u_prev2 = w.u_prev2;
 
   std::vector<Measurement> ring(delay + 1);
   int64_t * st = in.status + 2 * static_cast<size_t>(b);
-  st[0] = OK;
+  st[0] = ST_ok;
   st[1] = N;
-  double * series_b = in.series ? in.series + static_cast<size_t>(b) * (N + 1) * in.W : nullptr;
+  const SeriesLayout & sl = in.sl;
+  double * series_b =
+      in.series ? in.series + static_cast<size_t>(b) * (N + 1) * sl.width() : nullptr;
 
   for (long k = 0; k <= N; ++k) {
     const double t = static_cast<double>(k) * dt;
@@ -292,14 +406,15 @@ void run_one(const Problem & p, const Inputs & in, int b) {
     auto fail = [&](int code) {
       st[0] = code;
       st[1] = k;
-      double * sn = in.snapshot + static_cast<size_t>(b) * in.SW;
-      sn[0] = sigma_true;
-      Map<VectorXd>(sn + 1, nq) = w.q;
-      Map<VectorXd>(sn + 1 + nq, nv) = w.qd;
-      Map<VectorXd>(sn + 1 + nq + nv, nv) = w.u;
-      Map<VectorXd>(sn + 1 + nq + 2 * nv, n) = w.e;
+      const SnapshotLayout & pl = in.pl;
+      double * sn = in.snapshot + static_cast<size_t>(b) * pl.width();
+      sn[pl[P_sigma_min]] = sigma_true;
+      Map<VectorXd>(sn + pl[P_q], nq) = w.q;
+      Map<VectorXd>(sn + pl[P_qd], nv) = w.qd;
+      Map<VectorXd>(sn + pl[P_u], nv) = w.u;
+      Map<VectorXd>(sn + pl[P_e], n) = w.e;
     };
-    if (min_sigma > 0 && sigma_true < min_sigma) { w.u.setZero(); w.e.setZero(); fail(SINGULAR); return; }
+    if (min_sigma > 0 && sigma_true < min_sigma) { w.u.setZero(); w.e.setZero(); fail(ST_singular); return; }
     // sensor effects: noise, then delay
     Measurement meas = truth;
     if (in.noise) {
@@ -370,8 +485,8 @@ void run_one(const Problem & p, const Inputs & in, int b) {
 
     // task force
     VectorXd & Fhat = w.Fhat;
-    if (in.kind == CTPD) {
-      for (int i = 0; i < n; ++i) w.tmp[i] = xddr[i] - K[i] * w.edot[i] - lam[i] * w.e[i];
+    if (in.law == LAW_computed_torque_pd) {
+      for (int i = 0; i < n; ++i) w.tmp[i] = xddr[i] - kd[i] * w.edot[i] - kp[i] * w.e[i];
       w.F.noalias() = w.D * w.tmp;
       w.F += Hx;
       Fhat = w.F;
@@ -385,8 +500,8 @@ void run_one(const Problem & p, const Inputs & in, int b) {
       Fhat += Hx;
       VectorXd & sw = w.sw;
       for (int i = 0; i < n; ++i) {
-        if (in.kind == SMC) sw[i] = sgn(w.s[i]);
-        else if (in.kind == FSMC) sw[i] = fuzzy_switch(w.s[i], gamma1, gamma2);
+        if (in.law == LAW_sliding_sign) sw[i] = sgn(w.s[i]);
+        else if (in.law == LAW_sliding_fuzzy) sw[i] = fuzzy_switch(w.s[i], gamma1, gamma2);
         else sw[i] = std::clamp(w.s[i] / phi, -1.0, 1.0);
       }
       w.y.noalias() = w.A * w.s;
@@ -398,7 +513,7 @@ void run_one(const Problem & p, const Inputs & in, int b) {
     w.u.noalias() = w.J.transpose() * w.F;
     w.tau_null.setZero();
     if (redundant) {
-      const double kp = S[S_POSTURE_KP], kd = S[S_POSTURE_KD];
+      const double kp = S[S_posture_kp], kd = S[S_posture_kd];
       for (int i = 0; i < nv; ++i) w.acc0[i] = -kp * (w.q[i] - q_posture[i]) - kd * w.qd[i];
       w.tau0.noalias() = w.M * w.acc0;
       w.JbarT.noalias() = w.D * w.MinvJT.transpose();
@@ -413,54 +528,48 @@ void run_one(const Problem & p, const Inputs & in, int b) {
 
     // _check_step
     if (!w.q.allFinite() || !w.qd.allFinite() || !w.u.allFinite() || !w.e.allFinite()) {
-      fail(NOT_FINITE);
+      fail(ST_not_finite);
       return;
     }
-    if (w.qd.cwiseAbs().maxCoeff() > S[S_MAX_QD]) { fail(JOINT_VELOCITY); return; }
-    if (w.e.cwiseAbs().maxCoeff() > S[S_MAX_ERROR]) { fail(ERROR_BOUND); return; }
+    if (w.qd.cwiseAbs().maxCoeff() > S[S_max_qd]) { fail(ST_joint_velocity); return; }
+    if (w.e.cwiseAbs().maxCoeff() > S[S_max_error]) { fail(ST_error_bound); return; }
 
     // records and running metrics
     if (series_b) {
-      double * r = series_b + static_cast<size_t>(k) * in.W;
-      Map<VectorXd>(r, nq) = w.q;
-      r += nq;
-      Map<VectorXd>(r, nv) = w.qd;
-      r += nv;
-      for (int i = 0; i < n; ++i) {  // x: selected entries of [position, log3(rotation)]
-        const int row = p.rows[i];
-        r[i] = row < 3 ? truth.pos[row] : 0.0;
-      }
+      double * r = series_b + static_cast<size_t>(k) * sl.width();
+      Map<VectorXd>(r + sl[R_q], nq) = w.q;
+      Map<VectorXd>(r + sl[R_qd], nv) = w.qd;
+      double * x = r + sl[R_x];  // selected entries of [position, log3(rotation)]
+      for (int i = 0; i < n; ++i) x[i] = p.rows[i] < 3 ? truth.pos[p.rows[i]] : 0.0;
       if (!p.rot.empty()) {
         const Eigen::Vector3d lr = pinocchio::log3(truth.R);
-        for (int i : p.rot) r[i] = lr[p.rows[i] - 3];
+        for (int i : p.rot) x[i] = lr[p.rows[i] - 3];
       }
-      r += n;
-      for (int i = 0; i < n; ++i) r[i] = truth.vel[p.rows[i]];
-      r += n;
-      Map<VectorXd>(r, n) = w.e; r += n;
-      Map<VectorXd>(r, n) = w.s; r += n;
-      Map<VectorXd>(r, n) = w.F; r += n;
-      Map<VectorXd>(r, n) = Fhat; r += n;
-      Map<VectorXd>(r, nv) = w.u; r += nv;
-      Map<VectorXd>(r, nv) = w.tau_null; r += nv;
-      r[0] = sigma_true;
+      for (int i = 0; i < n; ++i) r[sl[R_xdot] + i] = truth.vel[p.rows[i]];
+      Map<VectorXd>(r + sl[R_e], n) = w.e;
+      Map<VectorXd>(r + sl[R_s], n) = w.s;
+      Map<VectorXd>(r + sl[R_F], n) = w.F;
+      Map<VectorXd>(r + sl[R_F_hat], n) = Fhat;
+      Map<VectorXd>(r + sl[R_u], nv) = w.u;
+      Map<VectorXd>(r + sl[R_tau_null], nv) = w.tau_null;
+      r[sl[R_sigma_min]] = sigma_true;
       w.svd_l.compute(w.lam_raw);  // np.linalg.cond(J @ Minv_JT)
       const VectorXd & sv = w.svd_l.singularValues();
-      r[1] = sv[0] / sv[sv.size() - 1];
-      r[2] = mu2;
+      r[sl[R_lambda_condition]] = sv[0] / sv[sv.size() - 1];
+      r[sl[R_damping]] = mu2;
     }
-    const bool after = t >= S[S_SETTLING];
+    const bool after = t >= S[S_settling];
     double e_lin2 = 0.0, e_rot2 = 0.0;
     for (int i = 0; i < n; ++i) {
       const double ae = std::abs(w.e[i]);
       m_max[i] = std::max(m_max[i], ae);
       if (after) m_after[i] = std::max(m_after[i], ae);
-      if (ae > S[S_CONV_TOL]) m_last[i] = static_cast<double>(k);
+      if (ae > S[S_conv_tol]) m_last[i] = static_cast<double>(k);
     }
     for (int i : p.lin) e_lin2 += w.e[i] * w.e[i];
     for (int i : p.rot) e_rot2 += w.e[i] * w.e[i];
-    m_mrse[0] += std::sqrt(e_lin2);
-    m_mrse[1] += std::sqrt(e_rot2);
+    m_lin[0] += std::sqrt(e_lin2);
+    m_rot[0] += std::sqrt(e_rot2);
     for (int i = 0; i < nv; ++i) {
       m_u2[i] += w.u[i] * w.u[i];
       m_peak[i] = std::max(m_peak[i], std::abs(w.u[i]));
@@ -512,19 +621,23 @@ const T * opt_ptr(const A & a) {
   return a.size() == 0 ? nullptr : a.data();
 }
 
-void run(const Problem & p, int kind, In2 gains, In1 settings, In1 q0, In1 qd0, In2 xr,
+void run(const Problem & p, int law, In2 gains, In1 settings, In1 q0, In1 qd0, In2 xr,
          In2 xdr, In2 xddr, In2 Rr, In2 dist, In1 torque_limit, In1 force_limit, In1 posture,
          In2 noise, Out3 series, Out2 metrics, OutI2 status, Out2 snapshot, int threads) {
   if (settings.shape(0) != S_COUNT) throw std::invalid_argument("settings has the wrong length");
-  if (kind < SMC || kind > CTPD) throw std::invalid_argument("unknown controller kind");
-  const long N = static_cast<long>(settings(S_NSTEPS));
-  const int substeps = static_cast<int>(settings(S_SUBSTEPS));
-  const int stages = settings(S_INTEGRATOR) != 0 ? 1 : 3;
+  if (law < 0 || law >= LAW_COUNT) throw std::invalid_argument("unknown control law");
+  const GainLayout gl(kGainFields, p.nq, p.nv, p.n);
+  const SeriesLayout sl(kSeriesFields, p.nq, p.nv, p.n);
+  const MetricLayout ml(kMetricFields, p.nq, p.nv, p.n);
+  const SnapshotLayout pl(kSnapshotFields, p.nq, p.nv, p.n);
+  const long N = static_cast<long>(settings(S_n_steps));
+  const int substeps = static_cast<int>(settings(S_substeps));
+  const int stages = settings(S_integrator) != 0 ? 1 : 3;
   const size_t B = gains.shape(0);
   auto need = [](bool ok, const char * what) {
     if (!ok) throw std::invalid_argument(std::string("kernel input has the wrong shape: ") + what);
   };
-  need(gains.shape(1) == static_cast<size_t>(2 * p.n + p.n * p.n + 3), "gains");
+  need(gains.shape(1) == static_cast<size_t>(gl.width()), "gains");
   need(q0.shape(0) == static_cast<size_t>(p.nq) && qd0.shape(0) == static_cast<size_t>(p.nv), "q0/qd0");
   for (const In2 * a : {&xr, &xdr, &xddr})
     need(a->shape(0) == static_cast<size_t>(N + 1) && a->shape(1) == static_cast<size_t>(p.n), "reference");
@@ -534,23 +647,22 @@ void run(const Problem & p, int kind, In2 gains, In1 settings, In1 q0, In1 qd0, 
   need(force_limit.shape(0) == 0 || force_limit.shape(0) == static_cast<size_t>(p.n), "force_limit");
   need(posture.shape(0) == 0 || posture.shape(0) == static_cast<size_t>(p.nq), "posture");
   need(noise.shape(0) == 0 || (noise.shape(0) == static_cast<size_t>(N + 1) && noise.shape(1) == 12), "noise");
-  const int W = p.nq + p.nv + 6 * p.n + 2 * p.nv + 3;
+  const int W = sl.width();
   const bool keep = series.shape(0) != 0;
   need(!keep || (series.shape(0) == B && series.shape(1) == static_cast<size_t>(N + 1) &&
                  series.shape(2) == static_cast<size_t>(W)), "series");
-  const int MW = 3 * p.n + 2 + 3 * p.nv;
-  need(metrics.shape(0) == B && metrics.shape(1) == static_cast<size_t>(MW), "metrics");
+  need(metrics.shape(0) == B && metrics.shape(1) == static_cast<size_t>(ml.width()), "metrics");
   need(status.shape(0) == B && status.shape(1) == 2, "status");
-  const int SW = 1 + p.nq + 2 * p.nv + p.n;
-  need(snapshot.shape(0) == B && snapshot.shape(1) == static_cast<size_t>(SW), "snapshot");
+  need(snapshot.shape(0) == B && snapshot.shape(1) == static_cast<size_t>(pl.width()),
+       "snapshot");
 
-  Inputs in{kind, gains.data(), static_cast<int>(gains.shape(1)), settings.data(), q0.data(),
+  Inputs in{law, gains.data(), static_cast<int>(gains.shape(1)), settings.data(), q0.data(),
             qd0.data(), xr.data(), xdr.data(), xddr.data(),
             p.rot.empty() ? nullptr : Rr.data(), dist.data(),
             opt_ptr<double>(torque_limit), opt_ptr<double>(force_limit),
             opt_ptr<double>(posture), opt_ptr<double>(noise),
-            keep ? series.data() : nullptr, W, metrics.data(), MW, status.data(),
-            snapshot.data(), SW};
+            keep ? series.data() : nullptr, metrics.data(), status.data(), snapshot.data(),
+            gl, sl, ml, pl};
   const int T = std::max(1, std::min<int>(threads, static_cast<int>(B)));
   nb::gil_scoped_release release;
   std::atomic<size_t> next{0};
@@ -634,11 +746,32 @@ std::vector<double> aba_plant(const Problem & p, In1 q, In1 qd, In1 tau) {
   return std::vector<double>(a.data(), a.data() + a.size());
 }
 
+nb::list names(const char * const * table, int count) {
+  nb::list out;
+  for (int i = 0; i < count; ++i) out.append(nb::str(table[i]));
+  return out;
+}
+
+nb::list fields(const FieldSpec * table, int count) {
+  nb::list out;
+  for (int i = 0; i < count; ++i)
+    out.append(nb::make_tuple(nb::str(table[i].name), nb::str(kSizeNames[table[i].size])));
+  return out;
+}
+
 }  // namespace
 
 NB_MODULE(_kernel, m) {
-  m.doc() = "Compiled closed-loop rollouts of taskspace_fsmc (see taskspace_fsmc/kernel.py)";
-  m.attr("SETTINGS") = static_cast<int>(S_COUNT);
+  m.doc() = "Compiled closed-loop rollouts of taskspace_fsmc (see simulation/compiled.py)";
+  // The layouts, in order: names of the laws, stop codes and settings; (name, size) of the
+  // fields of a gain set, a series row, a metrics row and a snapshot row.
+  m.attr("LAWS") = names(kLawNames, LAW_COUNT);
+  m.attr("STATUS") = names(kStatusNames, ST_COUNT);
+  m.attr("SETTINGS") = names(kSettingNames, S_COUNT);
+  m.attr("GAIN_FIELDS") = fields(kGainFields, G_COUNT);
+  m.attr("SERIES_FIELDS") = fields(kSeriesFields, R_COUNT);
+  m.attr("METRIC_FIELDS") = fields(kMetricFields, M_COUNT);
+  m.attr("SNAPSHOT_FIELDS") = fields(kSnapshotFields, P_COUNT);
   nb::class_<Problem>(m, "Problem")
       .def(nb::init<const std::string &, const std::string &, int, int, std::vector<int>, double,
                     double>(),

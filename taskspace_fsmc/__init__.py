@@ -5,6 +5,7 @@ and the plant in :func:`simulate` -> :class:`SimulationResult` -> :func:`compute
 """
 
 from taskspace_fsmc.controllers import (
+    CONTROLLERS,
     BoundaryLayerGains,
     BoundaryLayerSMC,
     ComputedTorquePD,
@@ -15,6 +16,7 @@ from taskspace_fsmc.controllers import (
     SlidingGains,
     SlidingModeController,
     TaskSpaceController,
+    register_controller,
 )
 from taskspace_fsmc.disturbances import (
     CallableDisturbance,
@@ -44,16 +46,17 @@ from taskspace_fsmc.references import (
     PointToPoint,
     PoseReference,
     Reference,
+    TabulatedReference,
 )
 from taskspace_fsmc.robots import Robot, available_robots, load_robot
-from taskspace_fsmc.simulate import SimulationResult, SimulationSettings, simulate
+from taskspace_fsmc.simulation import SimulationResult, SimulationSettings, simulate
 from taskspace_fsmc.stability import stability_margins, stability_trace
 from taskspace_fsmc.uncertainty import ModelPerturbation, PlantEffects
-from taskspace_fsmc.viz.animation import write_animation
 
 __version__ = "0.1.0"
 
 __all__ = [
+    "CONTROLLERS",
     "BoundaryLayerGains",
     "BoundaryLayerSMC",
     "CallableDisturbance",
@@ -85,6 +88,7 @@ __all__ = [
     "SingularConfigurationError",
     "SlidingGains",
     "SlidingModeController",
+    "TabulatedReference",
     "TaskSpaceController",
     "TaskSpaceModel",
     "TaskSpaceTerms",
@@ -99,5 +103,16 @@ __all__ = [
     "simulate",
     "stability_margins",
     "stability_trace",
+    "register_controller",
     "write_animation",
 ]
+
+
+def __getattr__(name: str):
+    # write_animation lives in viz/ (meshcat's viewer, umsgpack): imported when first used,
+    # so that importing the package stays light and the core never imports viz/
+    if name == "write_animation":
+        from taskspace_fsmc.viz.animation import write_animation
+
+        return write_animation
+    raise AttributeError(f"module 'taskspace_fsmc' has no attribute {name!r}")

@@ -13,10 +13,10 @@ from pathlib import Path
 
 import numpy as np
 
+from taskspace_fsmc.controllers import CONTROLLERS, FuzzySlidingModeController
 from taskspace_fsmc.errors import TaskspaceFsmcError
 
 EXIT_USER_ERROR = 2
-CONTROLLER_NAMES = ("smc", "fsmc", "bl-smc", "ct-pd")
 #: Step 3's SAMBA budget in reproduce (rollouts per tuning run), with and without the
 #: compiled kernel: both fit the two-minute target on two cores
 DEFAULT_REPRODUCE_BUDGET = {"compiled": 400, "python": 40}
@@ -83,7 +83,8 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--trajectory", default="circle",
                      help="circle, point-to-point, or a CSV file (t, then one column per "
                           "position axis)")
-    sim.add_argument("--controller", default="fsmc", choices=sorted(CONTROLLER_NAMES))
+    sim.add_argument("--controller", default=FuzzySlidingModeController.name,
+                     choices=list(CONTROLLERS))
     sim.add_argument("--gains", type=Path, default=None,
                      help="JSON gains file (e.g. tune's best_gains.json)")
     sim.add_argument("--uncertainty", type=Path, default=None,
@@ -177,7 +178,8 @@ def build_parser() -> argparse.ArgumentParser:
 def cmd_reproduce(args) -> int:
     from dataclasses import replace
 
-    from taskspace_fsmc.reproduce import PaperScenario, reproduce
+    from taskspace_fsmc.paper.reproduce import reproduce
+    from taskspace_fsmc.paper.scenario import PaperScenario
 
     scenario = PaperScenario()
     if args.duration is not None:
@@ -185,8 +187,8 @@ def cmd_reproduce(args) -> int:
             raise UserError(f"--duration must be a number of seconds > the settling window "
                             f"({scenario.settling_window_s} s), got {args.duration}")
         scenario = replace(scenario, duration_s=args.duration)
-    from taskspace_fsmc import kernel
-    from taskspace_fsmc.reproduce import TuningPlan
+    from taskspace_fsmc.paper.scenario import TuningPlan
+    from taskspace_fsmc.simulation import compiled as kernel
 
     engine = "compiled" if kernel.available() else "python"
     budget = DEFAULT_REPRODUCE_BUDGET[engine] if args.budget is None else args.budget
@@ -206,8 +208,9 @@ def cmd_simulate(args) -> int:
         load_gains_file,
         load_uncertainty_file,
         run_experiment,
-        write_outputs,
+        write_metrics,
     )
+    from taskspace_fsmc.viz.figures import write_run_figures
 
     gains = None
     if args.gains is not None:
@@ -227,7 +230,8 @@ def cmd_simulate(args) -> int:
         settling_window_s=min(1.0, args.duration / 2),
         check_reference=not args.no_reference_check)
     outcome = run_experiment(spec, progress=args.progress)
-    summary = write_outputs(outcome, args.out)
+    summary = write_metrics(outcome, args.out)
+    write_run_figures(outcome.result, outcome.robot.name, args.out, spec.settling_window_s)
     if args.html is not None:
         from taskspace_fsmc.viz.animation import write_animation
 
@@ -261,8 +265,8 @@ def _option(name: str) -> str:
 
 def _refuse_to_discard(out: Path) -> None:
     """A new run would overwrite the checkpoint of an unfinished one: say how to keep it."""
-    from taskspace_fsmc.checkpoint import read_checkpoint
     from taskspace_fsmc.errors import CheckpointExistsError, ResumeError
+    from taskspace_fsmc.tuning.checkpoint import read_checkpoint
 
     try:
         saved = read_checkpoint(out)
@@ -277,8 +281,8 @@ def _refuse_to_discard(out: Path) -> None:
 
 def _tune_settings(args) -> None:
     """Fill in args from the defaults, or on --resume from the run's stored command line."""
-    from taskspace_fsmc.checkpoint import checkpoint_path
     from taskspace_fsmc.errors import CheckpointMismatchError, CheckpointNotFoundError
+    from taskspace_fsmc.tuning.checkpoint import checkpoint_path
 
     given = {k: getattr(args, k) for k in TUNE_DEFAULTS if getattr(args, k) is not None}
     executor = {k: getattr(args, k) for k in TUNE_EXECUTOR_OPTIONS}
@@ -328,7 +332,6 @@ def cmd_tune(args) -> int:
     from dataclasses import replace
 
     from taskspace_fsmc.io import atomic_write_json
-    from taskspace_fsmc.parallel import make_executor
     from taskspace_fsmc.tuning import (
         CostWeights,
         FSMCParameterization,
@@ -337,6 +340,7 @@ def cmd_tune(args) -> int:
         tune,
         write_tuning_outputs,
     )
+    from taskspace_fsmc.tuning.executors import make_executor
 
     _tune_settings(args)
     if args.budget < 1 or args.population < 4:
@@ -344,8 +348,8 @@ def cmd_tune(args) -> int:
     weights = CostWeights(rms_torque=args.torque_weight, chattering=args.chattering_weight,
                           torque_violation=args.violation_weight)
     if args.robot == "two_link" and args.task is None and args.frame is None:
-        from taskspace_fsmc import paper
-        from taskspace_fsmc.reproduce import PaperScenario, paper_rollout_spec, table_gains
+        from taskspace_fsmc.paper import arm as paper
+        from taskspace_fsmc.paper.scenario import PaperScenario, paper_rollout_spec, table_gains
 
         rollout = paper_rollout_spec(PaperScenario(), args.disturbance or "challenging",
                                      args.duration, args.samples, args.aggregate)
@@ -371,7 +375,8 @@ def cmd_tune(args) -> int:
 
         security = Security(tls_ca_file=args.tls_ca, tls_client_cert=args.tls_cert,
                             tls_client_key=args.tls_key, require_encryption=True)
-    from taskspace_fsmc import __version__, kernel
+    from taskspace_fsmc import __version__
+    from taskspace_fsmc.simulation import compiled as kernel
 
     if args.resume is None:  # what --resume needs to rebuild this run
         atomic_write_json(args.out / TUNE_COMMAND_FILE, {
@@ -395,6 +400,10 @@ def cmd_tune(args) -> int:
     finally:
         executor.close()
     write_tuning_outputs(result, args.out)
+    from taskspace_fsmc.viz.figures import save
+    from taskspace_fsmc.viz.tuning_figures import convergence_figure
+
+    save(convergence_figure({"SAMBA": result.iterations}), Path(args.out) / "convergence.png")
     atomic_write_json(args.out / "tuning.json", {
         "robot": args.robot, "budget": args.budget, "population": args.population,
         "seed": args.seed, "executor": result.executor, "wall_time_s": result.wall_time_s,
@@ -415,8 +424,8 @@ def _mm(value: float | None) -> str:
 
 def _interrupted_message(out: Path) -> str:
     """One line: what the checkpoint holds and the command that continues the run."""
-    from taskspace_fsmc.checkpoint import checkpoint_path, read_checkpoint
     from taskspace_fsmc.errors import ResumeError
+    from taskspace_fsmc.tuning.checkpoint import checkpoint_path, read_checkpoint
 
     try:
         nfev = read_checkpoint(out).nfev if checkpoint_path(out).is_file() else 0

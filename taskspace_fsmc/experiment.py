@@ -14,22 +14,29 @@ from pathlib import Path
 
 import numpy as np
 
-from taskspace_fsmc.controllers import CONTROLLERS, FSMCGains, SlidingGains
-from taskspace_fsmc.controllers.defaults import default_gains
-from taskspace_fsmc.controllers.gains import BoundaryLayerGains, PDGains
+from taskspace_fsmc.controllers import (
+    FuzzySlidingModeController,
+    SlidingGains,
+    controller_class,
+)
 from taskspace_fsmc.disturbances import ChallengingDisturbance, ConstantDisturbance, NoDisturbance
 from taskspace_fsmc.errors import InvalidParameterError
 from taskspace_fsmc.io import atomic_write_json
 from taskspace_fsmc.metrics import Metrics, compute_metrics
 from taskspace_fsmc.model import TaskSpaceModel
-from taskspace_fsmc.references import Circle, PointToPoint, PoseReference, Reference
+from taskspace_fsmc.references import (
+    Circle,
+    PointToPoint,
+    PoseReference,
+    Reference,
+    TabulatedReference,
+)
 from taskspace_fsmc.robots import Robot, load_robot
-from taskspace_fsmc.simulate import SimulationResult, SimulationSettings, simulate
+from taskspace_fsmc.simulation import SimulationResult, SimulationSettings, simulate
 from taskspace_fsmc.stability import stability_margins, stability_trace
 from taskspace_fsmc.uncertainty import ModelPerturbation, PlantEffects
+from taskspace_fsmc.validation import choice, finite, flag, number, positive
 
-GAINS_CLASSES = {"smc": SlidingGains, "fsmc": FSMCGains, "bl-smc": BoundaryLayerGains,
-                 "ct-pd": PDGains}
 #: the estimate used when the robot ships none and no uncertainty file is given
 DEFAULT_PERTURBATION = ModelPerturbation(mass_scale=1.1)
 TRAJECTORIES = ("circle", "point-to-point")
@@ -46,7 +53,7 @@ class ExperimentSpec:
         task: "position", "pose", or axis names (e.g. "x,z,rz").
         trajectory: "circle", "point-to-point", or a CSV file (columns t, then one per
             position axis of the task: x, y, z as the task selects them).
-        controller: smc, fsmc, bl-smc or ct-pd.
+        controller: a name of taskspace_fsmc.controllers.CONTROLLERS.
         gains: a gains dict; None derives them from the task inertia.
         perturbation: the estimate's error; None uses the robot's shipped estimate when it
             has one, else DEFAULT_PERTURBATION.
@@ -66,7 +73,7 @@ class ExperimentSpec:
     frame: str | None = None
     task: str | None = None
     trajectory: str = "circle"
-    controller: str = "fsmc"
+    controller: str = FuzzySlidingModeController.name
     gains: dict | None = None
     perturbation: ModelPerturbation | None = None
     plant_effects: PlantEffects | None = None
@@ -83,25 +90,13 @@ class ExperimentSpec:
     check_reference: bool = True
 
     def __post_init__(self):
-        if self.controller not in CONTROLLERS:
-            raise InvalidParameterError(
-                f"controller {self.controller!r} is not known; choose one of "
-                f"{', '.join(CONTROLLERS)}")
-        if self.disturbance not in DISTURBANCES:
-            raise InvalidParameterError(
-                f"disturbance {self.disturbance!r} is not known; choose one of "
-                f"{', '.join(DISTURBANCES)}")
-        for name in ("radius_m", "period_s", "duration_s", "dt_s", "disturbance_N",
-                     "settling_window_s"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float, np.number)):
-                raise InvalidParameterError(f"{name} must be a number, got {value!r}")
+        controller_class(self.controller)  # raises, listing the names, if unknown
+        choice("disturbance", self.disturbance, DISTURBANCES)
         for name in ("radius_m", "period_s", "duration_s", "dt_s"):
-            value = getattr(self, name)
-            if not (np.isfinite(value) and value > 0):
-                raise InvalidParameterError(f"{name} must be finite and > 0, got {value!r}")
-        if not np.isfinite(self.disturbance_N):
-            raise InvalidParameterError(f"disturbance_N must be finite, got {self.disturbance_N}")
+            positive(name, getattr(self, name))
+        finite("disturbance_N", self.disturbance_N)
+        number("settling_window_s", self.settling_window_s)
+        flag("check_reference", self.check_reference)
         if not 0 <= self.settling_window_s < self.duration_s:
             raise InvalidParameterError(
                 f"settling_window_s must be in [0, duration_s = {self.duration_s}), got "
@@ -144,7 +139,8 @@ def build_reference(spec: ExperimentSpec, plant: TaskSpaceModel, q0: np.ndarray)
         raise InvalidParameterError("the task has no position axis; a trajectory needs one")
     p0 = start.position[["xyz".index(a) for a in lin_axes]]
     if Path(spec.trajectory).suffix == ".csv" or Path(spec.trajectory).is_file():
-        position = TabulatedReference.from_csv(spec.trajectory, len(lin_axes))
+        position = TabulatedReference.from_csv(spec.trajectory, len(lin_axes),
+                                               hint=f" or one of {', '.join(TRAJECTORIES)}")
     elif spec.trajectory == "circle":
         # the circle's plane: the last two position axes (y-z for 3-D, x-z for the planar arm)
         plane = (len(lin_axes) - 2, len(lin_axes) - 1) if len(lin_axes) >= 2 else None
@@ -180,9 +176,10 @@ def build_disturbance(spec: ExperimentSpec, plant: TaskSpaceModel):
 
 
 def build_gains(spec: ExperimentSpec, estimate: TaskSpaceModel, q0: np.ndarray):
+    cls = controller_class(spec.controller)
     if spec.gains is None:
-        return default_gains(spec.controller, estimate, q0, dt=spec.dt_s)
-    return GAINS_CLASSES[spec.controller].from_dict(spec.gains)
+        return cls.default_gains(estimate, q0, dt=spec.dt_s)
+    return cls.gains_class.from_dict(spec.gains)
 
 
 def run_experiment(spec: ExperimentSpec, progress: bool = False) -> ExperimentOutcome:
@@ -190,7 +187,7 @@ def run_experiment(spec: ExperimentSpec, progress: bool = False) -> ExperimentOu
     q0 = np.asarray(spec.q0 if spec.q0 is not None else robot.home_q, dtype=float)
     plant.check_state(q0)
     gains = build_gains(spec, estimate, q0)
-    controller = CONTROLLERS[spec.controller](estimate, gains)
+    controller = controller_class(spec.controller)(estimate, gains)
     reference = build_reference(spec, plant, q0)
     settings = SimulationSettings(duration=spec.duration_s, dt=spec.dt_s,
                                   integrator=spec.integrator,
@@ -215,7 +212,7 @@ def tuning_setup(spec: ExperimentSpec, plant_samples: int = 0, aggregate: str = 
     robot, plant, estimate = build_models(spec)
     q0 = np.asarray(spec.q0 if spec.q0 is not None else robot.home_q, dtype=float)
     plant.check_state(q0)
-    start = build_gains(replace(spec, controller="fsmc"), estimate, q0)
+    start = build_gains(replace(spec, controller=FuzzySlidingModeController.name), estimate, q0)
     rollout = RolloutSpec(
         robot=spec.robot, frame=spec.frame, axes=plant.axes, estimate=spec.perturbation,
         reference=build_reference(spec, plant, q0), disturbance=build_disturbance(spec, plant),
@@ -238,21 +235,10 @@ def effort_report(outcome: ExperimentOutcome) -> dict:
     }
 
 
-def write_outputs(outcome: ExperimentOutcome, out_dir: str | Path) -> dict:
-    """metrics.json and figures of one experiment; returns the metrics summary."""
-    from taskspace_fsmc.viz.figures import (
-        disturbance_figure,
-        error_figure,
-        save,
-        sliding_figure,
-        torque_figure,
-        trajectory_figure,
-    )
-
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+def summary(outcome: ExperimentOutcome) -> dict:
+    """The metrics.json document of one experiment: the scenario, the metrics, the limits."""
     r, spec = outcome.result, outcome.spec
-    summary = {
+    return {
         "robot": outcome.robot.name, "frame": outcome.plant.frame, "axes": list(r.axes),
         "nq": outcome.robot.nq, "controller": r.controller, "gains": r.gains,
         "scenario": {"trajectory": r.reference, "disturbance": r.disturbance_info,
@@ -270,87 +256,18 @@ def write_outputs(outcome: ExperimentOutcome, out_dir: str | Path) -> dict:
         "wall_time_s": r.wall_time_s,
         "wall_time_per_simulated_s": r.wall_time_s / spec.duration_s,
     }
-    atomic_write_json(out / "metrics.json", summary)
-    settle = spec.settling_window_s
-    figures = {
-        "trajectory": trajectory_figure(r, f"{outcome.robot.name}: desired and actual"),
-        "errors": error_figure(r, f"{outcome.robot.name}: tracking error", settle),
-        "torques": torque_figure(r, f"{outcome.robot.name}: joint torques"),
-        "disturbance": disturbance_figure(r, f"{outcome.robot.name}: disturbance"),
-    }
-    if r.controller != "ct-pd":
-        figures["sliding"] = sliding_figure(r, f"{outcome.robot.name}: sliding variable", settle)
-    for key, fig in figures.items():
-        save(fig, out / f"{key}.png")
-    return summary
 
 
-class TabulatedReference(Reference):
-    """Positions at given times, interpolated by a C2 cubic spline (SciPy), held after the end.
+def write_metrics(outcome: ExperimentOutcome, out_dir: str | Path) -> dict:
+    """metrics.json of one experiment in ``out_dir``; returns its document.
 
-    Velocity and acceleration are the spline's derivatives (zero after the last sample).
+    The figures are drawn by :func:`taskspace_fsmc.viz.figures.write_run_figures`.
     """
-
-    def __init__(self, t: np.ndarray, x: np.ndarray):
-        from scipy.interpolate import CubicSpline
-
-        t = np.asarray(t, dtype=float)
-        x = np.asarray(x, dtype=float)
-        if t.ndim != 1 or x.ndim != 2 or len(t) != len(x) or len(t) < 2:
-            raise InvalidParameterError(
-                f"need at least two rows of (t, x...), got t {t.shape} and x {x.shape}")
-        if not np.all(np.isfinite(t)) or not np.all(np.isfinite(x)) or np.any(np.diff(t) <= 0):
-            raise InvalidParameterError("trajectory times must be finite and strictly increasing"
-                                        " and positions finite")
-        self.t0, self.t1 = float(t[0]), float(t[-1])
-        self.spline = CubicSpline(t, x, bc_type="clamped")
-        self.dim = x.shape[1]
-
-    @classmethod
-    def from_csv(cls, path: str | Path, n_axes: int) -> TabulatedReference:
-        try:
-            data = np.loadtxt(path, delimiter=",", comments="#", ndmin=2,
-                              skiprows=_header_rows(path))
-        except OSError as exc:
-            raise InvalidParameterError(
-                f"cannot read trajectory CSV {path}: {exc.strerror or exc}; pass an existing CSV "
-                f"file (t, then one column per position axis) or one of "
-                f"{', '.join(TRAJECTORIES)}") from None
-        except (ValueError, UnicodeError) as exc:
-            raise InvalidParameterError(
-                f"cannot read trajectory CSV {path}: {str(exc).splitlines()[0]}; it must hold "
-                "comma-separated numbers (an optional header row first)") from None
-        if data.size == 0:
-            raise InvalidParameterError(f"trajectory CSV {path} holds no rows; give at least "
-                                        "two rows of t, then one column per position axis")
-        if data.shape[1] != n_axes + 1:
-            raise InvalidParameterError(
-                f"trajectory CSV {path} has {data.shape[1]} columns; the task needs t plus "
-                f"{n_axes} position columns")
-        return cls(data[:, 0], data[:, 1:])
-
-    def sample(self, t: float):
-        from taskspace_fsmc.references import ReferenceSample
-
-        tc = min(max(t, self.t0), self.t1)
-        moving = self.t0 <= t <= self.t1
-        x = self.spline(tc)
-        v = self.spline(tc, 1) if moving else np.zeros(self.dim)
-        a = self.spline(tc, 2) if moving else np.zeros(self.dim)
-        return ReferenceSample(np.asarray(x), np.asarray(v), np.asarray(a))
-
-    def describe(self) -> dict:
-        return {"type": "tabulated", "t_start_s": self.t0, "t_end_s": self.t1}
-
-
-def _header_rows(path) -> int:
-    with open(path) as fh:
-        first = fh.readline()
-    try:
-        [float(v) for v in first.split(",")]
-        return 0
-    except ValueError:
-        return 1
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    document = summary(outcome)
+    atomic_write_json(out / "metrics.json", document)
+    return document
 
 
 def load_gains_file(path: str | Path) -> tuple[str | None, dict]:

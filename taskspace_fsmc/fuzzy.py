@@ -1,8 +1,9 @@
 """Membership functions and the two-rule first-order TSK system of the FSMC (Section 5).
 
-Read as in NOTES.md: rule 1 ("s is negative") fires with the Z-shaped spline zmf on
-[-gamma1, gamma1] and outputs F_p = F^ + K - A s; rule 2 ("s is positive") fires with the
-S-shaped spline smf on [-gamma2, gamma2] and outputs F_n = F^ - K - A s. With the product
+Read as in taskspace_fsmc/paper/notes.md (Section 5): rule 1 ("s is negative") fires with
+the Z-shaped spline zmf on [-gamma1, gamma1] and outputs F_p = F^ + K - A s; rule 2 ("s is
+positive") fires with the S-shaped spline smf on [-gamma2, gamma2] and outputs
+F_n = F^ - K - A s. With the product
 t-norm and the force-bound memberships equal to 1 (they act as a saturation), eq (41) gives
 
     y = (mu1 F_p + mu2 F_n) / (mu1 + mu2) = F^ - A s - K phi(s),

@@ -7,7 +7,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from taskspace_fsmc.errors import InvalidParameterError
-from taskspace_fsmc.simulate import SimulationResult
+from taskspace_fsmc.simulation import SimulationResult
 
 
 @dataclass(frozen=True)

@@ -5,10 +5,12 @@ from __future__ import annotations
 from abc import ABC, abstractmethod
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
 from taskspace_fsmc.errors import InvalidParameterError, ShapeError
+from taskspace_fsmc.validation import finite, vector
 
 
 @dataclass(frozen=True)
@@ -50,29 +52,6 @@ class Reference(ABC):
                      for k in ("x", "xdot", "xddot"))  # type: ignore[return-value]
 
 
-def _scalar(name: str, value) -> float:
-    """A finite float, or :class:`InvalidParameterError` naming the bad value."""
-    try:
-        number = float(value)
-    except (TypeError, ValueError):
-        raise InvalidParameterError(f"{name} must be a number, got {value!r}") from None
-    if not np.isfinite(number):
-        raise InvalidParameterError(f"{name} must be finite, got {value!r}")
-    return number
-
-
-def _vector(name: str, value, dim: int | None = None) -> np.ndarray:
-    try:
-        arr = np.atleast_1d(np.asarray(value, dtype=float))
-    except (TypeError, ValueError):
-        raise InvalidParameterError(f"{name} must be a vector of numbers, got {value!r}") from None
-    if arr.ndim != 1 or (dim is not None and arr.shape != (dim,)):
-        raise ShapeError(f"{name} must have shape ({dim if dim else 'n'},), got {arr.shape}")
-    if not np.all(np.isfinite(arr)):
-        raise InvalidParameterError(f"{name} must be finite, got {arr}")
-    return arr
-
-
 class Circle(Reference):
     """A circle at constant speed: x_d = c + r (cos(w t + p) u + sin(w t + p) v).
 
@@ -89,9 +68,9 @@ class Circle(Reference):
 
     def __init__(self, center, radius: float, period: float, plane=(0, 1), phase: float = 0.0,
                  ramp: float = 0.0):
-        self.center = _vector("center", center)
+        self.center = vector("center", center)
         self.dim = len(self.center)
-        radius, period, phase = (_scalar(n, v) for n, v in (("radius", radius),
+        radius, period, phase = (finite(n, v) for n, v in (("radius", radius),
                                                              ("period", period),
                                                              ("phase", phase)))
         if not radius > 0 or not period > 0:
@@ -101,7 +80,7 @@ class Circle(Reference):
         if len(plane) != 2 or len(set(plane)) != 2 or not all(0 <= i < self.dim for i in plane):
             raise InvalidParameterError(
                 f"plane must be two distinct axis indices in [0, {self.dim}), got {plane}")
-        if not (_scalar("ramp", ramp) >= 0 and np.isfinite(ramp)):
+        if not (finite("ramp", ramp) >= 0 and np.isfinite(ramp)):
             raise InvalidParameterError(f"ramp must be >= 0 s, got {ramp}")
         self.radius, self.period, self.plane, self.phase = float(radius), float(period), tuple(
             plane), float(phase)
@@ -155,10 +134,10 @@ class PointToPoint(Reference):
     """
 
     def __init__(self, start, goal, duration: float, t0: float = 0.0):
-        self.start = _vector("start", start)
-        self.goal = _vector("goal", goal, len(self.start))
+        self.start = vector("start", start)
+        self.goal = vector("goal", goal, len(self.start))
         self.dim = len(self.start)
-        duration, t0 = _scalar("duration", duration), _scalar("t0", t0)
+        duration, t0 = finite("duration", duration), finite("t0", t0)
         if not duration > 0:
             raise InvalidParameterError(f"duration must be finite and > 0 s, got {duration}")
         self.duration, self.t0 = float(duration), float(t0)
@@ -188,7 +167,7 @@ class CallableReference(Reference):
     def __init__(self, fn: Callable[[float], object], h: float = 1e-4):
         if not callable(fn):
             raise InvalidParameterError(f"fn must be callable, got {type(fn).__name__}")
-        h = _scalar("h", h)
+        h = finite("h", h)
         if not h > 0:
             raise InvalidParameterError(f"h must be finite and > 0 s, got {h}")
         self.fn, self.h = fn, h
@@ -198,11 +177,11 @@ class CallableReference(Reference):
 
     def sample(self, t: float) -> ReferenceSample:
         if self._full:
-            x, v, a = (_vector(n, val, self.dim) for n, val in zip(
+            x, v, a = (vector(n, val, self.dim) for n, val in zip(
                 ("x_d", "xdot_d", "xddot_d"), self.fn(t), strict=True))
             return ReferenceSample(x, v, a)
         h = self.h
-        xm, x0, xp = (_vector("x_d", self.fn(t + k * h), self.dim) for k in (-1, 0, 1))
+        xm, x0, xp = (vector("x_d", self.fn(t + k * h), self.dim) for k in (-1, 0, 1))
         return ReferenceSample(x0, (xp - xm) / (2 * h), (xp - 2 * x0 + xm) / h**2)
 
     def describe(self) -> dict:
@@ -244,3 +223,79 @@ class PoseReference(Reference):
     def describe(self) -> dict:
         return {"type": "pose", "position": self.position_ref.describe(),
                 "rotation": self.R.tolist(), "axes": list(self.axes)}
+
+
+class TabulatedReference(Reference):
+    """Positions at given times, interpolated by a C2 cubic spline (SciPy), held after the end.
+
+    Velocity and acceleration are the spline's derivatives (zero after the last sample).
+    """
+
+    def __init__(self, t: np.ndarray, x: np.ndarray):
+        from scipy.interpolate import CubicSpline
+
+        t = np.asarray(t, dtype=float)
+        x = np.asarray(x, dtype=float)
+        if t.ndim != 1 or x.ndim != 2 or len(t) != len(x) or len(t) < 2:
+            raise InvalidParameterError(
+                f"need at least two rows of (t, x...), got t {t.shape} and x {x.shape}")
+        if not np.all(np.isfinite(t)) or not np.all(np.isfinite(x)) or np.any(np.diff(t) <= 0):
+            raise InvalidParameterError("trajectory times must be finite and strictly increasing"
+                                        " and positions finite")
+        self.t0, self.t1 = float(t[0]), float(t[-1])
+        self.spline = CubicSpline(t, x, bc_type="clamped")
+        self.dim = x.shape[1]
+
+    @classmethod
+    def from_csv(cls, path: str | Path, n_axes: int, hint: str = "") -> TabulatedReference:
+        """Read t, then ``n_axes`` position columns; ``hint`` ends the missing-file message."""
+        try:
+            data = np.loadtxt(path, delimiter=",", comments="#", ndmin=2,
+                              skiprows=_header_rows(path))
+        except OSError as exc:
+            raise InvalidParameterError(
+                f"cannot read trajectory CSV {path}: {exc.strerror or exc}; pass an existing CSV "
+                f"file (t, then one column per position axis){hint}") from None
+        except (ValueError, UnicodeError) as exc:
+            raise InvalidParameterError(
+                f"cannot read trajectory CSV {path}: {str(exc).splitlines()[0]}; it must hold "
+                "comma-separated numbers (an optional header row first)") from None
+        if data.size == 0:
+            raise InvalidParameterError(f"trajectory CSV {path} holds no rows; give at least "
+                                        "two rows of t, then one column per position axis")
+        if data.shape[1] != n_axes + 1:
+            raise InvalidParameterError(
+                f"trajectory CSV {path} has {data.shape[1]} columns; the task needs t plus "
+                f"{n_axes} position columns")
+        return cls(data[:, 0], data[:, 1:])
+
+    def sample(self, t: float) -> ReferenceSample:
+        tc = min(max(t, self.t0), self.t1)
+        moving = self.t0 <= t <= self.t1
+        x = self.spline(tc)
+        v = self.spline(tc, 1) if moving else np.zeros(self.dim)
+        a = self.spline(tc, 2) if moving else np.zeros(self.dim)
+        return ReferenceSample(np.asarray(x), np.asarray(v), np.asarray(a))
+
+    def describe(self) -> dict:
+        return {"type": "tabulated", "t_start_s": self.t0, "t_end_s": self.t1}
+
+
+def _header_rows(path) -> int:
+    with open(path) as fh:
+        first = fh.readline()
+    try:
+        [float(v) for v in first.split(",")]
+        return 0
+    except ValueError:
+        return 1
+
+
+def _header_rows(path) -> int:
+    with open(path) as fh:
+        first = fh.readline()
+    try:
+        [float(v) for v in first.split(",")]
+        return 0
+    except ValueError:
+        return 1

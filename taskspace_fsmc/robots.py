@@ -11,6 +11,7 @@ import json
 import site
 import sysconfig
 from dataclasses import dataclass, field
+from importlib import resources
 from pathlib import Path
 
 import numpy as np
@@ -20,8 +21,18 @@ from taskspace_fsmc.errors import InvalidParameterError, RobotNotFoundError, Urd
 from taskspace_fsmc.model import TaskSpaceModel, parse_axes
 from taskspace_fsmc.urdf import capture_native_stderr, check_urdf, locate
 
-#: The repository's robots/ folder (a source checkout or an editable install).
-ROBOTS_DIR = Path(__file__).resolve().parent.parent / "robots"
+
+def _robots_dir() -> Path:
+    """Where the robots/ entries are: the package data of an installed wheel, else the
+    checkout's robots/ folder (a source checkout or an editable install)."""
+    packaged = resources.files("taskspace_fsmc").joinpath("robots_data")
+    if packaged.is_dir():
+        return Path(str(packaged))
+    return Path(__file__).resolve().parent.parent / "robots"
+
+
+#: The folder of the robots/ entries (robot.json and URDFs per arm).
+ROBOTS_DIR = _robots_dir()
 
 
 @dataclass(frozen=True)

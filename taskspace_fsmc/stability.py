@@ -24,7 +24,7 @@ import numpy as np
 
 from taskspace_fsmc.controllers.gains import SlidingGains
 from taskspace_fsmc.model import TaskSpaceModel
-from taskspace_fsmc.simulate import SimulationResult
+from taskspace_fsmc.simulation import SimulationResult
 
 
 @dataclass(frozen=True)

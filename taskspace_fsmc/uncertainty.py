@@ -19,28 +19,7 @@ import pinocchio as pin
 
 from taskspace_fsmc.errors import InvalidParameterError
 from taskspace_fsmc.model import TaskMeasurement
-from taskspace_fsmc.validation import known_keys
-
-
-def _number(name: str, value) -> float:
-    """``value`` as a float, or :class:`InvalidParameterError` naming it."""
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise InvalidParameterError(f"{name} must be a number, got {value!r}")
-    return float(value)
-
-
-def _check(name: str, value: float, low: float = 0.0, strict: bool = False) -> None:
-    value = _number(name, value)
-    ok = np.isfinite(value) and (value > low if strict else value >= low)
-    if not ok:
-        raise InvalidParameterError(
-            f"{name} must be finite and {'>' if strict else '>='} {low}, got {value!r}")
-
-
-def _integer(name: str, value, low: int) -> None:
-    number = _number(name, value)
-    if not np.isfinite(number) or int(number) != number or number < low:
-        raise InvalidParameterError(f"{name} must be an integer >= {low}, got {value!r}")
+from taskspace_fsmc.validation import bounded, integer, known_keys, number
 
 
 @dataclass(frozen=True)
@@ -69,19 +48,19 @@ class ModelPerturbation:
     seed: int = 0
 
     def __post_init__(self):
-        _check("mass_scale", self.mass_scale, strict=True)
-        _check("inertia_scale", self.inertia_scale, strict=True)
-        _check("length_scale", self.length_scale, strict=True)
-        _check("com_shift_m", self.com_shift_m)
-        _check("payload_kg", self.payload_kg)
-        if not 0 <= _number("mass_jitter", self.mass_jitter) < 1:
+        bounded("mass_scale", self.mass_scale, strict=True)
+        bounded("inertia_scale", self.inertia_scale, strict=True)
+        bounded("length_scale", self.length_scale, strict=True)
+        bounded("com_shift_m", self.com_shift_m)
+        bounded("payload_kg", self.payload_kg)
+        if not 0 <= number("mass_jitter", self.mass_jitter) < 1:
             raise InvalidParameterError(f"mass_jitter must be in [0, 1), got {self.mass_jitter}")
         offset = self.payload_offset_m
         if (not isinstance(offset, (tuple, list, np.ndarray)) or len(offset) != 3
-                or not all(np.isfinite(_number("payload_offset_m", v)) for v in offset)):
+                or not all(np.isfinite(number("payload_offset_m", v)) for v in offset)):
             raise InvalidParameterError(
                 f"payload_offset_m must be three finite numbers (m), got {offset!r}")
-        _integer("seed", self.seed, 0)
+        integer("seed", self.seed, 0)
 
     @classmethod
     def from_dict(cls, data: dict) -> ModelPerturbation:
@@ -213,10 +192,10 @@ class PlantEffects:
     def __post_init__(self):
         for name in ("viscous", "coulomb", "position_noise_m", "velocity_noise",
                      "rotation_noise_rad"):
-            _check(name, getattr(self, name))
-        _check("coulomb_velocity", self.coulomb_velocity, strict=True)
-        _integer("delay_steps", self.delay_steps, 0)
-        _integer("seed", self.seed, 0)
+            bounded(name, getattr(self, name))
+        bounded("coulomb_velocity", self.coulomb_velocity, strict=True)
+        integer("delay_steps", self.delay_steps, 0)
+        integer("seed", self.seed, 0)
 
     @classmethod
     def from_dict(cls, data: dict) -> PlantEffects:

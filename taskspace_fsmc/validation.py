@@ -1,11 +1,151 @@
-"""Checks shared by the settings read from dicts and JSON files (gains, uncertainty, plant)."""
+"""Checks of numbers, shapes and keys at the package's boundaries, written once.
+
+Every constructor that takes user input (gains, references, settings, uncertainty, tuning
+bounds, experiment specs) checks it through these functions, so a bad value raises the same
+kind of error with the same kind of message everywhere: the name of the value, what was wrong
+and what is allowed. Booleans are never numbers, and neither are strings.
+"""
 
 from __future__ import annotations
 
+import numbers
 from dataclasses import fields
 from typing import Any
 
-from taskspace_fsmc.errors import InvalidParameterError
+import numpy as np
+
+from taskspace_fsmc.errors import InvalidParameterError, ShapeError
+
+
+def number(name: str, value: Any) -> float:
+    """``value`` as a float: an int or a float (numpy's too), not a bool nor a string."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
+        raise InvalidParameterError(f"{name} must be a number, got {value!r}")
+    return float(value)
+
+
+def finite(name: str, value: Any) -> float:
+    """A finite number."""
+    v = number(name, value)
+    if not np.isfinite(v):
+        raise InvalidParameterError(f"{name} must be finite, got {value!r}")
+    return v
+
+
+def bounded(name: str, value: Any, low: float = 0.0, strict: bool = False) -> float:
+    """A finite number >= ``low`` (> ``low`` when ``strict``)."""
+    v = number(name, value)
+    if not (np.isfinite(v) and (v > low if strict else v >= low)):
+        raise InvalidParameterError(
+            f"{name} must be finite and {'>' if strict else '>='} {low}, got {value!r}")
+    return v
+
+
+def positive(name: str, value: Any) -> float:
+    """A finite number > 0."""
+    v = number(name, value)
+    if not (np.isfinite(v) and v > 0):
+        raise InvalidParameterError(f"{name} must be finite and > 0, got {value!r}")
+    return v
+
+
+def integer(name: str, value: Any, low: int) -> int:
+    """A whole number >= ``low`` (1.0 is accepted as 1, 1.5 is not)."""
+    v = number(name, value)
+    if not np.isfinite(v) or int(v) != v or v < low:
+        raise InvalidParameterError(f"{name} must be an integer >= {low}, got {value!r}")
+    return int(v)
+
+
+def floats(name: str, value: Any) -> np.ndarray:
+    """``value`` as a float array (a number or nested sequences of numbers, no bools)."""
+    if isinstance(value, (bool, np.bool_, str, bytes)):
+        raise InvalidParameterError(
+            f"{name} must be a number or an array of numbers, got {value!r}")
+    try:
+        arr = np.array(value, dtype=float)
+        raw = np.asarray(value)
+    except (TypeError, ValueError):
+        raise InvalidParameterError(
+            f"{name} must be a number or an array of numbers, got {value!r}") from None
+    if raw.dtype.kind in "bUSO" and raw.size:
+        raise InvalidParameterError(
+            f"{name} must be a number or an array of numbers, got {value!r}")
+    return arr
+
+
+def single(name: str, value: Any) -> float:
+    """One number, given as a number or a 0-d array."""
+    arr = floats(name, value)
+    if arr.ndim != 0:
+        raise ShapeError(f"{name} must be a single number, got shape {arr.shape}: {value!r}")
+    return float(arr)
+
+
+def positive_single(name: str, value: Any) -> float:
+    """One number (a number or a 0-d array), finite and > 0."""
+    v = single(name, value)
+    if not (np.isfinite(v) and v > 0):
+        raise InvalidParameterError(f"{name} must be finite and > 0, got {value!r}")
+    return v
+
+
+def vector(name: str, value: Any, dim: int | None = None) -> np.ndarray:
+    """A finite vector (a number counts as a 1-vector), of length ``dim`` when given."""
+    arr = np.atleast_1d(floats(name, value))
+    if arr.ndim != 1 or (dim is not None and arr.shape != (dim,)):
+        raise ShapeError(f"{name} must have shape ({dim if dim else 'n'},), got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise InvalidParameterError(f"{name} must be finite, got {arr}")
+    return arr
+
+
+def positive_vector(name: str, value: Any, dim: int | None = None) -> np.ndarray:
+    """A read-only vector, finite and > 0 everywhere."""
+    arr = np.atleast_1d(floats(name, value))
+    if arr.ndim != 1 or (dim is not None and arr.shape != (dim,)):
+        raise ShapeError(f"{name} must have shape ({dim if dim else 'n'},), got {arr.shape}")
+    if not np.all(np.isfinite(arr)) or np.any(arr <= 0):
+        raise InvalidParameterError(f"{name} must be finite and > 0 on every axis, got {arr}")
+    arr.setflags(write=False)
+    return arr
+
+
+def positive_definite(name: str, value: Any, dim: int) -> np.ndarray:
+    """A read-only (dim, dim) matrix whose symmetric part is positive definite.
+
+    A vector of length ``dim`` means a diagonal.
+    """
+    arr = floats(name, value)
+    if arr.ndim == 1 and arr.shape == (dim,):
+        arr = np.diag(arr)
+    if arr.shape != (dim, dim):
+        raise ShapeError(f"{name} must have shape ({dim}, {dim}) (or ({dim},) for a diagonal), "
+                         f"got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise InvalidParameterError(f"{name} must be finite, got {arr.tolist()}")
+    min_eig = float(np.linalg.eigvalsh(0.5 * (arr + arr.T)).min())
+    if min_eig <= 0:
+        raise InvalidParameterError(
+            f"{name} must be positive definite (s^T {name} s > 0 for all s != 0); its symmetric "
+            f"part has smallest eigenvalue {min_eig:.6g} <= 0: {arr.tolist()}")
+    arr.setflags(write=False)
+    return arr
+
+
+def flag(name: str, value: Any) -> bool:
+    """True or False, nothing else (1 and "yes" are refused)."""
+    if not isinstance(value, (bool, np.bool_)):
+        raise InvalidParameterError(f"{name} must be True or False, got {value!r}")
+    return bool(value)
+
+
+def choice(name: str, value: Any, allowed: tuple[str, ...] | list[str]) -> str:
+    """One of ``allowed``."""
+    if value not in allowed:
+        raise InvalidParameterError(
+            f"{name} {value!r} is not known; choose one of {', '.join(map(str, allowed))}")
+    return value
 
 
 def known_keys(cls: type, data: Any, subject: str, keys: str = "keys") -> dict[str, Any]:

@@ -1,7 +1,7 @@
 """Checks of a reference before a run: does it stay within reach and away from singularities?
 
 Two checks, both cheap next to the run they guard, both run by
-:func:`~taskspace_fsmc.simulate.simulate` unless ``SimulationSettings(check_reference=False)``:
+:func:`~taskspace_fsmc.simulation.simulate` unless ``SimulationSettings(check_reference=False)``:
 
 Reach (every arm whose chain to the task frame has only revolute and bounded prismatic
 joints). Consecutive joint origins of such a chain keep their distance l_k whatever q is, so

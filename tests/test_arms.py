@@ -125,7 +125,7 @@ def test_damped_inversion_is_continuous_and_bounded():
 
 
 def test_trajectory_through_singularity_completes_bounded_with_damping_recorded(plant, estimate):
-    from taskspace_fsmc import paper
+    from taskspace_fsmc.paper import arm as paper
 
     ref = tf.PointToPoint([1.2, 0.3], [1.85, 0.0], duration=1.0)
     q0 = paper.inverse_kinematics(paper.TRUE_PARAMETERS, np.array([1.2, 0.3]))

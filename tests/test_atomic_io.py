@@ -196,6 +196,7 @@ def test_writers_go_through_io():
                     offenders.append(f"{path.relative_to(root)}:{node.lineno} open")
     assert not offenders, offenders
     # and the viz writers use it
-    for module in ("viz/figures.py", "viz/report.py", "viz/html_report.py",
-                   "viz/animation.py", "experiment.py", "reproduce.py", "tuning.py"):
+    for module in ("viz/figures.py", "paper/report.py", "viz/html_report.py",
+                   "viz/animation.py", "experiment.py", "paper/reproduce.py", "tuning/run.py",
+                   "tuning/checkpoint.py"):
         assert "from taskspace_fsmc.io import atomic_write_" in (root / module).read_text(), module

@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from taskspace_fsmc.reproduce import PaperScenario, run_paper_steps
+from taskspace_fsmc.paper.scenario import PaperScenario, run_paper_steps
 
 
 @pytest.fixture(scope="module")

@@ -18,8 +18,8 @@ import numpy as np
 import pytest
 
 import taskspace_fsmc as tf
-from taskspace_fsmc import paper
 from taskspace_fsmc.cli import main
+from taskspace_fsmc.paper import arm as paper
 from taskspace_fsmc.robots import ROBOTS_DIR, load_robot
 
 TWO_LINK_URDF = (ROBOTS_DIR / "two_link" / "two_link.urdf").read_text()
@@ -312,7 +312,7 @@ def test_trajectory_errors_carry_time_and_point():
 
 def test_reference_check_keeps_good_runs_and_can_be_turned_off():
     # the paper's circle passes (|sin q2| >= 0.94 along it), and a bad line runs when asked
-    from taskspace_fsmc.reproduce import PaperScenario
+    from taskspace_fsmc.paper.scenario import PaperScenario
     from taskspace_fsmc.workspace import check_reference
 
     scenario = PaperScenario()

@@ -17,16 +17,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from taskspace_fsmc import paper
-from taskspace_fsmc.checkpoint import checkpoint_path, read_checkpoint
 from taskspace_fsmc.errors import (
     CheckpointMismatchError,
     CheckpointNotFoundError,
     ResumeMismatchError,
     WorkerLostError,
 )
-from taskspace_fsmc.parallel import ProcessExecutor
-from taskspace_fsmc.reproduce import PaperScenario, paper_rollout_spec, table_gains
+from taskspace_fsmc.paper import arm as paper
+from taskspace_fsmc.paper.scenario import PaperScenario, paper_rollout_spec, table_gains
 from taskspace_fsmc.tuning import (
     PENALTY,
     Evaluation,
@@ -35,6 +33,8 @@ from taskspace_fsmc.tuning import (
     stability_bounds,
     tune,
 )
+from taskspace_fsmc.tuning.checkpoint import checkpoint_path, read_checkpoint
+from taskspace_fsmc.tuning.executors import ProcessExecutor
 
 DURATION = 1.0  # s of simulated motion per rollout
 BUDGET, POPULATION, SEED = 80, 8, 5
@@ -164,7 +164,7 @@ def test_a_lost_dask_worker_loses_no_evaluation(spec, bounds, undisturbed, tmp_p
     (KilledWorker), so the executor's own resubmission is what saves them."""
     dask = pytest.importorskip("dask")
     pytest.importorskip("dask.distributed")
-    from taskspace_fsmc.parallel import DaskExecutor
+    from taskspace_fsmc.tuning.executors import DaskExecutor
 
     with dask.config.set({"distributed.scheduler.allowed-failures": 0}):
         ex = DaskExecutor(None, workers=2)

@@ -20,7 +20,7 @@ def test_memberships_are_continuous_splines(gamma):
 
 
 def test_printed_formula_agrees_at_gamma_half():
-    """NOTES.md: eq (37) as printed equals zmf at gamma = 0.5."""
+    """paper/notes.md: eq (37) as printed equals zmf at gamma = 0.5."""
     s = np.linspace(-0.5, 0.5, 101)
     printed = np.where(s <= 0, 1 - 2 * (s + 0.5) ** 2, 2 * (s - 0.5) ** 2)
     assert np.allclose(zmf(s, -0.5, 0.5), printed, atol=1e-15)

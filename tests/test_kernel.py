@@ -18,10 +18,11 @@ import numpy as np
 import pytest
 
 import taskspace_fsmc as tf
-from taskspace_fsmc import kernel, paper
-from taskspace_fsmc.controllers.defaults import default_gains
-from taskspace_fsmc.reproduce import PaperScenario, table_gains
-from taskspace_fsmc.simulate import simulate
+from taskspace_fsmc.controllers import default_gains
+from taskspace_fsmc.paper import arm as paper
+from taskspace_fsmc.paper.scenario import PaperScenario, table_gains
+from taskspace_fsmc.simulation import compiled as kernel
+from taskspace_fsmc.simulation import simulate
 
 needs_kernel = pytest.mark.skipif(not kernel.available(),
                                   reason=f"compiled kernel not built: {kernel.IMPORT_ERROR}")
@@ -219,7 +220,8 @@ def test_supports_only_the_compiled_controllers():
     assert kernel.supports(plant, tf.SlidingModeController(estimate, gains))
     assert not kernel.supports(plant, Custom(estimate, gains))
     assert "Custom" in kernel.unsupported_reason(plant, Custom(estimate, gains))
-    assert kernel.supports(plant, "ct-pd") and not kernel.supports(plant, "lqr")
+    assert kernel.supports(plant, tf.ComputedTorquePD)
+    assert not kernel.supports(plant, Custom)
 
 
 @needs_kernel

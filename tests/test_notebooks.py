@@ -10,7 +10,7 @@ import pinocchio as pin
 import pytest
 
 import taskspace_fsmc as tf
-from taskspace_fsmc.reproduce import PaperScenario, run_paper_steps
+from taskspace_fsmc.paper.scenario import PaperScenario, run_paper_steps
 
 NOTEBOOKS = Path(__file__).resolve().parent.parent / "notebooks"
 nbformat = pytest.importorskip("nbformat", reason="pip install nbformat nbclient ipykernel")
@@ -80,8 +80,8 @@ def test_ur5_notebook_matches_a_direct_run(tmp_path, monkeypatch):
 
 
 def test_tuning_notebook_matches_a_direct_run(tmp_path, monkeypatch):
-    from taskspace_fsmc import paper
-    from taskspace_fsmc.reproduce import paper_rollout_spec
+    from taskspace_fsmc.paper import arm as paper
+    from taskspace_fsmc.paper.scenario import paper_rollout_spec
     from taskspace_fsmc.tuning import FSMCParameterization, TuningObjective, stability_bounds, tune
 
     monkeypatch.setenv("TASKSPACE_FSMC_NB_BUDGET", "10")

@@ -13,7 +13,7 @@ import pinocchio as pin
 import pytest
 from conftest import random_two_link_states
 
-from taskspace_fsmc import paper
+from taskspace_fsmc.paper import arm as paper
 
 RTOL = 1e-9
 N_STATES = 120

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 import taskspace_fsmc as tf
-from taskspace_fsmc import paper
 from taskspace_fsmc.controllers.base import TaskSpaceController
+from taskspace_fsmc.paper import arm as paper
 
 GAINS = tf.FSMCGains(lam=[50, 100], K=[100, 200], A=[[90, 0], [0, 100]])
 

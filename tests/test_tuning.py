@@ -8,9 +8,8 @@ import numpy as np
 import pytest
 
 import taskspace_fsmc as tf
-from taskspace_fsmc import paper
-from taskspace_fsmc.parallel import ProcessExecutor, SerialExecutor
-from taskspace_fsmc.reproduce import PaperScenario, paper_rollout_spec, table_gains
+from taskspace_fsmc.paper import arm as paper
+from taskspace_fsmc.paper.scenario import PaperScenario, paper_rollout_spec, table_gains
 from taskspace_fsmc.tuning import (
     PENALTY,
     CostWeights,
@@ -22,6 +21,7 @@ from taskspace_fsmc.tuning import (
     stability_bounds,
     tune,
 )
+from taskspace_fsmc.tuning.executors import ProcessExecutor, SerialExecutor
 
 SHORT = 0.3  # s: tuning mechanics need only a short rollout
 
@@ -141,7 +141,7 @@ def test_same_seed_same_result_serial_and_two_processes(objective, bounds):
 
 def test_dask_local_cluster_on_loopback_gives_the_serial_result(objective, bounds):
     pytest.importorskip("dask.distributed")
-    from taskspace_fsmc.parallel import DaskExecutor
+    from taskspace_fsmc.tuning.executors import DaskExecutor
 
     serial = run(objective, bounds, SerialExecutor())
     ex = DaskExecutor(None, workers=2)
@@ -181,8 +181,8 @@ def test_samba_on_the_reference_scenario_meets_the_papers_claims():
     Paper's cost (MRSE) and the stability-derived box: at least 30 % below Table II's MRSE
     and below Table III's. With the effort weight: below Table II on MRSE and RMS torque.
     """
-    from taskspace_fsmc import kernel
-    from taskspace_fsmc.reproduce import TuningPlan, run_paper_tuning
+    from taskspace_fsmc.paper.scenario import TuningPlan, run_paper_tuning
+    from taskspace_fsmc.simulation import compiled as kernel
 
     if not kernel.available():
         pytest.skip("400-rollout tuning runs in seconds only with the compiled kernel")

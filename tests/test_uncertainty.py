@@ -61,8 +61,8 @@ def test_perturbed_urdf_loads_with_the_scaled_masses(tmp_path):
 
 
 def run_two_link(effects):
-    from taskspace_fsmc import paper
-    from taskspace_fsmc.reproduce import PaperScenario, table_gains
+    from taskspace_fsmc.paper import arm as paper
+    from taskspace_fsmc.paper.scenario import PaperScenario, table_gains
 
     sc = PaperScenario()
     plant = tf.load_robot("two_link").task_model()

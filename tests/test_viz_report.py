@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 from browser import Browser
 
-from taskspace_fsmc.reproduce import PaperScenario, run_paper_steps
-from taskspace_fsmc.viz.animation import write_step_animations
+from taskspace_fsmc.paper.report import write_report
+from taskspace_fsmc.paper.reproduce import write_step_animations
+from taskspace_fsmc.paper.scenario import PaperScenario, run_paper_steps
 from taskspace_fsmc.viz.figures import save, trajectory_figure
 from taskspace_fsmc.viz.html_report import markdown_to_html, write_html_report
-from taskspace_fsmc.viz.report import write_report
 
 FIGURE_KEYS = [
     "fig3_trajectory_smc", "fig4_errors_smc", "fig5_torques_smc", "fig6_errors_fsmc",

@@ -3,7 +3,7 @@
      The paper's two-link arm (Table I): point masses at the distal end of each link, no link
      inertia. The arm moves in the vertical x-z plane, both joint axes are (0, -1, 0) and each
      link frame's x axis runs along the link, so that x = L1 cos q1 + L2 cos(q1+q2) and
-     z = L1 sin q1 + L2 sin(q1+q2) (NOTES.md). Gravity is -z with g = 9.8 (robot.json). -->
+     z = L1 sin q1 + L2 sin(q1+q2) (taskspace_fsmc/paper/notes.md). Gravity is -z with g = 9.8 (robot.json). -->
 <robot name="two_link_estimated">
   <link name="base_link"/>
   <joint name="joint1" type="revolute">

@@ -1,4 +1,9 @@
-"""Task-space controllers: SMC, FSMC and the baselines, behind one interface."""
+"""Task-space controllers: SMC, FSMC and the baselines, behind one interface, in one registry.
+
+Every controller class registers itself (:func:`register_controller`) and carries what the rest
+of the package needs: ``name``, ``gains_class``, ``kernel_law`` and ``default_gains``.
+:data:`CONTROLLERS` is the only list of them.
+"""
 
 from taskspace_fsmc.controllers.base import ControlCommand, TaskSpaceController
 from taskspace_fsmc.controllers.baselines import ComputedTorquePD
@@ -10,14 +15,14 @@ from taskspace_fsmc.controllers.gains import (
     PostureGains,
     SlidingGains,
 )
+from taskspace_fsmc.controllers.registry import (
+    CONTROLLERS,
+    controller_class,
+    default_gains,
+    register_controller,
+    unregister_controller,
+)
 from taskspace_fsmc.controllers.smc import BoundaryLayerSMC, SlidingModeController
-
-#: command-line names of the controllers
-CONTROLLERS = {
-    cls.name: cls
-    for cls in (SlidingModeController, FuzzySlidingModeController, BoundaryLayerSMC,
-                ComputedTorquePD)
-}
 
 __all__ = [
     "CONTROLLERS",
@@ -32,4 +37,8 @@ __all__ = [
     "SlidingGains",
     "SlidingModeController",
     "TaskSpaceController",
+    "controller_class",
+    "default_gains",
+    "register_controller",
+    "unregister_controller",
 ]

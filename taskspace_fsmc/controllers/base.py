@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -53,8 +54,29 @@ class TaskSpaceController(ABC):
             Ignored when the task uses every joint.
     """
 
-    #: short name used in results, the command line and reports
-    name: str = "controller"
+    #: registry name, used in results, the command line and reports (controllers.CONTROLLERS)
+    name: ClassVar[str]
+    #: the gains dataclass this controller takes
+    gains_class: ClassVar[type]
+    #: the control law of the compiled kernel that computes this controller exactly (a name of
+    #: simulation.compiled.laws()), or None: the Python engine runs it. A subclass that changes
+    #: the law must set it again (the kernel checks the class, not its parents).
+    kernel_law: ClassVar[str | None] = None
+
+    @classmethod
+    def default_gains(cls, model: TaskSpaceModel, q0: np.ndarray, dt: float = 1e-3) -> Any:
+        """Gains that work on ``model`` around ``q0`` for a control period ``dt`` (s).
+
+        See :mod:`taskspace_fsmc.controllers.defaults` for the scaling rules. A registered
+        controller defines it (the command line builds its defaults); others may not.
+        """
+        raise NotImplementedError(f"{cls.__name__} defines no default gains; pass its gains")
+
+    @classmethod
+    def kernel_gains(cls, gains: Any) -> dict[str, Any]:
+        """``gains`` as the compiled law reads them: field name -> value (the names of
+        ``_kernel.GAIN_FIELDS``); fields left out are zero."""
+        raise NotImplementedError(f"{cls.__name__} has no compiled law")
 
     def __init__(self, model: TaskSpaceModel, gains, *, torque_limit=None, force_limit=None,
                  posture: PostureGains | None = None):

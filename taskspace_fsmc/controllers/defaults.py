@@ -22,21 +22,18 @@ rows), the defaults put every axis on the same time scales whatever the arm's si
                                  0.5 / dt (0.5 per control step): no chattering
     kp = 400 1/s^2, kd = 40 1/s  computed-torque PD: critically damped at 20 rad/s
 
+Each controller class builds its own defaults from these (``default_gains``).
+
 Inside the boundary layer the switching term acts like a gain 2 K / gamma on s, so a residual
 Delta f leaves |s| ~ Delta f / (A + 2 K / gamma) and |e| ~ |s| / lam.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
-from taskspace_fsmc.controllers.gains import (
-    BoundaryLayerGains,
-    FSMCGains,
-    PDGains,
-    SlidingGains,
-)
-from taskspace_fsmc.errors import InvalidParameterError
 from taskspace_fsmc.model import TaskSpaceModel
 
 LAMBDA = 20.0
@@ -49,11 +46,25 @@ BOUNDARY = 0.05
 KP, KD = 400.0, 40.0
 
 
-def default_gains(kind: str, model: TaskSpaceModel, q0: np.ndarray, dt: float = 1e-3):
-    """Gains of controller ``kind`` (smc, fsmc, bl-smc, ct-pd) for ``model`` around q0.
+@dataclass(frozen=True)
+class SlidingScales:
+    """The default sliding-mode gains of one arm around q0 (rules in the module docstring).
 
-    ``dt`` is the control period (s) the boundary layer is sized for.
+    Attributes:
+        lam: surface slope per axis (1/s).
+        K: switching gain per axis (N or N m).
+        A: damping matrix (N s/m).
+        boundary: boundary-layer width (m/s): FSMC's gamma1 = gamma2 and BL-SMC's phi.
     """
+
+    lam: np.ndarray
+    K: np.ndarray
+    A: np.ndarray
+    boundary: float
+
+
+def sliding_scales(model: TaskSpaceModel, q0: np.ndarray, dt: float = 1e-3) -> SlidingScales:
+    """The default sliding gains for ``model`` around ``q0``, for a control period ``dt`` (s)."""
     terms = model.evaluate(np.asarray(q0, dtype=float), np.zeros(model.nv))
     D = terms.D_x
     d = np.abs(np.diag(D))
@@ -63,21 +74,11 @@ def default_gains(kind: str, model: TaskSpaceModel, q0: np.ndarray, dt: float = 
         return float(np.max(np.abs(np.linalg.eigvals(np.linalg.solve(D, np.diag(K))))))
 
     rho = max(1.0, fastest(d))
-    lam = np.full(n, LAMBDA)
     rotational = np.array([a.startswith("r") for a in model.axes])
     floor = np.where(rotational, np.mean(d[rotational]) if rotational.any() else 0.0,
                      np.mean(d[~rotational]) if (~rotational).any() else 0.0)
     A = DAMPING_RATE * (D + INERTIA_FLOOR * np.diag(floor))
-    push = np.array([PUSH_ANGULAR if a.startswith("r") else PUSH_LINEAR for a in model.axes])
+    push = np.where(rotational, PUSH_ANGULAR, PUSH_LINEAR)
     K = SWITCHING_ACCEL * d / rho + GRAVITY_ERROR * np.abs(terms.H_x) + push
-    gamma = max(BOUNDARY, 4.0 * dt * fastest(K))
-    if kind == "smc":
-        return SlidingGains(lam=lam, K=K, A=A)
-    if kind == "fsmc":
-        return FSMCGains(lam=lam, K=K, A=A, gamma1=gamma, gamma2=gamma)
-    if kind == "bl-smc":
-        return BoundaryLayerGains(lam=lam, K=K, A=A, phi=gamma)
-    if kind == "ct-pd":
-        return PDGains(kp=np.full(n, KP), kd=np.full(n, KD))
-    raise InvalidParameterError(
-        f"controller {kind!r} is not known; choose one of smc, fsmc, bl-smc, ct-pd")
+    boundary = max(BOUNDARY, 4.0 * dt * fastest(K))
+    return SlidingScales(lam=np.full(n, LAMBDA), K=K, A=A, boundary=boundary)

@@ -4,11 +4,14 @@ from __future__ import annotations
 
 import numpy as np
 
+from taskspace_fsmc.controllers.defaults import sliding_scales
 from taskspace_fsmc.controllers.gains import FSMCGains
+from taskspace_fsmc.controllers.registry import register_controller
 from taskspace_fsmc.controllers.smc import SlidingModeController
 from taskspace_fsmc.fuzzy import switching_function
 
 
+@register_controller
 class FuzzySlidingModeController(SlidingModeController):
     """F = (mu1 F_p + mu2 F_n) / (mu1 + mu2) = F^ - A s - K phi(s), per task axis.
 
@@ -17,10 +20,21 @@ class FuzzySlidingModeController(SlidingModeController):
     """
 
     name = "fsmc"
+    gains_class = FSMCGains
+    kernel_law = "sliding_fuzzy"
     gains: FSMCGains
 
     def __init__(self, model, gains: FSMCGains, **limits):
         super().__init__(model, gains, **limits)
+
+    @classmethod
+    def default_gains(cls, model, q0, dt=1e-3) -> FSMCGains:
+        s = sliding_scales(model, q0, dt)
+        return FSMCGains(lam=s.lam, K=s.K, A=s.A, gamma1=s.boundary, gamma2=s.boundary)
+
+    @classmethod
+    def kernel_gains(cls, g) -> dict:
+        return {"lam": g.lam, "K": g.K, "A": g.A, "gamma1": g.gamma1, "gamma2": g.gamma2}
 
     def switching(self, s: np.ndarray) -> np.ndarray:
         return switching_function(s, self.gains.gamma1, self.gains.gamma2)

@@ -8,60 +8,13 @@ from typing import Any
 import numpy as np
 
 from taskspace_fsmc.errors import InvalidParameterError, ShapeError
-from taskspace_fsmc.validation import known_keys
-
-
-def _as_floats(name: str, value: Any) -> np.ndarray:
-    """``value`` as a float array, or :class:`InvalidParameterError` naming the bad value."""
-    try:
-        return np.array(value, dtype=float)
-    except (TypeError, ValueError):
-        raise InvalidParameterError(
-            f"{name} must be a number or an array of numbers, got {value!r}") from None
-
-
-def _positive_vector(name: str, value: Any, n: int | None = None) -> np.ndarray:
-    arr = np.atleast_1d(_as_floats(name, value))
-    if arr.ndim != 1 or (n is not None and arr.shape != (n,)):
-        expected = f"({n},)" if n is not None else "(n,)"
-        raise ShapeError(f"{name} must have shape {expected}, got {arr.shape}")
-    if not np.all(np.isfinite(arr)) or np.any(arr <= 0):
-        raise InvalidParameterError(f"{name} must be finite and > 0 on every axis, got {arr}")
-    arr.setflags(write=False)
-    return arr
-
-
-def _positive_definite(name: str, value: Any, n: int) -> np.ndarray:
-    arr = _as_floats(name, value)
-    if arr.ndim == 1 and arr.shape == (n,):  # a diagonal given as a vector
-        arr = np.diag(arr)
-    if arr.shape != (n, n):
-        raise ShapeError(f"{name} must have shape ({n}, {n}) (or ({n},) for a diagonal), "
-                         f"got {arr.shape}")
-    if not np.all(np.isfinite(arr)):
-        raise InvalidParameterError(f"{name} must be finite, got {arr.tolist()}")
-    min_eig = float(np.linalg.eigvalsh(0.5 * (arr + arr.T)).min())
-    if min_eig <= 0:
-        raise InvalidParameterError(
-            f"{name} must be positive definite (s^T {name} s > 0 for all s != 0); its symmetric "
-            f"part has smallest eigenvalue {min_eig:.6g} <= 0: {arr.tolist()}"
-        )
-    arr.setflags(write=False)
-    return arr
-
-
-def _scalar(name: str, value: Any) -> float:
-    arr = _as_floats(name, value)
-    if arr.ndim != 0:
-        raise ShapeError(f"{name} must be a single number, got shape {arr.shape}: {value!r}")
-    return float(arr)
-
-
-def _positive_scalar(name: str, value: Any) -> float:
-    v = _scalar(name, value)
-    if not np.isfinite(v) or v <= 0:
-        raise InvalidParameterError(f"{name} must be finite and > 0, got {value!r}")
-    return v
+from taskspace_fsmc.validation import (
+    known_keys,
+    positive_definite,
+    positive_single,
+    positive_vector,
+    single,
+)
 
 
 class _GainsBase:
@@ -101,10 +54,10 @@ class SlidingGains(_GainsBase):
     A: np.ndarray
 
     def __post_init__(self):
-        lam = _positive_vector("lam", self.lam)
+        lam = positive_vector("lam", self.lam)
         object.__setattr__(self, "lam", lam)
-        object.__setattr__(self, "K", _positive_vector("K", self.K, len(lam)))
-        object.__setattr__(self, "A", _positive_definite("A", self.A, len(lam)))
+        object.__setattr__(self, "K", positive_vector("K", self.K, len(lam)))
+        object.__setattr__(self, "A", positive_definite("A", self.A, len(lam)))
 
 
 @dataclass(frozen=True, eq=False)
@@ -121,8 +74,8 @@ class FSMCGains(SlidingGains):
 
     def __post_init__(self):
         super().__post_init__()
-        object.__setattr__(self, "gamma1", _positive_scalar("gamma1", self.gamma1))
-        object.__setattr__(self, "gamma2", _positive_scalar("gamma2", self.gamma2))
+        object.__setattr__(self, "gamma1", positive_single("gamma1", self.gamma1))
+        object.__setattr__(self, "gamma2", positive_single("gamma2", self.gamma2))
 
 
 @dataclass(frozen=True, eq=False)
@@ -133,7 +86,7 @@ class BoundaryLayerGains(SlidingGains):
 
     def __post_init__(self):
         super().__post_init__()
-        object.__setattr__(self, "phi", _positive_scalar("phi", self.phi))
+        object.__setattr__(self, "phi", positive_single("phi", self.phi))
 
 
 @dataclass(frozen=True, eq=False)
@@ -149,9 +102,9 @@ class PDGains(_GainsBase):
     kd: np.ndarray
 
     def __post_init__(self):
-        kp = _positive_vector("kp", self.kp)
+        kp = positive_vector("kp", self.kp)
         object.__setattr__(self, "kp", kp)
-        object.__setattr__(self, "kd", _positive_vector("kd", self.kd, len(kp)))
+        object.__setattr__(self, "kd", positive_vector("kd", self.kd, len(kp)))
 
     @property
     def n_axes(self) -> int:
@@ -176,11 +129,11 @@ class PostureGains(_GainsBase):
     posture: np.ndarray | None = None
 
     def __post_init__(self):
-        kp = _scalar("posture kp", self.kp)
+        kp = single("posture kp", self.kp)
         if not (np.isfinite(kp) and kp >= 0):
             raise InvalidParameterError(f"posture kp must be finite and >= 0, got {self.kp!r}")
         object.__setattr__(self, "kp", kp)
-        object.__setattr__(self, "kd", _positive_scalar("posture kd", self.kd))
+        object.__setattr__(self, "kd", positive_single("posture kd", self.kd))
         if self.posture is not None:
             arr = np.asarray(self.posture, dtype=float)
             if arr.ndim != 1:

@@ -1,6 +1,6 @@
 """SAMBA: the self-adaptive modified bat algorithm (paper Section 6, Khooban and Niknam 2015).
 
-Read with ``/work/shared/paper/NOTES.md``; each equation is implemented as follows.
+Read with ``taskspace_fsmc/paper/notes.md`` (Section 6); each equation is implemented as follows.
 
 One iteration t = 1, 2, ...:
 
@@ -12,7 +12,7 @@ One iteration t = 1, 2, ...:
    of eq. (49) in its loudness update.
 
    - The walk (44), ``gbest + eps * A_mean * s * E`` (``eps`` uniform in [-1, 1] per
-     coordinate, ``s = walk_scale``): NOTES asks for a step that means the same on any box
+     coordinate, ``s = walk_scale``): the notes ask for a step that means the same on any box
      (Griewank's [-600, 600]), which BA gets from the bound widths, ``E = high - low``
      (``walk="width"``). Then the step only shrinks with ``A_mean``, which falls about as
      1/t (a bat accepts with probability A_i, and only accepting lowers A_i), so the walk
@@ -38,7 +38,7 @@ One iteration t = 1, 2, ...:
    gbest_j`` and ``test2_j = x_test,j if phi3 < phi4 else gbest_j``. Children are brought into
    the box like every other point; both are evaluated (two evaluations per bat, all children
    of the iteration in one batch); the better child is the bat's candidate and goes through
-   the acceptance test (45)-(46) (``mod1_selection="acceptance"``, default, as NOTES
+   the acceptance test (45)-(46) (``mod1_selection="acceptance"``, default, as the notes
    reads it). ``mod1_selection="greedy"`` selects as DE does: the child replaces the bat
    whenever ``f(child) <= f(x_i)``, with no loudness draw, and the replacement lowers A_i and
    sets r_i by (46) like an accepted move. It is an option only: with the children's

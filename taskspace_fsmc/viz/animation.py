@@ -33,7 +33,7 @@ import umsgpack
 from taskspace_fsmc.errors import InvalidParameterError, ShapeError
 from taskspace_fsmc.io import atomic_write_text
 from taskspace_fsmc.robots import Robot
-from taskspace_fsmc.simulate import SimulationResult
+from taskspace_fsmc.simulation import SimulationResult
 
 #: scene paths the page exposes (tests and users read them through ``window.viewer``)
 ROBOT_PATH = "/meshcat/robot"
@@ -523,26 +523,3 @@ def write_animation(
     """
     return atomic_write_text(path, animation_html(result, robot, fps=fps, title=title,
                                                   frame=frame))
-
-
-def write_step_animations(outcomes: dict, out_dir: str | Path, robot: Robot | None = None,
-                          fps: float = 30.0) -> dict[str, str]:
-    """One animation per reproduced step: ``animation_<key>.html`` in ``out_dir``.
-
-    Args:
-        outcomes: :func:`~taskspace_fsmc.reproduce.run_paper_steps`'s result.
-        robot: the arm they ran on (default: the paper's two-link arm).
-
-    Returns:
-        {step key: file name}, for the HTML report.
-    """
-    from taskspace_fsmc.robots import load_robot
-
-    robot = robot or load_robot("two_link")
-    files = {}
-    for key, outcome in outcomes.items():
-        name = f"animation_{key}.html"
-        write_animation(outcome.result, robot, Path(out_dir) / name, fps=fps,
-                        title=outcome.title)
-        files[key] = name
-    return files

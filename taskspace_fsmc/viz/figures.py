@@ -1,4 +1,9 @@
-"""Matplotlib figures of simulation results, in one style, with units on every axis."""
+"""Matplotlib figures of simulation results, in one style, with units on every axis.
+
+Figures are :class:`matplotlib.figure.Figure` objects drawn on their own canvas: nothing here
+touches pyplot's global state or the user's backend, so the package works inside a notebook
+or a GUI application as it does headless.
+"""
 
 from __future__ import annotations
 
@@ -6,13 +11,11 @@ import io
 from pathlib import Path
 
 import matplotlib
+import numpy as np
+from matplotlib.figure import Figure
 
-matplotlib.use("Agg")  # headless: figures are files
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from taskspace_fsmc.io import atomic_write_bytes  # noqa: E402
-from taskspace_fsmc.simulate import SimulationResult  # noqa: E402
+from taskspace_fsmc.io import atomic_write_bytes
+from taskspace_fsmc.simulation import SimulationResult
 
 STYLE = {
     "figure.figsize": (7.0, 4.2),
@@ -34,16 +37,23 @@ def unit(axis: str, linear: str, angular: str) -> str:
     return angular if axis.startswith("r") else linear
 
 
-def save(fig, path: Path) -> Path:
+def new_figure(nrows: int = 1, ncols: int = 1, **subplots) -> tuple[Figure, object]:
+    """A Figure in :data:`STYLE` and its axes (as ``plt.subplots`` returns them)."""
+    figsize = subplots.pop("figsize", STYLE["figure.figsize"])
+    fig = Figure(figsize=figsize, dpi=STYLE["figure.dpi"])
+    return fig, fig.subplots(nrows, ncols, **subplots)
+
+
+def save(fig: Figure, path: Path) -> Path:
+    """Write ``fig`` as a PNG at ``path``, atomically."""
     buf = io.BytesIO()
     fig.savefig(buf, format="png", bbox_inches="tight")
-    plt.close(fig)
     return atomic_write_bytes(path, buf.getvalue())
 
 
 def trajectory_figure(result: SimulationResult, title: str):
-    with plt.rc_context(STYLE):
-        fig, ax = plt.subplots(figsize=(5.2, 5.0))
+    with matplotlib.rc_context(STYLE):
+        fig, ax = new_figure(figsize=(5.2, 5.0))
         # the two position axes along which the reference moves most
         lin = [k for k, a in enumerate(result.axes) if not a.startswith("r")] or [0]
         spread = np.ptp(result.x_d[:, lin], axis=0)
@@ -64,9 +74,9 @@ def per_axis_figure(t, values, labels, ylabel, title, zoom_after: float | None =
     """``ylabel`` is one unit for all panels or a list with one per panel."""
     """One panel per column; with ``zoom_after`` a second column zooms on t >= zoom_after."""
     n = values.shape[1]
-    with plt.rc_context(STYLE):
+    with matplotlib.rc_context(STYLE):
         cols = 2 if zoom_after is not None else 1
-        fig, axes = plt.subplots(n, cols, sharex="col", squeeze=False,
+        fig, axes = new_figure(n, cols, sharex="col", squeeze=False,
                                  figsize=(9.0 if cols == 2 else 7.0, 2.2 * n + 0.6))
         for r in range(n):
             axes[r, 0].plot(t, values[:, r], color=f"C{r}")
@@ -106,75 +116,18 @@ def disturbance_figure(result: SimulationResult, title: str):
     return per_axis_figure(result.t, result.disturbance, labels, units, title)
 
 
-def torque_zoom_figure(results: dict[str, SimulationResult], t0: float, t1: float):
-    """Joint torques of several runs over a short window: chattering is seen here."""
-    first = next(iter(results.values()))
-    n = first.u.shape[1]
-    with plt.rc_context(STYLE):
-        fig, axes = plt.subplots(n, 1, sharex=True, figsize=(7.0, 2.2 * n + 0.6))
-        for label, res in results.items():
-            mask = (res.t >= t0) & (res.t <= t1)
-            for j in range(n):
-                axes[j].plot(res.t[mask], res.u[mask, j], label=label, lw=0.9)
-        for j in range(n):
-            axes[j].set_ylabel(f"u{j + 1} (N m)")
-        axes[0].legend(ncol=len(results))
-        axes[-1].set_xlabel("time (s)")
-        fig.suptitle(f"Joint torques, {t0:g}-{t1:g} s")
-        fig.tight_layout()
-    return fig
 
 
-def stability_figure(traces: dict, gains: dict):
-    """|Delta f_i| against K_i, per axis, for each step."""
-    n = next(iter(traces.values())).delta_f.shape[1]
-    with plt.rc_context(STYLE):
-        fig, axes = plt.subplots(n, 1, sharex=True, figsize=(7.0, 2.2 * n + 0.6))
-        for c, (label, tr) in enumerate(traces.items()):
-            for i in range(n):
-                axes[i].plot(tr.t, np.abs(tr.delta_f[:, i]), color=f"C{c}", label=f"|Δf| {label}")
-                axes[i].axhline(gains[label]["K"][i], color=f"C{c}", ls="--", lw=0.8,
-                                label=f"K {label}")
-        for i in range(n):
-            axes[i].set_ylabel(f"axis {i + 1} (N)")
-            axes[i].set_yscale("log")
-        axes[0].legend(ncol=2, fontsize=8)
-        axes[-1].set_xlabel("time (s)")
-        fig.suptitle("Stability condition (32): |Δf_i| must stay below K_i")
-        fig.tight_layout()
-    return fig
-
-
-def paper_figures(outcomes: dict, out_dir: Path) -> dict[str, str]:
-    """The figures of the paper's Figs 3-7 and 9-11 plus the engineer's extras.
-
-    Returns {figure key: file name} for the report.
-    """
-    out_dir = Path(out_dir)
-    smc, fsmc, ofsmc = outcomes["smc"], outcomes["fsmc"], outcomes["ofsmc"]
-    settle = smc.metrics.settling_window_s
-    plan = {
-        "fig3_trajectory_smc": trajectory_figure(smc.result, "Fig. 3: desired and actual (SMC)"),
-        "fig4_errors_smc": error_figure(smc.result, "Fig. 4: tracking error, SMC", settle),
-        "fig5_torques_smc": torque_figure(smc.result, "Fig. 5: joint torques, SMC"),
-        "fig6_errors_fsmc": error_figure(fsmc.result, "Fig. 6: tracking error, FSMC", settle),
-        "fig7_torques_fsmc": torque_figure(fsmc.result, "Fig. 7: joint torques, FSMC"),
-        "fig9_disturbance_ofsmc": disturbance_figure(
-            ofsmc.result, "Fig. 9: challenging disturbance, Step 3"),
-        "fig10_errors_ofsmc": error_figure(
-            ofsmc.result, "Fig. 10: tracking error, Step 3 (OFSMC)", settle),
-        "fig11_torques_ofsmc": torque_figure(ofsmc.result, "Fig. 11: joint torques, Step 3"),
-        "extra_trajectory_fsmc": trajectory_figure(fsmc.result, "Desired and actual (FSMC)"),
-        "extra_sliding_smc": sliding_figure(smc.result, "Sliding variable s, SMC", settle),
-        "extra_sliding_fsmc": sliding_figure(fsmc.result, "Sliding variable s, FSMC", settle),
-        "extra_torque_zoom": torque_zoom_figure(
-            {"SMC": smc.result, "FSMC": fsmc.result, "Step 3": ofsmc.result}, 5.0, 5.1),
-        "extra_stability": stability_figure(
-            {o.key: o.trace for o in (smc, fsmc, ofsmc)},
-            {o.key: o.result.gains for o in (smc, fsmc, ofsmc)}),
+def write_run_figures(result: SimulationResult, name: str, out_dir: str | Path,
+                      settle: float) -> dict[str, Path]:
+    """The figures of one run (trajectory, errors, torques, disturbance, sliding variable)."""
+    out = Path(out_dir)
+    figures = {
+        "trajectory": trajectory_figure(result, f"{name}: desired and actual"),
+        "errors": error_figure(result, f"{name}: tracking error", settle),
+        "torques": torque_figure(result, f"{name}: joint torques"),
+        "disturbance": disturbance_figure(result, f"{name}: disturbance"),
     }
-    files = {}
-    for key, fig in plan.items():
-        save(fig, out_dir / f"{key}.png")
-        files[key] = f"{key}.png"
-    return files
+    if np.any(result.s):  # controllers without a sliding variable record zeros
+        figures["sliding"] = sliding_figure(result, f"{name}: sliding variable", settle)
+    return {key: save(fig, out / f"{key}.png") for key, fig in figures.items()}

@@ -4,10 +4,7 @@ from __future__ import annotations
 
 import matplotlib
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-
-from taskspace_fsmc.viz.figures import STYLE  # noqa: E402
+from taskspace_fsmc.viz.figures import STYLE, new_figure
 
 
 def convergence_figure(runs: dict, title: str = "SAMBA tuning convergence",
@@ -17,8 +14,8 @@ def convergence_figure(runs: dict, title: str = "SAMBA tuning convergence",
     ``relative`` divides each run's best cost by its first iteration's, so runs with costs of
     different units or sizes share one axis.
     """
-    with plt.rc_context(STYLE):
-        fig, (ax, axp) = plt.subplots(2, 1, sharex=True, figsize=(7.0, 5.2),
+    with matplotlib.rc_context(STYLE):
+        fig, (ax, axp) = new_figure(2, 1, sharex=True, figsize=(7.0, 5.2),
                                       gridspec_kw={"height_ratios": [2, 1]})
         for c, (label, records) in enumerate(runs.items()):
             nfev = [r.nfev for r in records]

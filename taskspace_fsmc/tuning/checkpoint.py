@@ -34,7 +34,11 @@ from typing import Any
 
 import numpy as np
 
-from taskspace_fsmc.errors import CheckpointMismatchError, CheckpointNotFoundError
+from taskspace_fsmc.errors import (
+    CheckpointMismatchError,
+    CheckpointNotFoundError,
+    ResumeMismatchError,
+)
 from taskspace_fsmc.io import atomic_write_bytes
 
 CHECKPOINT_NAME = "checkpoint.npz"
@@ -85,6 +89,7 @@ class Evaluation:
     """One cost evaluation: the cost, the metrics it came from, and why it failed if it did.
 
     Defined here, where the journal stores it, and used by :mod:`taskspace_fsmc.tuning`.
+    Costs are in the objective's units (m for the paper's MRSE).
     """
 
     cost: float
@@ -223,3 +228,74 @@ def check_settings(checkpoint: Checkpoint, given: dict, folder: str | Path,
             f"the checkpoint in {folder} is of another run: {'; '.join(diff)} differ. A run "
             f"resumes only with the settings it was started with; start a new run in another "
             f"folder to change them")
+
+
+class JournalReplay:
+    """Serves a resumed run from an earlier run's journal, checking it asks for the same.
+
+    The tuner hands every batch the optimizer asks for to :meth:`batch` and every iteration
+    record to :meth:`iteration`; while the journal lasts they return the journaled answers
+    (and raise :class:`~taskspace_fsmc.errors.ResumeMismatchError` if the request differs),
+    after it they return None and the run goes on live.
+    """
+
+    def __init__(self, journal: Checkpoint, folder: str | Path):
+        self.journal = journal
+        self.folder = folder
+        self.batches_served = 0
+        self.iterations_served = 0
+
+    @property
+    def nfev(self) -> int:
+        return self.journal.nfev
+
+    def batch(self, X: np.ndarray) -> list[Evaluation] | None:
+        """The journaled evaluations of batch X, or None once the journal is used up."""
+        k = self.batches_served
+        if k >= len(self.journal.batches):
+            return None
+        journaled = self.journal.batches[k]
+        if X.shape != journaled.shape or X.tobytes() != journaled.tobytes():
+            raise ResumeMismatchError(
+                f"replaying the checkpoint in {self.folder}, batch {k + 1} asks for other "
+                f"points than the journal holds (shape {X.shape} against {journaled.shape}, "
+                f"max difference {_max_difference(X, journaled)}); the optimizer or the "
+                f"objective is not the one that wrote it. Resume needs the same code and "
+                f"settings")
+        self.batches_served += 1
+        return self.journal.batch_entries(k)
+
+    def iteration(self, key: tuple, label: int) -> dict | None:
+        """The journaled record of this iteration (its fields as a dict), or None.
+
+        ``key`` is what the replay must reproduce (iteration, nfev, best cost, pr1, pr2,
+        NaN written as "nan"); ``label`` is the iteration's number, for the message.
+        """
+        k = self.iterations_served
+        if k >= len(self.journal.iterations):
+            return None
+        stored = self.journal.iterations[k]
+        stored_key = iteration_key(stored)
+        if stored_key != key:
+            raise ResumeMismatchError(
+                f"replaying the checkpoint in {self.folder}, iteration {label} ended at {key} "
+                f"(iteration, nfev, best cost, pr1, pr2) but the journal says {stored_key}; "
+                f"resume needs the same code and settings")
+        self.iterations_served += 1
+        return stored
+
+
+def iteration_key(record: dict) -> tuple:
+    """What a replayed iteration must reproduce (NaN compared as equal to NaN)."""
+
+    def exact(v: float) -> float | str:
+        return "nan" if math.isnan(v) else v
+
+    return (record["iteration"], record["nfev"], exact(record["best_cost"]),
+            exact(record["pr1"]), exact(record["pr2"]))
+
+
+def _max_difference(X: np.ndarray, Y: np.ndarray) -> str:
+    if X.shape != Y.shape:
+        return "n/a"
+    return f"{float(np.max(np.abs(X - Y))):.3g}" if X.size else "0"

@@ -162,9 +162,10 @@ abs(u3 - u2) over time); RMS torque changes by {_fmt(tc['step2_to_step3_rms_chan
 
 - **Trajectory, initial state, duration, step, integrator** are not given in the paper; ours
   are listed above. Absolute error figures therefore cannot match the paper's digit for digit.
-- **Misprints corrected** (NOTES.md): eqs (55), (57), (61), (63) and the FSMC memberships
-  (37)-(38), read as the standard Z/S splines, continuous for any gamma. The corrected closed
-  form agrees with Pinocchio to round-off (tests/test_paper_closed_form.py).
+- **Misprints corrected** (equation by equation in [paper-notes.md](paper-notes.md)): eqs
+  (55), (57), (61), (63) and the FSMC memberships (37)-(38), read as the standard Z/S splines,
+  continuous for any gamma. The corrected closed form agrees with Pinocchio to round-off
+  (tests/test_paper_closed_form.py).
 - **Frame**: the paper's closed forms live in the rotating tip frame; we track position in the
   world frame, with D_x,world = R D_x,tip R^T, so the gains act on world X and Y.
 - **Disturbance of Step 3**: Fig. 9 has no formula; ours is documented above.

@@ -23,58 +23,77 @@ NaN or infinite cost: that evaluation costs PENALTY + 1 and keeps its reason ("r
 ValueError: ...", "cost was NaN", "diverged at t=0.42 s: ..."); the run goes on, and the
 failures are counted and listed (failures.jsonl) with their points.
 
-Fault tolerance: the executors re-run the work of a worker that dies (see
-:mod:`taskspace_fsmc.parallel`), and :func:`tune` keeps a checkpoint in its ``log_dir``: the
-journal is the state. Every batch the optimizer asks for is journaled (X bit for bit, the
-evaluations) and the checkpoint rewritten atomically after every batch and every
-iteration; ``tune(..., resume_from=DIR)`` re-runs SAMBA from the same seed, serves each batch
-from the journal while the requested points equal the journaled ones, then goes on live.
-SAMBA being deterministic given its seed and the costs, the resumed run reaches the
-uninterrupted run's result bit for bit (details in :mod:`taskspace_fsmc.checkpoint`).
+The decision vector is an interface (:class:`Parameterization`): a controller is tuned through
+its own parameterisation, and the run (:mod:`taskspace_fsmc.tuning.run`) needs only its size,
+names and decode/encode.
 """
 
 from __future__ import annotations
 
-import json
 import math
-import time
 import traceback
 import uuid
+import weakref
+from abc import ABC, abstractmethod
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from taskspace_fsmc.checkpoint import Evaluation
-from taskspace_fsmc.controllers import FSMCGains, FuzzySlidingModeController
+from taskspace_fsmc.controllers import FSMCGains, FuzzySlidingModeController, TaskSpaceController
 from taskspace_fsmc.disturbances import Disturbance
-from taskspace_fsmc.errors import (
-    InvalidParameterError,
-    ResumeMismatchError,
-    SimulationError,
-)
-from taskspace_fsmc.io import atomic_write_json, atomic_write_text
+from taskspace_fsmc.errors import InvalidParameterError, SimulationError
 from taskspace_fsmc.metrics import compute_metrics
 from taskspace_fsmc.model import TaskSpaceModel
-from taskspace_fsmc.optimize import samba
 from taskspace_fsmc.references import Reference
 from taskspace_fsmc.robots import load_robot
-from taskspace_fsmc.simulate import SimulationSettings, simulate
+from taskspace_fsmc.simulation import SimulationSettings, simulate
 from taskspace_fsmc.stability import stability_margins, stability_trace
+from taskspace_fsmc.tuning.checkpoint import Evaluation
 from taskspace_fsmc.uncertainty import ModelPerturbation
+from taskspace_fsmc.validation import bounded, choice, finite, integer
 
 #: cost of a failed rollout (m): far above any finished run's MRSE
 PENALTY = 10.0
 
 
 # -- the decision vector ---------------------------------------------------------------------
+class Parameterization(ABC):
+    """Maps between a controller's gains and the optimizer's decision vector.
+
+    Subclasses are frozen dataclasses (the checkpoint records their fields) and name the
+    controller class they tune in ``controller``.
+    """
+
+    #: the controller class whose gains this decodes to
+    controller: type[TaskSpaceController]
+
+    @property
+    @abstractmethod
+    def size(self) -> int:
+        """Length of the decision vector."""
+
+    @abstractmethod
+    def names(self) -> list[str]:
+        """One name per coordinate, for reports and the search box."""
+
+    @abstractmethod
+    def decode(self, x: np.ndarray) -> Any:
+        """The gains object of decision vector ``x``."""
+
+    @abstractmethod
+    def encode(self, gains: Any) -> np.ndarray:
+        """The decision vector of ``gains``."""
+
+
 @dataclass(frozen=True)
-class FSMCParameterization:
-    """Maps between FSMCGains and the decision vector."""
+class FSMCParameterization(Parameterization):
+    """Maps between FSMCGains and x = [lam, K, A (diagonal or Cholesky), gamma1, gamma2]."""
 
     n_axes: int
     full_A: bool = False
+    controller = FuzzySlidingModeController
 
     @property
     def n_A(self) -> int:
@@ -130,14 +149,17 @@ class GainBounds:
     gamma: tuple[float, float] = (0.02, 1.0)
 
     def __post_init__(self):
-        for name in ("lam", "K", "A", "gamma"):
-            lo, hi = getattr(self, name)
-            if not (0 < lo < hi and math.isfinite(hi)):
+        for name in ("lam", "K", "A", "gamma", "A_offdiag"):
+            pair = getattr(self, name)
+            if not isinstance(pair, (tuple, list)) or len(pair) != 2:
+                raise InvalidParameterError(f"{name} bounds must be a pair (low, high), got "
+                                            f"{pair!r}")
+            lo, hi = (finite(f"{name} bound", v) for v in pair)
+            if name != "A_offdiag" and not 0 < lo < hi:
                 raise InvalidParameterError(
                     f"{name} bounds must satisfy 0 < low < high < inf, got ({lo}, {hi})")
-        lo, hi = self.A_offdiag
-        if not lo < hi:
-            raise InvalidParameterError(f"A_offdiag bounds need low < high, got ({lo}, {hi})")
+            if not lo < hi:
+                raise InvalidParameterError(f"{name} bounds need low < high, got ({lo}, {hi})")
 
 
 @dataclass(frozen=True)
@@ -151,8 +173,7 @@ class CostWeights:
 
     def __post_init__(self):
         for k, v in asdict(self).items():
-            if not (math.isfinite(v) and v >= 0):
-                raise InvalidParameterError(f"cost weight {k} must be finite and >= 0, got {v}")
+            bounded(f"cost weight {k}", v)
 
 
 # -- one rollout -----------------------------------------------------------------------------
@@ -190,12 +211,8 @@ class RolloutSpec:
     aggregate: str = "mean"
 
     def __post_init__(self):
-        if self.aggregate not in ("mean", "worst"):
-            raise InvalidParameterError(f"aggregate must be 'mean' or 'worst', got "
-                                        f"{self.aggregate!r}")
-        if int(self.plant_samples) != self.plant_samples or self.plant_samples < 0:
-            raise InvalidParameterError(f"plant_samples must be an integer >= 0, got "
-                                        f"{self.plant_samples}")
+        choice("aggregate", self.aggregate, ("mean", "worst"))
+        integer("plant_samples", self.plant_samples, 0)
 
     def build(self) -> tuple[list[TaskSpaceModel], TaskSpaceModel]:
         """(plants, estimate): the nominal plant or its seeded samples, and the estimate."""
@@ -217,14 +234,31 @@ class RolloutSpec:
         return plants, nominal.with_model(est_model)
 
 
+# Built models and sampled plans, per objective and per process (an objective pickled to a
+# worker keeps its key). An entry is dropped when the last objective holding its key is freed.
 _MODEL_CACHE: dict[int, tuple[list[TaskSpaceModel], TaskSpaceModel]] = {}
 _PLAN_CACHE: dict[int, list] = {}
+_HOLDERS: dict[int, int] = {}
+
+
+def _hold(objective: TuningObjective) -> None:
+    key = objective.key
+    _HOLDERS[key] = _HOLDERS.get(key, 0) + 1
+    weakref.finalize(objective, _release, key)
+
+
+def _release(key: int) -> None:
+    _HOLDERS[key] -= 1
+    if _HOLDERS[key] == 0:
+        del _HOLDERS[key]
+        _MODEL_CACHE.pop(key, None)
+        _PLAN_CACHE.pop(key, None)
 
 
 class TuningObjective:
     """The cost of a decision vector; picklable, models built once per process."""
 
-    def __init__(self, spec: RolloutSpec, parameterization: FSMCParameterization,
+    def __init__(self, spec: RolloutSpec, parameterization: Parameterization,
                  weights: CostWeights | None = None, torque_limits: np.ndarray | None = None):
         self.spec = spec
         self.parameterization = parameterization
@@ -233,6 +267,12 @@ class TuningObjective:
         # a token unique to this objective (kept when pickled to workers): a key built from
         # repr(spec) could collide, since default reprs of references hold memory addresses
         self.key = uuid.uuid4().int
+        _hold(self)
+
+    @property
+    def controller_name(self) -> str:
+        """The registry name of the controller being tuned."""
+        return self.parameterization.controller.name
 
     def models(self):
         """(plants, estimate), built once per process; the reference is checked then.
@@ -258,7 +298,7 @@ class TuningObjective:
         ``plant`` and ``estimate`` come from :meth:`models`, which has checked the reference.
         """
         spec = self.spec
-        controller = FuzzySlidingModeController(estimate, gains)
+        controller = self.parameterization.controller(estimate, gains)
         qd0 = None if spec.qd0 is None else np.asarray(spec.qd0)
         return simulate(plant, controller, spec.reference, spec.disturbance,
                         q0=np.asarray(spec.q0), qd0=qd0,
@@ -267,21 +307,21 @@ class TuningObjective:
     @property
     def compiled(self) -> bool:
         """True when the rollouts run in the compiled kernel."""
-        from taskspace_fsmc import kernel
+        from taskspace_fsmc.simulation import compiled
 
-        return kernel.available()
+        return compiled.supports_controller(self.parameterization.controller)
 
     def _plans(self):
         """One compiled RolloutPlan per plant sample, sampled once per process."""
         if self.key not in _PLAN_CACHE:
-            from taskspace_fsmc.kernel import RolloutPlan
+            from taskspace_fsmc.simulation.compiled import RolloutPlan
 
             plants, estimate = self.models()
             spec = self.spec
             qd0 = None if spec.qd0 is None else np.asarray(spec.qd0)
             _PLAN_CACHE[self.key] = [
-                RolloutPlan(plant, estimate, "fsmc", spec.reference, spec.disturbance,
-                            np.asarray(spec.q0), qd0, spec.settings,
+                RolloutPlan(plant, estimate, self.parameterization.controller, spec.reference,
+                            spec.disturbance, np.asarray(spec.q0), qd0, spec.settings,
                             settling_window=spec.settling_window_s)
                 for plant in plants]
         return _PLAN_CACHE[self.key]
@@ -339,6 +379,10 @@ class TuningObjective:
     def __getstate__(self):
         return self.__dict__  # the caches are module-level: nothing heavy is pickled
 
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        _hold(self)
+
 
 def _stop_reason(m: dict) -> str:
     """Why a rollout stopped, e.g. "diverged at t=0.42 s: SimulationDivergedError: ..."."""
@@ -352,7 +396,7 @@ def _penalised(reason: str) -> Evaluation:
     return Evaluation(PENALTY + 1.0, None, None, None, reason)
 
 
-def _checked(ev: Any) -> Evaluation:
+def penalise_invalid(ev: Any) -> Evaluation:
     """``ev`` if it is an Evaluation with a finite cost, else a penalised one saying why."""
     if not isinstance(ev, Evaluation):
         return _penalised(f"returned {type(ev).__name__}, not an Evaluation")
@@ -391,10 +435,10 @@ def safe_evaluations(objective: TuningObjective, X: np.ndarray,
         if len(X) == 1:
             return [_raised(exc)]
         return [safe_evaluations(objective, x[None, :], threads)[0] for x in X]
-    return [_checked(e) for e in results]
+    return [penalise_invalid(e) for e in results]
 
 
-def _evaluate(job: tuple[TuningObjective, np.ndarray]) -> Evaluation:
+def evaluate_job(job: tuple[TuningObjective, np.ndarray]) -> Evaluation:
     """The executors' job: one point, single-threaded, a failure penalised (not raised)."""
     objective, x = job
     return safe_evaluations(objective, np.asarray(x, dtype=float)[None, :], threads=1)[0]
@@ -453,296 +497,3 @@ def stability_bounds(objective: TuningObjective, start: FSMCGains,
     return StabilityBounds(max_df.tolist(), max_dd.tolist(), margin,
                            np.concatenate([np.ravel(v) for v in low]),
                            np.concatenate([np.ravel(v) for v in high]))
-
-
-# -- the tuner -------------------------------------------------------------------------------
-@dataclass(frozen=True)
-class IterationRecord:
-    iteration: int
-    nfev: int
-    best_cost: float
-    pr1: float
-    pr2: float
-    elapsed_s: float
-
-
-@dataclass(frozen=True)
-class FailureRecord:
-    """A penalised evaluation: its number in the run (from 1), point, cost and reason."""
-
-    evaluation: int
-    x: list[float]
-    cost: float
-    reason: str
-
-
-@dataclass(frozen=True)
-class TuningResult:
-    """Best gains, their evaluation, the search box and the history of the run.
-
-    ``failed_evaluations`` lists the penalised evaluations; ``replayed_evaluations`` counts
-    those served from a checkpoint when the run was resumed (not evaluated again).
-    """
-
-    gains: FSMCGains
-    cost: float
-    evaluation: Evaluation
-    bounds: StabilityBounds
-    parameter_names: list[str]
-    iterations: list[IterationRecord]
-    nfev: int
-    failures: int
-    message: str
-    wall_time_s: float
-    executor: str
-    seed: int | None = None
-    failed_evaluations: list[FailureRecord] = field(default_factory=list)
-    replayed_evaluations: int = 0
-
-    def best_gains_json(self) -> dict:
-        """The best_gains.json document (loadable by ``simulate --gains``)."""
-        return {"controller": "fsmc", "gains": self.gains.to_dict(), "cost": self.cost,
-                "mrse_m": self.evaluation.mrse_m, "rms_torque_Nm": self.evaluation.rms_torque_Nm,
-                "chattering_Nm": self.evaluation.chattering_Nm, "nfev": self.nfev,
-                "search_box": {"names": self.parameter_names, "low": self.bounds.low.tolist(),
-                               "high": self.bounds.high.tolist()},
-                "stability": {"max_abs_delta_f_N": self.bounds.max_abs_delta_f_N,
-                              "max_abs_dDx_ii_dt": self.bounds.max_abs_dDx_ii_dt,
-                              "margin": self.bounds.margin}}
-
-
-def tune(
-    objective: TuningObjective,
-    bounds: StabilityBounds,
-    *,
-    budget: int = 1000,
-    population: int = 20,
-    seed: int | None = 0,
-    executor: Any = None,
-    start: FSMCGains | None = None,
-    progress: bool = False,
-    log_dir: str | Path | None = None,
-    threads: int | None = None,
-    resume_from: str | Path | None = None,
-    **samba_options: Any,
-) -> TuningResult:
-    """Run SAMBA on ``objective`` inside ``bounds``.
-
-    Args:
-        budget: evaluations (rollouts per plant sample).
-        population: bats.
-        seed: the run's seed: same seed, same result on any executor. None: a fresh one,
-            recorded in the checkpoint (and ``result.seed``) so the run can still be resumed.
-        executor: where batches run (see taskspace_fsmc.parallel); None: this process, where
-            with the compiled kernel each batch runs as one call spread over ``threads``
-            (default: every core); elsewhere each worker runs its rollouts single-threaded.
-        start: a point to seed the first bat with (clipped into the box), e.g. Table II.
-        progress: a tqdm bar with evaluations, best cost and elapsed time.
-        log_dir: the run's folder: checkpoint.npz (after every batch and iteration),
-            iterations.jsonl and failures.jsonl are written there as the run goes, each
-            atomically. Default: ``resume_from``.
-        resume_from: the log_dir of an earlier run with the same settings (seed None: the
-            checkpoint's) to continue; its journaled evaluations are replayed, not re-run.
-        samba_options: passed to :func:`taskspace_fsmc.optimize.samba`.
-
-    Raises:
-        CheckpointNotFoundError: ``resume_from`` holds no checkpoint.
-        CheckpointMismatchError: its checkpoint is of a run with other settings.
-        ResumeMismatchError: replaying it, SAMBA asked for other points than it journaled.
-    """
-    from taskspace_fsmc.checkpoint import Checkpoint, check_settings, read_checkpoint
-    from taskspace_fsmc.parallel import SerialExecutor
-
-    executor = executor or SerialExecutor()
-    objective.models()  # a scenario error (e.g. an unreachable reference) stops here, once
-    p = objective.parameterization
-    x0 = None if start is None else np.clip(p.encode(start), bounds.low, bounds.high)
-    replay = read_checkpoint(resume_from) if resume_from is not None else None
-    if seed is None:
-        seed = (replay.settings.get("seed") if replay is not None
-                else int(np.random.SeedSequence().entropy))
-    if log_dir is None:
-        log_dir = resume_from
-    if (log_dir is not None or replay is not None) and not isinstance(seed, int):
-        raise InvalidParameterError(
-            f"a run with a checkpoint needs an int seed (or None for a fresh one), got "
-            f"{type(seed).__name__}")
-    settings = run_settings(objective, bounds, budget=budget, population=population, seed=seed,
-                            x0=x0, samba_options=samba_options)
-    if replay is not None:
-        check_settings(replay, settings, resume_from)
-    state = Checkpoint(settings=replay.settings if replay is not None else settings)
-    replayed = {"batches": 0, "iterations": 0}
-    started = time.perf_counter() - (replay.elapsed_s if replay is not None else 0.0)
-    records: list[IterationRecord] = []
-    bar = None
-    if progress:
-        from tqdm import tqdm
-
-        bar = tqdm(total=budget, desc="tune", unit="eval",
-                   initial=replay.nfev if replay is not None else 0)
-        if replay is not None and replay.entries:
-            bar.set_postfix(best=f"{min(e.cost for e in replay.entries):.4g}")
-
-    in_process = isinstance(executor, SerialExecutor) and objective.compiled
-
-    def save() -> None:
-        if log_dir is None:
-            return
-        state.iterations = [asdict(r) for r in records]
-        state.elapsed_s = time.perf_counter() - started
-        state.write(log_dir)
-
-    def batch(X: np.ndarray) -> np.ndarray:
-        X = np.array(X, dtype=float)
-        k = replayed["batches"]
-        if replay is not None and k < len(replay.batches):
-            journaled = replay.batches[k]
-            if X.shape != journaled.shape or X.tobytes() != journaled.tobytes():
-                raise ResumeMismatchError(
-                    f"replaying the checkpoint in {resume_from}, batch {k + 1} asks for other "
-                    f"points than the journal holds (shape {X.shape} against "
-                    f"{journaled.shape}, max difference "
-                    f"{_max_difference(X, journaled)}); the optimizer or the objective is not "
-                    f"the one that wrote it. Resume needs the same code and settings")
-            replayed["batches"] += 1
-            entries = replay.batch_entries(k)
-            state.batches.append(X)
-            state.entries.extend(entries)
-            return np.array([e.cost for e in entries], dtype=float)
-        if in_process:  # one compiled batch over this process's threads
-            results = safe_evaluations(objective, X, threads=threads)
-        else:
-            results = [_checked(e) for e in executor.map(_evaluate, [(objective, x) for x in X])]
-        state.batches.append(X)
-        state.entries.extend(results)
-        save()
-        if log_dir is not None and any(e.failure is not None for e in results):
-            atomic_write_text(Path(log_dir) / "failures.jsonl",
-                              _failures_text(_failure_records(state)))
-        if bar is not None:
-            bar.update(len(results))
-            bar.set_postfix(best=f"{min(e.cost for e in state.entries):.4g}")
-        return np.array([e.cost for e in results], dtype=float)
-
-    def on_iteration(intermediate) -> bool:
-        pr1 = float(intermediate.pr1_history[-1]) if len(intermediate.pr1_history) else math.nan
-        pr2 = float(intermediate.pr2_history[-1]) if len(intermediate.pr2_history) else math.nan
-        record = IterationRecord(int(intermediate.nit), int(intermediate.nfev),
-                                 float(intermediate.fun), pr1, pr2,
-                                 time.perf_counter() - started)
-        k = replayed["iterations"]
-        if replay is not None and k < len(replay.iterations):
-            stored = IterationRecord(**replay.iterations[k])
-            if _iteration_key(stored) != _iteration_key(record):
-                raise ResumeMismatchError(
-                    f"replaying the checkpoint in {resume_from}, iteration {record.iteration} "
-                    f"ended at {_iteration_key(record)} (iteration, nfev, best cost, pr1, pr2) "
-                    f"but the journal says {_iteration_key(stored)}; resume needs the same "
-                    f"code and settings")
-            replayed["iterations"] += 1
-            records.append(stored)  # its original wall time
-            return False
-        records.append(record)
-        save()
-        if log_dir is not None:
-            atomic_write_text(Path(log_dir) / "iterations.jsonl",
-                              "".join(json.dumps(asdict(r)) + "\n" for r in records))
-        return False
-
-    try:
-        res = samba(batch, list(zip(bounds.low, bounds.high, strict=True)), max_evals=budget,
-                    population=population, seed=seed, vectorized=True, callback=on_iteration,
-                    x0=x0, **samba_options)
-    finally:
-        if bar is not None:
-            bar.close()
-    state.finished, state.message = True, res.message
-    save()
-    best = _journaled_evaluation(state, np.asarray(res.x, dtype=float))
-    if best is None:  # the optimizer's best point is always one it evaluated; just in case
-        best = objective.evaluate(res.x)
-    failed = _failure_records(state)
-    return TuningResult(
-        gains=p.decode(res.x), cost=float(res.fun), evaluation=best, bounds=bounds,
-        parameter_names=p.names(), iterations=records, nfev=int(res.nfev),
-        failures=len(failed), message=res.message,
-        wall_time_s=time.perf_counter() - started,
-        executor=(f"this process, compiled kernel on {threads or 'all'} threads" if in_process
-                  else getattr(executor, "description", type(executor).__name__)),
-        seed=seed, failed_evaluations=failed,
-        replayed_evaluations=replay.nfev if replay is not None else 0)
-
-
-def run_settings(objective: TuningObjective, bounds: StabilityBounds, *, budget: int,
-                 population: int, seed: int, x0: np.ndarray | None,
-                 samba_options: dict) -> dict:
-    """What a run's result depends on, as the checkpoint records it (executors excluded)."""
-    from taskspace_fsmc import __version__
-    from taskspace_fsmc.checkpoint import describe, normalised
-
-    kind = f"{type(objective).__module__}.{type(objective).__qualname__}"
-    return normalised({
-        "package_version": __version__,
-        "objective": {"type": kind, **{k: describe(v) for k, v in sorted(vars(objective).items())
-                                       if k != "key" and not k.startswith("_")}},
-        "search_box": describe({"low": bounds.low, "high": bounds.high}),
-        "budget": budget, "population": population, "seed": seed,
-        "start": describe(x0), "samba_options": describe(samba_options),
-    })
-
-
-def _max_difference(X: np.ndarray, Y: np.ndarray) -> str:
-    if X.shape != Y.shape:
-        return "n/a"
-    return f"{float(np.max(np.abs(X - Y))):.3g}" if X.size else "0"
-
-
-def _iteration_key(r: IterationRecord) -> tuple:
-    """What a replayed iteration must reproduce (NaN compared as equal to NaN)."""
-
-    def exact(v: float) -> float | str:
-        return "nan" if math.isnan(v) else v
-
-    return (r.iteration, r.nfev, exact(r.best_cost), exact(r.pr1), exact(r.pr2))
-
-
-def _rows(state) -> list[np.ndarray]:
-    return [x for b in state.batches for x in b]
-
-
-def _journaled_evaluation(state, x: np.ndarray) -> Evaluation | None:
-    """The journal's evaluation of the point ``x`` (bit for bit), or None."""
-    for row, e in zip(_rows(state), state.entries, strict=True):
-        if row.tobytes() == x.tobytes():
-            return e
-    return None
-
-
-def _failure_records(state) -> list[FailureRecord]:
-    return [FailureRecord(i + 1, x.tolist(), e.cost, e.failure)
-            for i, (x, e) in enumerate(zip(_rows(state), state.entries, strict=True))
-            if e.failure is not None]
-
-
-def _failures_text(records: list[FailureRecord]) -> str:
-    return "".join(json.dumps(asdict(f)) + "\n" for f in records)
-
-
-def write_tuning_outputs(result: TuningResult, out_dir: str | Path) -> dict[str, Path]:
-    """best_gains.json, iterations.jsonl, failures.jsonl and convergence.png in out_dir."""
-    from taskspace_fsmc.viz.figures import save
-    from taskspace_fsmc.viz.tuning_figures import convergence_figure
-
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    files = {
-        "best_gains": atomic_write_json(out / "best_gains.json", result.best_gains_json()),
-        "iterations": atomic_write_text(out / "iterations.jsonl", "".join(
-            json.dumps(asdict(r)) + "\n" for r in result.iterations)),
-        "failures": atomic_write_text(out / "failures.jsonl",
-                                      _failures_text(result.failed_evaluations)),
-    }
-    files["convergence"] = save(convergence_figure({"SAMBA": result.iterations}),
-                                out / "convergence.png")
-    return files

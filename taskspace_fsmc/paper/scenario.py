@@ -10,19 +10,17 @@ from __future__ import annotations
 
 import time
 from dataclasses import asdict, dataclass, field
-from pathlib import Path
 
 import numpy as np
 
-from taskspace_fsmc import paper
 from taskspace_fsmc.controllers import FSMCGains, FuzzySlidingModeController, SlidingGains
 from taskspace_fsmc.controllers import SlidingModeController as SMC
 from taskspace_fsmc.disturbances import ChallengingDisturbance, ConstantDisturbance
-from taskspace_fsmc.io import atomic_write_json
 from taskspace_fsmc.metrics import Metrics, compute_metrics
+from taskspace_fsmc.paper import arm as paper
 from taskspace_fsmc.references import Circle
 from taskspace_fsmc.robots import load_robot
-from taskspace_fsmc.simulate import SimulationResult, SimulationSettings, simulate
+from taskspace_fsmc.simulation import SimulationResult, SimulationSettings, simulate
 from taskspace_fsmc.stability import StabilityTrace, stability_margins, stability_trace
 
 
@@ -208,7 +206,6 @@ def run_paper_steps(scenario: PaperScenario | None = None, progress: bool = Fals
 def run_paper_tuning(scenario: PaperScenario, plan: TuningPlan, progress: bool,
                      log) -> dict[str, TuningOutcome]:
     """SAMBA on Step 3's scenario: MRSE alone, then (optionally) MRSE plus an effort weight."""
-    from taskspace_fsmc.parallel import make_executor
     from taskspace_fsmc.tuning import (
         CostWeights,
         FSMCParameterization,
@@ -216,6 +213,7 @@ def run_paper_tuning(scenario: PaperScenario, plan: TuningPlan, progress: bool,
         stability_bounds,
         tune,
     )
+    from taskspace_fsmc.tuning.executors import make_executor
 
     spec = paper_rollout_spec(scenario, "challenging", plan.duration_s)
     start = table_gains(paper.TABLE_II, fuzzy=True)
@@ -228,7 +226,7 @@ def run_paper_tuning(scenario: PaperScenario, plan: TuningPlan, progress: bool,
         runs["ofsmc_effort"] = ("SAMBA, MRSE + effort", CostWeights(rms_torque=weight))
     import os
 
-    from taskspace_fsmc import kernel
+    from taskspace_fsmc.simulation import compiled as kernel
 
     default_workers = 1 if kernel.available() else (os.cpu_count() or 1)
     executor = make_executor(plan.workers or default_workers)
@@ -246,54 +244,3 @@ def run_paper_tuning(scenario: PaperScenario, plan: TuningPlan, progress: bool,
     finally:
         executor.close()
     return out
-
-
-def reproduce(out_dir: str | Path, scenario: PaperScenario | None = None,
-              progress: bool = False, log=print, tuning: TuningPlan | None = None) -> dict:
-    """Run the three steps and write metrics.json, the figures and report.md into out_dir.
-
-    ``tuning`` None keeps the paper's Table III gains for Step 3 (fast); a TuningPlan runs
-    SAMBA for real.
-    """
-    from taskspace_fsmc.viz.figures import paper_figures
-    from taskspace_fsmc.viz.report import write_report
-
-    scenario = scenario or PaperScenario()
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    outcomes, tunings = run_paper_steps(scenario, progress=progress, log=log, tuning=tuning)
-    summary = {
-        "paper": "A novel self-adaptive modified bat fuzzy sliding mode control of robot "
-                 "manipulator in presence of uncertainties in task space",
-        "scenario": scenario.describe(),
-        "steps": {k: {"title": o.title, "controller": o.result.controller,
-                      "gains": o.result.gains, **o.metrics.to_dict()}
-                  for k, o in outcomes.items()},
-        "tuning": {k: {"title": t.title, "weights": t.weights, "budget": t.result.nfev,
-                       "wall_time_s": t.result.wall_time_s, "executor": t.result.executor,
-                       "failed_rollouts": t.result.failures, "message": t.result.message,
-                       **t.result.best_gains_json()}
-                   for k, t in tunings.items()},
-    }
-    atomic_write_json(out / "metrics.json", summary)
-    log("writing figures ...")
-    figures = paper_figures(outcomes, out)
-    if tunings:
-        from taskspace_fsmc.viz.figures import save
-        from taskspace_fsmc.viz.tuning_figures import convergence_figure
-
-        save(convergence_figure({t.title: t.result.iterations for t in tunings.values()},
-                                relative=True), out / "step3_tuning_convergence.png")
-        figures["step3_tuning_convergence"] = "step3_tuning_convergence.png"
-    write_report(out / "report.md", summary, figures, outcomes)
-    from taskspace_fsmc.viz.animation import write_step_animations
-    from taskspace_fsmc.viz.html_report import write_html_report
-
-    log("writing animations and report.html ...")
-    animations = write_step_animations(
-        {k: o for k, o in outcomes.items() if k in ("smc", "fsmc", "ofsmc")}, out,
-        robot=load_robot(scenario.robot))
-    write_html_report(out, summary, figures, animations)
-    log(f"wrote {out / 'metrics.json'}, {out / 'report.md'}, {out / 'report.html'}, "
-        f"{len(figures)} figures and {len(animations)} animations")
-    return summary

@@ -2,9 +2,9 @@
 
 The closed form is Craig's Cartesian dynamics of the two-link arm written in the frame at the
 tip of link 2 (eqs 54-63, 69), with the misprints of (55), (57), (61) and (63) corrected as in
-``shared/paper/NOTES.md``. It is an independent cross-check of the Pinocchio model; the toolkit
-itself always uses Pinocchio. Angles: q1 from the world x axis, q2 relative to link 1, both
-about (0, -1, 0); task coordinates are world (x, z), the paper's (X, Y).
+``taskspace_fsmc/paper/notes.md``. It is an independent cross-check of the Pinocchio model;
+the toolkit itself always uses Pinocchio. Angles: q1 from the world x axis, q2 relative to
+link 1, both about (0, -1, 0); task coordinates are world (x, z), the paper's (X, Y).
 """
 
 from __future__ import annotations

@@ -1,20 +1,21 @@
 """The compiled closed loop: whole rollouts in C++ (``taskspace_fsmc._kernel``), same answers.
 
 The extension (cpp/kernel.cpp, built by the package's own build) runs the loop of
-:func:`taskspace_fsmc.simulate.simulate` step for step: zero-order-hold control at ``dt``, the
+:func:`taskspace_fsmc.simulation.simulate` step for step: zero-order-hold control at ``dt``, the
 plant by RK4 or semi-implicit Euler with ``substeps``, the disturbance applied as
-u - J_true^T T_dx(t) at each stage time, friction, sensor noise and delay, and the four
-controllers (smc, fsmc, bl-smc, ct-pd) with force and torque limits and the null-space posture
-of redundant arms. Python does what is generic: the models are handed over with
-``model.saveToString()``, the reference is sampled on the control grid and the disturbance
-at the integrator's stage times (the very float times the Python path uses), the sensor noise
-is drawn from the same seeded generator. The kernel then returns the metrics (running sums,
-memory independent of the duration) or the full time series.
+u - J_true^T T_dx(t) at each stage time, friction, sensor noise and delay, and the control
+laws of the registered controllers that name one (``kernel_law``), with force and torque
+limits and the null-space posture of redundant arms. The layout of every array that crosses
+over is the extension's own (:class:`Layout`). Python does what is generic: the models are
+handed over with ``model.saveToString()``, the reference is sampled on the control grid and
+the disturbance at the integrator's stage times (the very float times the Python path uses),
+the sensor noise is drawn from the same seeded generator. The kernel then returns the metrics
+(running sums, memory independent of the duration) or the full time series.
 
 Two entry points:
 
-* :func:`simulate_compiled` has the signature of :func:`~taskspace_fsmc.simulate.simulate`
-  and returns a :class:`~taskspace_fsmc.simulate.SimulationResult` (raising the same errors);
+* :func:`simulate_compiled` has the signature of :func:`~taskspace_fsmc.simulation.simulate`
+  and returns a :class:`~taskspace_fsmc.simulation.SimulationResult` (raising the same errors);
 * :func:`rollout_batch` runs one scenario for a batch of gain sets, spread over threads with
   the GIL released, and returns metrics dicts (or results).
 
@@ -31,27 +32,25 @@ from typing import Any
 import numpy as np
 
 from taskspace_fsmc.controllers import (
-    BoundaryLayerGains,
-    BoundaryLayerSMC,
-    ComputedTorquePD,
-    FSMCGains,
-    FuzzySlidingModeController,
-    PDGains,
+    CONTROLLERS,
     PostureGains,
-    SlidingGains,
-    SlidingModeController,
     TaskSpaceController,
+    controller_class,
 )
 from taskspace_fsmc.disturbances import ConstantDisturbance, Disturbance, NoDisturbance
 from taskspace_fsmc.errors import (
     InvalidParameterError,
     ShapeError,
     SimulationError,
-    SingularConfigurationError,
 )
 from taskspace_fsmc.model import TaskSpaceModel
 from taskspace_fsmc.references import Reference
-from taskspace_fsmc.simulate import SimulationResult, SimulationSettings, _check_step
+from taskspace_fsmc.simulation.settings import (
+    SimulationResult,
+    SimulationSettings,
+    check_step,
+    singular_error,
+)
 from taskspace_fsmc.uncertainty import PlantEffects
 
 try:  # pinocchio first: it loads libpinocchio_default.so that the extension links to
@@ -64,23 +63,47 @@ except ImportError as exc:  # not built, or built against another Pinocchio
     _kernel = None
     IMPORT_ERROR = f"{type(exc).__name__}: {exc}"
 
-#: controller name -> (kernel code, controller class, gains class)
-KINDS: dict[str, tuple[int, type, type]] = {
-    "smc": (0, SlidingModeController, SlidingGains),
-    "fsmc": (1, FuzzySlidingModeController, FSMCGains),
-    "bl-smc": (2, BoundaryLayerSMC, BoundaryLayerGains),
-    "ct-pd": (3, ComputedTorquePD, PDGains),
-}
-_KIND_OF_CLASS = {cls: name for name, (_, cls, _) in KINDS.items()}
 
-# Layout of the settings vector (cpp/kernel.cpp, enum Setting).
-_SETTINGS = ("dt", "substeps", "integrator", "n_steps", "min_sigma", "max_error", "max_qd",
-             "settling", "conv_tol", "posture_kp", "posture_kd", "viscous", "coulomb",
-             "coulomb_velocity", "delay")
-_METRIC_KEYS = ("max_abs_error_m", "max_abs_error_after_settling_m", "mrse_m",
-                "mrse_orientation_rad", "convergence_time_s", "rms_torque_Nm", "peak_torque_Nm",
-                "chattering_index")
-_STATUS = {0: None, 1: "not finite", 2: "joint velocity", 3: "error bound", 4: "singular"}
+
+class Layout:
+    """Offsets of the named fields of one row of a kernel array, for one problem's sizes.
+
+    The fields and their sizes come from the extension (``_kernel.SERIES_FIELDS`` and the
+    like: name and one of "1", "nq", "nv", "n", "n*n"), so the layout is written once, in
+    cpp/kernel.cpp.
+    """
+
+    def __init__(self, fields: Sequence[tuple[str, str]], nq: int, nv: int, n: int):
+        sizes = {"1": 1, "nq": nq, "nv": nv, "n": n, "n*n": n * n}
+        self.slices: dict[str, slice] = {}
+        at = 0
+        for name, size in fields:
+            self.slices[name] = slice(at, at + sizes[size])
+            at += sizes[size]
+        self.width = at
+
+    def __getitem__(self, name: str) -> slice:
+        return self.slices[name]
+
+
+def laws() -> tuple[str, ...]:
+    """The control laws the extension compiles (empty when it is not built)."""
+    return tuple(_kernel.LAWS) if _kernel is not None else ()
+
+
+def _law_code(cls: type) -> int | None:
+    law = cls.__dict__.get("kernel_law")  # the class's own: a subclass may change the law
+    return _kernel.LAWS.index(law) if _kernel is not None and law in _kernel.LAWS else None
+
+
+def supports_controller(cls: type) -> bool:
+    """True when the extension is built and computes controller class ``cls`` exactly."""
+    return _law_code(cls) is not None
+
+
+def _layouts(nq: int, nv: int, n: int) -> dict[str, Layout]:
+    return {name: Layout(getattr(_kernel, f"{name.upper()}_FIELDS"), nq, nv, n)
+            for name in ("gain", "series", "metric", "snapshot")}
 
 
 def available() -> bool:
@@ -96,23 +119,24 @@ def default_threads() -> int:
         return os.cpu_count() or 1
 
 
-def unsupported_reason(plant_model: TaskSpaceModel, controller: TaskSpaceController | str,
+def unsupported_reason(plant_model: TaskSpaceModel,
+                       controller: TaskSpaceController | type[TaskSpaceController],
                        plant_effects: PlantEffects | None = None) -> str | None:
     """Why the kernel cannot run this set-up (None: it can).
 
-    ``controller`` is a controller instance or a kind name (smc, fsmc, bl-smc, ct-pd).
-    Every reference, disturbance and plant effect is supported; controllers must be exactly
-    one of the four classes (a subclass may change the law the kernel compiles).
+    ``controller`` is a controller instance or class. Every reference, disturbance and plant
+    effect is supported; the controller's class must name a compiled law itself
+    (``kernel_law``): a subclass that does not may change the law the kernel compiles.
     """
     if _kernel is None:
         return f"the compiled kernel is not built ({IMPORT_ERROR})"
-    if isinstance(controller, str):
-        if controller not in KINDS:
-            return f"controller {controller!r} is not one of {', '.join(KINDS)}"
+    cls = controller if isinstance(controller, type) else type(controller)
+    if not supports_controller(cls):
+        compiled = [c.__name__ for c in CONTROLLERS.values() if supports_controller(c)]
+        return (f"controller class {cls.__name__} has no compiled law (compiled: "
+                f"{', '.join(compiled)})")
+    if isinstance(controller, type):
         return None
-    if type(controller) not in _KIND_OF_CLASS:
-        return (f"controller class {type(controller).__name__} is not one of the compiled "
-                f"{', '.join(c.__name__ for c in _KIND_OF_CLASS)}")
     model = controller.model
     if (model.nq, model.nv) != (plant_model.nq, plant_model.nv):
         return "the controller's model and the plant differ in their joints"
@@ -122,7 +146,8 @@ def unsupported_reason(plant_model: TaskSpaceModel, controller: TaskSpaceControl
     return None
 
 
-def supports(plant_model: TaskSpaceModel, controller: TaskSpaceController | str,
+def supports(plant_model: TaskSpaceModel,
+             controller: TaskSpaceController | type[TaskSpaceController],
              plant_effects: PlantEffects | None = None) -> bool:
     """True when :func:`simulate_compiled` / :func:`rollout_batch` can run this set-up."""
     return unsupported_reason(plant_model, controller, plant_effects) is None
@@ -140,29 +165,23 @@ def _problem(plant_model: TaskSpaceModel, estimated_model: TaskSpaceModel):
         float(estimated_model.damping))
 
 
-def _gains_object(kind: str, gains):
-    cls = KINDS[kind][2]
+def _gains_object(cls: type[TaskSpaceController], gains):
+    gains_class = cls.gains_class
     if isinstance(gains, dict):
-        return cls.from_dict(gains)
-    if not isinstance(gains, cls):
+        return gains_class.from_dict(gains)
+    if not isinstance(gains, gains_class):
         raise InvalidParameterError(
-            f"controller {kind!r} takes {cls.__name__}, got {type(gains).__name__}")
+            f"controller {cls.name!r} takes {gains_class.__name__}, got {type(gains).__name__}")
     return gains
 
 
-def _pack_gains(kind: str, gains_list: Sequence, n: int) -> np.ndarray:
-    """(B, 2n + n^2 + 3): lam|kp, K|kd, A (row-major), gamma1, gamma2, phi."""
-    out = np.zeros((len(gains_list), 2 * n + n * n + 3))
+def _pack_gains(cls: type[TaskSpaceController], gains_list: Sequence,
+                layout: Layout) -> np.ndarray:
+    """(B, gain row width): each gain set's cls.kernel_gains() at its fields' offsets."""
+    out = np.zeros((len(gains_list), layout.width))
     for b, g in enumerate(gains_list):
-        if g.n_axes != n:
-            raise ShapeError(f"gain set {b} has {g.n_axes} axes but the task has {n}")
-        if kind == "ct-pd":
-            out[b, :n], out[b, n:2 * n] = g.kp, g.kd
-            continue
-        out[b, :n], out[b, n:2 * n] = g.lam, g.K
-        out[b, 2 * n:2 * n + n * n] = np.asarray(g.A, dtype=float).reshape(-1)
-        out[b, -3:] = (getattr(g, "gamma1", 0.0), getattr(g, "gamma2", 0.0),
-                       getattr(g, "phi", 0.0))
+        for name, value in cls.kernel_gains(g).items():
+            out[b, layout[name]] = np.asarray(value, dtype=float).reshape(-1)
     return out
 
 
@@ -260,9 +279,7 @@ def _settings_vector(settings: SimulationSettings, posture: PostureGains,
         "viscous": e.viscous if friction else 0.0, "coulomb": e.coulomb if friction else 0.0,
         "coulomb_velocity": e.coulomb_velocity, "delay": e.delay_steps,
     }
-    vec = np.array([float(values[k]) for k in _SETTINGS])
-    assert len(vec) == _kernel.SETTINGS  # layout agreed with cpp/kernel.cpp
-    return vec
+    return np.array([float(values[k]) for k in _kernel.SETTINGS])
 
 
 def _limit(value, n: int) -> np.ndarray:
@@ -272,50 +289,47 @@ def _limit(value, n: int) -> np.ndarray:
 
 
 # -- outputs ---------------------------------------------------------------------------------
-def _metrics_dict(row: np.ndarray, n: int, nv: int, axes: tuple[str, ...], N: int, dt: float,
+_METRIC_KEYS = ("max_abs_error_m", "max_abs_error_after_settling_m", "mrse_m",
+                "mrse_orientation_rad", "convergence_time_s", "rms_torque_Nm", "peak_torque_Nm",
+                "chattering_index")
+
+
+def _metrics_dict(row: np.ndarray, layout: Layout, axes: tuple[str, ...], N: int, dt: float,
                   settling_window: float, convergence_tol: float) -> dict[str, Any]:
     t_axis = np.arange(N + 1) * dt
-    mx, after = row[:n], row[n:2 * n]
-    s_lin, s_rot = row[2 * n], row[2 * n + 1]
-    last = row[2 * n + 2:3 * n + 2]
-    u2 = row[3 * n + 2:3 * n + 2 + nv]
-    peak = row[3 * n + 2 + nv:3 * n + 2 + 2 * nv]
-    chat = row[3 * n + 2 + 2 * nv:3 * n + 2 + 3 * nv]
     has_lin = any(not a.startswith("r") for a in axes)
     has_rot = any(a.startswith("r") for a in axes)
     conv: list[float | None] = []
-    for value in last:
+    for value in row[layout["last_tick_above_tol"]]:
         k = int(value)
         conv.append(float(t_axis[0]) if k < 0 else (None if k == N else float(t_axis[k + 1])))
+    chat = row[layout["sum_u_second_difference_squared"]]
     return {
-        "max_abs_error_m": mx.tolist(),
-        "max_abs_error_after_settling_m": after.tolist(),
-        "mrse_m": float(s_lin / (N + 1)) if has_lin else 0.0,
-        "mrse_orientation_rad": float(s_rot / (N + 1)) if has_rot else None,
+        "max_abs_error_m": row[layout["max_abs_error"]].tolist(),
+        "max_abs_error_after_settling_m": row[layout["max_abs_error_after_settling"]].tolist(),
+        "mrse_m": float(row[layout["sum_error_norm_linear"]][0] / (N + 1)) if has_lin else 0.0,
+        "mrse_orientation_rad": (float(row[layout["sum_error_norm_angular"]][0] / (N + 1))
+                                 if has_rot else None),
         "convergence_time_s": conv,
-        "rms_torque_Nm": np.sqrt(u2 / (N + 1)).tolist(),
-        "peak_torque_Nm": peak.tolist(),
-        "chattering_index": (np.sqrt(chat / (N - 1)) if N + 1 >= 3 else np.zeros(nv)).tolist(),
+        "rms_torque_Nm": np.sqrt(row[layout["sum_u_squared"]] / (N + 1)).tolist(),
+        "peak_torque_Nm": row[layout["peak_abs_u"]].tolist(),
+        "chattering_index": (np.sqrt(chat / (N - 1)) if N + 1 >= 3
+                             else np.zeros_like(chat)).tolist(),
         "settling_window_s": float(settling_window),
         "convergence_tol_m": float(convergence_tol),
         "stability": None,
     }
 
 
-def _failure(code: int, k: int, snap: np.ndarray, nq: int, nv: int, n: int,
+def _failure(code: int, k: int, snap: np.ndarray, layout: Layout,
              settings: SimulationSettings) -> SimulationError:
     """The exception simulate() raises at this failure, with its message."""
     t = float(np.arange(settings.n_steps + 1)[k] * settings.dt)
-    sigma, q = snap[0], snap[1:1 + nq]
-    qd, u, e = snap[1 + nq:1 + nq + nv], snap[1 + nq + nv:1 + nq + 2 * nv], snap[1 + nq + 2 * nv:]
-    if code == 4:
-        return SingularConfigurationError(
-            f"singular configuration at t = {t:.4f} s: sigma_min(J) = {sigma:.3g} < "
-            f"{settings.min_singular_value:g} at q = {np.round(q, 4).tolist()}; keep the "
-            "trajectory away from the singularity (e.g. |sin q2| >= 0.2 for the planar arm)",
-            time=t)
+    q, qd, u, e = (snap[layout[name]] for name in ("q", "qd", "u", "e"))
+    if _kernel.STATUS[code] == "singular":
+        return singular_error(t, float(snap[layout["sigma_min"]][0]), q, settings)
     try:  # the bounds of _check_step: let it word the error, as simulate() does
-        _check_step(t, q, qd, u, e, settings)
+        check_step(t, q, qd, u, e, settings)
     except SimulationError as exc:
         return exc
     raise RuntimeError(f"internal error: kernel status {code} at t = {t} but the state passes")
@@ -335,7 +349,7 @@ class RolloutPlan:
         self,
         plant_model: TaskSpaceModel,
         estimated_model: TaskSpaceModel,
-        controller_kind: str,
+        controller: type[TaskSpaceController] | str,
         reference: Reference,
         disturbance: Disturbance | None,
         q0: np.ndarray,
@@ -351,9 +365,10 @@ class RolloutPlan:
     ):
         if _kernel is None:
             raise RuntimeError(f"the compiled kernel is not available: {IMPORT_ERROR}")
-        if controller_kind not in KINDS:
-            raise InvalidParameterError(
-                f"controller {controller_kind!r} is not known; choose one of {', '.join(KINDS)}")
+        cls = controller_class(controller) if isinstance(controller, str) else controller
+        reason = unsupported_reason(plant_model, cls)
+        if reason is not None:
+            raise InvalidParameterError(f"the compiled kernel cannot run this set-up: {reason}")
         settings = settings or SimulationSettings()
         n, nq, nv = plant_model.n_axes, plant_model.nq, plant_model.nv
         q = np.array(q0, dtype=float)
@@ -370,7 +385,8 @@ class RolloutPlan:
         posture = posture if posture is not None else PostureGains()
         if posture.posture is not None and np.shape(posture.posture) != (nq,):
             raise ShapeError(f"posture must have shape ({nq},), got {np.shape(posture.posture)}")
-        self.plant_model, self.kind, self.settings = plant_model, controller_kind, settings
+        self.plant_model, self.controller, self.settings = plant_model, cls, settings
+        self.layouts = _layouts(nq, nv, n)
         self.reference, self.plant_effects = reference, plant_effects
         self.disturbance = disturbance or NoDisturbance(n)
         self.settling_window, self.convergence_tol = float(settling_window), convergence_tol
@@ -393,20 +409,19 @@ class RolloutPlan:
             raise InvalidParameterError(
                 f"settling_window must be in [0, {settings.n_steps * settings.dt}) s (the "
                 f"run's length), got {self.settling_window}")
-        gains_objs = [_gains_object(self.kind, g) for g in gains_list]
+        cls, layouts = self.controller, self.layouts
+        gains_objs = [_gains_object(cls, g) for g in gains_list]
         if not gains_objs:
             return []
-        n, nq, nv = plant_model.n_axes, plant_model.nq, plant_model.nv
         start = time.perf_counter()
-        B, N = len(gains_objs), settings.n_steps
-        W = nq + nv + 6 * n + 2 * nv + 3
+        B, N, W = len(gains_objs), settings.n_steps, layouts["series"].width
         series = np.empty((B, N + 1, W) if keep_series else (0, 1, W))
-        metrics = np.empty((B, 3 * n + 2 + 3 * nv))
+        metrics = np.empty((B, layouts["metric"].width))
         status = np.zeros((B, 2), dtype=np.int64)
-        snapshot = np.zeros((B, 1 + nq + 2 * nv + n))
+        snapshot = np.zeros((B, layouts["snapshot"].width))
         refs = self.refs
         self.problem.run(
-            KINDS[self.kind][0], _pack_gains(self.kind, gains_objs, n), self.settings_vector,
+            _law_code(cls), _pack_gains(cls, gains_objs, layouts["gain"]), self.settings_vector,
             self.q0, self.qd0, refs["x_d"], refs["xdot_d"], refs["xddot_d"], refs["rotation"],
             self.dist, self.torque_limit, self.force_limit, self.posture, self.noise, series,
             metrics, status, snapshot,
@@ -415,14 +430,16 @@ class RolloutPlan:
         out: list = []
         for b, g in enumerate(gains_objs):
             code, k = int(status[b, 0]), int(status[b, 1])
-            error = _failure(code, k, snapshot[b], nq, nv, n, settings) if code else None
+            error = (_failure(code, k, snapshot[b], layouts["snapshot"], settings) if code
+                     else None)
             if keep_series:
                 out.append(error if error is not None else _result(
-                    series[b], refs, self.dist, self.disturbance, self.reference, plant_model,
-                    self.kind, g, settings, self.plant_effects, wall))
+                    series[b], layouts["series"], refs, self.dist, self.disturbance,
+                    self.reference, plant_model, cls.name, g, settings, self.plant_effects,
+                    wall))
                 continue
-            entry = _metrics_dict(metrics[b], n, nv, plant_model.axes, N, settings.dt,
-                                  self.settling_window, self.convergence_tol)
+            entry = _metrics_dict(metrics[b], layouts["metric"], plant_model.axes, N,
+                                  settings.dt, self.settling_window, self.convergence_tol)
             if error is not None:  # a stopped run has no metrics
                 for key in _METRIC_KEYS:
                     value = entry[key]
@@ -438,7 +455,7 @@ class RolloutPlan:
 def rollout_batch(
     plant_model: TaskSpaceModel,
     estimated_model: TaskSpaceModel,
-    controller_kind: str,
+    controller: type[TaskSpaceController] | str,
     gains_list: Sequence,
     reference: Reference,
     disturbance: Disturbance | None,
@@ -460,8 +477,8 @@ def rollout_batch(
     Args:
         plant_model: the true arm (task frame and axes).
         estimated_model: the controller's model (same axes); its damping settings are used.
-        controller_kind: smc, fsmc, bl-smc or ct-pd.
-        gains_list: gain objects of that kind (SlidingGains, FSMCGains, ...) or dicts.
+        controller: a controller class with a compiled law (or its registry name).
+        gains_list: gain objects of its gains class (SlidingGains, FSMCGains, ...) or dicts.
         reference, disturbance, q0, qd0, settings, plant_effects: as for simulate().
         keep_series: return SimulationResults (full time series) instead of metrics.
         threads: worker threads (default: the cores available); the GIL is released.
@@ -478,22 +495,19 @@ def rollout_batch(
     For many batches of one scenario, make a :class:`RolloutPlan` once and call its
     :meth:`~RolloutPlan.run`: the sampling is then done once.
     """
-    plan = RolloutPlan(plant_model, estimated_model, controller_kind, reference, disturbance,
+    plan = RolloutPlan(plant_model, estimated_model, controller, reference, disturbance,
                        q0, qd0, settings, torque_limit=torque_limit, force_limit=force_limit,
                        posture=posture, plant_effects=plant_effects,
                        settling_window=settling_window, convergence_tol=convergence_tol)
     return plan.run(gains_list, keep_series=keep_series, threads=threads)
 
 
-def _result(rows: np.ndarray, refs, dist, disturbance, reference, plant_model, kind, gains,
-            settings, plant_effects, wall) -> SimulationResult:
-    n, nq, nv = plant_model.n_axes, plant_model.nq, plant_model.nv
-    cols: dict[str, np.ndarray] = {}
-    at = 0
-    for name, width in (("q", nq), ("qd", nv), ("x", n), ("xdot", n), ("e", n), ("s", n),
-                        ("F", n), ("F_hat", n), ("u", nv), ("tau_null", nv)):
-        cols[name] = rows[:, at:at + width]
-        at += width
+def _result(rows: np.ndarray, layout: Layout, refs, dist, disturbance, reference, plant_model,
+            name: str, gains, settings, plant_effects, wall) -> SimulationResult:
+    n = plant_model.n_axes
+    cols = {field: rows[:, layout[field]] for field in layout.slices}
+    for field in ("sigma_min", "lambda_condition", "damping"):  # one number per tick
+        cols[field] = cols[field][:, 0].copy()
     N = settings.n_steps
     t_axis = np.arange(N + 1) * settings.dt
     stages = 1 if settings.integrator == "semi-implicit-euler" else 3
@@ -502,9 +516,8 @@ def _result(rows: np.ndarray, refs, dist, disturbance, reference, plant_model, k
     recorded[N] = disturbance(t_axis[N])
     return SimulationResult(
         t=t_axis, **cols, x_d=refs["x_d"], xdot_d=refs["xdot_d"], xddot_d=refs["xddot_d"],
-        disturbance=recorded, sigma_min=rows[:, at].copy(),
-        lambda_condition=rows[:, at + 1].copy(), damping=rows[:, at + 2].copy(),
-        controller=kind, gains=gains.to_dict(), axes=plant_model.axes, settings=settings,
+        disturbance=recorded, controller=name, gains=gains.to_dict(), axes=plant_model.axes,
+        settings=settings,
         reference=reference.describe(), disturbance_info=disturbance.describe(),
         plant_effects=plant_effects.to_dict() if plant_effects is not None else {},
         wall_time_s=wall, engine="compiled")
@@ -522,7 +535,7 @@ def simulate_compiled(
     plant_effects: PlantEffects | None = None,
     progress: bool = False,
 ) -> SimulationResult:
-    """:func:`~taskspace_fsmc.simulate.simulate` in compiled code: same arguments, result, errors.
+    """:func:`~taskspace_fsmc.simulation.simulate` in compiled code: same arguments, result, errors.
 
     ``progress`` is accepted for the same signature and ignored (a run takes milliseconds).
     Raises RuntimeError when :func:`supports` is False for this set-up.
@@ -535,11 +548,11 @@ def simulate_compiled(
                              f"plant's {plant_model.n_axes}")
         raise RuntimeError(f"simulate_compiled cannot run this set-up: {reason}")
     controller.reset()
-    kind = _KIND_OF_CLASS[type(controller)]
     (entry,) = rollout_batch(
-        plant_model, controller.model, kind, [controller.gains], reference, disturbance, q0,
-        qd0, settings, keep_series=True, threads=1, torque_limit=controller.torque_limit,
-        force_limit=controller.force_limit, posture=controller.posture,
+        plant_model, controller.model, type(controller), [controller.gains], reference,
+        disturbance, q0, qd0, settings, keep_series=True, threads=1,
+        torque_limit=controller.torque_limit, force_limit=controller.force_limit,
+        posture=controller.posture,
         plant_effects=plant_effects)
     if isinstance(entry, SimulationError):
         raise entry
