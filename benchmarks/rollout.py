@@ -120,7 +120,7 @@ def main() -> None:
     if not kernel.available():
         raise SystemExit(f"the compiled kernel is not built: {kernel.IMPORT_ERROR}")
     T = args.duration
-    settings = tf.SimulationSettings(duration=T)
+    settings = tf.SimulationSettings(duration_s=T)
     steps = settings.n_steps
     cls = {"smc": tf.SlidingModeController, "fsmc": tf.FuzzySlidingModeController}
     print(f"us per 1 ms closed-loop step ({T:g} s runs; sim s / wall s in brackets)")
@@ -183,7 +183,7 @@ def tuning(plant, est, q0, evals: int) -> None:
     rng = np.random.default_rng(0)
     start = time.perf_counter()
     plan = kernel.RolloutPlan(plant, est, "fsmc", sc.reference(), sc.challenging_disturbance,
-                              q0, None, tf.SimulationSettings(duration=10.0))
+                              q0, None, tf.SimulationSettings(duration_s=10.0))
     prepared = time.perf_counter() - start
     done, ok = 0, 0
     while done < evals:

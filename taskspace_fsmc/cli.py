@@ -237,12 +237,23 @@ def cmd_simulate(args) -> int:
 
         write_animation(outcome.result, outcome.robot, args.html,
                         title=f"{outcome.robot.name}: {outcome.result.controller}")
-    after = np.array(summary["max_abs_error_after_settling_m"])
-    print(f"{summary['robot']} {summary['controller']}: max |e| after settling "
-          f"{after.max() * 1e3:.4g} (mm or mrad), MRSE {summary['mrse_m'] * 1e3:.4g} mm, "
+    print(f"{summary['robot']} {summary['controller']}: {_error_summary(summary)}; "
           f"torques within limits: {summary['effort']['within_limits']}; "
           f"wrote {args.out / 'metrics.json'}")
     return 0
+
+
+def _error_summary(metrics: dict) -> str:
+    """Per axis, the max |e| after settling with its unit, then the norm-based MRSE."""
+    after = metrics["settling_window_s"]
+    parts = [f"{a} {v * 1e3:.3g} mm" for a, v in zip(
+        metrics["position_axes"], metrics["max_abs_error_after_settling_m"], strict=True)]
+    parts += [f"{a} {v * 1e3:.3g} mrad" for a, v in zip(
+        metrics["orientation_axes"], metrics["max_abs_error_after_settling_rad"], strict=True)]
+    text = f"max |e| per axis after {after:g} s: {', '.join(parts)}"
+    if metrics["mrse_m"] is not None:
+        text += f"; MRSE (mean norm of the position error) {metrics['mrse_m'] * 1e3:.3g} mm"
+    return text
 
 
 #: tune's settings that its result depends on, with their defaults

@@ -189,7 +189,7 @@ def run_experiment(spec: ExperimentSpec, progress: bool = False) -> ExperimentOu
     gains = build_gains(spec, estimate, q0)
     controller = controller_class(spec.controller)(estimate, gains)
     reference = build_reference(spec, plant, q0)
-    settings = SimulationSettings(duration=spec.duration_s, dt=spec.dt_s,
+    settings = SimulationSettings(duration_s=spec.duration_s, dt_s=spec.dt_s,
                                   integrator=spec.integrator,
                                   check_reference=spec.check_reference)
     result = simulate(plant, controller, reference, build_disturbance(spec, plant), q0=q0,
@@ -216,7 +216,7 @@ def tuning_setup(spec: ExperimentSpec, plant_samples: int = 0, aggregate: str = 
     rollout = RolloutSpec(
         robot=spec.robot, frame=spec.frame, axes=plant.axes, estimate=spec.perturbation,
         reference=build_reference(spec, plant, q0), disturbance=build_disturbance(spec, plant),
-        q0=tuple(q0), settings=SimulationSettings(duration=spec.duration_s, dt=spec.dt_s,
+        q0=tuple(q0), settings=SimulationSettings(duration_s=spec.duration_s, dt_s=spec.dt_s,
                                                   integrator=spec.integrator),
         settling_window_s=spec.settling_window_s, plant_samples=plant_samples,
         aggregate=aggregate)

@@ -134,7 +134,7 @@ def test_trajectory_through_singularity_completes_bounded_with_damping_recorded(
         torque_limit=2000)
     # the line ends beyond reach, which the pre-run check refuses: this tests the damping
     res = tf.simulate(plant, ctrl, ref, q0=q0, settings=tf.SimulationSettings(
-        duration=2.0, max_error=10, min_singular_value=None, check_reference=False))
+        duration_s=2.0, max_error=10, min_singular_value=None, check_reference=False))
     assert res.sigma_min.min() < 0.005
     assert res.damped_steps > 0 and np.all(res.damping[res.damping > 0] > 0)
     assert np.all(np.isfinite(res.u)) and np.abs(res.u).max() <= 2000
@@ -151,12 +151,10 @@ def test_fsmc_tracks_a_10cm_circle_with_10pct_mass_error(name, task):
                           perturbation=tf.ModelPerturbation(mass_scale=1.1))
     out = run_experiment(spec)
     m = out.metrics
-    axes = out.result.axes
-    pos = [e for a, e in zip(axes, m.max_abs_error_after_settling_m, strict=True) if a in "xyz"]
-    assert max(pos) < 2e-3
+    assert m.position_axes == [a for a in out.result.axes if a in "xyz"]
+    assert max(m.max_abs_error_after_settling_m) < 2e-3
     assert effort_report(out)["within_limits"]
     assert max(m.chattering_index) < 0.1  # N m; SMC's sgn switching gives hundreds
     if task == "pose":
-        rot = [e for a, e in zip(axes, m.max_abs_error_after_settling_m, strict=True)
-               if a.startswith("r")]
-        assert max(rot) < 0.01
+        assert len(m.max_abs_error_after_settling_rad) == 3
+        assert max(m.max_abs_error_after_settling_rad) < 0.01

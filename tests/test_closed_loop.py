@@ -62,7 +62,7 @@ def test_delta_f_is_the_residual_of_the_closed_loop(outcomes):
     plant = load_robot("two_link").task_model()
     g = o.result.gains
     K, A, lam = np.array(g["K"]), np.array(g["A"]), np.array(g["lam"])
-    dt = r.settings.dt
+    dt = r.settings.dt_s
     stride = o.trace.t[1] / dt
     for row in range(10, len(tr.t) - 10, 97):
         k = int(round(row * stride))

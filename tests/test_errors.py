@@ -88,7 +88,7 @@ def run_line(goal, settings=None, controller=None):
     plant, default = two_link_setup()
     q0 = paper.inverse_kinematics(paper.TRUE_PARAMETERS, START)
     tf.simulate(plant, controller or default, tf.PointToPoint(START, goal, duration=1.0),
-                q0=q0, settings=settings or tf.SimulationSettings(duration=1.5))
+                q0=q0, settings=settings or tf.SimulationSettings(duration_s=1.5))
 
 
 def huge_gain_run():
@@ -101,7 +101,7 @@ def huge_gain_run():
 def circle_run(**circle):
     plant, ctrl = two_link_setup()
     tf.simulate(plant, ctrl, tf.Circle(**circle), q0=np.array([0.3, 1.2]),
-                settings=tf.SimulationSettings(duration=0.5))
+                settings=tf.SimulationSettings(duration_s=0.5))
 
 
 API_CASES = {
@@ -189,16 +189,16 @@ API_CASES = {
     "uncertainty not a dict": (lambda d: tf.PlantEffects.from_dict([1]),
                                tf.InvalidParameterError, ["JSON object", "viscous", "list"]),
     # dt and duration
-    "dt 0": (lambda d: tf.SimulationSettings(dt=0), tf.InvalidParameterError,
-             ["dt must be finite and > 0", "got 0"]),
-    "dt nan": (lambda d: tf.SimulationSettings(dt=np.nan), tf.InvalidParameterError,
-               ["dt must be finite and > 0", "nan"]),
-    "duration -1": (lambda d: tf.SimulationSettings(duration=-1), tf.InvalidParameterError,
-                    ["duration must be finite and > 0", "got -1"]),
-    "duration text": (lambda d: tf.SimulationSettings(duration="10"), tf.InvalidParameterError,
-                      ["duration must be a number", "'10'"]),
-    "dt > duration": (lambda d: tf.SimulationSettings(dt=2.0, duration=1.0),
-                      tf.InvalidParameterError, ["dt (2.0 s) must not exceed duration"]),
+    "dt 0": (lambda d: tf.SimulationSettings(dt_s=0), tf.InvalidParameterError,
+             ["dt_s must be finite and > 0", "got 0"]),
+    "dt nan": (lambda d: tf.SimulationSettings(dt_s=np.nan), tf.InvalidParameterError,
+               ["dt_s must be finite and > 0", "nan"]),
+    "duration -1": (lambda d: tf.SimulationSettings(duration_s=-1), tf.InvalidParameterError,
+                    ["duration_s must be finite and > 0", "got -1"]),
+    "duration text": (lambda d: tf.SimulationSettings(duration_s="10"), tf.InvalidParameterError,
+                      ["duration_s must be a number", "'10'"]),
+    "dt > duration": (lambda d: tf.SimulationSettings(dt_s=2.0, duration_s=1.0),
+                      tf.InvalidParameterError, ["dt_s (2.0 s) must not exceed duration_s"]),
     "experiment dt 0": (lambda d: _spec(dt_s=0.0), tf.InvalidParameterError,
                         ["dt_s must be finite and > 0", "got 0.0"]),
     "experiment duration inf": (lambda d: _spec(duration_s=np.inf), tf.InvalidParameterError,
@@ -236,7 +236,7 @@ API_CASES = {
                        "check_reference=False"]),
     # ... and the run-time checks, which stay for what the pre-run check does not see
     "runtime singular": (lambda d: run_line([1.85, 0.0], tf.SimulationSettings(
-        duration=1.5, max_error=10, check_reference=False)), tf.SingularConfigurationError,
+        duration_s=1.5, max_error=10, check_reference=False)), tf.SingularConfigurationError,
         ["singular configuration at t = ", "sigma_min(J) = ", "< 0.01", "at q = ["]),
     "diverged": (lambda d: huge_gain_run(), tf.SimulationDivergedError,
                  ["diverged at t = 0.0", "exceeds max_joint_velocity = 100"]),
@@ -273,7 +273,7 @@ def _ur5_line(goal):
     start = plant.position(robot.home_q)
     ctrl = tf.FuzzySlidingModeController(plant, tf.FSMCGains(lam=[1] * 3, K=[1] * 3, A=[1] * 3))
     tf.simulate(plant, ctrl, tf.PointToPoint(start, goal, 1.0), q0=robot.home_q,
-                settings=tf.SimulationSettings(duration=1.0))
+                settings=tf.SimulationSettings(duration_s=1.0))
 
 
 @pytest.mark.parametrize("case", list(API_CASES))
@@ -318,7 +318,7 @@ def test_reference_check_keeps_good_runs_and_can_be_turned_off():
     scenario = PaperScenario()
     plant = load_robot("two_link").task_model()
     check_reference(plant, scenario.reference(), scenario.initial_state()[0], 10.0, 1e-3, 1e-2)
-    run_line([1.79, 0.0], tf.SimulationSettings(duration=1.5, max_error=10,
+    run_line([1.79, 0.0], tf.SimulationSettings(duration_s=1.5, max_error=10,
                                                 min_singular_value=None,
                                                 check_reference=False))
 
@@ -356,7 +356,7 @@ CLI_CASES = {
     "reproduce duration": (["reproduce", "--out", "{d}/o", "--duration", "0"],
                            ["--duration must be", "settling window"]),
     "tune duration": (["tune", "--duration", "-1", "--out", "{d}/o", "--no-progress"],
-                      ["duration must be finite and > 0", "-1"]),
+                      ["duration_s must be finite and > 0", "-1"]),
     "tune budget": (["tune", "--budget", "0", "--out", "{d}/o"], ["--budget must be >= 1"]),
     "gains negative": (["simulate", "--gains", "{d}/negative_K.json", "--out", "{d}/o"],
                        ["K must be finite and > 0", "-1"]),

@@ -87,7 +87,7 @@ def test_paper_steps_match_python(step):
     disturbance = (scenario.challenging_disturbance if step == "ofsmc"
                    else tf.ConstantDisturbance(scenario.constant_disturbance_N))
     assert_same_run(plant, cls(estimate, table_gains(table, fuzzy)), scenario.reference(),
-                    disturbance, q0, tf.SimulationSettings(duration=3.0))
+                    disturbance, q0, tf.SimulationSettings(duration_s=3.0))
 
 
 @needs_kernel
@@ -96,7 +96,7 @@ def test_paper_arm_baselines_match_python(kind):
     scenario, plant, estimate, q0 = paper_setup()
     controller = CLASSES[kind](estimate, default_gains(kind, estimate, q0))
     assert_same_run(plant, controller, scenario.reference(), scenario.challenging_disturbance,
-                    q0, tf.SimulationSettings(duration=1.0))
+                    q0, tf.SimulationSettings(duration_s=1.0))
 
 
 @needs_kernel
@@ -107,7 +107,7 @@ def test_spatial_arms_match_python(arm, kind):
     plant, estimate, q0, reference = arm_setup(arm)
     controller = CLASSES[kind](estimate, default_gains(kind, estimate, q0))
     expected, _ = assert_same_run(plant, controller, reference, tf.ConstantDisturbance([2, 2, 2]),
-                                  q0, tf.SimulationSettings(duration=0.6))
+                                  q0, tf.SimulationSettings(duration_s=0.6))
     if arm == "panda":
         assert np.max(np.abs(expected.tau_null)) > 0
 
@@ -122,7 +122,7 @@ def test_limits_integrators_and_plant_effects_match_python():
     effects = tf.PlantEffects(viscous=0.3, coulomb=0.5, position_noise_m=1e-4,
                               velocity_noise=1e-3, delay_steps=2, seed=3)
     for integrator, substeps in (("rk4", 2), ("semi-implicit-euler", 3)):
-        settings = tf.SimulationSettings(duration=1.0, integrator=integrator, substeps=substeps)
+        settings = tf.SimulationSettings(duration_s=1.0, integrator=integrator, substeps=substeps)
         expected, _ = assert_same_run(plant, controller, scenario.reference(),
                                       scenario.challenging_disturbance, q0, settings,
                                       plant_effects=effects)
@@ -139,7 +139,7 @@ def test_pose_task_matches_python():
     reference = tf.PoseReference(tf.Circle(plant.position(q0)[:3], 0.03, 2.0, plane=(1, 2),
                                            ramp=0.5), R0, plant.axes)
     controller = tf.FuzzySlidingModeController(plant, default_gains("fsmc", plant, q0))
-    assert_same_run(plant, controller, reference, None, q0, tf.SimulationSettings(duration=0.4),
+    assert_same_run(plant, controller, reference, None, q0, tf.SimulationSettings(duration_s=0.4),
                     plant_effects=tf.PlantEffects(rotation_noise_rad=1e-4, seed=1))
 
 
@@ -148,7 +148,7 @@ def test_batch_metrics_match_compute_metrics_and_threads_agree():
     scenario, plant, estimate, q0 = paper_setup()
     base = paper.TABLE_III
     gains = [tf.FSMCGains(**{**base, "K": np.asarray(base["K"]) * f}) for f in (0.5, 1.0, 1.5)]
-    settings = tf.SimulationSettings(duration=1.5)
+    settings = tf.SimulationSettings(duration_s=1.5)
     dist = scenario.challenging_disturbance
     batch = kernel.rollout_batch(plant, estimate, "fsmc", gains, scenario.reference(), dist,
                                  q0, None, settings, threads=2, settling_window=0.5)
@@ -164,7 +164,8 @@ def test_batch_metrics_match_compute_metrics_and_threads_agree():
         for key, value in expected.items():
             if key == "stability":
                 continue
-            if key in ("convergence_time_s", "mrse_orientation_rad"):
+            if key in ("convergence_time_s", "mrse_orientation_rad", "axes", "position_axes",
+                       "orientation_axes", "units") or value == []:
                 assert got[key] == value
                 continue
             assert relative_difference(got[key], value) < TOL, key
@@ -176,10 +177,10 @@ def test_stops_like_the_python_path():
     scenario, plant, estimate, q0 = paper_setup()
     controller = tf.SlidingModeController(estimate, table_gains(paper.TABLE_II, False))
     # check_reference=False: the pre-run check would refuse min_singular_value=0.9 first
-    for settings in (tf.SimulationSettings(duration=1.0, max_error=0.015),
-                     tf.SimulationSettings(duration=1.0, min_singular_value=0.9,
+    for settings in (tf.SimulationSettings(duration_s=1.0, max_error=0.015),
+                     tf.SimulationSettings(duration_s=1.0, min_singular_value=0.9,
                                            check_reference=False),
-                     tf.SimulationSettings(duration=1.0, max_joint_velocity=0.3)):
+                     tf.SimulationSettings(duration_s=1.0, max_joint_velocity=0.3)):
         with pytest.raises(tf.SimulationError) as python_error:
             simulate(plant, controller, scenario.reference(), None, q0=q0, settings=settings,
                      engine="python")
@@ -228,7 +229,7 @@ def test_supports_only_the_compiled_controllers():
 def test_simulate_uses_the_kernel_by_default_and_says_so():
     scenario, plant, estimate, q0 = paper_setup()
     controller = tf.FuzzySlidingModeController(estimate, table_gains(paper.TABLE_II, True))
-    settings = tf.SimulationSettings(duration=0.3)
+    settings = tf.SimulationSettings(duration_s=0.3)
     auto = simulate(plant, controller, scenario.reference(), None, q0=q0, settings=settings)
     python = simulate(plant, controller, scenario.reference(), None, q0=q0, settings=settings,
                       engine="python")

@@ -71,7 +71,7 @@ def test_ur5_notebook_matches_a_direct_run(tmp_path, monkeypatch):
     controller = tf.FuzzySlidingModeController(
         tf.TaskSpaceModel(model, robot.frame, plant.axes), tf.FSMCGains(**got["gains"]))
     result = tf.simulate(plant, controller, reference, q0=np.array(got["q0"]),
-                         settings=tf.SimulationSettings(duration=duration))
+                         settings=tf.SimulationSettings(duration_s=duration))
     expected = tf.compute_metrics(result, settling_window=min(1.0, duration / 2)).mrse_m
     assert got["mrse_m"] == pytest.approx(expected, rel=1e-9)
     assert got["mrse_m"] < 0.01  # tracks within a centimetre from the first instant

@@ -43,7 +43,7 @@ def test_passive_arm_conserves_energy(plant, integrator, tol):
     q0 = np.array([0.3, 1.2])
     ref = tf.Circle([0.9, 0.9], 0.1, 4.0)
     res = tf.simulate(plant, ZeroTorque(plant), ref, q0=q0, settings=tf.SimulationSettings(
-        duration=1.0, dt=1e-3, integrator=integrator, max_error=10, min_singular_value=1e-6))
+        duration_s=1.0, dt_s=1e-3, integrator=integrator, max_error=10, min_singular_value=1e-6))
     E = np.array([energy(plant, q, qd) for q, qd in zip(res.q, res.qd, strict=True)])
     assert np.max(np.abs(E - E[0])) / (abs(E[0]) + 1) < tol
 
@@ -54,7 +54,7 @@ def test_rk4_is_fourth_order(plant):
     q0 = np.array([0.3, 1.2])
 
     def final(dt, substeps):
-        s = tf.SimulationSettings(duration=0.5, dt=dt, substeps=substeps, max_error=10,
+        s = tf.SimulationSettings(duration_s=0.5, dt_s=dt, substeps=substeps, max_error=10,
                                   min_singular_value=1e-6)
         return tf.simulate(plant, ZeroTorque(plant), ref, q0=q0, settings=s).q[-1]
 
@@ -68,7 +68,7 @@ def test_result_holds_every_series(plant, estimate):
     q0 = paper.inverse_kinematics(paper.TRUE_PARAMETERS, ref.sample(0).x)
     res = tf.simulate(plant, tf.FuzzySlidingModeController(estimate, GAINS), ref,
                       tf.ConstantDisturbance([5, 5]), q0=q0,
-                      settings=tf.SimulationSettings(duration=0.2))
+                      settings=tf.SimulationSettings(duration_s=0.2))
     n = 201
     for name in ("t", "q", "qd", "x", "x_d", "e", "s", "F", "u", "disturbance"):
         arr = getattr(res, name)
@@ -85,7 +85,7 @@ def test_singular_trajectory_stops_with_diagnosis(plant, estimate):
     with pytest.raises(tf.SingularConfigurationError, match=r"singular configuration at t = ") \
             as info:
         tf.simulate(plant, tf.FuzzySlidingModeController(estimate, GAINS), ref, q0=q0,
-                    settings=tf.SimulationSettings(duration=2.0, max_error=10,
+                    settings=tf.SimulationSettings(duration_s=2.0, max_error=10,
                                                    check_reference=False))
     assert 0 < info.value.time < 2.0
 
@@ -94,7 +94,7 @@ def test_divergence_stops_with_diagnosis_not_nan(plant):
     ref = tf.Circle([0.9, 0.9], 0.1, 4.0)
     with pytest.raises(tf.SimulationDivergedError, match=r"diverged at t = .*") as info:
         tf.simulate(plant, Exploding(plant), ref, q0=np.array([0.3, 1.2]),
-                    settings=tf.SimulationSettings(duration=1.0))
+                    settings=tf.SimulationSettings(duration_s=1.0))
     assert info.value.time is not None
     assert isinstance(info.value, tf.SimulationError)
 

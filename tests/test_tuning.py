@@ -75,7 +75,7 @@ def test_failed_rollout_is_penalised_not_fatal():
     # the reference leaves the reach (1.85 > 1.8 m): without the check before the run, the
     # rollout reaches the singularity and stops there
     spec = RolloutSpec(robot="two_link", reference=ref, disturbance=tf.NoDisturbance(2),
-                       q0=tuple(q0), settings=tf.SimulationSettings(duration=1.0,
+                       q0=tuple(q0), settings=tf.SimulationSettings(duration_s=1.0,
                                                                     check_reference=False),
                        settling_window_s=0.5)
     obj = TuningObjective(spec, FSMCParameterization(2))
@@ -88,7 +88,7 @@ def test_an_unreachable_reference_is_refused_once_before_any_rollout():
     ref = tf.PointToPoint([1.2, 0.3], [1.85, 0.0], duration=0.3)
     q0 = paper.inverse_kinematics(paper.TRUE_PARAMETERS, np.array([1.2, 0.3]))
     spec = RolloutSpec(robot="two_link", reference=ref, disturbance=tf.NoDisturbance(2),
-                       q0=tuple(q0), settings=tf.SimulationSettings(duration=1.0),
+                       q0=tuple(q0), settings=tf.SimulationSettings(duration_s=1.0),
                        settling_window_s=0.5)
     obj = TuningObjective(spec, FSMCParameterization(2))
     x = obj.parameterization.encode(table_gains(paper.TABLE_II, fuzzy=True))

@@ -70,7 +70,7 @@ def run_two_link(effects):
     ctrl = tf.FuzzySlidingModeController(est, table_gains(paper.TABLE_II, fuzzy=True))
     q0, _ = sc.initial_state()
     return tf.simulate(plant, ctrl, sc.reference(), q0=q0, plant_effects=effects,
-                       settings=tf.SimulationSettings(duration=0.5))
+                       settings=tf.SimulationSettings(duration_s=0.5))
 
 
 def test_friction_noise_delay_change_the_run_and_repeat_exactly():

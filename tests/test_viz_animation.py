@@ -34,7 +34,7 @@ def two_link_run():
     return tf.simulate(plant, tf.FuzzySlidingModeController(estimate, gains),
                        tf.Circle(center=[0.9, 0.9], radius=0.2, period=2.0),
                        tf.ConstantDisturbance([5.0, 5.0]), q0=np.array([0.09, 1.33]),
-                       settings=tf.SimulationSettings(duration=2.0))
+                       settings=tf.SimulationSettings(duration_s=2.0))
 
 
 @pytest.fixture(scope="module")
@@ -99,7 +99,7 @@ def test_seeking_shows_the_simulated_end_effector_pose(browser, two_link_page, t
     for i in checks:
         got = page.evaluate(SEEK_AND_READ, [float(times[i]), info["end_effector_path"]])
         M = np.array(got["matrix"]).reshape(4, 4, order="F")
-        k = int(round(times[i] / two_link_run.settings.dt))
+        k = int(round(times[i] / two_link_run.settings.dt_s))
         pin.framesForwardKinematics(robot.model, data, two_link_run.q[k])
         np.testing.assert_allclose(M[:3, 3], data.oMf[fid].translation, atol=2e-5)
         np.testing.assert_allclose(M[:3, :3], data.oMf[fid].rotation, atol=2e-5)
@@ -119,7 +119,7 @@ def test_between_frames_the_pose_is_interpolated(browser, two_link_page, two_lin
     got = page.evaluate(SEEK_AND_READ, [0.5 * (t0 + t1), info["end_effector_path"]])
     page.close()
     p = np.array(got["matrix"]).reshape(4, 4, order="F")[[0, 2], 3]
-    k0, k1 = (int(round(t / two_link_run.settings.dt)) for t in (t0, t1))
+    k0, k1 = (int(round(t / two_link_run.settings.dt_s)) for t in (t0, t1))
     np.testing.assert_allclose(p, 0.5 * (two_link_run.x[k0] + two_link_run.x[k1]), atol=1e-3)
 
 
@@ -133,7 +133,7 @@ def ur5_run():
                          gamma2=0.5)
     ref = tf.Circle(center=x0 - [0.05, 0, 0], radius=0.05, period=2.0)
     result = tf.simulate(plant, tf.FuzzySlidingModeController(plant, gains), ref, q0=q0,
-                         settings=tf.SimulationSettings(duration=0.3))
+                         settings=tf.SimulationSettings(duration_s=0.3))
     return robot, result
 
 
@@ -202,7 +202,7 @@ def test_export_opens_no_socket_and_starts_no_process(tmp_path):
         gains = tf.SlidingGains(lam=[5, 5], K=[1, 1], A=[[1, 0], [0, 1]])
         result = tf.simulate(plant, tf.SlidingModeController(plant, gains),
                              tf.Circle([0.9, 0.9], 0.2, 4.0), q0=np.array([0.09, 1.33]),
-                             settings=tf.SimulationSettings(duration=0.05))
+                             settings=tf.SimulationSettings(duration_s=0.05))
         write_animation(result, robot, {str(tmp_path / 'a.html')!r})
         print(json.dumps({{"calls": calls, "before": before, "after": listening_inodes(),
                           "zmq": "zmq" in sys.modules,

@@ -57,7 +57,7 @@ class PaperScenario:
         return paper.inverse_kinematics(paper.TRUE_PARAMETERS, x0, self.elbow), np.zeros(2)
 
     def settings(self) -> SimulationSettings:
-        return SimulationSettings(duration=self.duration_s, dt=self.dt_s,
+        return SimulationSettings(duration_s=self.duration_s, dt_s=self.dt_s,
                                   integrator=self.integrator, substeps=self.substeps)
 
     def describe(self) -> dict:
@@ -117,11 +117,11 @@ def paper_rollout_spec(scenario: PaperScenario, disturbance: str = "challenging"
     q0, qd0 = scenario.initial_state()
     settings = scenario.settings()
     if duration_s is not None:
-        settings = SimulationSettings(duration=duration_s, dt=scenario.dt_s,
+        settings = SimulationSettings(duration_s=duration_s, dt_s=scenario.dt_s,
                                       integrator=scenario.integrator, substeps=scenario.substeps)
     return RolloutSpec(robot=scenario.robot, reference=scenario.reference(), disturbance=dist,
                        q0=tuple(q0), qd0=tuple(qd0), settings=settings,
-                       settling_window_s=min(scenario.settling_window_s, settings.duration / 2),
+                       settling_window_s=min(scenario.settling_window_s, settings.duration_s / 2),
                        plant_samples=plant_samples, aggregate=aggregate)
 
 

@@ -43,6 +43,7 @@ from taskspace_fsmc.errors import (
     ShapeError,
     SimulationError,
 )
+from taskspace_fsmc.metrics import Metrics, by_unit, is_orientation
 from taskspace_fsmc.model import TaskSpaceModel
 from taskspace_fsmc.references import Reference
 from taskspace_fsmc.simulation.settings import (
@@ -187,8 +188,8 @@ def _pack_gains(cls: type[TaskSpaceController], gains_list: Sequence,
 
 def _stage_times(settings: SimulationSettings) -> np.ndarray:
     """(N, substeps, stages) float times at which Plant.step evaluates the disturbance."""
-    N, h = settings.n_steps, settings.dt / settings.substeps
-    t_axis = np.arange(N + 1) * settings.dt
+    N, h = settings.n_steps, settings.dt_s / settings.substeps
+    t_axis = np.arange(N + 1) * settings.dt_s
     t_sub = t_axis[:N, None] + np.arange(settings.substeps)[None, :] * h
     if settings.integrator == "semi-implicit-euler":
         return t_sub[:, :, None]
@@ -220,7 +221,7 @@ def sample_reference(reference: Reference, settings: SimulationSettings,
                      has_orientation: bool) -> dict[str, np.ndarray]:
     """x_d, xdot_d, xddot_d (and R_d, row-major) at the control ticks."""
     N = settings.n_steps
-    t_axis = np.arange(N + 1) * settings.dt
+    t_axis = np.arange(N + 1) * settings.dt_s
     n = reference.dim
     out = {k: np.empty((N + 1, n)) for k in ("x_d", "xdot_d", "xddot_d")}
     rot = np.empty((N + 1 if has_orientation else 0, 9))
@@ -271,7 +272,7 @@ def _settings_vector(settings: SimulationSettings, posture: PostureGains,
     e = plant_effects or PlantEffects()
     friction = e.has_friction
     values = {
-        "dt": settings.dt, "substeps": settings.substeps,
+        "dt": settings.dt_s, "substeps": settings.substeps,
         "integrator": 0 if settings.integrator == "rk4" else 1, "n_steps": settings.n_steps,
         "min_sigma": settings.min_singular_value or 0.0, "max_error": settings.max_error,
         "max_qd": settings.max_joint_velocity, "settling": settling_window,
@@ -289,42 +290,44 @@ def _limit(value, n: int) -> np.ndarray:
 
 
 # -- outputs ---------------------------------------------------------------------------------
-_METRIC_KEYS = ("max_abs_error_m", "max_abs_error_after_settling_m", "mrse_m",
-                "mrse_orientation_rad", "convergence_time_s", "rms_torque_Nm", "peak_torque_Nm",
-                "chattering_index")
+#: the metrics a stopped rollout has none of (NaN, or None where None means "no such rows")
+_METRIC_KEYS = ("max_abs_error_m", "max_abs_error_rad", "max_abs_error_after_settling_m",
+                "max_abs_error_after_settling_rad", "mrse_m", "mrse_orientation_rad",
+                "convergence_time_s", "rms_torque_Nm", "peak_torque_Nm", "chattering_index")
 
 
 def _metrics_dict(row: np.ndarray, layout: Layout, axes: tuple[str, ...], N: int, dt: float,
                   settling_window: float, convergence_tol: float) -> dict[str, Any]:
+    """Metrics.to_dict() of one rollout, from the kernel's running sums."""
     t_axis = np.arange(N + 1) * dt
-    has_lin = any(not a.startswith("r") for a in axes)
-    has_rot = any(a.startswith("r") for a in axes)
+    has_lin = any(not is_orientation(a) for a in axes)
+    has_rot = any(is_orientation(a) for a in axes)
     conv: list[float | None] = []
     for value in row[layout["last_tick_above_tol"]]:
         k = int(value)
         conv.append(float(t_axis[0]) if k < 0 else (None if k == N else float(t_axis[k + 1])))
     chat = row[layout["sum_u_second_difference_squared"]]
-    return {
-        "max_abs_error_m": row[layout["max_abs_error"]].tolist(),
-        "max_abs_error_after_settling_m": row[layout["max_abs_error_after_settling"]].tolist(),
-        "mrse_m": float(row[layout["sum_error_norm_linear"]][0] / (N + 1)) if has_lin else 0.0,
-        "mrse_orientation_rad": (float(row[layout["sum_error_norm_angular"]][0] / (N + 1))
-                                 if has_rot else None),
-        "convergence_time_s": conv,
-        "rms_torque_Nm": np.sqrt(row[layout["sum_u_squared"]] / (N + 1)).tolist(),
-        "peak_torque_Nm": row[layout["peak_abs_u"]].tolist(),
-        "chattering_index": (np.sqrt(chat / (N - 1)) if N + 1 >= 3
-                             else np.zeros_like(chat)).tolist(),
-        "settling_window_s": float(settling_window),
-        "convergence_tol_m": float(convergence_tol),
-        "stability": None,
-    }
+    max_m, max_rad = by_unit(row[layout["max_abs_error"]].tolist(), axes)
+    after_m, after_rad = by_unit(row[layout["max_abs_error_after_settling"]].tolist(), axes)
+    return Metrics(
+        axes=list(axes), max_abs_error_m=max_m, max_abs_error_rad=max_rad,
+        max_abs_error_after_settling_m=after_m, max_abs_error_after_settling_rad=after_rad,
+        mrse_m=float(row[layout["sum_error_norm_linear"]][0] / (N + 1)) if has_lin else None,
+        mrse_orientation_rad=(float(row[layout["sum_error_norm_angular"]][0] / (N + 1))
+                              if has_rot else None),
+        convergence_time_s=conv,
+        rms_torque_Nm=np.sqrt(row[layout["sum_u_squared"]] / (N + 1)).tolist(),
+        peak_torque_Nm=row[layout["peak_abs_u"]].tolist(),
+        chattering_index=(np.sqrt(chat / (N - 1)) if N + 1 >= 3
+                          else np.zeros_like(chat)).tolist(),
+        settling_window_s=float(settling_window), convergence_tol_m=float(convergence_tol),
+        convergence_tol_rad=float(convergence_tol)).to_dict()
 
 
 def _failure(code: int, k: int, snap: np.ndarray, layout: Layout,
              settings: SimulationSettings) -> SimulationError:
     """The exception simulate() raises at this failure, with its message."""
-    t = float(np.arange(settings.n_steps + 1)[k] * settings.dt)
+    t = float(np.arange(settings.n_steps + 1)[k] * settings.dt_s)
     q, qd, u, e = (snap[layout[name]] for name in ("q", "qd", "u", "e"))
     if _kernel.STATUS[code] == "singular":
         return singular_error(t, float(snap[layout["sigma_min"]][0]), q, settings)
@@ -405,9 +408,9 @@ class RolloutPlan:
             threads: int | None = None) -> list:
         """Roll out every gain set; entries as documented in :func:`rollout_batch`."""
         settings, plant_model = self.settings, self.plant_model
-        if not keep_series and not (0 <= self.settling_window < settings.n_steps * settings.dt):
+        if not keep_series and not (0 <= self.settling_window < settings.n_steps * settings.dt_s):
             raise InvalidParameterError(
-                f"settling_window must be in [0, {settings.n_steps * settings.dt}) s (the "
+                f"settling_window must be in [0, {settings.n_steps * settings.dt_s}) s (the "
                 f"run's length), got {self.settling_window}")
         cls, layouts = self.controller, self.layouts
         gains_objs = [_gains_object(cls, g) for g in gains_list]
@@ -439,7 +442,7 @@ class RolloutPlan:
                     wall))
                 continue
             entry = _metrics_dict(metrics[b], layouts["metric"], plant_model.axes, N,
-                                  settings.dt, self.settling_window, self.convergence_tol)
+                                  settings.dt_s, self.settling_window, self.convergence_tol)
             if error is not None:  # a stopped run has no metrics
                 for key in _METRIC_KEYS:
                     value = entry[key]
@@ -509,7 +512,7 @@ def _result(rows: np.ndarray, layout: Layout, refs, dist, disturbance, reference
     for field in ("sigma_min", "lambda_condition", "damping"):  # one number per tick
         cols[field] = cols[field][:, 0].copy()
     N = settings.n_steps
-    t_axis = np.arange(N + 1) * settings.dt
+    t_axis = np.arange(N + 1) * settings.dt_s
     stages = 1 if settings.integrator == "semi-implicit-euler" else 3
     recorded = np.empty((N + 1, n))
     recorded[:N] = dist.reshape(N, settings.substeps * stages, n)[:, 0]  # T_dx(t_k)

@@ -84,7 +84,7 @@ def simulate_python(
     sensor = plant_effects.sensor() if plant_effects is not None else None
     controller.reset()
     N = settings.n_steps
-    h = settings.dt / settings.substeps
+    h = settings.dt_s / settings.substeps
     rec = {k: np.empty((N + 1, n_axes)) for k in (
         "x", "xdot", "x_d", "xdot_d", "xddot_d", "e", "s", "F", "F_hat", "disturbance")}
     rec_q = np.empty((N + 1, plant_model.nq))
@@ -94,7 +94,7 @@ def simulate_python(
     sigma = np.empty(N + 1)
     condition = np.empty(N + 1)
     damping = np.empty(N + 1)
-    t_axis = np.arange(N + 1) * settings.dt
+    t_axis = np.arange(N + 1) * settings.dt_s
     bar = _progress_bar(N, progress, controller.name)
     start = time.perf_counter()
     for k in range(N + 1):

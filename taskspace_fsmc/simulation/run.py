@@ -65,8 +65,8 @@ def simulate(
     if settings.check_reference:
         from taskspace_fsmc.workspace import check_reference
 
-        check_reference(plant_model, reference, np.asarray(q0, dtype=float), settings.duration,
-                        settings.dt, settings.min_singular_value)
+        check_reference(plant_model, reference, np.asarray(q0, dtype=float), settings.duration_s,
+                        settings.dt_s, settings.min_singular_value)
     if engine != "python":
         reason = compiled.unsupported_reason(plant_model, controller, plant_effects)
         if reason is None:

@@ -27,8 +27,8 @@ class SimulationSettings:
     """How a run is integrated and when it is stopped.
 
     Attributes:
-        duration: simulated time (s), > 0.
-        dt: control period (s), > 0; the controller runs at 1/dt Hz (default 1 kHz).
+        duration_s: simulated time (s), > 0.
+        dt_s: control period (s), > 0; the controller runs at 1/dt_s Hz (default 1 kHz).
         substeps: plant integration steps per control period (>= 1).
         integrator: "rk4" (classic fourth order) or "semi-implicit-euler".
         min_singular_value: stop when sigma_min of the true task Jacobian drops below this
@@ -41,8 +41,8 @@ class SimulationSettings:
             sigma_min(J) >= min_singular_value (taskspace_fsmc.workspace); False skips both.
     """
 
-    duration: float = 10.0
-    dt: float = 1e-3
+    duration_s: float = 10.0
+    dt_s: float = 1e-3
     substeps: int = 1
     integrator: str = "rk4"
     min_singular_value: float | None = 1e-2
@@ -52,19 +52,19 @@ class SimulationSettings:
 
     def __post_init__(self):
         flag("check_reference", self.check_reference)
-        for name in ("duration", "dt", "max_error", "max_joint_velocity"):
+        for name in ("duration_s", "dt_s", "max_error", "max_joint_velocity"):
             positive(name, getattr(self, name))
         if self.min_singular_value is not None:
             positive("min_singular_value", self.min_singular_value)
-        if self.dt > self.duration:
+        if self.dt_s > self.duration_s:
             raise InvalidParameterError(
-                f"dt ({self.dt} s) must not exceed duration ({self.duration} s)")
+                f"dt_s ({self.dt_s} s) must not exceed duration_s ({self.duration_s} s)")
         integer("substeps", self.substeps, 1)
         choice("integrator", self.integrator, INTEGRATORS)
 
     @property
     def n_steps(self) -> int:
-        return int(round(self.duration / self.dt))
+        return int(round(self.duration_s / self.dt_s))
 
 
 @dataclass(frozen=True)

@@ -288,7 +288,7 @@ class TuningObjective:
                 from taskspace_fsmc.workspace import check_reference
 
                 check_reference(plants[0], self.spec.reference, np.asarray(self.spec.q0),
-                                settings.duration, settings.dt, settings.min_singular_value)
+                                settings.duration_s, settings.dt_s, settings.min_singular_value)
             _MODEL_CACHE[self.key] = (plants, estimate)
         return _MODEL_CACHE[self.key]
 
@@ -346,7 +346,7 @@ class TuningObjective:
         costs, mrses, rms, chat = [], [], [], []
         for m in per_plant:
             if not m["ok"]:
-                missed = 1.0 - (m["error_time_s"] or 0.0) / self.spec.settings.duration
+                missed = 1.0 - (m["error_time_s"] or 0.0) / self.spec.settings.duration_s
                 return Evaluation(PENALTY + missed, None, None, None, _stop_reason(m))
             u_rms = float(np.mean(m["rms_torque_Nm"]))
             u_chat = float(np.mean(m["chattering_index"]))
