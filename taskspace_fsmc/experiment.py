@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -139,7 +140,7 @@ def build_reference(spec: ExperimentSpec, plant: TaskSpaceModel, q0: np.ndarray)
         raise InvalidParameterError("the task has no position axis; a trajectory needs one")
     p0 = start.position[["xyz".index(a) for a in lin_axes]]
     if Path(spec.trajectory).suffix == ".csv" or Path(spec.trajectory).is_file():
-        position = TabulatedReference.from_csv(spec.trajectory, len(lin_axes),
+        position: Reference = TabulatedReference.from_csv(spec.trajectory, len(lin_axes),
                                                hint=f" or one of {', '.join(TRAJECTORIES)}")
     elif spec.trajectory == "circle":
         # the circle's plane: the last two position axes (y-z for 3-D, x-z for the planar arm)
@@ -179,7 +180,8 @@ def build_gains(spec: ExperimentSpec, estimate: TaskSpaceModel, q0: np.ndarray):
     cls = controller_class(spec.controller)
     if spec.gains is None:
         return cls.default_gains(estimate, q0, dt=spec.dt_s)
-    return cls.gains_class.from_dict(spec.gains)
+    gains_class: Any = cls.gains_class  # a gains dataclass (controllers/gains.py)
+    return gains_class.from_dict(spec.gains)
 
 
 def run_experiment(spec: ExperimentSpec, progress: bool = False) -> ExperimentOutcome:

@@ -8,6 +8,7 @@ is interrupted or fails never leaves a half-written file under the final name.
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 import tempfile
@@ -55,7 +56,17 @@ def atomic_write_json(path: str | Path, obj) -> Path:
     return atomic_write_text(path, json.dumps(obj, indent=2, allow_nan=False) + "\n")
 
 
+@functools.cache
 def _umask() -> int:
-    mask = os.umask(0)
+    """The process umask, read once: from /proc where Linux gives it without changing it,
+    else by setting and restoring it (once, not at every write)."""
+    try:
+        with open("/proc/self/status") as fh:
+            for line in fh:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
+    except OSError:
+        pass
+    mask = os.umask(0o022)
     os.umask(mask)
     return mask

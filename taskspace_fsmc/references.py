@@ -6,6 +6,7 @@ from abc import ABC, abstractmethod
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -164,7 +165,7 @@ class CallableReference(Reference):
     O(h^2) times the third (fourth) derivative of x_d.
     """
 
-    def __init__(self, fn: Callable[[float], object], h: float = 1e-4):
+    def __init__(self, fn: Callable[[float], Any], h: float = 1e-4):
         if not callable(fn):
             raise InvalidParameterError(f"fn must be callable, got {type(fn).__name__}")
         h = finite("h", h)
@@ -279,16 +280,6 @@ class TabulatedReference(Reference):
 
     def describe(self) -> dict:
         return {"type": "tabulated", "t_start_s": self.t0, "t_end_s": self.t1}
-
-
-def _header_rows(path) -> int:
-    with open(path) as fh:
-        first = fh.readline()
-    try:
-        [float(v) for v in first.split(",")]
-        return 0
-    except ValueError:
-        return 1
 
 
 def _header_rows(path) -> int:

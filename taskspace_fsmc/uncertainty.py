@@ -146,7 +146,7 @@ def write_perturbed_urdf(urdf_path: str | Path, perturbation: ModelPerturbation,
         k = perturbation.mass_scale * rng.uniform(1 - perturbation.mass_jitter,
                                                   1 + perturbation.mass_jitter)
         shift = rng.normal(size=3)
-        shift *= perturbation.com_shift_m / max(np.linalg.norm(shift), 1e-12)
+        shift *= perturbation.com_shift_m / max(float(np.linalg.norm(shift)), 1e-12)
         link.inertial.mass = float(link.inertial.mass * k)
         link.inertial.inertia = np.asarray(link.inertial.inertia) * k * perturbation.inertia_scale
         origin = np.array(link.inertial.origin if link.inertial.origin is not None

@@ -198,6 +198,7 @@ class _Checker:
                 raise self.fail(item or el, f"{where} has no <{role} link=...>; a joint needs "
                                             "a parent and a child link")
             if link not in links:
+                assert item is not None  # a link name came from it
                 raise self.fail(item, f"{where}: {role} link {link!r} is not defined; links "
                                       f"that exist: {', '.join(sorted(links))}")
             ends.append(link)
@@ -230,7 +231,9 @@ class _Checker:
                           ("safety_controller", ("soft_lower_limit", "soft_upper_limit",
                                                  "k_position", "k_velocity"))):
             item = el.find(tag)
-            for key in keys if item is not None else ():
+            if item is None:
+                continue
+            for key in keys:
                 self.numbers(item, key, 1, where)
         return name, ends[0], ends[1]
 

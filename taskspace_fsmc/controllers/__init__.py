@@ -5,6 +5,9 @@ of the package needs: ``name``, ``gains_class``, ``kernel_law`` and ``default_ga
 :data:`CONTROLLERS` is the only list of them.
 """
 
+import importlib
+import pkgutil
+
 from taskspace_fsmc.controllers.base import ControlCommand, TaskSpaceController
 from taskspace_fsmc.controllers.baselines import ComputedTorquePD
 from taskspace_fsmc.controllers.fsmc import FuzzySlidingModeController
@@ -42,3 +45,8 @@ __all__ = [
     "register_controller",
     "unregister_controller",
 ]
+
+# Every module of this package is imported, so that a new controller's own file is all it
+# takes for its @register_controller class to join CONTROLLERS.
+for _module in pkgutil.iter_modules(__path__):
+    importlib.import_module(f"{__name__}.{_module.name}")

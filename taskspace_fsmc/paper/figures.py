@@ -4,17 +4,16 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
 import numpy as np
 
 from taskspace_fsmc.simulation import SimulationResult
 from taskspace_fsmc.viz.figures import (
-    STYLE,
     disturbance_figure,
     error_figure,
     new_figure,
     save,
     sliding_figure,
+    styled,
     torque_figure,
     trajectory_figure,
 )
@@ -24,7 +23,7 @@ def torque_zoom_figure(results: dict[str, SimulationResult], t0: float, t1: floa
     """Joint torques of several runs over a short window: chattering is seen here."""
     first = next(iter(results.values()))
     n = first.u.shape[1]
-    with matplotlib.rc_context(STYLE):
+    with styled():
         fig, axes = new_figure(n, 1, sharex=True, figsize=(7.0, 2.2 * n + 0.6))
         for label, res in results.items():
             mask = (res.t >= t0) & (res.t <= t1)
@@ -42,7 +41,7 @@ def torque_zoom_figure(results: dict[str, SimulationResult], t0: float, t1: floa
 def stability_figure(traces: dict, gains: dict):
     """|Delta f_i| against K_i, per axis, for each step."""
     n = next(iter(traces.values())).delta_f.shape[1]
-    with matplotlib.rc_context(STYLE):
+    with styled():
         fig, axes = new_figure(n, 1, sharex=True, figsize=(7.0, 2.2 * n + 0.6))
         for c, (label, tr) in enumerate(traces.items()):
             for i in range(n):

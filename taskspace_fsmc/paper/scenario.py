@@ -10,12 +10,19 @@ from __future__ import annotations
 
 import time
 from dataclasses import asdict, dataclass, field
+from typing import Any
 
 import numpy as np
 
-from taskspace_fsmc.controllers import FSMCGains, FuzzySlidingModeController, SlidingGains
+from taskspace_fsmc.controllers import (
+    FSMCGains,
+    FuzzySlidingModeController,
+    SlidingGains,
+    TaskSpaceController,
+)
 from taskspace_fsmc.controllers import SlidingModeController as SMC
-from taskspace_fsmc.disturbances import ChallengingDisturbance, ConstantDisturbance
+from taskspace_fsmc.disturbances import ChallengingDisturbance, ConstantDisturbance, Disturbance
+from taskspace_fsmc.errors import SimulationError
 from taskspace_fsmc.metrics import Metrics, compute_metrics
 from taskspace_fsmc.paper import arm as paper
 from taskspace_fsmc.references import Circle
@@ -84,7 +91,8 @@ class StepOutcome:
     trace: StabilityTrace
 
 
-def table_gains(table: dict, fuzzy: bool) -> SlidingGains:
+def table_gains(table: dict, fuzzy: bool) -> Any:
+    """The gains of a table: FSMCGains (with the membership widths) or SlidingGains."""
     if fuzzy:
         return FSMCGains(**table)
     return SlidingGains(lam=table["lam"], K=table["K"], A=table["A"])
@@ -154,7 +162,7 @@ class TuningPlan:
 class TuningOutcome:
     key: str
     title: str
-    result: object  # tuning.TuningResult
+    result: Any  # tuning.TuningResult (imported when tuning runs)
     weights: dict
 
 
@@ -171,7 +179,7 @@ def run_paper_steps(scenario: PaperScenario | None = None, progress: bool = Fals
     constant = ConstantDisturbance(scenario.constant_disturbance_N)
     challenging = scenario.challenging_disturbance
     fuzzy = FuzzySlidingModeController
-    plan = [
+    plan: list[tuple[str, str, type[TaskSpaceController], Any, Disturbance]] = [
         ("smc", "Step 1: SMC, Table II, constant disturbance", SMC,
          table_gains(paper.TABLE_II, fuzzy=False), constant),
         ("fsmc", "Step 2: FSMC, Table II, constant disturbance", fuzzy,
@@ -198,8 +206,9 @@ def run_paper_steps(scenario: PaperScenario | None = None, progress: bool = Fals
     for key, title, cls, gains, dist in plan:
         start = time.perf_counter()
         outcomes[key] = run_step(scenario, key, title, cls, gains, dist, progress)
-        log(f"{title}: done in {time.perf_counter() - start:.1f} s, "
-            f"MRSE {outcomes[key].metrics.mrse_m * 1e3:.4f} mm")
+        mrse = outcomes[key].metrics.mrse_m
+        assert mrse is not None  # the paper's task is a position task
+        log(f"{title}: done in {time.perf_counter() - start:.1f} s, MRSE {mrse * 1e3:.4f} mm")
     return outcomes, tunings
 
 
@@ -222,6 +231,9 @@ def run_paper_tuning(scenario: PaperScenario, plan: TuningPlan, progress: bool,
     runs = {"ofsmc": ("SAMBA, MRSE cost", CostWeights())}
     if plan.effort:
         reference = objective.evaluate(FSMCParameterization(2).encode(start))
+        if reference.mrse_m is None or not reference.rms_torque_Nm:
+            raise SimulationError(f"Table II's gains fail on Step 3's scenario: "
+                                  f"{reference.failure}")
         weight = plan.effort_ratio * reference.mrse_m / reference.rms_torque_Nm
         runs["ofsmc_effort"] = ("SAMBA, MRSE + effort", CostWeights(rms_torque=weight))
     import os

@@ -167,7 +167,7 @@ def _problem(plant_model: TaskSpaceModel, estimated_model: TaskSpaceModel):
 
 
 def _gains_object(cls: type[TaskSpaceController], gains):
-    gains_class = cls.gains_class
+    gains_class: Any = cls.gains_class
     if isinstance(gains, dict):
         return gains_class.from_dict(gains)
     if not isinstance(gains, gains_class):

@@ -9,6 +9,7 @@ The task-space disturbance reaches the plant through the true Jacobian: M qdd + 
 from __future__ import annotations
 
 import time
+from typing import Any
 
 import numpy as np
 import pinocchio as pin
@@ -85,7 +86,7 @@ def simulate_python(
     controller.reset()
     N = settings.n_steps
     h = settings.dt_s / settings.substeps
-    rec = {k: np.empty((N + 1, n_axes)) for k in (
+    rec: dict[str, Any] = {k: np.empty((N + 1, n_axes)) for k in (
         "x", "xdot", "x_d", "xdot_d", "xddot_d", "e", "s", "F", "F_hat", "disturbance")}
     rec_q = np.empty((N + 1, plant_model.nq))
     rec_qd = np.empty((N + 1, plant_model.nv))

@@ -465,8 +465,12 @@ def stability_bounds(objective: TuningObjective, start: FSMCGains,
     user = user or GainBounds()
     if not margin >= 1:
         raise InvalidParameterError(f"margin must be >= 1, got {margin}")
-    plants, estimate = objective.models()
     p = objective.parameterization
+    if not isinstance(p, FSMCParameterization):
+        raise InvalidParameterError(
+            f"stability_bounds derives the box of the FSMC's gains (eqs 32-33); got a "
+            f"{type(p).__name__}: give that parameterisation's own bounds")
+    plants, estimate = objective.models()
     n = p.n_axes
     max_df, max_dd = np.zeros(n), np.zeros(n)
     for plant in plants:
@@ -482,8 +486,8 @@ def stability_bounds(objective: TuningObjective, start: FSMCGains,
             f"the stability conditions need K >= {K_low.round(3).tolist()} N and A_ii >= "
             f"{A_low.round(3).tolist()}, above the upper bounds K <= {user.K[1]}, A <= "
             f"{user.A[1]}; raise the upper bounds")
-    low = [np.full(n, user.lam[0]), K_low]
-    high = [np.full(n, user.lam[1]), np.full(n, user.K[1])]
+    low: list[Any] = [np.full(n, user.lam[0]), K_low]
+    high: list[Any] = [np.full(n, user.lam[1]), np.full(n, user.K[1])]
     if p.full_A:
         for i in range(n):
             for j in range(i + 1):

@@ -161,18 +161,20 @@ def tune(
     journal = read_checkpoint(resume_from) if resume_from is not None else None
     if seed is None:
         seed = (journal.settings.get("seed") if journal is not None
-                else int(np.random.SeedSequence().entropy))
+                else int(np.random.SeedSequence().entropy))  # type: ignore[arg-type]
     if log_dir is None:
         log_dir = resume_from
     if (log_dir is not None or journal is not None) and not isinstance(seed, int):
         raise InvalidParameterError(
             f"a run with a checkpoint needs an int seed (or None for a fresh one), got "
             f"{type(seed).__name__}")
-    settings = run_settings(objective, bounds, budget=budget, population=population, seed=seed,
+    settings = run_settings(objective, bounds, budget=budget, population=population,
+                            seed=seed,  # type: ignore[arg-type]  # an int from here on
                             x0=x0, optimizer=optimizer, optimizer_options=optimizer_options)
-    if journal is not None:
+    replay = None
+    if journal is not None and resume_from is not None:
         check_settings(journal, settings, resume_from)
-    replay = JournalReplay(journal, resume_from) if journal is not None else None
+        replay = JournalReplay(journal, resume_from)
     state = Checkpoint(settings=journal.settings if journal is not None else settings)
     started = time.perf_counter() - (journal.elapsed_s if journal is not None else 0.0)
     records: list[IterationRecord] = []

@@ -25,6 +25,7 @@ import json
 import uuid
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pinocchio as pin
@@ -110,7 +111,7 @@ def _object(ids: _Ids, kind: str, geometry: dict, material: dict,
 
 
 def _buffer_geometry(ids: _Ids, points: np.ndarray, faces: np.ndarray | None = None) -> dict:
-    data = {"attributes": {"position": {"itemSize": 3, "type": "Float32Array",
+    data: dict[str, Any] = {"attributes": {"position": {"itemSize": 3, "type": "Float32Array",
                                         "array": _float32(points), "normalized": False}}}
     if faces is not None:
         data["index"] = {"itemSize": 1, "type": "Uint32Array", "normalized": False,
@@ -208,6 +209,7 @@ def _geometry_shape(ids: _Ids, go) -> dict | None:
         return _object(ids, "Mesh", _buffer_geometry(ids, points, faces),
                        _material(ids, "MeshPhongMaterial", color, float(rgba[3])))
     R_y_to_z = np.array([[1.0, 0, 0, 0], [0, 0, -1, 0], [0, 1, 0, 0], [0, 0, 0, 1]])
+    spec: tuple[dict[str, Any], np.ndarray | None]
     if isinstance(geom, coal.Sphere):
         spec = ({"type": "SphereGeometry", "radius": geom.radius, "widthSegments": 24,
                  "heightSegments": 16}, None)
@@ -240,8 +242,9 @@ def _skeleton_parts(robot: Robot, frame_id: int, qs: np.ndarray, size: float,
     parts = []
     base = [_sphere(ids, r_joint * 1.4, JOINT_COLOR)]
     first = model.jointPlacements[1].translation if model.njoints > 1 else np.zeros(3)
-    if np.linalg.norm(first) > 1e-9:
-        base.append(_cylinder_between(ids, np.zeros(3), first, r_link, LINK_COLOR))
+    link = _cylinder_between(ids, np.zeros(3), first, r_link, LINK_COLOR)
+    if link is not None:  # None for a first joint at the base's origin
+        base.append(link)
     parts.append(_Part(f"{ROBOT_PATH}/base", base, []))
     ee_parent = model.frames[frame_id].parentJoint
     for j in range(1, model.njoints):

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import io
 from pathlib import Path
+from typing import Any
 
 import matplotlib
 import numpy as np
@@ -17,7 +18,7 @@ from matplotlib.figure import Figure
 from taskspace_fsmc.io import atomic_write_bytes
 from taskspace_fsmc.simulation import SimulationResult
 
-STYLE = {
+STYLE: dict[str, Any] = {
     "figure.figsize": (7.0, 4.2),
     "figure.dpi": 110,
     "axes.grid": True,
@@ -37,7 +38,12 @@ def unit(axis: str, linear: str, angular: str) -> str:
     return angular if axis.startswith("r") else linear
 
 
-def new_figure(nrows: int = 1, ncols: int = 1, **subplots) -> tuple[Figure, object]:
+def styled():
+    """A context in which artists take :data:`STYLE`."""
+    return matplotlib.rc_context(STYLE)  # type: ignore[arg-type]  # a plain dict of rcParams
+
+
+def new_figure(nrows: int = 1, ncols: int = 1, **subplots: Any) -> tuple[Figure, Any]:
     """A Figure in :data:`STYLE` and its axes (as ``plt.subplots`` returns them)."""
     figsize = subplots.pop("figsize", STYLE["figure.figsize"])
     fig = Figure(figsize=figsize, dpi=STYLE["figure.dpi"])
@@ -52,7 +58,7 @@ def save(fig: Figure, path: Path) -> Path:
 
 
 def trajectory_figure(result: SimulationResult, title: str):
-    with matplotlib.rc_context(STYLE):
+    with styled():
         fig, ax = new_figure(figsize=(5.2, 5.0))
         # the two position axes along which the reference moves most
         lin = [k for k, a in enumerate(result.axes) if not a.startswith("r")] or [0]
@@ -74,7 +80,7 @@ def per_axis_figure(t, values, labels, ylabel, title, zoom_after: float | None =
     """``ylabel`` is one unit for all panels or a list with one per panel."""
     """One panel per column; with ``zoom_after`` a second column zooms on t >= zoom_after."""
     n = values.shape[1]
-    with matplotlib.rc_context(STYLE):
+    with styled():
         cols = 2 if zoom_after is not None else 1
         fig, axes = new_figure(n, cols, sharex="col", squeeze=False,
                                  figsize=(9.0 if cols == 2 else 7.0, 2.2 * n + 0.6))

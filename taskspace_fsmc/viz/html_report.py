@@ -66,7 +66,9 @@ def markdown_to_html(text: str) -> str:
             i += 1
         elif _IMAGE.match(line.strip()):
             while i < len(lines) and _IMAGE.match(lines[i].strip()):
-                alt, src = _IMAGE.match(lines[i].strip()).groups()
+                image = _IMAGE.match(lines[i].strip())
+                assert image is not None  # the loop condition matched it
+                alt, src = image.groups()
                 out.append(f'<figure><img src="{html.escape(src)}" alt="{html.escape(alt)}" '
                            f'loading="lazy"><figcaption>{html.escape(alt)}</figcaption>'
                            "</figure>")

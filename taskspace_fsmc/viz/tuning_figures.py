@@ -2,9 +2,7 @@
 
 from __future__ import annotations
 
-import matplotlib
-
-from taskspace_fsmc.viz.figures import STYLE, new_figure
+from taskspace_fsmc.viz.figures import new_figure, styled
 
 
 def convergence_figure(runs: dict, title: str = "SAMBA tuning convergence",
@@ -14,7 +12,7 @@ def convergence_figure(runs: dict, title: str = "SAMBA tuning convergence",
     ``relative`` divides each run's best cost by its first iteration's, so runs with costs of
     different units or sizes share one axis.
     """
-    with matplotlib.rc_context(STYLE):
+    with styled():
         fig, (ax, axp) = new_figure(2, 1, sharex=True, figsize=(7.0, 5.2),
                                       gridspec_kw={"height_ratios": [2, 1]})
         for c, (label, records) in enumerate(runs.items()):
