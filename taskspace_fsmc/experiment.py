@@ -240,6 +240,8 @@ def effort_report(outcome: ExperimentOutcome) -> dict:
 def summary(outcome: ExperimentOutcome) -> dict:
     """The metrics.json document of one experiment: the scenario, the metrics, the limits."""
     r, spec = outcome.result, outcome.spec
+    metrics = outcome.metrics.to_dict()
+    metrics["units"].update(SUMMARY_UNITS)
     return {
         "robot": outcome.robot.name, "frame": outcome.plant.frame, "axes": list(r.axes),
         "nq": outcome.robot.nq, "controller": r.controller, "gains": r.gains,
@@ -249,8 +251,7 @@ def summary(outcome: ExperimentOutcome) -> dict:
                      "perturbation": (spec.perturbation.to_dict() if spec.perturbation
                                       else "robot's shipped estimate or mass_scale 1.1"),
                      "plant_effects": r.plant_effects},
-        "units": "per-axis values in m (position rows) or rad (orientation rows); torques N m",
-        **outcome.metrics.to_dict(),
+        **metrics,
         "effort": effort_report(outcome),
         "singularity": {"min_sigma_min": float(r.sigma_min.min()),
                         "max_lambda_condition": float(np.nanmax(r.lambda_condition)),
@@ -258,6 +259,18 @@ def summary(outcome: ExperimentOutcome) -> dict:
         "wall_time_s": r.wall_time_s,
         "wall_time_per_simulated_s": r.wall_time_s / spec.duration_s,
     }
+
+
+#: units of the summary's keys that carry none in their name
+SUMMARY_UNITS = {
+    "gains": "lam 1/s, K N (N m on orientation axes), A N s/m, gamma m/s; kp 1/s^2, kd 1/s",
+    "scenario.trajectory": "m, s (the keys say which)",
+    "effort.peak_over_limit": "ratio of the peak torque to the URDF's effort limit, per joint",
+    "singularity.min_sigma_min": "smallest singular value of the task Jacobian (m/rad)",
+    "singularity.max_lambda_condition": "condition number of J M^-1 J^T (1)",
+    "singularity.damped_steps": "count of control ticks",
+    "nq": "count of joint coordinates",
+}
 
 
 def write_metrics(outcome: ExperimentOutcome, out_dir: str | Path) -> dict:

@@ -283,3 +283,29 @@ def test_tuning_caches_are_freed_with_their_objective():
     del objective
     gc.collect()
     assert key not in problem._MODEL_CACHE
+
+
+def test_metrics_keep_metres_and_radians_apart():
+    """Position axes report in *_m keys, orientation axes in *_rad keys; a task without
+    position axes has no MRSE in metres (null in JSON), not 0."""
+    import dataclasses
+    import json
+
+    robot = tf.load_robot("two_link")
+    plant = robot.task_model()
+    q0 = np.array(robot.home_q)
+    x0 = plant.measure(q0, np.zeros(2)).position[[0, 2]]
+    controller = tf.FuzzySlidingModeController(
+        plant, tf.FuzzySlidingModeController.default_gains(plant, q0))
+    result = tf.simulate(plant, controller, tf.Circle(x0 - [0.05, 0], 0.05, 4.0), q0=q0,
+                         settings=tf.SimulationSettings(duration_s=0.5))
+    m = tf.compute_metrics(result, settling_window=0.2)
+    assert m.position_axes == ["x", "z"] and m.max_abs_error_rad == []
+    assert len(m.max_abs_error_m) == 2 and m.mrse_m is not None
+    relabelled = dataclasses.replace(result, axes=("ry", "rz"))  # the same numbers as angles
+    r = tf.compute_metrics(relabelled, settling_window=0.2)
+    assert r.mrse_m is None and r.max_abs_error_m == [] and r.orientation_axes == ["ry", "rz"]
+    assert r.max_abs_error_rad == m.max_abs_error_m
+    assert r.mrse_orientation_rad == pytest.approx(m.mrse_m, rel=1e-15)
+    document = json.loads(json.dumps(r.to_dict()))
+    assert document["mrse_m"] is None and "chattering_index" in document["units"]
