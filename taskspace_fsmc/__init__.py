@@ -4,6 +4,7 @@ The data flows one way: URDF -> :func:`load_robot` -> :class:`TaskSpaceModel` ->
 and the plant in :func:`simulate` -> :class:`SimulationResult` -> :func:`compute_metrics`.
 """
 
+from taskspace_fsmc.control_loop import ControlLoop, task_measurement
 from taskspace_fsmc.controllers import (
     CONTROLLERS,
     BoundaryLayerGains,
@@ -25,6 +26,7 @@ from taskspace_fsmc.disturbances import (
     NoDisturbance,
 )
 from taskspace_fsmc.errors import (
+    ControlLoopInputError,
     FrameNotFoundError,
     InvalidParameterError,
     RobotNotFoundError,
@@ -33,13 +35,14 @@ from taskspace_fsmc.errors import (
     SimulationError,
     SingularConfigurationError,
     TaskspaceFsmcError,
+    TickTimingError,
     TrajectoryError,
     TrajectorySingularError,
     UrdfError,
     WorkspaceError,
 )
 from taskspace_fsmc.metrics import Metrics, compute_metrics
-from taskspace_fsmc.model import TaskSpaceModel, TaskSpaceTerms
+from taskspace_fsmc.model import TaskMeasurement, TaskSpaceModel, TaskSpaceTerms
 from taskspace_fsmc.references import (
     CallableReference,
     Circle,
@@ -64,6 +67,8 @@ __all__ = [
     "ChallengingDisturbance",
     "Circle",
     "ComputedTorquePD",
+    "ControlLoop",
+    "ControlLoopInputError",
     "ConstantDisturbance",
     "FSMCGains",
     "FrameNotFoundError",
@@ -90,9 +95,11 @@ __all__ = [
     "SlidingModeController",
     "TabulatedReference",
     "TaskSpaceController",
+    "TaskMeasurement",
     "TaskSpaceModel",
     "TaskSpaceTerms",
     "TaskspaceFsmcError",
+    "TickTimingError",
     "TrajectoryError",
     "TrajectorySingularError",
     "UrdfError",
@@ -103,6 +110,7 @@ __all__ = [
     "simulate",
     "stability_margins",
     "stability_trace",
+    "task_measurement",
     "register_controller",
     "write_animation",
 ]

@@ -83,6 +83,12 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--trajectory", default="circle",
                      help="circle, point-to-point, or a CSV file (t, then one column per "
                           "position axis)")
+    sim.add_argument("--plant", default="pinocchio", choices=("pinocchio", "mujoco"),
+                     help="what integrates the true arm: ours (pinocchio, default) or the same "
+                          "URDF compiled by MuJoCo (needs pip install 'taskspace-fsmc[mujoco]')")
+    sim.add_argument("--mujoco-ideal", action="store_true",
+                     help="with --plant mujoco: no joint ranges, damping or torque saturation "
+                          "(the ideal arm our plant integrates)")
     sim.add_argument("--controller", default=FuzzySlidingModeController.name,
                      choices=list(CONTROLLERS))
     sim.add_argument("--gains", type=Path, default=None,
@@ -228,7 +234,8 @@ def cmd_simulate(args) -> int:
         dt_s=args.dt, disturbance=args.disturbance,
         q0=tuple(args.q0) if args.q0 is not None else None,
         settling_window_s=min(1.0, args.duration / 2),
-        check_reference=not args.no_reference_check)
+        check_reference=not args.no_reference_check, plant=args.plant,
+        mujoco_limits=not args.mujoco_ideal)
     outcome = run_experiment(spec, progress=args.progress)
     summary = write_metrics(outcome, args.out)
     write_run_figures(outcome.result, outcome.robot.name, args.out, spec.settling_window_s)

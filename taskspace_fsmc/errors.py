@@ -98,3 +98,12 @@ class WorkspaceError(TrajectoryError):
 
 class TrajectorySingularError(TrajectoryError):
     """Following the reference takes the arm through (or too near) a singular configuration."""
+
+
+class ControlLoopInputError(InvalidParameterError):
+    """A control tick was given (or produced) something it cannot use: a non-finite or
+    misshapen state, time or measurement."""
+
+
+class TickTimingError(TaskspaceFsmcError, ValueError):
+    """A control tick's time went backwards, repeated, or jumped past the allowed gap."""

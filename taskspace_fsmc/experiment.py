@@ -42,6 +42,7 @@ from taskspace_fsmc.validation import choice, finite, flag, number, positive
 DEFAULT_PERTURBATION = ModelPerturbation(mass_scale=1.1)
 TRAJECTORIES = ("circle", "point-to-point")
 DISTURBANCES = ("constant", "challenging", "none")
+PLANTS = ("pinocchio", "mujoco")
 
 
 @dataclass(frozen=True)
@@ -68,6 +69,10 @@ class ExperimentSpec:
         settling_window_s: metrics after this time are the "after settling" ones.
         check_reference: check the reference against the arm's reach and singularities
             before the run (SimulationSettings.check_reference).
+        plant: what integrates the true arm: "pinocchio" (ours) or "mujoco" (the same URDF
+            compiled by MuJoCo; simulation/mujoco_plant.py).
+        mujoco_limits: with the MuJoCo plant, carry the URDF's joint ranges, damping and
+            effort saturation over (False: the ideal arm ours integrates).
     """
 
     robot: str = "two_link"
@@ -89,9 +94,13 @@ class ExperimentSpec:
     integrator: str = "rk4"
     extra: dict = field(default_factory=dict)
     check_reference: bool = True
+    plant: str = "pinocchio"
+    mujoco_limits: bool = True
 
     def __post_init__(self):
         controller_class(self.controller)  # raises, listing the names, if unknown
+        choice("plant", self.plant, PLANTS)
+        flag("mujoco_limits", self.mujoco_limits)
         choice("disturbance", self.disturbance, DISTURBANCES)
         for name in ("radius_m", "period_s", "duration_s", "dt_s"):
             positive(name, getattr(self, name))
@@ -111,6 +120,8 @@ class ExperimentOutcome:
     plant: TaskSpaceModel
     result: SimulationResult
     metrics: Metrics
+    #: with the MuJoCo plant, what it carried over from the URDF (MujocoPlant.mapped)
+    plant_mapping: dict | None = None
 
 
 def build_models(spec: ExperimentSpec) -> tuple[Robot, TaskSpaceModel, TaskSpaceModel]:
@@ -194,13 +205,20 @@ def run_experiment(spec: ExperimentSpec, progress: bool = False) -> ExperimentOu
     settings = SimulationSettings(duration_s=spec.duration_s, dt_s=spec.dt_s,
                                   integrator=spec.integrator,
                                   check_reference=spec.check_reference)
-    result = simulate(plant, controller, reference, build_disturbance(spec, plant), q0=q0,
-                      settings=settings, plant_effects=spec.plant_effects, progress=progress)
+    disturbance = build_disturbance(spec, plant)
+    integrator = None
+    if spec.plant == "mujoco":
+        from taskspace_fsmc.simulation.mujoco_plant import MujocoPlant
+
+        integrator = MujocoPlant(robot.urdf_path, plant, disturbance, limits=spec.mujoco_limits)
+    result = simulate(plant, controller, reference, disturbance, q0=q0, settings=settings,
+                      plant_effects=spec.plant_effects, progress=progress, plant=integrator)
     stability = None
     if isinstance(gains, SlidingGains):
         stability = stability_margins(stability_trace(result, plant, gains.lam, stride=10), gains)
     metrics = compute_metrics(result, settling_window=spec.settling_window_s, stability=stability)
-    return ExperimentOutcome(spec, robot, plant, result, metrics)
+    return ExperimentOutcome(spec, robot, plant, result, metrics,
+                             integrator.mapped if integrator is not None else None)
 
 
 def tuning_setup(spec: ExperimentSpec, plant_samples: int = 0, aggregate: str = "mean"):
@@ -256,6 +274,7 @@ def summary(outcome: ExperimentOutcome) -> dict:
         "singularity": {"min_sigma_min": float(r.sigma_min.min()),
                         "max_lambda_condition": float(np.nanmax(r.lambda_condition)),
                         "damped_steps": r.damped_steps},
+        "plant": {"integrator": spec.plant, **(outcome.plant_mapping or {})},
         "wall_time_s": r.wall_time_s,
         "wall_time_per_simulated_s": r.wall_time_s / spec.duration_s,
     }

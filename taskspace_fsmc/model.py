@@ -178,6 +178,16 @@ class TaskSpaceModel:
     def is_redundant(self) -> bool:
         return self.nv > self.n_axes
 
+    @property
+    def joint_names(self) -> list[str]:
+        """One name per velocity coordinate (the order of qd and of joint torques); a joint
+        with several (a spherical one) gets name[0], name[1], ..."""
+        names = []
+        for j in range(1, self.model.njoints):
+            name, nv = self.model.names[j], self.model.joints[j].nv
+            names += [name] if nv == 1 else [f"{name}[{k}]" for k in range(nv)]
+        return names
+
     def with_model(self, model: pin.Model) -> TaskSpaceModel:
         """The same task (frame, axes, damping) on another model, e.g. an estimated one."""
         return TaskSpaceModel(model, self.frame, self.axes,

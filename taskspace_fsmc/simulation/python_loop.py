@@ -75,13 +75,18 @@ def simulate_python(
     settings: SimulationSettings,
     plant_effects: PlantEffects | None,
     progress: bool = False,
+    plant: Any = None,
 ) -> SimulationResult:
-    """The loop of :func:`taskspace_fsmc.simulation.simulate` (inputs already checked)."""
+    """The loop of :func:`taskspace_fsmc.simulation.simulate` (inputs already checked).
+
+    ``plant``: anything with :meth:`Plant.step`'s signature that integrates the arm (e.g. a
+    :class:`~taskspace_fsmc.simulation.mujoco_plant.MujocoPlant`); None: our :class:`Plant`.
+    """
     n_axes = plant_model.n_axes
     disturbance = disturbance or NoDisturbance(n_axes)
     q = np.array(q0, dtype=float)
     qd = np.zeros(plant_model.nv) if qd0 is None else np.array(qd0, dtype=float)
-    plant = Plant(plant_model, disturbance, plant_effects)
+    plant = plant if plant is not None else Plant(plant_model, disturbance, plant_effects)
     sensor = plant_effects.sensor() if plant_effects is not None else None
     controller.reset()
     N = settings.n_steps

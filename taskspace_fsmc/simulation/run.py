@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from taskspace_fsmc.controllers.base import TaskSpaceController
@@ -27,6 +29,7 @@ def simulate(
     plant_effects: PlantEffects | None = None,
     progress: bool = False,
     engine: str = "auto",
+    plant: Any = None,
 ) -> SimulationResult:
     """Run the closed loop and return its time series.
 
@@ -45,6 +48,9 @@ def simulate(
             Python loop; "python" forces the Python loop (the readable reference); "compiled"
             requires the kernel. Both give the same trajectories (tests/test_kernel.py);
             ``result.engine`` says which ran.
+        plant: another integrator of the arm with :class:`~.python_loop.Plant`'s ``step``,
+            e.g. :class:`~taskspace_fsmc.simulation.mujoco_plant.MujocoPlant`; it runs on
+            the Python engine (None: ours).
 
     Raises:
         SimulationDivergedError: a non-finite state or torque, or a bound exceeded; the
@@ -67,7 +73,10 @@ def simulate(
 
         check_reference(plant_model, reference, np.asarray(q0, dtype=float), settings.duration_s,
                         settings.dt_s, settings.min_singular_value)
-    if engine != "python":
+    if plant is not None and engine == "compiled":
+        raise InvalidParameterError("engine='compiled' integrates our own plant only; another "
+                                    "plant runs on engine='python' or 'auto'")
+    if engine != "python" and plant is None:
         reason = compiled.unsupported_reason(plant_model, controller, plant_effects)
         if reason is None:
             return compiled.simulate_compiled(plant_model, controller, reference, disturbance,
@@ -79,4 +88,5 @@ def simulate(
         raise ShapeError(f"controller's task has {controller.model.n_axes} axes, the plant's "
                          f"{n_axes}")
     return simulate_python(plant_model, controller, reference, disturbance, q0=q0, qd0=qd0,
-                           settings=settings, plant_effects=plant_effects, progress=progress)
+                           settings=settings, plant_effects=plant_effects, progress=progress,
+                           plant=plant)

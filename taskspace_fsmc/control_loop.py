@@ -1,0 +1,233 @@
+"""A controller you can put in your own loop: one call per control tick, with safety checks.
+
+Users drive their own simulator or a robot's torque interface (1 kHz, say)::
+
+    loop = tf.ControlLoop.from_defaults("panda")      # what `simulate --robot panda` builds
+    loop.reset()
+    while running:
+        q, qd = read_joint_state()
+        tau = loop(q, qd, t)                          # joint torques, order loop.joint_names
+        send_torque(tau)
+
+Each tick the loop samples the reference at ``t``, takes the end-effector measurement (the
+user's, or by default the one the controller's model computes from ``q, qd``), runs the
+control law, applies the torque clamp and the optional torque-rate limit, and checks that
+everything it read and everything it returns is finite. A tick whose time goes backwards,
+repeats, or jumps by more than ``max_gap_periods`` control periods is refused: on a real
+robot a stale or repeated state is a fault, not a command.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from typing import Any
+
+import numpy as np
+
+from taskspace_fsmc.controllers.base import ControlCommand, TaskSpaceController
+from taskspace_fsmc.errors import ControlLoopInputError, TickTimingError
+from taskspace_fsmc.model import TaskMeasurement
+from taskspace_fsmc.references import Reference
+from taskspace_fsmc.validation import positive
+
+
+def task_measurement(position, rotation=None, twist=None) -> TaskMeasurement:
+    """A sensed end-effector, in the world frame, for :meth:`ControlLoop.__call__`.
+
+    Args:
+        position: the task frame's origin in the world (m), 3 numbers.
+        rotation: its orientation, a 3 x 3 rotation matrix (world from frame); None means
+            identity and is allowed for position-only tasks, which never read it.
+        twist: its spatial velocity at the frame's origin, world-aligned: [vx, vy, vz] (m/s)
+            or [vx, vy, vz, wx, wy, wz] (m/s, rad/s); None means at rest.
+
+    Raises:
+        ControlLoopInputError: a shape is wrong or a value is not finite.
+    """
+    p = _finite_array("measurement position", position, (3,))
+    R = np.eye(3) if rotation is None else _finite_array("measurement rotation", rotation,
+                                                          (3, 3))
+    if rotation is not None and not np.allclose(R @ R.T, np.eye(3), atol=1e-6):
+        raise ControlLoopInputError(
+            f"measurement rotation must be a rotation matrix (R R^T = I to 1e-6), got "
+            f"{R.tolist()}")
+    if twist is None:
+        v = np.zeros(6)
+    else:
+        v = np.asarray(twist, dtype=float)
+        if v.shape == (3,):
+            v = np.concatenate([v, np.zeros(3)])
+        v = _finite_array("measurement twist", v, (6,))
+    return TaskMeasurement(p, R, v)
+
+
+def _finite_array(name: str, value: Any, shape: tuple[int, ...]) -> np.ndarray:
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ControlLoopInputError(f"{name} must be numbers, got {value!r}") from None
+    if arr.shape != shape:
+        raise ControlLoopInputError(f"{name} must have shape {shape}, got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ControlLoopInputError(f"{name} must be finite, got {arr.tolist()}")
+    return arr
+
+
+class ControlLoop:
+    """Per-tick use of a task-space controller: ``tau = loop(q, qd, t)``.
+
+    Args:
+        controller: any :class:`~taskspace_fsmc.controllers.TaskSpaceController` (it holds
+            the model the controller believes in).
+        reference: the desired trajectory; ``reference.sample(t).x`` is the desired task
+            vector at time t (s).
+        dt: the control period the loop is called at (s); it sizes the timing checks and the
+            torque-rate limit.
+        torque_limit: |tau| bound per joint (N m), a number or one per joint; None: the
+            controller's own limit only.
+        torque_rate_limit: |d tau / dt| bound per joint (N m/s), applied between consecutive
+            ticks (real drives have one: Franka's is 1,000 N m/s); None: none.
+        max_gap_periods: a tick more than this many periods after the previous one raises.
+
+    Attributes:
+        joint_names: the order of q, qd and the returned torque.
+        command: the last tick's full :class:`ControlCommand` (u after every limit).
+        q0: a start configuration when built by :meth:`from_defaults`, else None.
+    """
+
+    def __init__(self, controller: TaskSpaceController, reference: Reference, *,
+                 dt: float = 1e-3, torque_limit=None, torque_rate_limit=None,
+                 max_gap_periods: float = 10.0):
+        model = controller.model
+        if reference.dim != model.n_axes:
+            raise ControlLoopInputError(
+                f"reference has {reference.dim} axes but the controller's task {model.axes} "
+                f"has {model.n_axes}")
+        self.controller = controller
+        self.reference = reference
+        self.dt = positive("dt", dt)
+        self.max_gap_periods = positive("max_gap_periods", max_gap_periods)
+        self.torque_limit = _per_joint("torque_limit", torque_limit, model.nv)
+        self.torque_rate_limit = _per_joint("torque_rate_limit", torque_rate_limit, model.nv)
+        self.joint_names = tuple(model.joint_names)
+        self.q0: np.ndarray | None = None
+        self.command: ControlCommand | None = None
+        self._t_last: float | None = None
+        self._u_last: np.ndarray | None = None
+
+    @classmethod
+    def from_defaults(cls, robot: str, **overrides: Any) -> ControlLoop:
+        """Exactly what ``taskspace-fsmc simulate --robot ROBOT`` builds with the same options.
+
+        ``overrides`` are fields of :class:`taskspace_fsmc.experiment.ExperimentSpec`
+        (``task``, ``controller``, ``gains``, ``perturbation``, ``q0``, ``radius_m``,
+        ``period_s``, ``dt_s``, ``frame``, ``trajectory``, ...), plus the loop's own
+        ``torque_limit``, ``torque_rate_limit`` and ``max_gap_periods``. The loop's ``q0`` is
+        the start configuration simulate would use, ``reference`` its trajectory, ``dt`` its
+        control period; the controller's model is the estimate simulate gives the controller.
+        """
+        from taskspace_fsmc import experiment
+        from taskspace_fsmc.controllers import controller_class
+
+        loop_options = {k: overrides.pop(k) for k in
+                        ("torque_limit", "torque_rate_limit", "max_gap_periods")
+                        if k in overrides}
+        spec = replace(experiment.ExperimentSpec(robot=robot), **overrides)
+        robot_obj, plant, estimate = experiment.build_models(spec)
+        q0 = np.asarray(spec.q0 if spec.q0 is not None else robot_obj.home_q, dtype=float)
+        plant.check_state(q0)
+        gains = experiment.build_gains(spec, estimate, q0)
+        controller = controller_class(spec.controller)(estimate, gains)
+        loop = cls(controller, experiment.build_reference(spec, plant, q0), dt=spec.dt_s,
+                   **loop_options)
+        loop.q0 = q0
+        return loop
+
+    def reset(self) -> None:
+        """Start a new run: forget the controller's captured posture and the last tick."""
+        self.controller.reset()
+        self.command = None
+        self._t_last = None
+        self._u_last = None
+
+    def __call__(self, q, qd, t: float, measurement: TaskMeasurement | None = None) -> np.ndarray:
+        """Joint torques (N m, order :attr:`joint_names`) for the state at time ``t`` (s).
+
+        ``measurement`` is the sensed end-effector (see :func:`task_measurement`: world
+        frame, velocity at the task frame's origin); None computes it from (q, qd) with the
+        controller's model.
+
+        Raises:
+            ControlLoopInputError: q, qd, t or the measurement is not finite or has the
+                wrong shape, or the command came out non-finite.
+            TickTimingError: t went backwards, repeated, or jumped by more than
+                ``max_gap_periods`` periods since the previous tick.
+        """
+        model = self.controller.model
+        q = _finite_array("q", q, (model.nq,))
+        qd = _finite_array("qd", qd, (model.nv,))
+        t = self._check_time(t)
+        if measurement is None:
+            measurement = model.measure(q, qd)
+        else:
+            _check_measurement(measurement)
+        cmd = self.controller.compute(q, qd, measurement, self.reference.sample(t))
+        u = cmd.u
+        if self.torque_rate_limit is not None and self._u_last is not None:
+            step = self.torque_rate_limit * (t - self._t_last)  # type: ignore[operator]
+            u = np.clip(u, self._u_last - step, self._u_last + step)
+        if self.torque_limit is not None:
+            u = np.clip(u, -self.torque_limit, self.torque_limit)
+        if not np.all(np.isfinite(u)):
+            raise ControlLoopInputError(
+                f"the controller returned a non-finite torque {u.tolist()} at t = {t} s from "
+                f"q = {q.tolist()}, qd = {qd.tolist()}; the state is outside what its model "
+                "can handle")
+        self.command = replace(cmd, u=u) if u is not cmd.u else cmd
+        self._t_last, self._u_last = t, u
+        return u.copy()
+
+    def _check_time(self, t: Any) -> float:
+        if isinstance(t, (bool, np.bool_)):
+            raise ControlLoopInputError(f"t must be a number of seconds, got {t!r}")
+        try:
+            t = float(t)
+        except (TypeError, ValueError):
+            raise ControlLoopInputError(f"t must be a number of seconds, got {t!r}") from None
+        if not np.isfinite(t):
+            raise ControlLoopInputError(f"t must be finite, got {t}")
+        last = self._t_last
+        if last is not None:
+            if t < last:
+                raise TickTimingError(f"t went backwards: {t} s after {last} s; call reset() "
+                                      "to start a new run")
+            if t == last:
+                raise TickTimingError(f"t = {t} s repeats the previous tick: a stale state")
+            if t - last > self.max_gap_periods * self.dt:
+                raise TickTimingError(
+                    f"t jumped by {t - last:.6g} s, more than max_gap_periods = "
+                    f"{self.max_gap_periods:g} periods of {self.dt:g} s; call reset() to "
+                    "start a new run")
+        return t
+
+
+def _check_measurement(m: Any) -> None:
+    if not isinstance(m, TaskMeasurement):
+        raise ControlLoopInputError(
+            f"measurement must be a TaskMeasurement (see task_measurement()), got "
+            f"{type(m).__name__}")
+    _finite_array("measurement position", m.position, (3,))
+    _finite_array("measurement rotation", m.rotation, (3, 3))
+    _finite_array("measurement velocity", m.velocity, (6,))
+
+
+def _per_joint(name: str, value: Any, nv: int) -> np.ndarray | None:
+    if value is None:
+        return None
+    arr = np.asarray(value, dtype=float)
+    if arr.ndim == 0:
+        arr = np.full(nv, float(arr))
+    if arr.shape != (nv,) or not np.all(np.isfinite(arr)) or np.any(arr <= 0):
+        raise ControlLoopInputError(
+            f"{name} must be a number or {nv} numbers, finite and > 0, got {value!r}")
+    return arr
