@@ -143,3 +143,19 @@ def test_drives_mujoco_on_panda_to_sub_millimetre_tracking():
     lower, upper = robot.model.lowerPositionLimit, robot.model.upperPositionLimit
     assert max(errors[1000:]) < 1e-3  # m, after the 1 s settling window
     assert np.all(q >= lower - 1e-6) and np.all(q <= upper + 1e-6)
+
+
+@pytest.mark.parametrize("script", ["your_robot_loop.py", "mujoco_loop.py"])
+def test_examples_run(script):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    if script == "mujoco_loop.py":
+        pytest.importorskip("mujoco")
+    path = Path(__file__).resolve().parent.parent / "examples" / script
+    run = subprocess.run([sys.executable, str(path)], capture_output=True, text=True,
+                         timeout=600)
+    assert run.returncode == 0, run.stderr[-2000:]
+    mm = float(run.stdout.split("error")[-1].split()[-2])
+    assert mm < 1.0, run.stdout  # tracks below a millimetre

@@ -8,6 +8,15 @@ from pathlib import Path
 README = Path(__file__).resolve().parent.parent / "README.md"
 
 
+def test_every_readme_python_block_runs(capsys):
+    """Each ```python block of the README runs as pasted, in a fresh namespace."""
+    blocks = re.findall(r"```python\n(.*?)```", README.read_text(), flags=re.S)
+    assert len(blocks) >= 2
+    for k, block in enumerate(blocks):
+        exec(compile(block, f"README.md python block {k + 1}", "exec"), {})  # noqa: S102
+    assert "shoulder_pan_joint" in capsys.readouterr().out  # the ControlLoop block printed
+
+
 def test_readme_python_example_runs(capsys):
     blocks = re.findall(r"```python\n(.*?)```", README.read_text(), flags=re.S)
     assert blocks, "README has no python example"
