@@ -47,8 +47,29 @@ def switching_function(
 
     mu1 + mu2 > 0 everywhere: where zmf vanishes (s >= gamma1 > -gamma2) smf is positive.
     """
+    if (isinstance(s, np.ndarray) and s.ndim == 1 and len(s) <= 8
+            and np.ndim(gamma1) == 0 and np.ndim(gamma2) == 0):
+        # a controller's few axes: the same formulas on floats, without numpy's per-call cost
+        g1, g2 = float(gamma1), float(gamma2)
+        out = np.empty(len(s))
+        for k, v in enumerate(s.tolist()):
+            mu1, mu2 = _zmf(v, -g1, g1), 1.0 - _zmf(v, -g2, g2)
+            out[k] = (mu2 - mu1) / (mu1 + mu2)
+        return out
     mu1, mu2 = rule_strengths(s, gamma1, gamma2)
     return (mu2 - mu1) / (mu1 + mu2)
+
+
+def _zmf(s: float, a: float, b: float) -> float:
+    """:func:`zmf` of one number, operation for operation."""
+    if s <= a:
+        return 1.0
+    w, mid = b - a, 0.5 * (a + b)
+    if s <= mid:
+        return 1.0 - 2.0 * ((s - a) / w) ** 2
+    if s <= b:
+        return 2.0 * ((s - b) / w) ** 2
+    return 0.0
 
 
 def tsk_output(

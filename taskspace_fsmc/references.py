@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 from abc import ABC, abstractmethod
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -118,8 +120,28 @@ class Circle(Reference):
         return x, v, acc
 
     def sample(self, t: float) -> ReferenceSample:
-        x, v, acc = self.sample_grid(np.array([t]))
-        return ReferenceSample(x[0], v[0], acc[0])
+        # one time, in Python floats: the same formulas as _angle and sample_grid (a per-tick
+        # loop calls this, where numpy's per-call overhead would dominate)
+        t = float(t)
+        w, T = 2 * math.pi / self.period, self.ramp
+        if T <= 0:
+            a, ad, add = self.phase + w * t, w, 0.0
+        elif t < T:
+            tau = max(t, 0.0) / T
+            a = self.phase + w * (T * (2.5 * tau**4 - 3 * tau**5 + tau**6))
+            ad = w * (10 * tau**3 - 15 * tau**4 + 6 * tau**5)
+            add = w * ((30 * tau**2 - 60 * tau**3 + 30 * tau**4) / T)
+        else:
+            a, ad, add = self.phase + w * (t - 0.5 * T), w, 0.0
+        c, s, r = math.cos(a), math.sin(a), self.radius
+        i, j = self.plane
+        x, v, acc = self.center.copy(), np.zeros(self.dim), np.zeros(self.dim)
+        x[i] += r * c
+        x[j] += r * s
+        v[i], v[j] = -r * ad * s, r * ad * c
+        acc[i] = -r * add * s - r * ad**2 * c
+        acc[j] = r * add * c - r * ad**2 * s
+        return ReferenceSample(x, v, acc)
 
     def describe(self) -> dict:
         return {"type": "circle", "center_m": self.center.tolist(), "radius_m": self.radius,

@@ -1,0 +1,140 @@
+"""One control tick, timed as a user's 1 kHz loop calls it.
+
+Rows, per arm (Panda: 7-DOF redundant, UR5: 6-DOF), FSMC with the default gains and posture:
+
+- ``ControlLoop`` tick: ``loop(q, qd, t)``, everything included (checks, reference, model
+  terms, control law, limits).
+- ``idiomatic step``: the control part of the loop a user writes first
+  (benchmarks/rollout.py's ``baseline_loop``: forward kinematics of the plant, the
+  estimate's terms, the FSMC law), the baseline the Python tick is held to.
+- ``Circle.sample``: the reference at one time.
+- ``computeAllTerms``: one Python-bound ``pinocchio.computeAllTerms``, the floor a compiled
+  tick is held to (at most twice it).
+
+Each is timed per call over ``--ticks`` calls (default 100,000 for the tick, fewer for the
+cheap rows) and reported as p50 / p99 / p99.9 / max in microseconds, plus the ratios the
+targets are stated in. The states visited are those of a closed-loop run (the arm moving on
+its default circle), so branches (damping, fuzzy regions) are exercised as in use.
+
+Usage::
+
+    python -m benchmarks.tick               # Panda and UR5, 100,000 ticks
+    python -m benchmarks.tick --ticks 20000 --arms panda
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+import pinocchio as pin
+
+import taskspace_fsmc as tf
+from taskspace_fsmc import experiment
+from taskspace_fsmc.simulation.python_loop import Plant
+
+
+def visited_states(arm: str, n: int) -> tuple[tf.ControlLoop, np.ndarray, np.ndarray]:
+    """The loop and n states of its own closed-loop run (repeated if n exceeds the run)."""
+    loop = tf.ControlLoop.from_defaults(arm, duration_s=4.0)
+    spec = experiment.ExperimentSpec(robot=arm, duration_s=4.0)
+    robot, plant_model, _ = experiment.build_models(spec)
+    plant = Plant(plant_model, experiment.build_disturbance(spec, plant_model))
+    q, qd = loop.q0.copy(), np.zeros(len(loop.joint_names))
+    qs, qds = [], []
+    loop.reset()
+    for k in range(min(n, 4000)):
+        qs.append(q)
+        qds.append(qd)
+        tau = loop(q, qd, k * loop.dt, measurement=plant_model.measure(q, qd))
+        q, qd = plant.step(k * loop.dt, q, qd, tau, loop.dt, "rk4")
+    reps = -(-n // len(qs))
+    return loop, np.tile(np.array(qs), (reps, 1))[:n], np.tile(np.array(qds), (reps, 1))[:n]
+
+
+def timed(fn, n: int) -> np.ndarray:
+    """Microseconds per call, one sample per call."""
+    out = np.empty(n)
+    clock = time.perf_counter
+    for k in range(n):
+        start = clock()
+        fn(k)
+        out[k] = clock() - start
+    return out * 1e6
+
+
+def idiomatic_step(loop: tf.ControlLoop):
+    """The control part of benchmarks/rollout.py's baseline loop, for one tick."""
+    model = loop.controller.model
+    est, de, fe = model.model, model.model.createData(), model.frame_id
+    rows, g = model.rows, loop.controller.gains
+    W = pin.LOCAL_WORLD_ALIGNED
+
+    def step(q, qd, t):
+        pin.forwardKinematics(est, de, q, qd, np.zeros(est.nv))
+        pin.updateFramePlacements(est, de)
+        x = de.oMf[fe].translation[rows]
+        xdot = pin.getFrameVelocity(est, de, fe, W).linear[rows]
+        jdqd = pin.getFrameClassicalAcceleration(est, de, fe, W).linear[rows]
+        J = pin.computeFrameJacobian(est, de, q, fe, W)[rows]
+        M = pin.crba(est, de, q)
+        M = np.triu(M) + np.triu(M, 1).T
+        h = pin.nonLinearEffects(est, de, q, qd)
+        MinvJT = np.linalg.solve(M, J.T)
+        D = np.linalg.inv(J @ MinvJT)
+        H = D @ (MinvJT.T @ h - jdqd)
+        ref = loop.reference.sample(t)
+        e, edot = x - ref.x, xdot - ref.xdot
+        s = edot + g.lam * e
+        sw = tf.fuzzy.switching_function(s, g.gamma1, g.gamma2)
+        F = D @ (ref.xddot - g.lam * edot) + H - g.K * sw - g.A @ s
+        return J.T @ F
+
+    return step
+
+
+def measure(loop: tf.ControlLoop, step, qs: np.ndarray, qds: np.ndarray, data,
+            ticks: int) -> dict[str, np.ndarray]:
+    """The four rows of the table for one arm."""
+    model = loop.controller.model.model
+    return {
+        "ControlLoop tick": timed(lambda k: loop(qs[k], qds[k], (k + 1) * loop.dt), ticks),
+        "idiomatic step": timed(lambda k: step(qs[k], qds[k], k * loop.dt), ticks),
+        "Circle.sample": timed(lambda k: loop.reference.sample(k * loop.dt), ticks // 4),
+        "computeAllTerms": timed(lambda k: pin.computeAllTerms(model, data, qs[k], qds[k]),
+                                 ticks // 4),
+    }
+
+
+def stats(us: np.ndarray) -> str:
+    p50, p99, p999 = np.percentile(us, [50, 99, 99.9])
+    return f"{p50:9.1f} {p99:9.1f} {p999:9.1f} {us.max():9.1f}"
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--arms", default="panda,ur5")
+    parser.add_argument("--ticks", type=int, default=100_000)
+    args = parser.parse_args(argv)
+    print(f"microseconds per call ({args.ticks} ticks; p50 p99 p99.9 max)")
+    print(f"{'arm':6s} {'row':18s} {'p50':>9s} {'p99':>9s} {'p99.9':>9s} {'max':>9s}")
+    for arm in args.arms.split(","):
+        loop, qs, qds = visited_states(arm, args.ticks)
+        data = loop.controller.model.model.createData()
+        step = idiomatic_step(loop)
+        loop.reset()
+        rows = measure(loop, step, qs, qds, data, args.ticks)
+        for name, us in rows.items():
+            print(f"{arm:6s} {name:18s} {stats(us)}")
+        tick, base = np.median(rows["ControlLoop tick"]), np.median(rows["idiomatic step"])
+        floor = np.median(rows["computeAllTerms"])
+        print(f"{arm:6s} Python tick / idiomatic step = {tick / base:.2f} (target <= 1); "
+              f"Circle.sample p50 {np.median(rows['Circle.sample']):.1f} us (target < 5); "
+              f"tick / computeAllTerms = {tick / floor:.1f} (compiled target <= 2: the "
+              f"compiled tick is not built yet)")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
