@@ -11,10 +11,10 @@ import json
 import sys
 from pathlib import Path
 
-import numpy as np
-
-from taskspace_fsmc.controllers import CONTROLLERS, FuzzySlidingModeController
 from taskspace_fsmc.errors import TaskspaceFsmcError
+
+# What --help needs is imported here; the commands import numpy, Pinocchio, SciPy and
+# matplotlib when they run, so that help answers at once.
 
 EXIT_USER_ERROR = 2
 #: Step 3's SAMBA budget in reproduce (rollouts per tuning run), with and without the
@@ -33,7 +33,9 @@ class OneLineParser(argparse.ArgumentParser):
         raise UserError(f"{self.prog}: {message} (see --help)")
 
 
-def _floats(text: str) -> np.ndarray:
+def _floats(text: str):
+    import numpy as np
+
     try:
         values = np.array([float(v) for v in text.split(",") if v.strip() != ""])
     except ValueError:
@@ -45,6 +47,10 @@ def _floats(text: str) -> np.ndarray:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    # the registry's names for --controller: numpy, but not Pinocchio (controllers/ imports
+    # the model for annotations only)
+    from taskspace_fsmc.controllers import CONTROLLERS, FuzzySlidingModeController
+
     parser = OneLineParser(
         prog="taskspace-fsmc",
         description="Robust task-space control of robot arms: SMC, fuzzy SMC, SAMBA tuning.")
@@ -183,6 +189,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 def cmd_reproduce(args) -> int:
     from dataclasses import replace
+
+    import numpy as np
 
     from taskspace_fsmc.paper.reproduce import reproduce
     from taskspace_fsmc.paper.scenario import PaperScenario
@@ -463,6 +471,8 @@ def load_robot_limits(name: str):
 
 
 def cmd_inspect(args) -> int:
+    import numpy as np
+
     from taskspace_fsmc.robots import load_robot
 
     robot = load_robot(args.robot, frame=args.frame, estimated=args.estimated)

@@ -53,8 +53,8 @@ def switching_function(
         g1, g2 = float(gamma1), float(gamma2)
         out = np.empty(len(s))
         for k, v in enumerate(s.tolist()):
-            mu1, mu2 = _zmf(v, -g1, g1), 1.0 - _zmf(v, -g2, g2)
-            out[k] = (mu2 - mu1) / (mu1 + mu2)
+            z1, s2 = _zmf(v, -g1, g1), 1.0 - _zmf(v, -g2, g2)
+            out[k] = (s2 - z1) / (z1 + s2)
         return out
     mu1, mu2 = rule_strengths(s, gamma1, gamma2)
     return (mu2 - mu1) / (mu1 + mu2)

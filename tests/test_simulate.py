@@ -100,11 +100,11 @@ def test_divergence_stops_with_diagnosis_not_nan(plant):
 
 
 @pytest.mark.parametrize("kwargs, match", [
-    (dict(duration=0), "duration"),
-    (dict(duration=-1), "duration"),
-    (dict(dt=0), "dt"),
-    (dict(dt=np.nan), "dt"),
-    (dict(dt=2.0, duration=1.0), "must not exceed"),
+    (dict(duration_s=0), "duration_s"),
+    (dict(duration_s=-1), "duration_s"),
+    (dict(dt_s=0), "dt_s"),
+    (dict(dt_s=np.nan), "dt_s"),
+    (dict(dt_s=2.0, duration_s=1.0), "must not exceed"),
     (dict(substeps=0), "substeps"),
     (dict(substeps=1.5), "substeps"),
     (dict(integrator="euler"), "integrator"),

@@ -4,14 +4,16 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
-from typing import Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 
 from taskspace_fsmc.controllers.gains import PostureGains
 from taskspace_fsmc.errors import InvalidParameterError, ShapeError
-from taskspace_fsmc.model import TaskMeasurement, TaskSpaceModel, TaskSpaceTerms
-from taskspace_fsmc.references import ReferenceSample
+
+if TYPE_CHECKING:  # annotations only: importing the controllers needs no Pinocchio
+    from taskspace_fsmc.model import TaskMeasurement, TaskSpaceModel, TaskSpaceTerms
+    from taskspace_fsmc.references import ReferenceSample
 
 
 @dataclass(frozen=True)

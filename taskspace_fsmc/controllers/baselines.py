@@ -5,14 +5,18 @@
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from taskspace_fsmc.controllers.base import TaskSpaceController
 from taskspace_fsmc.controllers.defaults import KD, KP
 from taskspace_fsmc.controllers.gains import PDGains
 from taskspace_fsmc.controllers.registry import register_controller
-from taskspace_fsmc.model import TaskSpaceTerms
-from taskspace_fsmc.references import ReferenceSample
+
+if TYPE_CHECKING:  # annotations only: importing the controllers needs no Pinocchio
+    from taskspace_fsmc.model import TaskSpaceTerms
+    from taskspace_fsmc.references import ReferenceSample
 
 
 @register_controller

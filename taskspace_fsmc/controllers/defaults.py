@@ -31,10 +31,13 @@ Delta f leaves |s| ~ Delta f / (A + 2 K / gamma) and |e| ~ |s| / lam.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from taskspace_fsmc.model import TaskSpaceModel
+if TYPE_CHECKING:  # annotations only: importing the controllers needs no Pinocchio
+    from taskspace_fsmc.model import TaskSpaceModel
+
 
 LAMBDA = 20.0
 DAMPING_RATE = 20.0

@@ -2,14 +2,18 @@
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from taskspace_fsmc.controllers.base import TaskSpaceController
 from taskspace_fsmc.controllers.defaults import sliding_scales
 from taskspace_fsmc.controllers.gains import BoundaryLayerGains, SlidingGains
 from taskspace_fsmc.controllers.registry import register_controller
-from taskspace_fsmc.model import TaskSpaceTerms
-from taskspace_fsmc.references import ReferenceSample
+
+if TYPE_CHECKING:  # annotations only: importing the controllers needs no Pinocchio
+    from taskspace_fsmc.model import TaskSpaceTerms
+    from taskspace_fsmc.references import ReferenceSample
 
 
 @register_controller
