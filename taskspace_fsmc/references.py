@@ -265,6 +265,7 @@ class TabulatedReference(Reference):
             raise InvalidParameterError("trajectory times must be finite and strictly increasing"
                                         " and positions finite")
         self.t0, self.t1 = float(t[0]), float(t[-1])
+        self.samples = (t.copy(), x.copy())  # for describe(): the run can be rebuilt
         self.spline = CubicSpline(t, x, bc_type="clamped")
         self.dim = x.shape[1]
 
@@ -300,7 +301,9 @@ class TabulatedReference(Reference):
         return ReferenceSample(np.asarray(x), np.asarray(v), np.asarray(a))
 
     def describe(self) -> dict:
-        return {"type": "tabulated", "t_start_s": self.t0, "t_end_s": self.t1}
+        t, x = self.samples
+        return {"type": "tabulated", "t_start_s": self.t0, "t_end_s": self.t1,
+                "t_s": t.tolist(), "x_m": x.tolist()}
 
 
 def _header_rows(path) -> int:

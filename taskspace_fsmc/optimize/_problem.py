@@ -193,17 +193,26 @@ def reflect_into_bounds(
     return np.clip(y, low, high)
 
 
-def _to_cost(value: Any) -> float:
-    """A float cost; NaN, +-inf and non-numbers become +inf (worst), never an error."""
+def _raw_float(value: Any) -> float:
+    """The objective's value as a float: a number, or an array holding one (SciPy allows
+    both); anything else raises ShapeError."""
     try:
-        v = float(value)
+        return float(value)
     except (TypeError, ValueError):
-        arr = np.asarray(value, dtype=float)
+        try:
+            arr = np.asarray(value, dtype=float)
+        except (TypeError, ValueError):
+            raise ShapeError(f"the objective must return a number, got {value!r}") from None
         if arr.size != 1:
             raise ShapeError(
                 f"the objective must return a scalar, got an array of shape {arr.shape}"
             ) from None
-        v = float(arr.reshape(()))
+        return float(arr.reshape(()))
+
+
+def _to_cost(value: Any) -> float:
+    """A float cost; NaN and +-inf become +inf (worst), never an error."""
+    v = _raw_float(value)
     return v if math.isfinite(v) else math.inf
 
 
@@ -284,6 +293,6 @@ class Evaluator:
             if c < self.best_cost or not self.has_best:
                 self.has_best = True
                 self.best_cost = c
-                self.best_raw = float(value)
+                self.best_raw = _raw_float(value)
                 self.best_x = X[i].copy()
         return costs, n

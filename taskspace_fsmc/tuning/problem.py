@@ -214,6 +214,51 @@ class RolloutSpec:
         choice("aggregate", self.aggregate, ("mean", "worst"))
         integer("plant_samples", self.plant_samples, 0)
 
+    def to_document(self) -> dict[str, Any]:
+        """This scenario as JSON (best_gains.json's "scenario"): enough to rerun it exactly.
+
+        The robot is recorded with the SHA-256 of its URDF, so a rerun on a changed file is
+        noticed. A callable reference or disturbance is described but cannot be rebuilt.
+        """
+        return {
+            "robot": self.robot, "robot_urdf_sha256": robot_fingerprint(self.robot),
+            "frame": self.frame, "axes": list(self.axes) if self.axes is not None else None,
+            "reference": self.reference.describe(), "disturbance": self.disturbance.describe(),
+            "q0_rad": list(self.q0), "qd0_rad_s": None if self.qd0 is None else list(self.qd0),
+            "estimate": None if self.estimate is None else self.estimate.to_dict(),
+            "settings": asdict(self.settings), "settling_window_s": self.settling_window_s,
+            "plant_samples": self.plant_samples, "plant_spread": self.plant_spread.to_dict(),
+            "aggregate": self.aggregate,
+        }
+
+    @classmethod
+    def from_document(cls, doc: Any) -> RolloutSpec:
+        """The scenario :meth:`to_document` wrote, rebuilt (InvalidParameterError if not)."""
+        from taskspace_fsmc.descriptions import described_dim, disturbance_from, reference_from
+
+        if not isinstance(doc, dict):
+            raise InvalidParameterError(f"a tuning scenario must be a JSON object, got {doc!r}")
+        try:
+            axes = tuple(doc["axes"]) if doc["axes"] is not None else None
+            n_axes = len(axes) if axes is not None else described_dim(doc["reference"])
+            return cls(
+                robot=doc["robot"], frame=doc["frame"], axes=axes,
+                reference=reference_from(doc["reference"], n_axes),
+                disturbance=disturbance_from(doc["disturbance"], n_axes),
+                q0=tuple(doc["q0_rad"]),
+                qd0=None if doc["qd0_rad_s"] is None else tuple(doc["qd0_rad_s"]),
+                estimate=(None if doc["estimate"] is None
+                          else ModelPerturbation.from_dict(doc["estimate"])),
+                settings=SimulationSettings(**doc["settings"]),
+                settling_window_s=doc["settling_window_s"], plant_samples=doc["plant_samples"],
+                plant_spread=ModelPerturbation.from_dict(doc["plant_spread"]),
+                aggregate=doc["aggregate"])
+        except (KeyError, TypeError, AttributeError) as exc:
+            raise InvalidParameterError(
+                f"the tuning scenario is incomplete or malformed ({type(exc).__name__}: "
+                f"{exc}); it is the 'scenario' that 'taskspace-fsmc tune' writes into "
+                "best_gains.json") from None
+
     def build(self) -> tuple[list[TaskSpaceModel], TaskSpaceModel]:
         """(plants, estimate): the nominal plant or its seeded samples, and the estimate."""
         robot = load_robot(self.robot, frame=self.frame)
@@ -232,6 +277,17 @@ class RolloutSpec:
                                          .estimated_model(robot.model))
                       for k in range(self.plant_samples)]
         return plants, nominal.with_model(est_model)
+
+
+def robot_fingerprint(robot: str) -> str | None:
+    """SHA-256 of the robot's URDF (None when it cannot be read)."""
+    import hashlib
+
+    try:
+        path = load_robot(robot).urdf_path
+        return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+    except (OSError, InvalidParameterError, LookupError):
+        return None
 
 
 # Built models and sampled plans, per objective and per process (an objective pickled to a

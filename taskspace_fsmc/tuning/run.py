@@ -91,10 +91,15 @@ class TuningResult:
     seed: int | None = None
     failed_evaluations: list[FailureRecord] = field(default_factory=list)
     replayed_evaluations: int = 0
+    #: the tuned scenario (RolloutSpec.to_document()) and the cost's weights
+    scenario: dict = field(default_factory=dict)
+    cost_weights: dict = field(default_factory=dict)
 
     def best_gains_json(self) -> dict:
-        """The best_gains.json document (loadable by ``simulate --gains``)."""
+        """The best_gains.json document (loadable by ``simulate --gains``): the gains, what
+        they cost, the search box, and the scenario they were tuned on."""
         return {"controller": self.controller, "gains": self.gains.to_dict(), "cost": self.cost,
+                "scenario": self.scenario, "cost_weights": self.cost_weights,
                 "mrse_m": self.evaluation.mrse_m, "rms_torque_Nm": self.evaluation.rms_torque_Nm,
                 "chattering_Nm": self.evaluation.chattering_Nm, "nfev": self.nfev,
                 "search_box": {"names": self.parameter_names, "low": self.bounds.low.tolist(),
@@ -250,7 +255,8 @@ def tune(
                   else getattr(executor, "description", type(executor).__name__)),
         seed=seed, failed_evaluations=failed,
         replayed_evaluations=journal.nfev if journal is not None else 0,
-        controller=objective.controller_name)
+        controller=objective.controller_name, scenario=objective.spec.to_document(),
+        cost_weights=asdict(objective.weights))
 
 
 def _last(history: Any) -> float:
