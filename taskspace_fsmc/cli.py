@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from pathlib import Path
 
@@ -46,6 +47,49 @@ def _floats(text: str):
     return values
 
 
+def _lock(text: str) -> tuple[str, float]:
+    name, sep, value = text.partition("=")
+    try:
+        number = float(value)
+    except ValueError:
+        number = float("nan")
+    if not sep or not name.strip() or not math.isfinite(number):
+        raise argparse.ArgumentTypeError(
+            f"expected NAME=VALUE with a finite value in rad or m, like finger_joint1=0.02, "
+            f"got {text!r}")
+    return name.strip(), number
+
+
+def _arm_options(parser: argparse.ArgumentParser, task_flag: str = "--task") -> None:
+    """The options that say which arm, task and start: the same on simulate, tune, inspect."""
+    if task_flag == "--task":
+        parser.add_argument("--task", default=None,
+                            help="position, pose, or axes like x,z,ry or x,y,z,rz (default: "
+                                 "the axes the arm can move: x,y,z for a spatial arm, its "
+                                 "plane's axes for a planar one)")
+    if task_flag is None:  # inspect: its --q is the configuration
+        parser.add_argument("--lock", type=_lock, action="append", default=None,
+                            metavar="NAME=VALUE", help="hold a joint fixed at VALUE (rad or m)")
+        parser.add_argument("--allow-nonphysical-inertia", action="store_true", default=None,
+                            help="load a URDF whose link inertias no rigid body has")
+        return
+    parser.add_argument("--q0", type=_floats, default=None,
+                        help="start configuration, one value per joint (rad, m for prismatic; "
+                             "one angle per continuous joint); default: robot.json's home_q, "
+                             "else one chosen for the arm (metrics.json says how)")
+    parser.add_argument("--lock", type=_lock, action="append", default=None,
+                        metavar="NAME=VALUE",
+                        help="hold a joint fixed at VALUE (rad or m), e.g. a gripper's "
+                             "finger_joint1=0.02; repeat for more joints")
+    parser.add_argument("--allow-nonphysical-inertia", action="store_true", default=None,
+                        help="load a URDF whose link inertias no rigid body has (refused "
+                             "otherwise, naming the link)")
+
+
+def _locks(args) -> dict[str, float]:
+    return dict(args.lock or [])
+
+
 def build_parser() -> argparse.ArgumentParser:
     # the registry's names for --controller: numpy, but not Pinocchio (controllers/ imports
     # the model for annotations only)
@@ -82,10 +126,9 @@ def build_parser() -> argparse.ArgumentParser:
                     "on each position axis. Writes metrics.json and figures into --out.")
     sim.add_argument("--robot", default="two_link",
                      help="robots/ name, URDF path or example-robot-data arm (default two_link)")
-    sim.add_argument("--frame", default=None, help="end-effector frame (default: the robot's)")
-    sim.add_argument("--task", default=None,
-                     help="position, pose, or axes like x,z,rz (default: the robot's position "
-                          "axes)")
+    sim.add_argument("--frame", default=None, help="end-effector frame (default: the robot's; "
+                                                   "by path the tip of the longest chain)")
+    _arm_options(sim)
     sim.add_argument("--trajectory", default="circle",
                      help="circle, point-to-point, or a CSV file (t, then one column per "
                           "position axis)")
@@ -105,10 +148,11 @@ def build_parser() -> argparse.ArgumentParser:
                           '...}}')
     sim.add_argument("--disturbance", default="constant", choices=["constant", "challenging",
                                                                    "none"])
-    sim.add_argument("--radius", type=float, default=0.1, help="circle radius (m), default 0.1")
+    sim.add_argument("--radius", type=float, default=None,
+                     help="circle radius (m), default 0.1 (halved when it does not fit the "
+                          "arm)")
     sim.add_argument("--duration", type=float, default=6.0, help="simulated seconds (default 6)")
     sim.add_argument("--dt", type=float, default=1e-3, help="control period (s), default 0.001")
-    sim.add_argument("--q0", type=_floats, default=None, help="start configuration (rad)")
     sim.add_argument("--out", required=True, type=Path, help="output folder (created)")
     sim.add_argument("--progress", action="store_true", help="show a progress bar")
     sim.add_argument("--no-reference-check", action="store_true",
@@ -131,7 +175,10 @@ def build_parser() -> argparse.ArgumentParser:
     # the ones given on its command line (TUNE_DEFAULTS fills in the rest)
     tun.add_argument("--robot", default=None, help="robot (default two_link)")
     tun.add_argument("--frame", default=None, help="end-effector frame")
-    tun.add_argument("--task", default=None, help="position, pose or axes (default position)")
+    _arm_options(tun)
+    tun.add_argument("--no-reference-check", action="store_true", default=None,
+                     help="skip the check, before the run, that the trajectory stays within "
+                          "the arm's reach and away from singularities")
     tun.add_argument("--budget", type=int, default=None, help="rollouts (default 200)")
     tun.add_argument("--population", type=int, default=None, help="bats (default 20)")
     tun.add_argument("--seed", type=int, default=None, help="seed (default 0)")
@@ -179,8 +226,12 @@ def build_parser() -> argparse.ArgumentParser:
     ins.add_argument("--robot", required=True, help="robots/ name, URDF path or "
                                                      "example-robot-data arm (ur5, panda, ...)")
     ins.add_argument("--frame", default=None, help="end-effector frame (default: the robot's)")
-    ins.add_argument("--axes", default=None, help="task axes, e.g. xz or xyz (default: robot's)")
-    ins.add_argument("--q", required=True, type=_floats, help="joint positions, comma-separated")
+    ins.add_argument("--axes", "--task", dest="axes", default=None,
+                     help="task axes, e.g. xz, x,z,ry or x,y,z,rz (default: the robot's)")
+    ins.add_argument("--q", "--q0", dest="q", required=True, type=_floats,
+                     help="joint positions, one per joint (rad; one angle per continuous "
+                          "joint), comma-separated")
+    _arm_options(ins, task_flag=None)
     ins.add_argument("--qd", type=_floats, default=None, help="joint velocities (default 0)")
     ins.add_argument("--estimated", action="store_true", help="use the estimated model")
     ins.add_argument("--json", action="store_true", help="print JSON")
@@ -238,13 +289,17 @@ def cmd_simulate(args) -> int:
     spec = ExperimentSpec(
         robot=args.robot, frame=args.frame, task=args.task, trajectory=args.trajectory,
         controller=args.controller, gains=gains, perturbation=perturbation,
-        plant_effects=plant_effects, radius_m=args.radius, duration_s=args.duration,
+        plant_effects=plant_effects, radius_m=0.1 if args.radius is None else args.radius,
+        fit_radius=args.radius is None, duration_s=args.duration,
         dt_s=args.dt, disturbance=args.disturbance,
         q0=tuple(args.q0) if args.q0 is not None else None,
         settling_window_s=min(1.0, args.duration / 2),
         check_reference=not args.no_reference_check, plant=args.plant,
-        mujoco_limits=not args.mujoco_ideal)
-    outcome = run_experiment(spec, progress=args.progress)
+        mujoco_limits=not args.mujoco_ideal, locked_joints=_locks(args),
+        allow_nonphysical_inertia=bool(args.allow_nonphysical_inertia))
+    outcome = run_experiment(spec, progress=args.progress,
+                             notify=lambda text: print(f"taskspace-fsmc: note: {text}",
+                                                       file=sys.stderr))
     summary = write_metrics(outcome, args.out)
     write_run_figures(outcome.result, outcome.robot.name, args.out, spec.settling_window_s)
     if args.html is not None:
@@ -252,8 +307,11 @@ def cmd_simulate(args) -> int:
 
         write_animation(outcome.result, outcome.robot, args.html,
                         title=f"{outcome.robot.name}: {outcome.result.controller}")
-    print(f"{summary['robot']} {summary['controller']}: {_error_summary(summary)}; "
-          f"torques within limits: {summary['effort']['within_limits']}; "
+    start = summary["start"]
+    print(f"{summary['robot']} {summary['controller']} ({summary['frame']}, "
+          f"{','.join(summary['axes'])}): {_error_summary(summary)}; "
+          f"torques within limits: {summary['effort']['within_limits']}; start: "
+          f"{start['how']} q0 = {[round(v, 3) for v in start['q_rad']]} rad; "
           f"wrote {args.out / 'metrics.json'}")
     return 0
 
@@ -273,7 +331,9 @@ def _error_summary(metrics: dict) -> str:
 
 #: tune's settings that its result depends on, with their defaults
 TUNE_DEFAULTS = {
-    "robot": "two_link", "frame": None, "task": None, "budget": 200, "population": 20,
+    "robot": "two_link", "frame": None, "task": None, "q0": None, "lock": None,
+    "allow_nonphysical_inertia": False, "no_reference_check": False,
+    "budget": 200, "population": 20,
     "seed": 0, "duration": None, "disturbance": None, "full_A": False, "torque_weight": 0.0,
     "chattering_weight": 0.0, "violation_weight": 0.0, "samples": 0, "aggregate": "mean",
     "margin": 1.2,
@@ -373,7 +433,8 @@ def cmd_tune(args) -> int:
         raise UserError("--budget must be >= 1 and --population >= 4")
     weights = CostWeights(rms_torque=args.torque_weight, chattering=args.chattering_weight,
                           torque_violation=args.violation_weight)
-    if args.robot == "two_link" and args.task is None and args.frame is None:
+    if (args.robot == "two_link" and args.task is None and args.frame is None
+            and args.q0 is None and not args.lock):
         from taskspace_fsmc.paper import arm as paper
         from taskspace_fsmc.paper.scenario import PaperScenario, paper_rollout_spec, table_gains
 
@@ -385,11 +446,14 @@ def cmd_tune(args) -> int:
         from taskspace_fsmc.experiment import ExperimentSpec, tuning_setup
 
         spec = ExperimentSpec(robot=args.robot, frame=args.frame, task=args.task,
-                              disturbance=args.disturbance or "constant")
+                              disturbance=args.disturbance or "constant",
+                              q0=tuple(args.q0) if args.q0 is not None else None,
+                              locked_joints=dict(args.lock or []),
+                              allow_nonphysical_inertia=bool(args.allow_nonphysical_inertia),
+                              check_reference=not args.no_reference_check)
         if args.duration is not None:
             spec = replace(spec, duration_s=args.duration,
-                           settling_window_s=min(1.0, args.duration / 2),
-        check_reference=not args.no_reference_check)
+                           settling_window_s=min(1.0, args.duration / 2))
         rollout, start, limits = tuning_setup(spec, args.samples, args.aggregate)
     parameterization = FSMCParameterization(len(start.lam), full_A=args.full_A)
     objective = TuningObjective(rollout, parameterization, weights, torque_limits=limits)
@@ -473,17 +537,21 @@ def load_robot_limits(name: str):
 def cmd_inspect(args) -> int:
     import numpy as np
 
-    from taskspace_fsmc.robots import load_robot
+    from taskspace_fsmc.robots import check_task, load_robot
 
-    robot = load_robot(args.robot, frame=args.frame, estimated=args.estimated)
+    robot = load_robot(args.robot, frame=args.frame, estimated=args.estimated,
+                       locked_joints=_locks(args),
+                       allow_nonphysical_inertia=bool(args.allow_nonphysical_inertia))
     task = robot.task_model(axes=args.axes)
-    q = args.q
+    check_task(robot.model, robot.frame, task.axes)
+    q = robot.configuration(args.q, "--q")
     qd = np.zeros(task.nv) if args.qd is None else args.qd
     task.check_state(q, qd)
     terms = task.evaluate(q, qd)
     out = {
         "robot": robot.name, "frame": task.frame, "axes": list(task.axes), "reference_frame":
-        "world (LOCAL_WORLD_ALIGNED)", "q": q.tolist(), "qd": qd.tolist(),
+        "world (LOCAL_WORLD_ALIGNED)", "q": robot.angles(q).tolist(), "qd": qd.tolist(),
+        "joints": robot.joint_names, "locked_joints": robot.locked_joints,
         "x": terms.x.tolist(), "xdot": terms.xdot.tolist(), "J": terms.J.tolist(),
         "Jdot_qd": terms.Jdot_qd.tolist(), "M": terms.M.tolist(), "h": terms.h.tolist(),
         "D_x": terms.D_x.tolist(), "H_x": terms.H_x.tolist(),

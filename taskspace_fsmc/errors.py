@@ -27,6 +27,16 @@ class UrdfError(TaskspaceFsmcError, ValueError):
     """A URDF file is missing or cannot be parsed."""
 
 
+class NonPhysicalInertiaError(UrdfError):
+    """A link's inertia is one no rigid body has (not positive semi-definite, or principal
+    moments that break the triangle inequality); the message names the link and its line."""
+
+
+class TaskAxesError(InvalidParameterError):
+    """A task the arm cannot do: more axes than joints, or axes its frame cannot move along;
+    the message names the axes it can move."""
+
+
 class FrameNotFoundError(TaskspaceFsmcError, KeyError):
     """A frame name does not exist in the model; the message lists those that do."""
 

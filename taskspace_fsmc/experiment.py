@@ -3,7 +3,9 @@
 This is what ``taskspace-fsmc simulate`` runs: load the arm, build the controller's estimated
 model (the robot's shipped estimate, an uncertainty file, or by default link masses 10 % too
 heavy), pick a reference around the end-effector's start, derive gains from the task-space
-inertia (controllers/defaults.py), simulate, measure and write the outputs.
+inertia and the effort limits (controllers/defaults.py), simulate, measure and write the
+outputs. Without a start configuration (``q0``, robot.json's ``home_q`` or the registry's),
+one is chosen for the arm and the task (:mod:`taskspace_fsmc.start`).
 """
 
 from __future__ import annotations
@@ -20,11 +22,12 @@ from taskspace_fsmc.controllers import (
     SlidingGains,
     controller_class,
 )
+from taskspace_fsmc.controllers.defaults import sliding_scales
 from taskspace_fsmc.disturbances import ChallengingDisturbance, ConstantDisturbance, NoDisturbance
 from taskspace_fsmc.errors import InvalidParameterError
 from taskspace_fsmc.io import atomic_write_json
 from taskspace_fsmc.metrics import Metrics, compute_metrics
-from taskspace_fsmc.model import TaskSpaceModel
+from taskspace_fsmc.model import TaskSpaceModel, parse_axes
 from taskspace_fsmc.references import (
     Circle,
     PointToPoint,
@@ -32,11 +35,13 @@ from taskspace_fsmc.references import (
     Reference,
     TabulatedReference,
 )
-from taskspace_fsmc.robots import Robot, load_robot
+from taskspace_fsmc.robots import Robot, check_task, load_robot
 from taskspace_fsmc.simulation import SimulationResult, SimulationSettings, simulate
 from taskspace_fsmc.stability import stability_margins, stability_trace
+from taskspace_fsmc.start import StartChoice, choose_start
 from taskspace_fsmc.uncertainty import ModelPerturbation, PlantEffects
 from taskspace_fsmc.validation import choice, finite, flag, number, positive
+from taskspace_fsmc.workspace import follow_reference
 
 #: the estimate used when the robot ships none and no uncertainty file is given
 DEFAULT_PERTURBATION = ModelPerturbation(mass_scale=1.1)
@@ -65,7 +70,10 @@ class ExperimentSpec:
         duration_s, dt_s: simulated time and control period.
         disturbance: "constant" (disturbance_N on every translational axis), "challenging"
             or "none".
-        q0: start configuration (default: the robot's home).
+        q0: start configuration, one value per joint (rad; m for prismatic joints; one angle
+            per continuous joint); default: the robot's home, else one chosen for the arm.
+        locked_joints: joint name -> value (rad or m) held fixed (the model is reduced).
+        allow_nonphysical_inertia: accept link inertias no rigid body has.
         settling_window_s: metrics after this time are the "after settling" ones.
         check_reference: check the reference against the arm's reach and singularities
             before the run (SimulationSettings.check_reference).
@@ -73,6 +81,8 @@ class ExperimentSpec:
             compiled by MuJoCo; simulation/mujoco_plant.py).
         mujoco_limits: with the MuJoCo plant, carry the URDF's joint ranges, damping and
             effort saturation over (False: the ideal arm ours integrates).
+        fit_radius: when the start is chosen and no start keeps the circle within the arm's
+            reach and limits, halve the radius (twice at most) and say so.
     """
 
     robot: str = "two_link"
@@ -96,6 +106,9 @@ class ExperimentSpec:
     check_reference: bool = True
     plant: str = "pinocchio"
     mujoco_limits: bool = True
+    locked_joints: dict[str, float] = field(default_factory=dict)
+    allow_nonphysical_inertia: bool = False
+    fit_radius: bool = True
 
     def __post_init__(self):
         controller_class(self.controller)  # raises, listing the names, if unknown
@@ -122,17 +135,29 @@ class ExperimentOutcome:
     metrics: Metrics
     #: with the MuJoCo plant, what it carried over from the URDF (MujocoPlant.mapped)
     plant_mapping: dict | None = None
+    start: StartChoice | None = None
+    notes: tuple[str, ...] = ()
+
+
+def _load(spec: ExperimentSpec, estimated: bool = False) -> Robot:
+    return load_robot(spec.robot, frame=spec.frame, estimated=estimated,
+                      locked_joints=spec.locked_joints,
+                      allow_nonphysical_inertia=spec.allow_nonphysical_inertia)
 
 
 def build_models(spec: ExperimentSpec) -> tuple[Robot, TaskSpaceModel, TaskSpaceModel]:
-    """(robot, plant task model, the controller's estimated task model)."""
-    robot = load_robot(spec.robot, frame=spec.frame)
-    axes = spec.task or robot.task_axes
+    """(robot, plant task model, the controller's estimated task model).
+
+    Raises TaskAxesError before anything runs when the arm cannot do the task.
+    """
+    robot = _load(spec)
+    axes = parse_axes(spec.task) if spec.task else robot.task_axes
+    check_task(robot.model, robot.frame, axes)
     perturbation = spec.perturbation
     plant_model = robot.model
     if perturbation is None:
         try:
-            estimate = load_robot(spec.robot, frame=spec.frame, estimated=True)
+            estimate = _load(spec, estimated=True)
             est_model = estimate.model
         except InvalidParameterError:  # no shipped estimate
             est_model = DEFAULT_PERTURBATION.estimated_model(robot.model)
@@ -154,10 +179,9 @@ def build_reference(spec: ExperimentSpec, plant: TaskSpaceModel, q0: np.ndarray)
         position: Reference = TabulatedReference.from_csv(spec.trajectory, len(lin_axes),
                                                hint=f" or one of {', '.join(TRAJECTORIES)}")
     elif spec.trajectory == "circle":
-        # the circle's plane: the last two position axes (y-z for 3-D, x-z for the planar arm)
-        plane = (len(lin_axes) - 2, len(lin_axes) - 1) if len(lin_axes) >= 2 else None
-        if plane is None:
-            raise InvalidParameterError("a circle needs at least two position axes")
+        # the circle's plane: the last two position axes (y-z for 3-D, x-z for the planar
+        # arm); a 1-axis task follows the circle edge-on (a cosine along its one axis)
+        plane = (len(lin_axes) - 2, len(lin_axes) - 1) if len(lin_axes) >= 2 else (0,)
         center = p0.copy()
         center[plane[0]] -= spec.radius_m
         position = Circle(center, spec.radius_m, spec.period_s, plane=plane, ramp=1.0)
@@ -172,9 +196,6 @@ def build_reference(spec: ExperimentSpec, plant: TaskSpaceModel, q0: np.ndarray)
             "file that exists")
     if not plant.has_orientation:
         return position
-    if len(lin_axes) != 3:
-        raise InvalidParameterError(
-            f"an orientation task needs all three position axes with it, got {plant.axes}")
     return PoseReference(position, start.rotation, plant.axes)
 
 
@@ -187,21 +208,87 @@ def build_disturbance(spec: ExperimentSpec, plant: TaskSpaceModel):
     return ConstantDisturbance(value)
 
 
-def build_gains(spec: ExperimentSpec, estimate: TaskSpaceModel, q0: np.ndarray):
+def build_gains(spec: ExperimentSpec, estimate: TaskSpaceModel, q0: np.ndarray,
+                path=None, effort_limits=None):
     cls = controller_class(spec.controller)
     if spec.gains is None:
-        return cls.default_gains(estimate, q0, dt=spec.dt_s)
+        return cls.default_gains(estimate, q0, spec.dt_s, path, effort_limits)
     gains_class: Any = cls.gains_class  # a gains dataclass (controllers/gains.py)
     return gains_class.from_dict(spec.gains)
 
 
-def run_experiment(spec: ExperimentSpec, progress: bool = False) -> ExperimentOutcome:
+def push_N(spec: ExperimentSpec) -> float:
+    """The constant push on every position axis the run applies (N)."""
+    return abs(spec.disturbance_N) if spec.disturbance == "constant" else 5.0 * (
+        spec.disturbance == "challenging")
+
+
+def resolve_start(spec: ExperimentSpec, robot: Robot, plant: TaskSpaceModel) -> StartChoice:
+    """The run's start: spec.q0 (one value per joint), the robot's home, or one chosen."""
+    if spec.q0 is not None:
+        q0 = robot.configuration(spec.q0)
+        return StartChoice(q0, "given", "given (q0 / --q0)")
+    if robot.home_q is not None:
+        source = robot.home_source or "robot"
+        return StartChoice(np.asarray(robot.home_q, dtype=float), source,
+                           f"the robot's home_q ({source})")
+    return choose_start(plant, robot.effort_limits,
+                        reference_for=lambda q: build_reference(spec, plant, q),
+                        duration_s=spec.duration_s, push_N=push_N(spec), dt=spec.dt_s)
+
+
+def _better(a: StartChoice, b: StartChoice) -> bool:
+    """a follows the reference where b does not, or leaves a smaller push error."""
+    if bool(a.path_ok) != bool(b.path_ok):
+        return bool(a.path_ok)
+    return (a.push_error_m or 0.0) < (b.push_error_m or 0.0)
+
+
+def prepare(spec: ExperimentSpec):
+    """(spec, robot, plant, estimate, start, reference, gains, notes): everything before the
+    run; the spec returned has the radius the run uses."""
     robot, plant, estimate = build_models(spec)
-    q0 = np.asarray(spec.q0 if spec.q0 is not None else robot.home_q, dtype=float)
+    start = resolve_start(spec, robot, plant)
+    notes = []
+    if start.how == "chosen" and not start.fits and spec.fit_radius and (
+            spec.trajectory == "circle"):
+        first, original = spec, start
+        for shrink in (0.5, 0.25):
+            smaller = replace(first, radius_m=first.radius_m * shrink)
+            retry = resolve_start(smaller, robot, plant)
+            if _better(retry, start):
+                spec, start = smaller, retry
+            if retry.fits:
+                break
+        if spec is not first:
+            why = ("leaves the reach or the limits from every start tried" if not
+                   original.path_ok else "leaves more than 1.5 mm under the push at this "
+                   "arm's inertia and control period")
+            notes.append(f"the {first.radius_m * 100:g} cm circle {why}; using "
+                         f"{spec.radius_m * 100:g} cm")
+    q0 = start.q
     plant.check_state(q0)
-    gains = build_gains(spec, estimate, q0)
-    controller = controller_class(spec.controller)(estimate, gains)
     reference = build_reference(spec, plant, q0)
+    path = follow_reference(plant, reference, q0, spec.duration_s) if spec.gains is None \
+        else None
+    path = path[1::6] if path else None  # ten configurations along the motion
+    gains = build_gains(spec, estimate, q0, path, robot.effort_limits)
+    if spec.gains is None:  # what the effort limits did not allow the defaults
+        notes += sliding_scales(estimate, q0, spec.dt_s, path, robot.effort_limits).notes
+    if start.path_ok is False:
+        notes.append(f"start configuration: {start.detail}")
+    return spec, robot, plant, estimate, start, reference, gains, tuple(notes)
+
+
+def run_experiment(spec: ExperimentSpec, progress: bool = False,
+                   notify=None) -> ExperimentOutcome:
+    """Run ``spec``; ``notify(text)`` hears, before the run, what the limits do not allow."""
+    spec, robot, plant, estimate, start, reference, gains, notes = prepare(spec)
+    for note in notes:
+        if notify is not None:
+            notify(note)
+    q0 = start.q
+    controller = controller_class(spec.controller)(estimate, gains)
     settings = SimulationSettings(duration_s=spec.duration_s, dt_s=spec.dt_s,
                                   integrator=spec.integrator,
                                   check_reference=spec.check_reference)
@@ -218,7 +305,7 @@ def run_experiment(spec: ExperimentSpec, progress: bool = False) -> ExperimentOu
         stability = stability_margins(stability_trace(result, plant, gains.lam, stride=10), gains)
     metrics = compute_metrics(result, settling_window=spec.settling_window_s, stability=stability)
     return ExperimentOutcome(spec, robot, plant, result, metrics,
-                             integrator.mapped if integrator is not None else None)
+                             integrator.mapped if integrator is not None else None, start, notes)
 
 
 def tuning_setup(spec: ExperimentSpec, plant_samples: int = 0, aggregate: str = "mean"):
@@ -229,13 +316,14 @@ def tuning_setup(spec: ExperimentSpec, plant_samples: int = 0, aggregate: str = 
     """
     from taskspace_fsmc.tuning import RolloutSpec
 
-    robot, plant, estimate = build_models(spec)
-    q0 = np.asarray(spec.q0 if spec.q0 is not None else robot.home_q, dtype=float)
-    plant.check_state(q0)
-    start = build_gains(replace(spec, controller=FuzzySlidingModeController.name), estimate, q0)
+    spec, robot, plant, _, choice, reference, start, _ = prepare(
+        replace(spec, controller=FuzzySlidingModeController.name, gains=None))
+    q0 = choice.q
     rollout = RolloutSpec(
-        robot=spec.robot, frame=spec.frame, axes=plant.axes, estimate=spec.perturbation,
-        reference=build_reference(spec, plant, q0), disturbance=build_disturbance(spec, plant),
+        robot=spec.robot, frame=robot.frame, axes=plant.axes, estimate=spec.perturbation,
+        locked_joints=tuple(sorted(spec.locked_joints.items())),
+        allow_nonphysical_inertia=spec.allow_nonphysical_inertia,
+        reference=reference, disturbance=build_disturbance(spec, plant),
         q0=tuple(q0), settings=SimulationSettings(duration_s=spec.duration_s, dt_s=spec.dt_s,
                                                   integrator=spec.integrator),
         settling_window_s=spec.settling_window_s, plant_samples=plant_samples,
@@ -260,9 +348,15 @@ def summary(outcome: ExperimentOutcome) -> dict:
     r, spec = outcome.result, outcome.spec
     metrics = outcome.metrics.to_dict()
     metrics["units"].update(SUMMARY_UNITS)
+    start = outcome.start.to_dict() if outcome.start is not None else None
+    if start is not None:
+        start["q_rad"] = outcome.robot.angles(r.q[0]).tolist()
+        start["joints"] = outcome.robot.joint_names
     return {
         "robot": outcome.robot.name, "frame": outcome.plant.frame, "axes": list(r.axes),
         "nq": outcome.robot.nq, "controller": r.controller, "gains": r.gains,
+        "start": start, "locked_joints": outcome.robot.locked_joints,
+        "notes": list(outcome.notes),
         "scenario": {"trajectory": r.reference, "disturbance": r.disturbance_info,
                      "duration_s": spec.duration_s, "dt_s": spec.dt_s,
                      "integrator": spec.integrator, "initial_q_rad": r.q[0].tolist(),

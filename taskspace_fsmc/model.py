@@ -10,7 +10,14 @@ For a square, invertible J the last line is the paper's eq (13) with F = J^-T u,
 D_x = J^-T M J^-1. The general form also holds for redundant arms (more joints than axes).
 
 Orientation rows: the error is the SO(3) log map e_R = log3(R R_d^T) (world frame, rad) and its
-rate is omega - omega_d; no Euler angles.
+rate is omega - omega_d; no Euler angles. A task may take any subset of the rotation rows
+(``x,z,ry``, ``x,y,z,rz``): the error is the same rows of e_R (:func:`orientation_error`), the
+rate the same rows of omega - omega_d. That rate is exact whenever the frame turns about one
+fixed axis (a planar arm's ry: e_ry = theta - theta_d). In general the exact rate of e_R is
+J_l^-1(e_R) (omega - R R_d^T omega_d) (J_l the left Jacobian of SO(3)), which is
+omega - omega_d to first order in |e_R|: the rows a task leaves free may drift, and their part
+of e_R then couples into the chosen rows by at most |e_R| |omega| / 2. The compiled kernel
+uses the same definition (rows of log3(R R_d^T), rate rows of omega - omega_d).
 
 Near a singularity J M^-1 J^T loses rank and D_x blows up. Below ``damping_threshold`` on
 sigma_min(J) the inverse is damped: with Lambda^-1 = J M^-1 J^T,
@@ -35,6 +42,17 @@ from taskspace_fsmc.errors import FrameNotFoundError, InvalidParameterError, Sha
 AXIS_INDEX = {"x": 0, "y": 1, "z": 2, "rx": 3, "ry": 4, "rz": 5}
 TASK_AXES = {"position": ("x", "y", "z"), "pose": ("x", "y", "z", "rx", "ry", "rz")}
 _WORLD = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+
+
+def frame_jacobian(model: pin.Model, data: pin.Data, q: np.ndarray, frame_id: int) -> np.ndarray:
+    """The frame's 6 x nv world-aligned Jacobian (Pinocchio returns a 1-joint arm's as (6,))."""
+    J = pin.computeFrameJacobian(model, data, q, frame_id, _WORLD)
+    return np.reshape(J, (6, model.nv))
+
+
+def orientation_error(rotation: np.ndarray, desired: np.ndarray, rows=(0, 1, 2)) -> np.ndarray:
+    """The ``rows`` (0: rx, 1: ry, 2: rz) of e_R = log3(R R_d^T) (world frame, rad)."""
+    return pin.log3(np.asarray(rotation) @ np.asarray(desired).T)[np.asarray(rows, dtype=int)]
 
 
 def parse_axes(axes: str | Sequence[str]) -> tuple[str, ...]:
@@ -243,15 +261,14 @@ class TaskSpaceModel:
                 raise InvalidParameterError(
                     f"task axes {self.axes} include orientation, so the reference must give a "
                     "rotation (use PoseReference)")
-            e_rot = pin.log3(measurement.rotation @ ref.rotation.T)
-            e[self.rot_rows] = e_rot[self.rows[self.rot_rows] - 3]
+            e[self.rot_rows] = orientation_error(measurement.rotation, ref.rotation,
+                                                 self.rows[self.rot_rows] - 3)
         edot = measurement.velocity[self.rows] - ref.xdot
         return e, edot
 
     def jacobian(self, q: np.ndarray) -> np.ndarray:
         """Task Jacobian J (world-aligned, selected rows of the 6-D frame Jacobian)."""
-        J6 = pin.computeFrameJacobian(self.model, self.data, q, self.frame_id, _WORLD)
-        return J6[self.rows]
+        return frame_jacobian(self.model, self.data, q, self.frame_id)[self.rows]
 
     def orientation(self, q: np.ndarray) -> np.ndarray:
         """Rotation matrix of the frame in the world."""
@@ -287,7 +304,7 @@ class TaskSpaceModel:
         xdot = pin.getFrameVelocity(model, data, fid, _WORLD).vector[self.rows]
         Jdot_qd = pin.getFrameClassicalAcceleration(model, data, fid, _WORLD).vector[self.rows]
         pin.computeJointJacobians(model, data, q)
-        J = pin.getFrameJacobian(model, data, fid, _WORLD)[self.rows]
+        J = np.reshape(pin.getFrameJacobian(model, data, fid, _WORLD), (6, model.nv))[self.rows]
         M = self.mass_matrix(q)
         h = pin.nonLinearEffects(model, data, q, qd).copy()
         Minv_JT = np.linalg.solve(M, J.T)
@@ -299,7 +316,7 @@ class TaskSpaceModel:
         """Jdot = dJ/dt along qd (world-aligned, selected rows)."""
         pin.computeJointJacobiansTimeVariation(self.model, self.data, q, qd)
         dJ = pin.getFrameJacobianTimeVariation(self.model, self.data, self.frame_id, _WORLD)
-        return dJ[self.rows].copy()
+        return np.reshape(dJ, (6, self.nv))[self.rows].copy()
 
     def mass_matrix_time_derivative(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
         """Mdot = C + C^T, with Pinocchio's Christoffel-consistent Coriolis matrix C."""

@@ -61,7 +61,8 @@ class Circle(Reference):
         center: circle centre in task coordinates (m).
         radius: radius (m), > 0.
         period: time for one lap (s), > 0.
-        plane: the two task-axis indices (u, v) that span the circle.
+        plane: the two task-axis indices (u, v) that span the circle; a 1-axis task takes
+            one index (u,): the circle seen edge-on, x_d = c + r cos(w t + p).
         phase: starting angle (rad).
         ramp: time (s) over which the angular speed rises from 0 to 2 pi / period with a
             minimum-jerk profile, so an arm at rest on the start point starts without a jump
@@ -79,9 +80,14 @@ class Circle(Reference):
             raise InvalidParameterError(
                 f"radius and period must be finite and > 0, got radius={radius}, "
                 f"period={period}")
-        if len(plane) != 2 or len(set(plane)) != 2 or not all(0 <= i < self.dim for i in plane):
+        plane = tuple(plane)
+        if len(plane) == 1 and self.dim == 1 and plane[0] == 0:
+            pass  # the edge-on circle of a 1-axis task
+        elif len(plane) != 2 or len(set(plane)) != 2 or not all(0 <= i < self.dim
+                                                                for i in plane):
             raise InvalidParameterError(
-                f"plane must be two distinct axis indices in [0, {self.dim}), got {plane}")
+                f"plane must be two distinct axis indices in [0, {self.dim}) (or (0,) for a "
+                f"1-axis centre), got {plane}")
         if not (finite("ramp", ramp) >= 0 and np.isfinite(ramp)):
             raise InvalidParameterError(f"ramp must be >= 0 s, got {ramp}")
         self.radius, self.period, self.plane, self.phase = float(radius), float(period), tuple(
@@ -108,14 +114,17 @@ class Circle(Reference):
         n = len(a)
         x = np.tile(self.center, (n, 1))
         v, acc = np.zeros((n, self.dim)), np.zeros((n, self.dim))
-        i, j = self.plane
+        i = self.plane[0]
         r = self.radius
         c, s = np.cos(a), np.sin(a)
         x[:, i] += r * c
-        x[:, j] += r * s
-        v[:, i], v[:, j] = -r * ad * s, r * ad * c
+        v[:, i] = -r * ad * s
         acc[:, i] = -r * add * s - r * ad**2 * c
-        acc[:, j] = r * add * c - r * ad**2 * s
+        if len(self.plane) == 2:
+            j = self.plane[1]
+            x[:, j] += r * s
+            v[:, j] = r * ad * c
+            acc[:, j] = r * add * c - r * ad**2 * s
         return x, v, acc
 
     def sample(self, t: float) -> ReferenceSample:
@@ -214,7 +223,8 @@ class PoseReference(Reference):
     """A position reference plus a desired orientation, for tasks with orientation rows.
 
     Args:
-        position: a 3-D position reference (world x, y, z).
+        position: the position reference: one row per position axis of the task (e.g. x, z
+            for a task x, z, ry), or all three (x, y, z; the task's rows are picked).
         rotation: the desired orientation R_d (3x3 rotation matrix, held constant).
         axes: the task's axes (as TaskSpaceModel.axes), to pick the rows this reference gives.
     """
@@ -222,8 +232,11 @@ class PoseReference(Reference):
     def __init__(self, position: Reference, rotation, axes: tuple[str, ...]):
         from taskspace_fsmc.model import AXIS_INDEX, parse_axes
 
-        if position.dim != 3:
-            raise ShapeError(f"position reference must be 3-D (x, y, z), got {position.dim}")
+        lin = [AXIS_INDEX[a] for a in parse_axes(axes) if AXIS_INDEX[a] < 3]
+        if position.dim not in (3, len(lin)):
+            raise ShapeError(f"position reference must give the task's {len(lin)} position "
+                             f"rows (or all 3: x, y, z), got {position.dim}")
+        self.lin_index = np.array(lin if position.dim == 3 else range(len(lin)), dtype=int)
         R = np.asarray(rotation, dtype=float)
         if R.shape != (3, 3) or not np.allclose(R @ R.T, np.eye(3), atol=1e-9) or not np.isclose(
                 np.linalg.det(R), 1.0, atol=1e-9):
@@ -237,9 +250,11 @@ class PoseReference(Reference):
         import pinocchio as pin
 
         p = self.position_ref.sample(t)
-        x = np.concatenate([p.x, pin.log3(self.R)])[self.rows]
-        v = np.concatenate([p.xdot, np.zeros(3)])[self.rows]
-        a = np.concatenate([p.xddot, np.zeros(3)])[self.rows]
+        rot = self.rows[self.rows >= 3] - 3
+        k = len(rot)
+        x = np.concatenate([p.x[self.lin_index], pin.log3(self.R)[rot]])
+        v = np.concatenate([p.xdot[self.lin_index], np.zeros(k)])
+        a = np.concatenate([p.xddot[self.lin_index], np.zeros(k)])
         return ReferenceSample(x, v, a, rotation=self.R)
 
     def describe(self) -> dict:

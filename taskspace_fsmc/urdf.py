@@ -7,7 +7,12 @@ that is not a number) it prints an error and loads the model anyway, with that v
 element and checks what urdfdom reads: names, joint types, parent and child links that exist,
 one tree with one root, and the numbers (finite, the right count, masses >= 0). Every failure
 is a :class:`~taskspace_fsmc.errors.UrdfError` that names the file, the line, the element,
-the bad value and what is allowed.
+the bad value and what is allowed. It refuses only what Pinocchio refuses (or loads with a
+part dropped) and what gives wrong physics: a link inertia that no body can have (not
+positive semi-definite, or principal moments that break the triangle inequality
+I1 + I2 >= I3) is a :class:`~taskspace_fsmc.errors.NonPhysicalInertiaError` unless the
+caller opts in (``allow_nonphysical_inertia``). An empty material name (``<material
+name="">``) is accepted, as urdfdom accepts it; a missing one is not.
 
 :func:`capture_native_stderr` collects what native code writes on file descriptor 2 during a
 call, so the parser's own words can go into the error message instead of onto the terminal.
@@ -25,7 +30,9 @@ import xml.parsers.expat
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 
-from taskspace_fsmc.errors import UrdfError
+import numpy as np
+
+from taskspace_fsmc.errors import NonPhysicalInertiaError, UrdfError
 
 JOINT_TYPES = ("revolute", "continuous", "prismatic", "fixed", "floating", "planar")
 #: joint types whose <limit> urdfdom requires (with effort and velocity)
@@ -33,6 +40,8 @@ LIMITED_TYPES = ("revolute", "prismatic")
 #: fd 2 is one per process: two threads redirecting it at once would restore it wrongly
 _STDERR_LOCK = threading.Lock()
 _INERTIA_KEYS = ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")
+#: relative slack of the inertia checks (of the trace): rounding in a file is not an error
+INERTIA_RTOL = 1e-6
 _SHAPES = {"box": (("size", 3),), "cylinder": (("radius", 1), ("length", 1)),
            "sphere": (("radius", 1),), "capsule": (("radius", 1), ("length", 1)), "mesh": ()}
 
@@ -92,9 +101,20 @@ def parse_xml(data: bytes, source: str) -> Element:
     return root[0]
 
 
+@dataclass(frozen=True)
+class Mimic:
+    """A <mimic> joint: ``joint`` = multiplier * ``follows`` + offset (rad or m)."""
+
+    joint: str
+    follows: str
+    multiplier: float
+    offset: float
+
+
 class _Checker:
-    def __init__(self, source: str):
+    def __init__(self, source: str, allow_nonphysical_inertia: bool = False):
         self.source = source
+        self.allow_nonphysical_inertia = allow_nonphysical_inertia
 
     def fail(self, el: Element, what: str) -> UrdfError:
         return UrdfError(f"invalid URDF {self.source}: line {el.line}: {what}")
@@ -149,9 +169,9 @@ class _Checker:
             raise self.fail(geo, f"{where} <geometry> holds {found}; allowed shapes: "
                                  f"{', '.join(_SHAPES)}")
         material = parent.find("material")
-        if material is not None and not material.attrib.get("name", "").strip():
+        if material is not None and "name" not in material.attrib:
             raise self.fail(material, f"{where} <material> has no name attribute; a material "
-                                      "needs a name")
+                                      'needs one (name="" is accepted)')
         for child in geo.children[:1]:
             for key, count in _SHAPES[child.tag]:
                 self.numbers(child, key, count, where, required=True, minimum=0.0)
@@ -176,13 +196,35 @@ class _Checker:
             if inertia is None:
                 raise self.fail(inertial, f"{where} <inertial> has no <inertia ixx=... izz=...>;"
                                           " an inertial needs both <mass> and <inertia>")
-            for key in _INERTIA_KEYS:
-                self.numbers(inertia, key, 1, where, required=True)
+            values = [self.numbers(inertia, key, 1, where, required=True)[0]
+                      for key in _INERTIA_KEYS]
+            if not self.allow_nonphysical_inertia:
+                self.inertia(inertia, where, values)
         for kind in ("visual", "collision"):
             for item in el.findall(kind):
                 self.origin(item, f"{where} <{kind}>")
                 self.geometry(item, f"{where} <{kind}>")
         return name
+
+    def inertia(self, el: Element, where: str, values: list[float]) -> None:
+        """Refuse an inertia no rigid body has (the principal moments, about the centre)."""
+        ixx, ixy, ixz, iyy, iyz, izz = values
+        moments = np.linalg.eigvalsh(np.array([[ixx, ixy, ixz], [ixy, iyy, iyz],
+                                               [ixz, iyz, izz]]))
+        slack = INERTIA_RTOL * max(float(np.sum(np.abs(moments))), 1e-300)
+        problem = None
+        if moments[0] < -slack:
+            problem = "is not positive semi-definite"
+        elif moments[0] + moments[1] < moments[2] - slack:
+            problem = ("breaks the triangle inequality I1 + I2 >= I3 of the principal "
+                       "moments")
+        if problem is not None:
+            shown = ", ".join(f"{m:.4g}" for m in moments)
+            raise NonPhysicalInertiaError(
+                f"invalid URDF {self.source}: line {el.line}: {where} <inertia> {problem} "
+                f"(principal moments {shown} kg m^2): no rigid body has this inertia, so the "
+                "dynamics would be wrong; fix the link's inertia, or opt in with "
+                "allow_nonphysical_inertia=True (command line: --allow-nonphysical-inertia)")
 
     def joint(self, el: Element, links: set[str]) -> tuple[str, str, str]:
         name = self.name(el)
@@ -238,10 +280,14 @@ class _Checker:
         return name, ends[0], ends[1]
 
 
-def check_urdf(data: bytes, source: str) -> Element:
-    """Parse and check URDF text; return its <robot> element or raise :class:`UrdfError`."""
+def check_urdf(data: bytes, source: str, allow_nonphysical_inertia: bool = False) -> Element:
+    """Parse and check URDF text; return its <robot> element or raise :class:`UrdfError`.
+
+    ``allow_nonphysical_inertia`` lets inertias through that no rigid body has (see the
+    module text); everything else is checked as always.
+    """
     root = parse_xml(data, source)
-    check = _Checker(source)
+    check = _Checker(source, allow_nonphysical_inertia)
     if root.tag != "robot":
         raise check.fail(root, f"the root element is <{root.tag}>; a URDF's root must be "
                                "<robot name=...>")
@@ -261,8 +307,9 @@ def check_urdf(data: bytes, source: str) -> Element:
     if not links:
         raise check.fail(root, "<robot> has no <link>; a URDF needs at least one link")
     for el in root.findall("material"):
-        if not el.attrib.get("name", "").strip():
-            raise check.fail(el, "<material> has no name attribute; a material needs a name")
+        if "name" not in el.attrib:
+            raise check.fail(el, '<material> has no name attribute; a material needs one '
+                                 '(name="" is accepted)')
         color = el.find("color")
         if color is not None:
             check.numbers(color, "rgba", 4, f"material {el.attrib.get('name', '')!r}")
@@ -296,6 +343,20 @@ def check_urdf(data: bytes, source: str) -> Element:
         raise check.fail(links[cut[0]], f"links {', '.join(cut)} form a cycle not connected "
                                         f"to the root link {roots[0]!r}; a URDF must be a tree")
     return root
+
+
+def mimic_joints(root: Element) -> dict[str, Mimic]:
+    """The <mimic> joints of a checked URDF, by name."""
+    out = {}
+    for el in root.findall("joint"):
+        mimic = el.find("mimic")
+        if mimic is None or el.attrib.get("type") == "fixed":
+            continue
+        name = el.attrib["name"].strip()
+        out[name] = Mimic(name, mimic.attrib["joint"].strip(),
+                          float(mimic.attrib.get("multiplier", 1.0)),
+                          float(mimic.attrib.get("offset", 0.0)))
+    return out
 
 
 def locate(root: Element, message: str) -> str:

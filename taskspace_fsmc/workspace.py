@@ -93,7 +93,7 @@ def reach(task: TaskSpaceModel) -> Reach | None:
     prismatic = stroke > 0 or any(k in _PRISMATIC for k in kinds)
     left_out = [i for i in range(3) if i not in rows]
     if len(rows) == 2 and not prismatic:
-        J = pin.computeJointJacobians(model, data, q)
+        J = np.reshape(pin.computeJointJacobians(model, data, q), (6, model.nv))
         axes = np.array([J[3:, model.joints[j].idx_v] for j in chain])
         normal = np.eye(3)[left_out[0]]
         if np.allclose(np.abs(axes @ normal), 1.0, atol=1e-9):  # a planar arm in the task plane
@@ -115,7 +115,7 @@ def sample_positions(reference: Reference, task: TaskSpaceModel,
     """The reference's position rows (the task's x, y, z) at the times ``t``, (len(t), k)."""
     if isinstance(reference, PoseReference):
         x, _, _ = reference.position_ref.sample_grid(t)
-        return x[:, ["xyz".index(a) for a in task.axes if a in ("x", "y", "z")]]
+        return x[:, reference.lin_index]
     if task.has_orientation:
         x = np.array([reference.sample(float(ti)).x for ti in t])
     else:
@@ -182,6 +182,22 @@ def check_singularities(task: TaskSpaceModel, reference: Reference, q0: np.ndarr
                 time=float(t), point=np.asarray(ref.x).copy())
         if not converged:
             return
+
+
+def follow_reference(task: TaskSpaceModel, reference: Reference, q0: np.ndarray,
+                     duration: float, samples: int = 60) -> list[np.ndarray] | None:
+    """Configurations that follow ``reference`` from q0 by inverse kinematics (minimum-norm
+    steps with warm starts), at ``samples`` + 1 times over ``duration``; None where the
+    tracking loses the reference (it leaves the reach from this start)."""
+    rest = np.zeros(task.nv)
+    q = np.array(q0, dtype=float)
+    path = []
+    for k, t in enumerate(np.linspace(0.0, duration, samples + 1).tolist()):
+        q, converged = _track(task, q, reference.sample(t), rest, iterations=100 if k == 0 else 30)
+        if not converged:
+            return None
+        path.append(q)
+    return path
 
 
 def _track(task: TaskSpaceModel, q: np.ndarray, ref, rest: np.ndarray, iterations: int,

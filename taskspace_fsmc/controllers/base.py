@@ -66,8 +66,12 @@ class TaskSpaceController(ABC):
     kernel_law: ClassVar[str | None] = None
 
     @classmethod
-    def default_gains(cls, model: TaskSpaceModel, q0: np.ndarray, dt: float = 1e-3) -> Any:
+    def default_gains(cls, model: TaskSpaceModel, q0: np.ndarray, dt: float = 1e-3,
+                      path=None, effort_limits=None) -> Any:
         """Gains that work on ``model`` around ``q0`` for a control period ``dt`` (s).
+
+        ``path`` (configurations along the reference) and ``effort_limits`` (N m) let the
+        defaults fit the whole motion and the arm's torque limits.
 
         See :mod:`taskspace_fsmc.controllers.defaults` for the scaling rules. A registered
         controller defines it (the command line builds its defaults); others may not.

@@ -32,8 +32,8 @@ class ComputedTorquePD(TaskSpaceController):
         super().__init__(model, gains, **limits)
 
     @classmethod
-    def default_gains(cls, model, q0, dt=1e-3) -> PDGains:
-        del q0, dt  # acceleration-level gains: the same on every arm
+    def default_gains(cls, model, q0, dt=1e-3, path=None, effort_limits=None) -> PDGains:
+        del q0, dt, path, effort_limits  # acceleration-level gains: the same on every arm
         return PDGains(kp=np.full(model.n_axes, KP), kd=np.full(model.n_axes, KD))
 
     @classmethod

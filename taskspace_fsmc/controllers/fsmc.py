@@ -28,8 +28,8 @@ class FuzzySlidingModeController(SlidingModeController):
         super().__init__(model, gains, **limits)
 
     @classmethod
-    def default_gains(cls, model, q0, dt=1e-3) -> FSMCGains:
-        s = sliding_scales(model, q0, dt)
+    def default_gains(cls, model, q0, dt=1e-3, path=None, effort_limits=None) -> FSMCGains:
+        s = sliding_scales(model, q0, dt, path, effort_limits)
         return FSMCGains(lam=s.lam, K=s.K, A=s.A, gamma1=s.boundary, gamma2=s.boundary)
 
     @classmethod

@@ -51,6 +51,6 @@ def controller_class(name: str) -> type[TaskSpaceController]:
         ) from None
 
 
-def default_gains(name: str, model, q0, dt: float = 1e-3):
+def default_gains(name: str, model, q0, dt: float = 1e-3, path=None, effort_limits=None):
     """The default gains of controller ``name`` for ``model`` around ``q0`` (see defaults.py)."""
-    return controller_class(name).default_gains(model, q0, dt)
+    return controller_class(name).default_gains(model, q0, dt, path, effort_limits)

@@ -33,8 +33,8 @@ class SlidingModeController(TaskSpaceController):
         super().__init__(model, gains, **limits)
 
     @classmethod
-    def default_gains(cls, model, q0, dt=1e-3) -> SlidingGains:
-        s = sliding_scales(model, q0, dt)
+    def default_gains(cls, model, q0, dt=1e-3, path=None, effort_limits=None) -> SlidingGains:
+        s = sliding_scales(model, q0, dt, path, effort_limits)
         return SlidingGains(lam=s.lam, K=s.K, A=s.A)
 
     @classmethod
@@ -66,8 +66,9 @@ class BoundaryLayerSMC(SlidingModeController):
         super().__init__(model, gains, **limits)
 
     @classmethod
-    def default_gains(cls, model, q0, dt=1e-3) -> BoundaryLayerGains:
-        s = sliding_scales(model, q0, dt)
+    def default_gains(cls, model, q0, dt=1e-3, path=None,
+                      effort_limits=None) -> BoundaryLayerGains:
+        s = sliding_scales(model, q0, dt, path, effort_limits)
         return BoundaryLayerGains(lam=s.lam, K=s.K, A=s.A, phi=s.boundary)
 
     @classmethod

@@ -193,6 +193,8 @@ class RolloutSpec:
         plant_samples: number of perturbed plants the cost is taken over (0: the nominal).
         plant_spread: how the sampled plants differ from the nominal (seeded by sample index).
         aggregate: "mean" or "worst" over the samples.
+        locked_joints: (joint name, value) pairs held fixed (rad or m), as load_robot takes.
+        allow_nonphysical_inertia: as load_robot takes.
     """
 
     robot: str
@@ -209,6 +211,8 @@ class RolloutSpec:
     plant_spread: ModelPerturbation = field(
         default_factory=lambda: ModelPerturbation(mass_jitter=0.1))
     aggregate: str = "mean"
+    locked_joints: tuple[tuple[str, float], ...] = ()
+    allow_nonphysical_inertia: bool = False
 
     def __post_init__(self):
         choice("aggregate", self.aggregate, ("mean", "worst"))
@@ -216,11 +220,13 @@ class RolloutSpec:
 
     def build(self) -> tuple[list[TaskSpaceModel], TaskSpaceModel]:
         """(plants, estimate): the nominal plant or its seeded samples, and the estimate."""
-        robot = load_robot(self.robot, frame=self.frame)
+        options = {"frame": self.frame, "locked_joints": dict(self.locked_joints),
+                   "allow_nonphysical_inertia": self.allow_nonphysical_inertia}
+        robot = load_robot(self.robot, **options)
         nominal = robot.task_model(axes=self.axes)
         if self.estimate is None:
             try:
-                est_model = load_robot(self.robot, frame=self.frame, estimated=True).model
+                est_model = load_robot(self.robot, estimated=True, **options).model
             except InvalidParameterError:
                 est_model = ModelPerturbation(mass_scale=1.1).estimated_model(robot.model)
         else:
