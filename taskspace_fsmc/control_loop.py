@@ -133,14 +133,10 @@ class ControlLoop:
                         ("torque_limit", "torque_rate_limit", "max_gap_periods")
                         if k in overrides}
         spec = replace(experiment.ExperimentSpec(robot=robot), **overrides)
-        robot_obj, plant, estimate = experiment.build_models(spec)
-        q0 = np.asarray(spec.q0 if spec.q0 is not None else robot_obj.home_q, dtype=float)
-        plant.check_state(q0)
-        gains = experiment.build_gains(spec, estimate, q0)
+        spec, _, _, estimate, start, reference, gains, _ = experiment.prepare(spec)
         controller = controller_class(spec.controller)(estimate, gains)
-        loop = cls(controller, experiment.build_reference(spec, plant, q0), dt=spec.dt_s,
-                   **loop_options)
-        loop.q0 = q0
+        loop = cls(controller, reference, dt=spec.dt_s, **loop_options)
+        loop.q0 = start.q
         return loop
 
     def reset(self) -> None:

@@ -142,13 +142,16 @@ class Circle(Reference):
         else:
             a, ad, add = self.phase + w * (t - 0.5 * T), w, 0.0
         c, s, r = math.cos(a), math.sin(a), self.radius
-        i, j = self.plane
+        i = self.plane[0]
         x, v, acc = self.center.copy(), np.zeros(self.dim), np.zeros(self.dim)
         x[i] += r * c
-        x[j] += r * s
-        v[i], v[j] = -r * ad * s, r * ad * c
+        v[i] = -r * ad * s
         acc[i] = -r * add * s - r * ad**2 * c
-        acc[j] = r * add * c - r * ad**2 * s
+        if len(self.plane) == 2:
+            j = self.plane[1]
+            x[j] += r * s
+            v[j] = r * ad * c
+            acc[j] = r * add * c - r * ad**2 * s
         return ReferenceSample(x, v, acc)
 
     def describe(self) -> dict:
