@@ -271,7 +271,7 @@ def prepare(spec: ExperimentSpec):
     reference = build_reference(spec, plant, q0)
     path = follow_reference(plant, reference, q0, spec.duration_s) if spec.gains is None \
         else None
-    path = path[1::6] if path else None  # ten configurations along the motion
+    path = path[1::3] if path else None  # ten configurations along the motion
     gains = build_gains(spec, estimate, q0, path, robot.effort_limits)
     if spec.gains is None:  # what the effort limits did not allow the defaults
         notes += sliding_scales(estimate, q0, spec.dt_s, path, robot.effort_limits).notes

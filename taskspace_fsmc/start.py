@@ -105,6 +105,11 @@ class _Scorer:
         need = np.abs(g) + np.abs(J.T @ self.push)
         return float(np.max(need / self.effort))
 
+    def limits(self, q: np.ndarray) -> tuple[float, float]:
+        """(sigma_min(J), torque share) at q: what the path check needs."""
+        J = self.task.jacobian(q)
+        return float(np.linalg.svd(J, compute_uv=False)[-1]), self.torque_share(q, J)
+
     def __call__(self, q: np.ndarray) -> tuple[float, float, float]:
         """(score, sigma_min, torque share) at q."""
         J = self.task.jacobian(q)
@@ -230,11 +235,11 @@ def _path_push_error(task: TaskSpaceModel, q0: np.ndarray, reference: Reference,
         return None
     neutral = pin.neutral(model)
     for q in path:
-        _, sigma, share = score(q)
+        sigma, share = score.limits(q)
         a = pin.difference(model, neutral, q)
         if sigma < sigma_floor or share > TORQUE_SHARE or np.any(a < lower) or np.any(
                 a > upper):
             return None
     if not np.any(score.push):
         return 0.0
-    return push_error(sliding_scales(task, q0, score.dt, path[1::6], score.effort), score.push)
+    return push_error(sliding_scales(task, q0, score.dt, path[1::3], score.effort), score.push)

@@ -185,7 +185,7 @@ def check_singularities(task: TaskSpaceModel, reference: Reference, q0: np.ndarr
 
 
 def follow_reference(task: TaskSpaceModel, reference: Reference, q0: np.ndarray,
-                     duration: float, samples: int = 60) -> list[np.ndarray] | None:
+                     duration: float, samples: int = 30) -> list[np.ndarray] | None:
     """Configurations that follow ``reference`` from q0 by inverse kinematics (minimum-norm
     steps with warm starts), at ``samples`` + 1 times over ``duration``; None where the
     tracking loses the reference (it leaves the reach from this start)."""
