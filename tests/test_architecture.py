@@ -168,7 +168,7 @@ class _SaturatedPD(TaskSpaceController):
     gains_class = PDGains
 
     @classmethod
-    def default_gains(cls, model, q0, dt=1e-3):
+    def default_gains(cls, model, q0, dt=1e-3, path=None, effort_limits=None):
         return PDGains(kp=np.full(model.n_axes, 400.0), kd=np.full(model.n_axes, 40.0))
 
     def task_force(self, terms, e, edot, ref):

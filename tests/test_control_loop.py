@@ -100,7 +100,9 @@ def test_torque_clamp_and_rate_limit_hold():
     free = torques(two_link_loop())
     assert np.abs(np.diff(free, axis=0)).max() > 100 * rate * 1e-3  # what the law asks
     limited = torques(two_link_loop(torque_rate_limit=rate))
-    assert np.abs(np.diff(limited, axis=0)).max() <= rate * 1e-3 * (1 + 1e-12)
+    # the step is exact up to the round-off of subtracting torques of this size
+    slack = 4 * np.finfo(float).eps * np.abs(limited).max()
+    assert np.abs(np.diff(limited, axis=0)).max() <= rate * 1e-3 + slack
     clamped = torques(two_link_loop(torque_limit=clamp))
     assert np.abs(clamped).max() <= clamp and np.abs(free).max() > clamp
 

@@ -193,6 +193,8 @@ class RolloutSpec:
         plant_samples: number of perturbed plants the cost is taken over (0: the nominal).
         plant_spread: how the sampled plants differ from the nominal (seeded by sample index).
         aggregate: "mean" or "worst" over the samples.
+        locked_joints: (joint name, value) pairs held fixed (rad or m), as load_robot takes.
+        allow_nonphysical_inertia: as load_robot takes.
     """
 
     robot: str
@@ -209,6 +211,8 @@ class RolloutSpec:
     plant_spread: ModelPerturbation = field(
         default_factory=lambda: ModelPerturbation(mass_jitter=0.1))
     aggregate: str = "mean"
+    locked_joints: tuple[tuple[str, float], ...] = ()
+    allow_nonphysical_inertia: bool = False
 
     def __post_init__(self):
         choice("aggregate", self.aggregate, ("mean", "worst"))
@@ -229,6 +233,8 @@ class RolloutSpec:
             "settings": asdict(self.settings), "settling_window_s": self.settling_window_s,
             "plant_samples": self.plant_samples, "plant_spread": self.plant_spread.to_dict(),
             "aggregate": self.aggregate,
+            "locked_joints": {name: value for name, value in self.locked_joints},
+            "allow_nonphysical_inertia": self.allow_nonphysical_inertia,
         }
 
     @classmethod
@@ -252,7 +258,9 @@ class RolloutSpec:
                 settings=SimulationSettings(**doc["settings"]),
                 settling_window_s=doc["settling_window_s"], plant_samples=doc["plant_samples"],
                 plant_spread=ModelPerturbation.from_dict(doc["plant_spread"]),
-                aggregate=doc["aggregate"])
+                aggregate=doc["aggregate"],
+                locked_joints=tuple(sorted(doc.get("locked_joints", {}).items())),
+                allow_nonphysical_inertia=doc.get("allow_nonphysical_inertia", False))
         except (KeyError, TypeError, AttributeError) as exc:
             raise InvalidParameterError(
                 f"the tuning scenario is incomplete or malformed ({type(exc).__name__}: "
@@ -261,11 +269,14 @@ class RolloutSpec:
 
     def build(self) -> tuple[list[TaskSpaceModel], TaskSpaceModel]:
         """(plants, estimate): the nominal plant or its seeded samples, and the estimate."""
-        robot = load_robot(self.robot, frame=self.frame)
+        options: dict[str, Any] = {
+            "frame": self.frame, "locked_joints": dict(self.locked_joints),
+            "allow_nonphysical_inertia": self.allow_nonphysical_inertia}
+        robot = load_robot(self.robot, **options)
         nominal = robot.task_model(axes=self.axes)
         if self.estimate is None:
             try:
-                est_model = load_robot(self.robot, frame=self.frame, estimated=True).model
+                est_model = load_robot(self.robot, estimated=True, **options).model
             except InvalidParameterError:
                 est_model = ModelPerturbation(mass_scale=1.1).estimated_model(robot.model)
         else:
@@ -284,7 +295,7 @@ def robot_fingerprint(robot: str) -> str | None:
     import hashlib
 
     try:
-        path = load_robot(robot).urdf_path
+        path = load_robot(robot).urdf_path  # the file as given: locking changes no bytes
         return hashlib.sha256(Path(path).read_bytes()).hexdigest()
     except (OSError, InvalidParameterError, LookupError):
         return None
