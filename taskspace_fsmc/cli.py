@@ -1,7 +1,9 @@
 """Command line: ``taskspace-fsmc reproduce | simulate | tune | inspect``.
 
-User errors (bad arguments, unknown robots or frames, bad numbers) print one line and exit 2;
-no traceback.
+User errors (bad arguments, unknown robots or frames, bad numbers, work that would not fit in
+memory, a folder another command writes into) print one line and exit 2; no traceback.
+SIGINT, SIGTERM and SIGHUP print one line and exit 128 + the signal (130, 143, 129); an
+interrupted tune saves its checkpoint first and names the command that resumes it.
 """
 
 from __future__ import annotations
@@ -44,6 +46,48 @@ def _floats(text: str) -> np.ndarray:
     return values
 
 
+def _count(low: int):
+    """An argparse type: a whole number >= low (0 and negative counts are refused)."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a whole number >= {low}, got "
+                                             f"{text!r}") from None
+        if value < low:
+            raise argparse.ArgumentTypeError(f"expected a whole number >= {low}, got {value}")
+        return value
+
+    return parse
+
+
+def _size(text: str) -> int:
+    from taskspace_fsmc.resources import parse_size
+
+    try:
+        return parse_size(text)
+    except TaskspaceFsmcError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def _seconds(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        value = float("nan")
+    if not (np.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"expected a finite number of seconds > 0, got "
+                                         f"{text!r}")
+    return value
+
+
+def _add_max_memory(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--max-memory", type=_size, default=None, metavar="SIZE",
+                        help="refuse, before it starts, work estimated to need more memory "
+                             "than SIZE (e.g. 2G); default: the memory available")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = OneLineParser(
         prog="taskspace-fsmc",
@@ -63,10 +107,12 @@ def build_parser() -> argparse.ArgumentParser:
                           f"{DEFAULT_REPRODUCE_BUDGET['compiled']} with the compiled kernel, "
                           f"{DEFAULT_REPRODUCE_BUDGET['python']} without); 0 keeps the paper's "
                           "Table III gains")
-    rep.add_argument("--population", type=int, default=20, help="SAMBA bats (default 20)")
+    rep.add_argument("--population", type=_count(4), default=20,
+                     help="SAMBA bats (default 20)")
     rep.add_argument("--seed", type=int, default=0, help="SAMBA seed (default 0)")
-    rep.add_argument("--workers", type=int, default=None,
+    rep.add_argument("--workers", type=_count(1), default=None,
                      help="worker processes for tuning (default: one per core)")
+    _add_max_memory(rep)
 
     sim = sub.add_parser(
         "simulate", help="closed-loop simulation of any arm",
@@ -105,6 +151,7 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--html", type=Path, default=None, metavar="PATH",
                      help="also write the run as a self-contained HTML animation (opens from "
                           "file://, no server)")
+    _add_max_memory(sim)
 
     tun = sub.add_parser(
         "tune", help="tune an FSMC with SAMBA",
@@ -121,15 +168,15 @@ def build_parser() -> argparse.ArgumentParser:
     tun.add_argument("--frame", default=None, help="end-effector frame")
     tun.add_argument("--task", default=None, help="position, pose or axes (default position)")
     tun.add_argument("--budget", type=int, default=None, help="rollouts (default 200)")
-    tun.add_argument("--population", type=int, default=None, help="bats (default 20)")
+    tun.add_argument("--population", type=_count(4), default=None, help="bats (default 20)")
     tun.add_argument("--seed", type=int, default=None, help="seed (default 0)")
     where = tun.add_mutually_exclusive_group()
-    where.add_argument("--workers", type=int, default=None,
+    where.add_argument("--workers", type=_count(1), default=None,
                        help="local worker processes (default: one process running the compiled "
                             "kernel on every core, or one process per core without it)")
     where.add_argument("--dask-scheduler", default=None, metavar="ADDR",
                        help="run on an existing Dask cluster, e.g. tcp://10.0.0.5:8786")
-    where.add_argument("--local-dask", type=int, default=None, metavar="N",
+    where.add_argument("--local-dask", type=_count(1), default=None, metavar="N",
                        help="start a local Dask cluster of N workers on 127.0.0.1")
     tun.add_argument("--tls-ca", default=None, help="TLS CA file for --dask-scheduler tls://")
     tun.add_argument("--tls-cert", default=None, help="TLS client certificate")
@@ -145,7 +192,7 @@ def build_parser() -> argparse.ArgumentParser:
                      help="cost weight on the chattering index (m per N m)")
     tun.add_argument("--violation-weight", type=float, default=None,
                      help="cost weight on torque above the URDF limits (m per N m)")
-    tun.add_argument("--samples", type=int, default=None,
+    tun.add_argument("--samples", type=_count(0), default=None,
                      help="perturbed plants to take the cost over (masses +-10 %%)")
     tun.add_argument("--aggregate", default=None, choices=["mean", "worst"])
     tun.add_argument("--margin", type=float, default=None,
@@ -160,6 +207,10 @@ def build_parser() -> argparse.ArgumentParser:
                           "(executor options may be given anew); the result is the one of an "
                           "uninterrupted run")
     tun.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    tun.add_argument("--worker-timeout", type=_seconds, default=None, metavar="S",
+                     help="seconds without any result after which worker processes count as "
+                          "hung and are replaced, their rollouts rerun (default 300)")
+    _add_max_memory(tun)
 
     ins = sub.add_parser("inspect", help="print the task-space model terms at a state",
                          description="Print x, J, Jdot qd, M, h, D_x, H_x (world frame) "
@@ -172,6 +223,7 @@ def build_parser() -> argparse.ArgumentParser:
     ins.add_argument("--qd", type=_floats, default=None, help="joint velocities (default 0)")
     ins.add_argument("--estimated", action="store_true", help="use the estimated model")
     ins.add_argument("--json", action="store_true", help="print JSON")
+    _add_max_memory(ins)
     return parser
 
 
@@ -196,8 +248,16 @@ def cmd_reproduce(args) -> int:
         raise UserError("--budget must be >= 0 and --population >= 4")
     plan = (TuningPlan(budget=budget, population=args.population, seed=args.seed,
                        workers=args.workers) if budget > 0 else None)
-    reproduce(args.out, scenario, progress=args.progress,
-              log=lambda msg: print(msg, file=sys.stderr), tuning=plan)
+    from taskspace_fsmc import resources
+    from taskspace_fsmc.outdir import OutputFolder
+
+    resources.check_simulation(scenario.duration_s, scenario.dt_s, 2, 2, 2)
+    if plan is not None:
+        resources.check_tuning(args.population, 8, 0, int(scenario.duration_s / scenario.dt_s),
+                               2)
+    with OutputFolder(args.out):
+        reproduce(args.out, scenario, progress=args.progress,
+                  log=lambda msg: print(msg, file=sys.stderr), tuning=plan)
     print(args.out / "report.md")
     return 0
 
@@ -229,18 +289,45 @@ def cmd_simulate(args) -> int:
         q0=tuple(args.q0) if args.q0 is not None else None,
         settling_window_s=min(1.0, args.duration / 2),
         check_reference=not args.no_reference_check)
-    outcome = run_experiment(spec, progress=args.progress)
-    summary = write_metrics(outcome, args.out)
-    write_run_figures(outcome.result, outcome.robot.name, args.out, spec.settling_window_s)
-    if args.html is not None:
-        from taskspace_fsmc.viz.animation import write_animation
+    from taskspace_fsmc.outdir import OutputFolder, prepare
 
-        write_animation(outcome.result, outcome.robot, args.html,
-                        title=f"{outcome.robot.name}: {outcome.result.controller}")
+    with OutputFolder(args.out):  # created, writable and ours before the run
+        if args.html is not None:  # its folder and the meshes checked before the run too
+            prepare(Path(args.html).parent, "--html's folder")
+            _check_meshes(args.robot, args.frame)
+        outcome = run_experiment(spec, progress=args.progress)
+        summary = write_metrics(outcome, args.out)
+        write_run_figures(outcome.result, outcome.robot.name, args.out, spec.settling_window_s)
+        if args.html is not None:
+            from taskspace_fsmc.viz.animation import write_animation
+
+            write_animation(outcome.result, outcome.robot, args.html,
+                            title=f"{outcome.robot.name}: {outcome.result.controller}")
     print(f"{summary['robot']} {summary['controller']}: {_error_summary(summary)}; "
           f"torques within limits: {summary['effort']['within_limits']}; "
           f"wrote {args.out / 'metrics.json'}")
     return 0
+
+
+def _check_meshes(robot_name: str, frame: str | None) -> None:
+    """The visual meshes of the URDF load (--html draws them), checked before any output."""
+    import pinocchio as pin
+
+    from taskspace_fsmc.errors import InvalidParameterError
+    from taskspace_fsmc.robots import load_robot
+    from taskspace_fsmc.urdf import capture_native_stderr
+
+    robot = load_robot(robot_name, frame=frame)
+    if robot.urdf_path is None:
+        return
+    with capture_native_stderr():
+        try:
+            pin.buildGeomFromUrdf(robot.model, str(robot.urdf_path), pin.GeometryType.VISUAL,
+                                  package_dirs=list(robot.package_dirs))
+        except Exception as exc:  # noqa: BLE001 - the binding raises ValueError or RuntimeError
+            raise InvalidParameterError(
+                f"--html cannot draw {robot.name}: {str(exc).splitlines()[0]} (a <mesh> of "
+                f"{robot.urdf_path}); fix the mesh path or leave out --html") from None
 
 
 def _error_summary(metrics: dict) -> str:
@@ -316,12 +403,7 @@ def _tune_settings(args) -> None:
             raise CheckpointNotFoundError(
                 f"{folder} holds no tuning run to resume ({missing} is missing); --resume "
                 f"takes the --out folder of an interrupted 'taskspace-fsmc tune' run")
-        try:
-            stored = json.loads(command.read_text())
-            stored_settings, stored_executor = stored["settings"], stored["executor"]
-        except (ValueError, KeyError, TypeError) as exc:
-            raise CheckpointMismatchError(
-                f"{command} is not a tune command file ({type(exc).__name__}: {exc})") from None
+        stored_settings, stored_executor = _read_tune_command(command)
         conflicts = [f"{_option(k)} {v} (the run has {stored_settings.get(k)})"
                      for k, v in given.items() if stored_settings.get(k) != v]
         if conflicts:
@@ -333,16 +415,155 @@ def _tune_settings(args) -> None:
         if not any(v is not None for v in executor.values()):
             executor = {k: stored_executor.get(k) for k in TUNE_EXECUTOR_OPTIONS}
         args.out = Path(folder)
+    problem = _settings_problem(settings) or _executor_problem(executor)
+    if problem is not None:
+        raise UserError(f"taskspace-fsmc tune: {problem}")
     for k, v in {**settings, **executor}.items():
         setattr(args, k, v)
     args.settings, args.executor_options = settings, executor
 
 
+def _is_int(v) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool)
+
+
+def _is_real(v) -> bool:
+    return (isinstance(v, int | float) and not isinstance(v, bool)
+            and abs(v) < float("inf") and v == v)
+
+
+#: tune's settings: what each may be (the command line's and tune_command.json's rules)
+_SETTING_RULES = {
+    "robot": (lambda v: isinstance(v, str) and v != "", "a robot name or URDF path"),
+    "frame": (lambda v: v is None or isinstance(v, str), "a frame name"),
+    "task": (lambda v: v is None or isinstance(v, str), "position, pose or axes"),
+    "budget": (lambda v: _is_int(v) and v >= 1, "a whole number >= 1"),
+    "population": (lambda v: _is_int(v) and v >= 4, "a whole number >= 4"),
+    "seed": (lambda v: _is_int(v) and v >= 0, "a whole number >= 0"),
+    "duration": (lambda v: v is None or (_is_real(v) and v > 0), "a finite number > 0"),
+    "disturbance": (lambda v: v in (None, "constant", "challenging", "none"),
+                    "constant, challenging or none"),
+    "full_A": (lambda v: isinstance(v, bool), "true or false"),
+    "torque_weight": (lambda v: _is_real(v) and 0 <= v <= 1e12, "a number in [0, 1e12]"),
+    "chattering_weight": (lambda v: _is_real(v) and 0 <= v <= 1e12, "a number in [0, 1e12]"),
+    "violation_weight": (lambda v: _is_real(v) and 0 <= v <= 1e12, "a number in [0, 1e12]"),
+    "samples": (lambda v: _is_int(v) and v >= 0, "a whole number >= 0"),
+    "aggregate": (lambda v: v in ("mean", "worst"), "mean or worst"),
+    "margin": (lambda v: _is_real(v) and v > 0, "a finite number > 0"),
+}
+_EXECUTOR_RULES = {
+    "workers": (lambda v: v is None or (_is_int(v) and v >= 1), "a whole number >= 1"),
+    "dask_scheduler": (lambda v: v is None or isinstance(v, str), "an address"),
+    "local_dask": (lambda v: v is None or (_is_int(v) and v >= 1), "a whole number >= 1"),
+    "tls_ca": (lambda v: v is None or isinstance(v, str), "a file path"),
+    "tls_cert": (lambda v: v is None or isinstance(v, str), "a file path"),
+    "tls_key": (lambda v: v is None or isinstance(v, str), "a file path"),
+}
+
+
+def _problem(values: dict, rules: dict) -> str | None:
+    for key, value in values.items():
+        ok, allowed = rules[key]
+        if not ok(value):
+            shown = json.dumps(value) if not isinstance(value, float) else repr(value)
+            return f"{_option(key)} must be {allowed}, got {shown[:60]}"
+    return None
+
+
+def _settings_problem(settings: dict) -> str | None:
+    return _problem(settings, _SETTING_RULES)
+
+
+def _executor_problem(executor: dict) -> str | None:
+    problem = _problem(executor, _EXECUTOR_RULES)
+    if problem is None and sum(executor[k] is not None for k in
+                               ("workers", "dask_scheduler", "local_dask")) > 1:
+        problem = "--workers, --dask-scheduler and --local-dask exclude one another"
+    return problem
+
+
+def _read_tune_command(command: Path) -> tuple[dict, dict]:
+    """(settings, executor options) of tune_command.json, every key and type checked."""
+    from taskspace_fsmc.errors import CheckpointCorruptError
+    from taskspace_fsmc.inputs import load_json
+
+    def corrupt(why: str) -> CheckpointCorruptError:
+        return CheckpointCorruptError(
+            f"{command} is not a valid tune command file: {why}; it is damaged or was edited. "
+            f"Start a new run with --overwrite, or in another --out")
+
+    try:
+        stored = load_json(command, "tune command file")
+    except TaskspaceFsmcError as exc:
+        raise corrupt(str(exc)) from None
+    if not isinstance(stored, dict) or not {"settings", "executor"} <= set(stored):
+        raise corrupt("it must be a JSON object with 'settings' and 'executor'")
+    unknown = set(stored) - {"command", "package_version", "settings", "executor"}
+    if unknown:
+        raise corrupt(f"unknown keys {sorted(unknown)}")
+    settings, executor = stored["settings"], stored["executor"]
+    for name, part, rules in (("settings", settings, _SETTING_RULES),
+                              ("executor", executor, _EXECUTOR_RULES)):
+        if not isinstance(part, dict):
+            raise corrupt(f"'{name}' must be an object, got {json.dumps(part)[:40]}")
+        unknown = set(part) - set(rules)
+        if unknown:
+            raise corrupt(f"unknown {name} keys {sorted(unknown)}; allowed: {sorted(rules)}")
+    problem = _settings_problem(settings) or _executor_problem(
+        {k: executor.get(k) for k in TUNE_EXECUTOR_OPTIONS})
+    if problem is not None:
+        raise corrupt(problem.replace("--", "", 1).replace("-", "_"))
+    return settings, executor
+
+
+def _check_tune_options(args) -> None:
+    """Options that need another option, and files that must exist, before any work."""
+    from taskspace_fsmc.inputs import read_bounded
+
+    tls = [k for k in ("tls_ca", "tls_cert", "tls_key") if getattr(args, k) is not None]
+    if tls and args.dask_scheduler is None:
+        raise UserError(f"taskspace-fsmc tune: {', '.join(map(_option, tls))} need "
+                        f"--dask-scheduler tls://HOST:PORT (a local cluster uses no TLS)")
+    if args.tls_key is not None and args.tls_cert is None:
+        raise UserError("taskspace-fsmc tune: --tls-key needs --tls-cert (the key of that "
+                        "certificate)")
+    for key in tls:
+        try:
+            read_bounded(getattr(args, key), 1 << 20, f"{_option(key)} file")
+        except TaskspaceFsmcError as exc:
+            raise UserError(f"taskspace-fsmc tune: {exc}") from None
+    if args.overwrite and args.resume is not None:
+        raise UserError("taskspace-fsmc tune: --overwrite starts a new run; it cannot go with "
+                        "--resume, which continues one")
+
+
 def cmd_tune(args) -> int:
+    from taskspace_fsmc.outdir import OutputFolder
+
+    folder = args.resume if args.resume is not None else args.out
+    if folder is None:
+        raise UserError("taskspace-fsmc tune: --out DIR is required (or --resume DIR to "
+                        "continue an interrupted run)")
+    _check_tune_options(args)
+    if args.resume is not None and not Path(folder).is_dir():
+        from taskspace_fsmc.errors import CheckpointNotFoundError
+
+        raise CheckpointNotFoundError(
+            f"{folder} holds no tuning run to resume (no such folder); --resume takes the "
+            f"--out folder of an interrupted 'taskspace-fsmc tune' run")
+    # the lock first: a live run's folder (its --resume included) is refused, naming it
+    with OutputFolder(folder, option="--resume" if args.resume is not None else "--out"):
+        return _run_tune(args)
+
+
+def _run_tune(args) -> int:
     import os
     from dataclasses import replace
 
+    from taskspace_fsmc import resources
+    from taskspace_fsmc.errors import AllEvaluationsFailedError
     from taskspace_fsmc.io import atomic_write_json
+    from taskspace_fsmc.lifecycle import exit_status
     from taskspace_fsmc.tuning import (
         CostWeights,
         FSMCParameterization,
@@ -351,7 +572,7 @@ def cmd_tune(args) -> int:
         tune,
         write_tuning_outputs,
     )
-    from taskspace_fsmc.tuning.executors import make_executor
+    from taskspace_fsmc.tuning.executors import WORKER_TIMEOUT_S, make_executor
 
     _tune_settings(args)
     if args.budget < 1 or args.population < 4:
@@ -374,9 +595,11 @@ def cmd_tune(args) -> int:
         if args.duration is not None:
             spec = replace(spec, duration_s=args.duration,
                            settling_window_s=min(1.0, args.duration / 2),
-        check_reference=not args.no_reference_check)
+                           check_reference=not getattr(args, "no_reference_check", False))
         rollout, start, limits = tuning_setup(spec, args.samples, args.aggregate)
     parameterization = FSMCParameterization(len(start.lam), full_A=args.full_A)
+    resources.check_tuning(args.population, len(parameterization.names()), args.samples,
+                           rollout.settings.n_steps, len(rollout.axes or "xyz"))
     objective = TuningObjective(rollout, parameterization, weights, torque_limits=limits)
     print("evaluating the stability bounds along the motion ...", file=sys.stderr)
     bounds = stability_bounds(objective, start, margin=args.margin)
@@ -396,7 +619,10 @@ def cmd_tune(args) -> int:
     # default: the compiled kernel's threads in this process, else one process per core
     default_workers = 1 if kernel.available() else (os.cpu_count() or 1)
     workers = args.workers if args.workers is not None else (args.local_dask or default_workers)
-    executor = make_executor(workers, args.dask_scheduler, args.local_dask is not None, security)
+    timeout = args.worker_timeout if args.worker_timeout is not None else WORKER_TIMEOUT_S
+    executor = make_executor(workers, args.dask_scheduler, args.local_dask is not None, security,
+                             timeout_s=timeout)
+    interrupted = False
     try:
         print(f"{'resuming' if args.resume else 'tuning'} with SAMBA on "
               f"{executor.description}: budget {args.budget}, population {args.population}, "
@@ -405,11 +631,20 @@ def cmd_tune(args) -> int:
                       seed=args.seed, executor=executor, start=start,
                       progress=not args.no_progress, log_dir=args.out,
                       resume_from=args.resume)
-    except KeyboardInterrupt:
-        print(_interrupted_message(args.out), file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as exc:  # Ctrl-C, SIGTERM, SIGHUP: the checkpoint is saved
+        interrupted = True
+        executor.terminate()
+        print(_interrupted_message(args.out, exc), file=sys.stderr)
+        return exit_status(exc)
     finally:
-        executor.close()
+        if not interrupted:
+            executor.close()
+    if result.failures == result.nfev:
+        first = result.failed_evaluations[0].reason if result.failed_evaluations else "?"
+        raise AllEvaluationsFailedError(
+            f"all {result.nfev} rollouts failed, so there are no best gains (first: "
+            f"{first[:160]}); no best_gains.json written. Check the cost weights and the "
+            f"scenario (e.g. --torque-weight so large that every cost overflows)")
     write_tuning_outputs(result, args.out)
     from taskspace_fsmc.viz.figures import save
     from taskspace_fsmc.viz.tuning_figures import convergence_figure
@@ -433,19 +668,22 @@ def _mm(value: float | None) -> str:
     return "n/a" if value is None else f"{value * 1e3:.4g}"
 
 
-def _interrupted_message(out: Path) -> str:
+def _interrupted_message(out: Path, exc: BaseException | None = None) -> str:
     """One line: what the checkpoint holds and the command that continues the run."""
     from taskspace_fsmc.errors import ResumeError
+    from taskspace_fsmc.lifecycle import Terminated, signal_name
     from taskspace_fsmc.tuning.checkpoint import checkpoint_path, read_checkpoint
+
+    how = f" by {signal_name(exc)}" if isinstance(exc, Terminated) else ""
 
     try:
         nfev = read_checkpoint(out).nfev if checkpoint_path(out).is_file() else 0
     except ResumeError:
         nfev = 0
     if nfev == 0:
-        return (f"taskspace-fsmc: interrupted before the first batch was saved; nothing to "
-                f"resume in {out}, run the command again")
-    return (f"taskspace-fsmc: interrupted; {nfev} evaluations are saved in "
+        return (f"taskspace-fsmc: interrupted{how} before the first batch was saved; nothing "
+                f"to resume in {out}, run the command again")
+    return (f"taskspace-fsmc: interrupted{how}; {nfev} evaluations are saved in "
             f"{checkpoint_path(out)}; continue with: taskspace-fsmc tune --resume {out}")
 
 
@@ -485,18 +723,31 @@ COMMANDS = {"reproduce": cmd_reproduce, "simulate": cmd_simulate, "tune": cmd_tu
 
 
 def main(argv: list[str] | None = None) -> int:
+    from taskspace_fsmc import resources
+    from taskspace_fsmc.lifecycle import Terminated, exit_status, termination_as_interrupt
+
     parser = build_parser()
     try:
-        args = parser.parse_args(argv)
-        return COMMANDS[args.command](args)
+        with termination_as_interrupt():
+            args = parser.parse_args(argv)
+            resources.set_memory_limit(getattr(args, "max_memory", None))
+            try:
+                return COMMANDS[args.command](args)
+            finally:
+                resources.set_memory_limit(None)
     except (UserError, TaskspaceFsmcError) as exc:
         message = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         prefix = "" if isinstance(exc, UserError) else f"taskspace-fsmc: {type(exc).__name__}: "
         print(f"{prefix}{message}", file=sys.stderr)
         return EXIT_USER_ERROR
-    except KeyboardInterrupt:
-        print("taskspace-fsmc: interrupted", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as exc:
+        how = f" by {exc.args[0]}" if isinstance(exc, Terminated) else ""
+        print(f"taskspace-fsmc: interrupted{how}", file=sys.stderr)
+        return exit_status(exc)
+    except (OSError, MemoryError, RecursionError) as exc:  # the system's refusal, in a line
+        message = str(exc).splitlines()[0] if str(exc) else "no details"
+        print(f"taskspace-fsmc: {type(exc).__name__}: {message}", file=sys.stderr)
+        return EXIT_USER_ERROR
 
 
 if __name__ == "__main__":

@@ -98,3 +98,59 @@ class WorkspaceError(TrajectoryError):
 
 class TrajectorySingularError(TrajectoryError):
     """Following the reference takes the arm through (or too near) a singular configuration."""
+
+
+class NonFiniteError(InvalidParameterError):
+    """An input holds NaN or infinity where a finite number is needed."""
+
+
+class NonFiniteResultError(TaskspaceFsmcError, FloatingPointError):
+    """A computation on finite inputs gave NaN or infinity (an overflow, a singular model)."""
+
+
+class ResourceLimitError(TaskspaceFsmcError, MemoryError):
+    """The work asked for would need more memory (or a larger input) than is allowed.
+
+    Raised before the work starts; the message gives the estimate and the limit.
+    """
+
+
+class InputTooLargeError(ResourceLimitError):
+    """An input file is larger or deeper than the limit for its kind."""
+
+
+class FolderLockedError(TaskspaceFsmcError, BlockingIOError):
+    """Another live command holds the lock on the output folder; ``pid`` names it."""
+
+    def __init__(self, message: str, pid: int | None = None):
+        super().__init__(message)
+        self.pid = pid
+
+    def __str__(self) -> str:  # OSError would prefix an errno
+        return str(self.args[0]) if self.args else ""
+
+
+class OutputFolderError(TaskspaceFsmcError, PermissionError):
+    """The output folder cannot be created or written (a file, read-only, no space)."""
+
+    def __str__(self) -> str:  # OSError would prefix an errno
+        return str(self.args[0]) if self.args else ""
+
+
+class WorkerTimeoutError(WorkerLostError):
+    """Workers stopped answering (stopped, hung) more often than the retries allow."""
+
+
+class DaskConnectionError(TaskspaceFsmcError, ConnectionError):
+    """The Dask scheduler cannot be reached, or its TLS files cannot be read."""
+
+    def __str__(self) -> str:  # OSError would prefix an errno
+        return str(self.args[0]) if self.args else ""
+
+
+class CheckpointCorruptError(CheckpointMismatchError):
+    """checkpoint.npz or tune_command.json is damaged: empty, truncated, or of wrong types."""
+
+
+class AllEvaluationsFailedError(TaskspaceFsmcError, RuntimeError):
+    """Every evaluation of a tuning run failed, so it has no best gains to report."""

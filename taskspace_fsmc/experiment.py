@@ -8,7 +8,6 @@ inertia (controllers/defaults.py), simulate, measure and write the outputs.
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -178,7 +177,14 @@ def build_disturbance(spec: ExperimentSpec, plant: TaskSpaceModel):
 def build_gains(spec: ExperimentSpec, estimate: TaskSpaceModel, q0: np.ndarray):
     cls = controller_class(spec.controller)
     if spec.gains is None:
-        return cls.default_gains(estimate, q0, dt=spec.dt_s)
+        try:
+            return cls.default_gains(estimate, q0, dt=spec.dt_s)
+        except np.linalg.LinAlgError:  # issue 16: one line, not a traceback
+            raise InvalidParameterError(
+                f"default gains cannot be derived at q0 = {np.round(q0, 4).tolist()}: the "
+                f"task inertia is singular there (sigma_min(J) = "
+                f"{estimate.smallest_singular_value(estimate.jacobian(q0)):.3g}); start away "
+                f"from the singularity (--q0) or pass --gains") from None
     return cls.gains_class.from_dict(spec.gains)
 
 
@@ -270,28 +276,52 @@ def write_metrics(outcome: ExperimentOutcome, out_dir: str | Path) -> dict:
     return document
 
 
+def _refuse_nulls(value, path, what: str, where: str = "") -> None:
+    """null is not a default: a key given as null is refused (leave it out instead)."""
+    if value is None:
+        raise InvalidParameterError(
+            f"{what} {path}: {where or 'the document'} is null; null is not a default, leave "
+            f"the key out to get the default")
+    if isinstance(value, dict):
+        for k, v in value.items():
+            _refuse_nulls(v, path, what, f"{where}.{k}" if where else str(k))
+    elif isinstance(value, list):
+        for i, v in enumerate(value):
+            _refuse_nulls(v, path, what, f"{where}[{i}]")
+
+
 def load_gains_file(path: str | Path) -> tuple[str | None, dict]:
-    """(controller name or None, gains dict) from a JSON file (best_gains.json format)."""
-    try:
-        data = json.loads(Path(path).read_text())
-    except (OSError, json.JSONDecodeError) as exc:
-        raise InvalidParameterError(f"cannot read gains file {path}: {exc}") from exc
+    """(controller name or None, gains dict) from a JSON file (best_gains.json format).
+
+    Read with the size and depth limits of :func:`taskspace_fsmc.inputs.load_json`; nulls in
+    the gains are refused (null is not a default).
+    """
+    from taskspace_fsmc.inputs import load_json
+
+    data = load_json(path, "gains file")
     if not isinstance(data, dict):
         raise InvalidParameterError(f"gains file {path} must hold a JSON object")
     if "gains" in data:
-        return data.get("controller"), data["gains"]
+        controller = data.get("controller")
+        if controller is not None and not isinstance(controller, str):
+            raise InvalidParameterError(
+                f"gains file {path}: controller must be a name like 'fsmc', got {controller!r}")
+        _refuse_nulls(data["gains"], path, "gains file", "gains")
+        return controller, data["gains"]
+    _refuse_nulls(data, path, "gains file")
     return None, data
 
 
 def load_uncertainty_file(path: str | Path) -> tuple[ModelPerturbation, PlantEffects | None]:
-    """{"model": {...ModelPerturbation}, "plant": {...PlantEffects}} from JSON."""
-    try:
-        data = json.loads(Path(path).read_text())
-    except (OSError, json.JSONDecodeError) as exc:
-        raise InvalidParameterError(f"cannot read uncertainty file {path}: {exc}") from exc
+    """{"model": {...ModelPerturbation}, "plant": {...PlantEffects}} from JSON (limits and
+    nulls as in :func:`load_gains_file`)."""
+    from taskspace_fsmc.inputs import load_json
+
+    data = load_json(path, "uncertainty file")
     if not isinstance(data, dict) or not set(data) <= {"model", "plant"}:
         raise InvalidParameterError(
             f"uncertainty file {path} must be a JSON object with keys 'model' and/or 'plant'")
+    _refuse_nulls(data, path, "uncertainty file")
     model = ModelPerturbation.from_dict(data.get("model", {}))
     plant = PlantEffects.from_dict(data["plant"]) if "plant" in data else None
     return model, plant

@@ -30,7 +30,12 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from taskspace_fsmc.errors import FrameNotFoundError, InvalidParameterError, ShapeError
+from taskspace_fsmc.errors import (
+    FrameNotFoundError,
+    InvalidParameterError,
+    NonFiniteResultError,
+    ShapeError,
+)
 
 AXIS_INDEX = {"x": 0, "y": 1, "z": 2, "rx": 3, "ry": 4, "rz": 5}
 TASK_AXES = {"position": ("x", "y", "z"), "pose": ("x", "y", "z", "rx", "ry", "rz")}
@@ -142,6 +147,12 @@ class TaskSpaceModel:
         self.data = model.createData()
         self.frame = frame
         self.frame_id = model.getFrameId(frame)
+        if model.frames[self.frame_id].parentJoint == 0:  # issue 16: J would be zero
+            moving = [f.name for f in model.frames if f.parentJoint != 0]
+            raise InvalidParameterError(
+                f"frame {frame!r} is fixed to the world: no joint moves it, so it cannot "
+                f"track anything; choose a frame below a moving joint: "
+                f"{', '.join(moving[-8:])}")
         self.axes = parse_axes(axes)
         self.rows = np.array([AXIS_INDEX[a] for a in self.axes])
         self.rot_rows = np.array([i for i, r in enumerate(self.rows) if r >= 3], dtype=int)
@@ -280,9 +291,16 @@ class TaskSpaceModel:
         J = pin.getFrameJacobian(model, data, fid, _WORLD)[self.rows]
         M = self.mass_matrix(q)
         h = pin.nonLinearEffects(model, data, q, qd).copy()
-        Minv_JT = np.linalg.solve(M, J.T)
-        D_x, mu2, sigma = self.task_inertia(J, Minv_JT)
+        try:
+            Minv_JT = np.linalg.solve(M, J.T)
+            D_x, mu2, sigma = self.task_inertia(J, Minv_JT)
+        except np.linalg.LinAlgError as exc:
+            raise NonFiniteResultError(
+                f"the task-space terms at q = {np.round(q, 4).tolist()} cannot be computed: "
+                f"{exc} (the joint-space inertia M or J M^-1 J^T is singular or not "
+                f"finite)") from None
         H_x = D_x @ (Minv_JT.T @ h - Jdot_qd)
+        _check_finite_terms(q, qd, x=x, xdot=xdot, Jdot_qd=Jdot_qd, M=M, h=h, D_x=D_x, H_x=H_x)
         return TaskSpaceTerms(x, xdot, J, Jdot_qd, M, h, D_x, H_x, Minv_JT, rotation, sigma, mu2)
 
     def jacobian_time_derivative(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
@@ -320,3 +338,43 @@ class TaskSpaceModel:
     def smallest_singular_value(self, J: np.ndarray) -> float:
         """sigma_min(J), used to detect the approach to a singularity."""
         return float(np.linalg.svd(J, compute_uv=False)[-1])
+
+
+def _check_finite_terms(q: np.ndarray, qd: np.ndarray, **terms: np.ndarray) -> None:
+    """Issue 16: finite inputs that overflow (|qd| ~ 1e200) give a named error, not NaN."""
+    bad = [name for name, value in terms.items() if not np.all(np.isfinite(value))]
+    if bad:
+        raise NonFiniteResultError(
+            f"the task-space terms {', '.join(bad)} are not finite at q = "
+            f"{np.round(q, 4).tolist()}, qd = {np.asarray(qd).tolist()}: the state is too "
+            f"large for floating point (|qd|^2 overflows); use physical velocities")
+
+
+def check_inertia(model: pin.Model, source: str) -> None:
+    """Raise UrdfError unless the joint-space inertia is finite and positive definite.
+
+    Checked at a generic configuration (neutral plus a fixed, irregular velocity step),
+    where only a model that cannot move some joint at all is singular: a joint with no mass
+    or inertia anywhere below it, whose acceleration no torque determines.
+    """
+    from taskspace_fsmc.errors import UrdfError
+
+    data = model.createData()
+    step = 0.37 + 0.113 * np.arange(model.nv)
+    q = pin.integrate(model, pin.neutral(model), step)
+    M = pin.crba(model, data, q)
+    M = np.triu(M) + np.triu(M, 1).T
+    if not np.all(np.isfinite(M)):
+        raise UrdfError(f"URDF {source}: the joint-space inertia is not finite (masses or "
+                        "inertias too large); every link's mass and inertia must be physical")
+    diag = np.diag(M)
+    scale = max(float(np.max(np.abs(diag))), 1e-300)
+    dead = [j for j in range(1, model.njoints)
+            if model.joints[j].nv and np.all(
+                diag[model.joints[j].idx_v:model.joints[j].idx_v + model.joints[j].nv]
+                <= 1e-12 * scale)]
+    if dead or float(np.linalg.eigvalsh(M)[0]) <= 1e-14 * scale:
+        names = ", ".join(repr(model.names[j]) for j in dead) or "some joint"
+        raise UrdfError(f"URDF {source}: the joint-space inertia is singular: {names} moves "
+                        "no mass (every link it carries has zero mass and inertia); give the "
+                        "links it moves a mass > 0")

@@ -18,7 +18,8 @@ import numpy as np
 import pinocchio as pin
 
 from taskspace_fsmc.errors import InvalidParameterError, RobotNotFoundError, UrdfError
-from taskspace_fsmc.model import TaskSpaceModel, parse_axes
+from taskspace_fsmc.inputs import MAX_URDF_BYTES, read_bounded
+from taskspace_fsmc.model import TaskSpaceModel, check_inertia, parse_axes
 from taskspace_fsmc.urdf import capture_native_stderr, check_urdf, locate
 
 
@@ -203,9 +204,9 @@ def build_model(urdf_path: Path, package_dirs: tuple[str, ...] = ()) -> pin.Mode
         raise UrdfError(f"URDF file not found: {urdf_path} {what}; pass the path of a .urdf "
                         f"file or a robot name ({', '.join(available_robots())})")
     try:
-        data = urdf_path.read_bytes()
-    except OSError as exc:
-        raise UrdfError(f"cannot read URDF {urdf_path}: {exc.strerror or exc}") from None
+        data = read_bounded(urdf_path, MAX_URDF_BYTES, "URDF")  # issue 16: a size limit
+    except InvalidParameterError as exc:
+        raise UrdfError(str(exc)) from None
     root = check_urdf(data, str(urdf_path))
     with capture_native_stderr() as native:
         try:
@@ -222,6 +223,7 @@ def build_model(urdf_path: Path, package_dirs: tuple[str, ...] = ()) -> pin.Mode
         raise UrdfError(f"invalid URDF {urdf_path}: {locate(root, said)}{said} (Pinocchio's "
                         "URDF parser)")
     _check_model(model, urdf_path)
+    check_inertia(model, str(urdf_path))  # issue 16: no singular or infinite inertia
     return model
 
 

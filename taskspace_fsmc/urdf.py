@@ -25,13 +25,19 @@ import xml.parsers.expat
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 
-from taskspace_fsmc.errors import UrdfError
+from taskspace_fsmc.errors import InputTooLargeError, UrdfError
 
 JOINT_TYPES = ("revolute", "continuous", "prismatic", "fixed", "floating", "planar")
 #: joint types whose <limit> urdfdom requires (with effort and velocity)
 LIMITED_TYPES = ("revolute", "prismatic")
 #: fd 2 is one per process: two threads redirecting it at once would restore it wrongly
 _STDERR_LOCK = threading.Lock()
+#: XML nested deeper than this is refused (a URDF nests 5 levels: robot, link, visual,
+#: geometry, mesh); the limit keeps every walk of the tree far from Python's recursion limit
+MAX_DEPTH = 64
+#: the heaviest link accepted (kg): beyond it the dynamics overflow long before anything
+#: physical is modelled (a mass of 1e300 turns the inertia matrix into infinities)
+MAX_LINK_MASS_KG = 1e9
 _INERTIA_KEYS = ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")
 _SHAPES = {"box": (("size", 3),), "cylinder": (("radius", 1), ("length", 1)),
            "sphere": (("radius", 1),), "capsule": (("radius", 1), ("length", 1)), "mesh": ()}
@@ -60,6 +66,10 @@ def parse_xml(data: bytes, source: str) -> Element:
     stack: list[Element] = []
 
     def start(tag, attrib):
+        if len(stack) >= MAX_DEPTH:
+            raise InputTooLargeError(
+                f"cannot parse URDF {source}: line {parser.CurrentLineNumber}: elements nest "
+                f"deeper than {MAX_DEPTH} levels; a URDF nests about 5")
         el = Element(tag, dict(attrib), parser.CurrentLineNumber)
         (stack[-1].children if stack else root).append(el)
         stack.append(el)
@@ -77,7 +87,7 @@ def parse_xml(data: bytes, source: str) -> Element:
     parser.StartDoctypeDeclHandler = doctype
     try:
         parser.Parse(data, True)
-    except UrdfError:
+    except (UrdfError, InputTooLargeError):
         raise
     except xml.parsers.expat.ExpatError as exc:
         raise UrdfError(
@@ -171,7 +181,10 @@ class _Checker:
             if mass is None:
                 raise self.fail(inertial, f"{where} <inertial> has no <mass value=...>; an "
                                           "inertial needs a mass (kg, >= 0)")
-            self.numbers(mass, "value", 1, where, required=True, minimum=0.0)
+            value = self.numbers(mass, "value", 1, where, required=True, minimum=0.0)
+            if value[0] > MAX_LINK_MASS_KG:
+                raise self.fail(mass, f"{where} <mass value={mass.attrib['value']!r}> is above "
+                                      f"the limit of {MAX_LINK_MASS_KG:g} kg per link")
             inertia = inertial.find("inertia")
             if inertia is None:
                 raise self.fail(inertial, f"{where} <inertial> has no <inertia ixx=... izz=...>;"
@@ -263,6 +276,14 @@ def check_urdf(data: bytes, source: str) -> Element:
         color = el.find("color")
         if color is not None:
             check.numbers(color, "rgba", 4, f"material {el.attrib.get('name', '')!r}")
+    from taskspace_fsmc.resources import MAX_JOINTS
+
+    moving = [el for el in root.findall("joint") if el.attrib.get("type") != "fixed"]
+    if len(moving) > MAX_JOINTS:
+        raise InputTooLargeError(
+            f"URDF {source} has {len(moving)} moving joints (the {MAX_JOINTS + 1}th on line "
+            f"{moving[MAX_JOINTS].line}), more than the limit of {MAX_JOINTS}; the model's "
+            f"memory grows with the cube of its joint count")
     parent_of: dict[str, str] = {}
     children: dict[str, list[str]] = {}
     joints: dict[str, Element] = {}

@@ -20,8 +20,28 @@ from taskspace_fsmc.errors import InvalidParameterError, ShapeError
 def number(name: str, value: Any) -> float:
     """``value`` as a float: an int or a float (numpy's too), not a bool nor a string."""
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
-        raise InvalidParameterError(f"{name} must be a number, got {value!r}")
-    return float(value)
+        raise InvalidParameterError(f"{name} must be a number, got {_short(value)}")
+    try:
+        return float(value)
+    except OverflowError:  # an int of hundreds of digits
+        raise InvalidParameterError(
+            f"{name} must be a number a float can hold (|x| < 1.8e308), got "
+            f"{_short(value)}") from None
+
+
+def _short(value: Any) -> str:
+    """repr(value), cut to 80 characters (a 400-digit number would flood the line)."""
+    text = repr(value)
+    return text if len(text) <= 80 else text[:77] + "..."
+
+
+def _has_non_number(value: Any, depth: int = 0) -> bool:
+    """True if nested lists or tuples hold a bool, a string, None or a dict anywhere."""
+    if isinstance(value, (bool, np.bool_, str, bytes, dict)) or value is None:
+        return True
+    if isinstance(value, (list, tuple)) and depth < 8:
+        return any(_has_non_number(v, depth + 1) for v in value)
+    return False
 
 
 def finite(name: str, value: Any) -> float:
@@ -59,15 +79,16 @@ def integer(name: str, value: Any, low: int) -> int:
 
 def floats(name: str, value: Any) -> np.ndarray:
     """``value`` as a float array (a number or nested sequences of numbers, no bools)."""
-    if isinstance(value, (bool, np.bool_, str, bytes)):
+    if isinstance(value, (bool, np.bool_, str, bytes)) or _has_non_number(value):
         raise InvalidParameterError(
-            f"{name} must be a number or an array of numbers, got {value!r}")
+            f"{name} must be a number or an array of numbers (no booleans, strings or nulls), "
+            f"got {_short(value)}")
     try:
         arr = np.array(value, dtype=float)
         raw = np.asarray(value)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         raise InvalidParameterError(
-            f"{name} must be a number or an array of numbers, got {value!r}") from None
+            f"{name} must be a number or an array of numbers, got {_short(value)}") from None
     if raw.dtype.kind in "bUSO" and raw.size:
         raise InvalidParameterError(
             f"{name} must be a number or an array of numbers, got {value!r}")

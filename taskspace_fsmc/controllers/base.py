@@ -9,7 +9,12 @@ from typing import Any, ClassVar
 import numpy as np
 
 from taskspace_fsmc.controllers.gains import PostureGains
-from taskspace_fsmc.errors import InvalidParameterError, ShapeError
+from taskspace_fsmc.errors import (
+    InvalidParameterError,
+    NonFiniteError,
+    NonFiniteResultError,
+    ShapeError,
+)
 from taskspace_fsmc.model import TaskMeasurement, TaskSpaceModel, TaskSpaceTerms
 from taskspace_fsmc.references import ReferenceSample
 
@@ -123,7 +128,12 @@ class TaskSpaceController(ABC):
 
         The model terms come from the controller's own (estimated) model at q; the error from
         the measurement, so kinematic errors of the model do not bias the tracking.
+
+        Raises:
+            NonFiniteError: q, qd, the measurement or the reference holds NaN or infinity.
+            NonFiniteResultError: the torque came out non-finite (an overflow).
         """
+        _check_finite_inputs(q, qd, measurement, ref)  # issue 16: no NaN in, no NaN out
         terms = self.model.evaluate(q, qd)
         self.last_terms = terms
         e, edot = self.model.error(measurement, ref)
@@ -137,6 +147,10 @@ class TaskSpaceController(ABC):
             u = u + tau_null
         if self.torque_limit is not None:
             u = np.clip(u, -self.torque_limit, self.torque_limit)
+        if not (np.all(np.isfinite(u)) and np.all(np.isfinite(F))):
+            raise NonFiniteResultError(
+                f"{type(self).__name__} computed a non-finite command (u = {u}, F = {F}) from "
+                f"finite inputs: the gains or the errors are too large for floating point")
         return ControlCommand(u=u, F=F, s=s, e=e, edot=edot, F_hat=F_hat, tau_null=tau_null,
                               sigma_min=terms.sigma_min, damping=terms.damping)
 
@@ -159,3 +173,15 @@ class TaskSpaceController(ABC):
         self, terms: TaskSpaceTerms, e: np.ndarray, edot: np.ndarray, ref: ReferenceSample
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(F, s, F_hat) from the model terms, the errors and the reference."""
+
+
+def _check_finite_inputs(q, qd, measurement: TaskMeasurement, ref: ReferenceSample) -> None:
+    """NonFiniteError naming the first input of compute() that holds NaN or infinity."""
+    values = {"q": q, "qd": qd, "measurement.position": measurement.position,
+              "measurement.rotation": measurement.rotation,
+              "measurement.velocity": measurement.velocity, "reference x": ref.x,
+              "reference xdot": ref.xdot, "reference xddot": ref.xddot}
+    for name, value in values.items():
+        if value is not None and not np.all(np.isfinite(value)):
+            raise NonFiniteError(f"compute(): {name} must be finite, got "
+                                 f"{np.asarray(value).tolist()}")

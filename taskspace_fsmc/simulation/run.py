@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from taskspace_fsmc import resources
 from taskspace_fsmc.controllers.base import TaskSpaceController
 from taskspace_fsmc.disturbances import Disturbance
 from taskspace_fsmc.errors import InvalidParameterError, ShapeError
@@ -58,6 +59,9 @@ def simulate(
         raise InvalidParameterError(f"engine {engine!r} is not known; choose one of {ENGINES}")
     settings = settings or SimulationSettings()
     n_axes = plant_model.n_axes
+    # issue 16: a run too long to record is refused before anything is allocated
+    resources.check_simulation(settings.duration_s, settings.dt_s, plant_model.nq,
+                               plant_model.nv, n_axes)
     plant_model.check_state(np.asarray(q0, dtype=float), qd0)
     if reference.dim != n_axes:
         raise ShapeError(f"reference has {reference.dim} axes but the task {plant_model.axes} "

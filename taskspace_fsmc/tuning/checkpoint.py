@@ -35,6 +35,7 @@ from typing import Any
 import numpy as np
 
 from taskspace_fsmc.errors import (
+    CheckpointCorruptError,
     CheckpointMismatchError,
     CheckpointNotFoundError,
     ResumeMismatchError,
@@ -42,6 +43,11 @@ from taskspace_fsmc.errors import (
 from taskspace_fsmc.io import atomic_write_bytes
 
 CHECKPOINT_NAME = "checkpoint.npz"
+#: the most bytes the checkpoint's members may declare uncompressed (a real one holds
+#: budget x dimension floats: a few MB at most); a crafted header cannot make us allocate more
+MAX_CHECKPOINT_BYTES = 256 << 20
+_COLUMNS = ("cost", "mrse_m", "rms_torque_Nm", "chattering_Nm")
+_ITERATION_KEYS = ("iteration", "nfev", "best_cost", "pr1", "pr2", "elapsed_s")
 FORMAT = "taskspace-fsmc tuning checkpoint"
 FORMAT_VERSION = 1
 
@@ -171,19 +177,8 @@ def read_checkpoint(folder: str | Path) -> Checkpoint:
         raise CheckpointNotFoundError(
             f"no tuning checkpoint in {folder} ({CHECKPOINT_NAME} is missing); resume needs "
             f"the --out folder of a tuning run started by this version of taskspace-fsmc")
-    try:
-        with np.load(path, allow_pickle=False) as data:
-            header = json.loads(bytes(data["header"]).decode("utf-8"))
-            X, sizes = data["X"], data["batch_sizes"]
-            cols = {k: data[k] for k in ("cost", "mrse_m", "rms_torque_Nm", "chattering_Nm")}
-    except (OSError, ValueError, KeyError, zipfile.BadZipFile) as exc:
-        raise CheckpointMismatchError(
-            f"{path} is not a readable tuning checkpoint ({type(exc).__name__}: {exc})") from exc
-    if header.get("format") != FORMAT or header.get("format_version") != FORMAT_VERSION:
-        raise CheckpointMismatchError(
-            f"{path} is not a tuning checkpoint of format version {FORMAT_VERSION} (found "
-            f"{header.get('format')!r} version {header.get('format_version')!r})")
-    failures = {int(i): str(reason) for i, reason in header["failures"]}
+    header, X, sizes, cols = _read_members(path)
+    failures = {i: reason for i, reason in header["failures"]}
 
     def value(name: str, i: int) -> float | None:
         v = float(cols[name][i])
@@ -195,7 +190,97 @@ def read_checkpoint(folder: str | Path) -> Checkpoint:
     bounds = np.concatenate([[0], np.cumsum(sizes)]).astype(int)
     batches = [X[a:b].copy() for a, b in zip(bounds[:-1], bounds[1:], strict=True)]
     return Checkpoint(header["settings"], batches, entries, header["iterations"],
-                      float(header["elapsed_s"]), bool(header["finished"]), header["message"])
+                      float(header["elapsed_s"]), header["finished"], header["message"])
+
+
+def _read_members(path: Path) -> tuple[dict, np.ndarray, np.ndarray, dict]:
+    """(header, X, batch sizes, columns), each checked; CheckpointCorruptError if damaged."""
+
+    def corrupt(why: str) -> CheckpointCorruptError:
+        return CheckpointCorruptError(
+            f"{path} is not a readable tuning checkpoint ({why}); it is damaged or was not "
+            f"written by taskspace-fsmc: start a new run with --overwrite, or in another "
+            f"folder")
+
+    try:
+        with zipfile.ZipFile(path) as archive:
+            declared = sum(info.file_size for info in archive.infolist())
+            if declared <= MAX_CHECKPOINT_BYTES:  # what each array header promises, too
+                declared = max(declared, sum(_npy_bytes(archive, info)
+                                             for info in archive.infolist()))
+    except (OSError, zipfile.BadZipFile, ValueError, EOFError) as exc:
+        raise corrupt(f"{type(exc).__name__}: {exc}") from None
+    if declared > MAX_CHECKPOINT_BYTES:
+        raise corrupt(f"its members declare {declared:,} bytes, more than the "
+                      f"{MAX_CHECKPOINT_BYTES:,} a checkpoint may hold")
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            header = json.loads(bytes(data["header"]).decode("utf-8"))
+            X, sizes = data["X"], data["batch_sizes"]
+            cols = {k: data[k] for k in _COLUMNS}
+    except (OSError, ValueError, KeyError, TypeError, EOFError, zipfile.BadZipFile,
+            RecursionError, MemoryError) as exc:
+        raise corrupt(f"{type(exc).__name__}: {exc}") from None
+    if not isinstance(header, dict):
+        raise corrupt("its header is not a JSON object")
+    if header.get("format") != FORMAT or header.get("format_version") != FORMAT_VERSION:
+        raise CheckpointMismatchError(
+            f"{path} is not a tuning checkpoint of format version {FORMAT_VERSION} (found "
+            f"{header.get('format')!r} version {header.get('format_version')!r})")
+    _check_header(header, corrupt)
+    if X.ndim != 2 or X.dtype.kind != "f" or sizes.ndim != 1 or sizes.dtype.kind not in "iu":
+        raise corrupt(f"X must be a 2-D float array and batch_sizes a 1-D integer array, got "
+                      f"{X.dtype}{list(X.shape)} and {sizes.dtype}{list(sizes.shape)}")
+    if np.any(sizes < 0) or int(sizes.sum()) != len(X) or len(X) != header["nfev"]:
+        raise corrupt(f"batch_sizes sum to {int(sizes.sum())}, X has {len(X)} rows and the "
+                      f"header says nfev {header['nfev']}; they must agree")
+    for name, col in cols.items():
+        if col.shape != (len(X),) or col.dtype.kind != "f":
+            raise corrupt(f"{name} must be a float array of {len(X)} values, got "
+                          f"{col.dtype}{list(col.shape)}")
+    if any(not 0 <= i < len(X) for i, _ in header["failures"]):
+        raise corrupt("a failure names an evaluation the journal does not hold")
+    return header, X, sizes, cols
+
+
+def _npy_bytes(archive: zipfile.ZipFile, info: zipfile.ZipInfo) -> int:
+    """The bytes the .npy header of one member declares (shape x item size)."""
+    from numpy.lib import format as npy
+
+    with archive.open(info) as fh:
+        version = npy.read_magic(fh)
+        shape, _, dtype = npy._read_array_header(fh, version)
+    return int(np.prod(shape, dtype=object)) * dtype.itemsize
+
+
+def _check_header(header: dict, corrupt) -> None:
+    """Every header field of the type :meth:`Checkpoint.to_bytes` writes."""
+
+    def is_int(v: Any) -> bool:
+        return isinstance(v, int) and not isinstance(v, bool)
+
+    def is_number(v: Any) -> bool:
+        return isinstance(v, int | float) and not isinstance(v, bool)
+
+    checks = {
+        "settings": lambda v: isinstance(v, dict),
+        "nfev": lambda v: is_int(v) and v >= 0,
+        "elapsed_s": lambda v: is_number(v) and math.isfinite(v) and v >= 0,
+        "finished": lambda v: isinstance(v, bool),
+        "message": lambda v: v is None or isinstance(v, str),
+        "failures": lambda v: isinstance(v, list) and all(
+            isinstance(f, list) and len(f) == 2 and is_int(f[0]) and isinstance(f[1], str)
+            for f in v),
+        "iterations": lambda v: isinstance(v, list) and all(
+            isinstance(r, dict) and set(r) == set(_ITERATION_KEYS)
+            and all(is_number(r[k]) for k in _ITERATION_KEYS) for r in v),
+    }
+    for key, ok in checks.items():
+        if key not in header:
+            raise corrupt(f"its header has no {key!r}")
+        if not ok(header[key]):
+            raise corrupt(f"its header's {key!r} has the wrong type or value: "
+                          f"{json.dumps(header[key])[:80]}")
 
 
 def settings_differences(stored: dict, given: dict) -> list[str]:

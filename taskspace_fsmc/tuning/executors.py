@@ -17,6 +17,16 @@ gets:
   submitted again, at most ``max_retries`` times per ``map`` call, then
   :class:`~taskspace_fsmc.errors.WorkerLostError`.
 
+A worker that stops answering (stopped with SIGSTOP, hung in native code) is timed out: when
+no result arrives for ``timeout_s`` seconds, :class:`ProcessExecutor` kills the pool's
+processes and re-runs the missing items on a new pool (counted as a restart), and
+:class:`DaskExecutor` restarts the workers that hold the late tasks and resubmits them; past
+the retries, :class:`~taskspace_fsmc.errors.WorkerTimeoutError`.
+
+Workers end with their parent: each one watches the process that started it
+(:func:`taskspace_fsmc.lifecycle.watch_parent`) and exits when it is gone, so killing the
+tuner, even with kill -9, leaves no worker behind.
+
 An exception raised by ``fn`` itself is not retried: it propagates (the tuner's job function
 turns a failing rollout into a penalised evaluation before it gets here).
 """
@@ -25,15 +35,27 @@ from __future__ import annotations
 
 import concurrent.futures as cf
 import multiprocessing
+import os
 import signal
+import threading
 from collections.abc import Callable, Iterable
 from concurrent.futures.process import BrokenProcessPool
 from typing import Any
 
-from taskspace_fsmc.errors import InvalidParameterError, WorkerLostError
+from taskspace_fsmc.errors import (
+    DaskConnectionError,
+    InvalidParameterError,
+    WorkerLostError,
+    WorkerTimeoutError,
+)
 
 #: default bound on pool restarts / resubmissions in one map call
 MAX_RETRIES = 3
+#: default time (s) without any result after which the workers count as unresponsive; a
+#: rollout takes milliseconds to seconds, so this is generous
+WORKER_TIMEOUT_S = 300.0
+#: how long a Dask client waits for its scheduler (s)
+DASK_CONNECT_TIMEOUT_S = 10.0
 
 
 class SerialExecutor:
@@ -48,6 +70,9 @@ class SerialExecutor:
     def close(self) -> None:
         pass
 
+    def terminate(self) -> None:
+        pass
+
 
 def _ignore_sigint() -> None:
     """In a pool worker: Ctrl-C in a terminal reaches the whole process group; only the
@@ -55,15 +80,34 @@ def _ignore_sigint() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
+def _init_worker(parent_pid: int, kernel_signal: bool) -> None:
+    """A pool worker: no Ctrl-C, no inherited folder lock, and it ends with its parent."""
+    from taskspace_fsmc import lifecycle, outdir
+
+    _ignore_sigint()
+    outdir.close_inherited()
+    lifecycle.watch_parent(parent_pid, kernel_signal)
+
+
+def _timeout(value: float | None) -> float | None:
+    if value is None:
+        return None
+    from taskspace_fsmc.validation import positive
+
+    return positive("timeout_s", value)
+
+
 class ProcessExecutor:
     """A pool of local worker processes (fork on Linux, so models load once per worker).
 
     A worker that dies (killed, out of memory) breaks the pool; ``map`` then starts a new
     pool and re-runs the items that have no result yet, up to ``max_restarts`` times per call.
-    ``restarts`` counts the pools replaced so far.
+    So does a pool from which no result came for ``timeout_s`` seconds (None: wait forever).
+    ``restarts`` counts the pools replaced so far, ``timeouts`` those replaced for silence.
     """
 
-    def __init__(self, workers: int, max_restarts: int = MAX_RETRIES):
+    def __init__(self, workers: int, max_restarts: int = MAX_RETRIES,
+                 timeout_s: float | None = WORKER_TIMEOUT_S):
         if int(workers) != workers or workers < 1:
             raise InvalidParameterError(f"workers must be an integer >= 1, got {workers}")
         if int(max_restarts) != max_restarts or max_restarts < 0:
@@ -71,22 +115,55 @@ class ProcessExecutor:
                 f"max_restarts must be an integer >= 0, got {max_restarts}")
         self.workers = int(workers)
         self.max_restarts = int(max_restarts)
+        self.timeout_s = _timeout(timeout_s)
         self.restarts = 0
+        self.timeouts = 0
         method = "fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn"
         self._context = multiprocessing.get_context(method)
         self.pool = self._new_pool()
         self.description = f"{self.workers} local worker processes"
 
     def _new_pool(self) -> cf.ProcessPoolExecutor:
+        # workers forked by the main thread may have the kernel signal them when it ends
+        kernel_signal = threading.current_thread() is threading.main_thread()
         return cf.ProcessPoolExecutor(max_workers=self.workers, mp_context=self._context,
-                                      initializer=_ignore_sigint)
+                                      initializer=_init_worker,
+                                      initargs=(os.getpid(), kernel_signal))
+
+    def _collect(self, futures: list, results: dict) -> tuple[bool, bool]:
+        """Wait for ``futures`` into ``results``: (the pool broke, it stopped answering)."""
+        pending = {f: i for i, f in futures}
+        broken = False
+        while pending:
+            done, _ = cf.wait(pending, timeout=self.timeout_s,
+                              return_when=cf.FIRST_COMPLETED)
+            if not done:  # nothing for timeout_s seconds: the workers stopped answering
+                return broken, True
+            for future in done:
+                i = pending.pop(future)
+                try:
+                    results[i] = future.result()
+                except BrokenProcessPool:
+                    broken = True
+        return broken, False
+
+    def _kill_pool(self) -> None:
+        """Kill the pool's processes (a stopped process ignores anything gentler)."""
+        for process in list(getattr(self.pool, "_processes", {}).values()):
+            try:
+                process.kill()
+            except (OSError, AttributeError):
+                pass
+        self.pool.shutdown(wait=False, cancel_futures=True)
 
     def map(self, fn: Callable, items: Iterable) -> list:
         items = list(items)
         results: dict[int, Any] = {}
+        silent = False
         for attempt in range(self.max_restarts + 1):
-            if attempt:  # the last pool broke: replace it and re-run what is missing
-                self.pool.shutdown(wait=False, cancel_futures=True)
+            if attempt:  # the last pool broke or hung: replace it and re-run what is missing
+                self._kill_pool() if silent else self.pool.shutdown(wait=False,
+                                                                     cancel_futures=True)
                 self.pool = self._new_pool()
                 self.restarts += 1
             broken = False
@@ -97,13 +174,18 @@ class ProcessExecutor:
                         futures.append((i, self.pool.submit(fn, items[i])))
             except BrokenProcessPool:
                 broken = True
-            for i, future in futures:
-                try:
-                    results[i] = future.result()
-                except BrokenProcessPool:
-                    broken = True
-            if not broken:
+            more_broken, silent = self._collect(futures, results)
+            if silent:
+                self.timeouts += 1
+            if not (broken or more_broken or silent):
                 return [results[i] for i in range(len(items))]
+        if silent:
+            raise WorkerTimeoutError(
+                f"no worker process answered for {self.timeout_s:g} s in each of "
+                f"{self.max_restarts + 1} attempts at a batch of {len(items)} items "
+                f"({len(items) - len(results)} still without a result); a worker may be "
+                f"stopped (SIGSTOP) or hung. Allowed: up to max_restarts={self.max_restarts} "
+                f"new pools per batch; raise timeout_s if a rollout really takes that long")
         raise WorkerLostError(
             f"a worker process died in each of {self.max_restarts + 1} attempts at a batch of "
             f"{len(items)} items ({len(items) - len(results)} still without a result); a "
@@ -112,6 +194,10 @@ class ProcessExecutor:
 
     def close(self) -> None:
         self.pool.shutdown(cancel_futures=True)
+
+    def terminate(self) -> None:
+        """End at once (an interrupted run): kill the workers instead of letting them finish."""
+        self._kill_pool()
 
 
 class DaskExecutor:
@@ -128,11 +214,13 @@ class DaskExecutor:
     """
 
     def __init__(self, address: str | None = None, workers: int = 2, security: Any = None,
-                 max_retries: int = MAX_RETRIES):
+                 max_retries: int = MAX_RETRIES, timeout_s: float | None = WORKER_TIMEOUT_S):
         if int(max_retries) != max_retries or max_retries < 0:
             raise InvalidParameterError(f"max_retries must be an integer >= 0, got {max_retries}")
         self.max_retries = int(max_retries)
+        self.timeout_s = _timeout(timeout_s)
         self.retries = 0
+        self.timeouts = 0
         try:
             from dask.distributed import Client, LocalCluster
         except ImportError as exc:  # an optional dependency
@@ -145,15 +233,35 @@ class DaskExecutor:
                                         processes=True, host="127.0.0.1",
                                         dashboard_address="127.0.0.1:0", security=security)
             self.client = Client(self.cluster, security=security)
+            # the local workers are this process's children: they end when it does
+            self.client.register_plugin(_WatchParent(), name="watch-parent")
             self.description = f"local Dask cluster, {workers} workers on 127.0.0.1"
         else:
             if not address.startswith(("tcp://", "tls://", "inproc://")):
                 raise InvalidParameterError(
                     f"Dask scheduler address must look like tcp://HOST:PORT or tls://HOST:PORT, "
                     f"got {address!r}")
-            self.client = Client(address, security=security, timeout="30s")
+            try:
+                self.client = Client(address, security=security,
+                                     timeout=f"{DASK_CONNECT_TIMEOUT_S:g}s")
+            except (OSError, TimeoutError) as exc:
+                raise DaskConnectionError(
+                    f"cannot reach the Dask scheduler at {address} within "
+                    f"{DASK_CONNECT_TIMEOUT_S:g} s ({type(exc).__name__}: "
+                    f"{str(exc).splitlines()[0] if str(exc) else 'no answer'}); check the "
+                    f"address and that the scheduler runs") from None
             self.description = f"Dask scheduler {address}"
         self.workers = max(len(self.client.scheduler_info().get("workers", {})), 1)
+
+    def _restart_silent(self, futures: list) -> None:
+        """Restart the workers that hold the given unfinished tasks (their nannies kill them)."""
+        keys = {f.key for f in futures}
+        stuck = [w for w, held in self.client.processing().items() if keys & set(held)]
+        if stuck:
+            try:
+                self.client.restart_workers(stuck, timeout=30)
+            except Exception:  # noqa: BLE001 - a worker that cannot be restarted is lost anyway
+                pass
 
     def map(self, fn: Callable, items: Iterable) -> list:
         from dask.distributed import wait
@@ -168,7 +276,13 @@ class DaskExecutor:
             # pure=False: equal points in one batch are still evaluated (and counted)
             # separately, and a resubmitted item gets a fresh key
             futures = self.client.map(fn, [items[i] for i in pending], pure=False)
-            wait(futures)
+            try:
+                wait(futures, timeout=self.timeout_s)
+                silent = False
+            except TimeoutError:  # a worker stopped answering: restart it, resubmit
+                silent = True
+                self.timeouts += 1
+                self._restart_silent([f for f in futures if f.status == "pending"])
             lost = []
             done = [(i, f) for i, f in zip(pending, futures, strict=True)
                     if f.status == "finished"]
@@ -177,14 +291,22 @@ class DaskExecutor:
                     if not isinstance(f.exception(), KilledWorker):
                         f.result()  # fn's own exception: raise it
                     lost.append(i)
-                elif f.status != "finished":  # cancelled: its worker or data were lost
+                elif f.status != "finished":  # cancelled or late: its worker was lost
                     lost.append(i)
+                    if silent:
+                        f.cancel()
             if done:
                 values = self.client.gather([f for _, f in done])
                 results.update((i, v) for (i, _), v in zip(done, values, strict=True))
             if not lost:
                 return [results[i] for i in range(len(items))]
             pending = lost
+        if silent:
+            raise WorkerTimeoutError(
+                f"{len(pending)} of {len(items)} items got no answer from their Dask worker "
+                f"within {self.timeout_s:g} s in each of {self.max_retries + 1} submissions; "
+                f"a worker may be stopped or hung. Allowed: up to max_retries="
+                f"{self.max_retries} resubmissions per batch")
         raise WorkerLostError(
             f"{len(pending)} of {len(items)} items lost their Dask worker in each of "
             f"{self.max_retries + 1} submissions (the scheduler gives up on a task after "
@@ -192,16 +314,39 @@ class DaskExecutor:
             f"and logs. Allowed: up to max_retries={self.max_retries} resubmissions per batch")
 
     def close(self) -> None:
+        import logging
+
+        # an interrupted run closes a cluster whose workers may be mid-task: their shutdown
+        # chatter is not the user's business
+        for name in ("distributed", "tornado"):
+            logging.getLogger(name).setLevel(logging.CRITICAL)
         self.client.close()
         if self.cluster is not None:
             self.cluster.close()
+        for name in ("distributed", "tornado"):
+            logging.getLogger(name).setLevel(logging.WARNING)
+
+    def terminate(self) -> None:
+        self.close()
+
+
+class _WatchParent:
+    """A Dask worker plugin: the worker process ends when the process that started it does
+    (a local cluster's nannies run in the tuning process, whose children the workers are)."""
+
+    def setup(self, worker) -> None:  # noqa: ARG002 - the plugin interface
+        from taskspace_fsmc import lifecycle
+
+        lifecycle.watch_parent(os.getppid())
 
 
 def make_executor(workers: int = 1, dask_scheduler: str | None = None,
-                  local_dask: bool = False, security: Any = None):
+                  local_dask: bool = False, security: Any = None,
+                  timeout_s: float | None = WORKER_TIMEOUT_S):
     """The executor the command line asks for."""
     if dask_scheduler is not None or local_dask:
-        return DaskExecutor(dask_scheduler, workers=max(workers, 1), security=security)
+        return DaskExecutor(dask_scheduler, workers=max(workers, 1), security=security,
+                            timeout_s=timeout_s)
     if workers == 1:
         return SerialExecutor()
-    return ProcessExecutor(workers)
+    return ProcessExecutor(workers, timeout_s=timeout_s)

@@ -155,6 +155,7 @@ def tune(
             journaled.
     """
     executor = executor or SerialExecutor()
+    _check_memory(objective, bounds, population)
     objective.models()  # a scenario error (e.g. an unreachable reference) stops here, once
     p = objective.parameterization
     x0 = None if start is None else np.clip(p.encode(start), bounds.low, bounds.high)
@@ -249,6 +250,17 @@ def tune(
         seed=seed, failed_evaluations=failed,
         replayed_evaluations=journal.nfev if journal is not None else 0,
         controller=objective.controller_name)
+
+
+def _check_memory(objective: Any, bounds: StabilityBounds, population: int) -> None:
+    """Refuse, before the plant samples are built, a run that cannot fit in memory."""
+    from taskspace_fsmc import resources
+
+    spec = getattr(objective, "spec", None)
+    if spec is None or not isinstance(population, int):
+        return
+    resources.check_tuning(population, len(bounds.low), spec.plant_samples,
+                           spec.settings.n_steps, len(spec.axes or "xyz"))
 
 
 def _last(history: Any) -> float:

@@ -1,0 +1,87 @@
+"""How a command and its workers end: signals as Ctrl-C, and no worker outliving its parent.
+
+- :func:`termination_as_interrupt`: SIGTERM and SIGHUP raise :class:`Terminated`, a
+  KeyboardInterrupt, in the main thread, so every path that saves a checkpoint or removes a
+  temporary file on Ctrl-C does the same for them; the command exits with 128 + signal.
+- :func:`watch_parent`: run in a worker process, it ends the worker as soon as the process
+  that started it is gone, whatever ended that one (kill -9 included), so no worker is left
+  running with parent 1. A thread polls ``os.getppid()`` (a dead parent's children are
+  re-parented), and on Linux ``prctl(PR_SET_PDEATHSIG)`` has the kernel signal the worker
+  at once when it can be armed safely.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import os
+import signal
+import sys
+import threading
+from collections.abc import Iterator
+
+#: the signals handled like Ctrl-C
+TERMINATING = (signal.SIGTERM, signal.SIGHUP)
+#: how often a worker checks that its parent is alive (s)
+PARENT_POLL_S = 0.5
+_PR_SET_PDEATHSIG = 1
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM or SIGHUP arrived; ``signum`` says which (exit status 128 + signum)."""
+
+    def __init__(self, signum: int):
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
+
+
+def exit_status(exc: BaseException) -> int:
+    """128 + the signal of an interruption: 130 for Ctrl-C, 143 for SIGTERM, 129 for SIGHUP."""
+    return 128 + (exc.signum if isinstance(exc, Terminated) else signal.SIGINT)
+
+
+def signal_name(exc: BaseException) -> str:
+    return signal.Signals(exc.signum).name if isinstance(exc, Terminated) else "SIGINT"
+
+
+def _raise_terminated(signum, _frame):
+    raise Terminated(signum)
+
+
+@contextlib.contextmanager
+def termination_as_interrupt() -> Iterator[None]:
+    """Inside the block, SIGTERM and SIGHUP raise :class:`Terminated` (main thread only)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    saved = {s: signal.signal(s, _raise_terminated) for s in TERMINATING}
+    try:
+        yield
+    finally:
+        for s, handler in saved.items():
+            signal.signal(s, handler)
+
+
+def watch_parent(parent_pid: int, kernel_signal: bool = False) -> None:
+    """End this process when ``parent_pid`` is no longer its parent (call in the worker).
+
+    ``kernel_signal``: also arm PR_SET_PDEATHSIG (Linux). The kernel sends it when the
+    *thread* that forked the worker ends, so it is armed only for workers forked by the
+    parent's main thread, which lives as long as the process.
+    """
+    if os.getppid() != parent_pid:  # the parent died before the worker got here
+        os._exit(1)
+    if kernel_signal and sys.platform.startswith("linux"):
+        with contextlib.suppress(OSError, AttributeError):
+            libc = ctypes.CDLL(None, use_errno=True)
+            libc.prctl(_PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
+        if os.getppid() != parent_pid:  # it died between the check and prctl
+            os._exit(1)
+
+    def poll() -> None:
+        while True:
+            threading.Event().wait(PARENT_POLL_S)
+            if os.getppid() != parent_pid:
+                os._exit(1)
+
+    threading.Thread(target=poll, name="taskspace-fsmc-parent-watch", daemon=True).start()
