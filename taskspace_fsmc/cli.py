@@ -440,7 +440,9 @@ _SETTING_RULES = {
     "budget": (lambda v: _is_int(v) and v >= 1, "a whole number >= 1"),
     "population": (lambda v: _is_int(v) and v >= 4, "a whole number >= 4"),
     "seed": (lambda v: _is_int(v) and v >= 0, "a whole number >= 0"),
-    "duration": (lambda v: v is None or (_is_real(v) and v > 0), "a finite number > 0"),
+    # a number; its range is the simulation settings' to check (duration_s > 0)
+    "duration": (lambda v: v is None or (isinstance(v, int | float) and not isinstance(v, bool)),
+                 "a number of seconds"),
     "disturbance": (lambda v: v in (None, "constant", "challenging", "none"),
                     "constant, challenging or none"),
     "full_A": (lambda v: isinstance(v, bool), "true or false"),

@@ -6,17 +6,17 @@
 - the folder is created, or refused with one line if it is a file or cannot be written
   (checked by writing a probe file, since permissions alone do not tell, e.g. for root or
   a full disk);
-- an exclusive ``fcntl.flock`` is taken on ``DIR/.taskspace-fsmc.lock``; the kernel drops it
-  when the process ends, however it ends (kill -9 included), so a lock never goes stale. A
-  second command into the folder gets :class:`~taskspace_fsmc.errors.FolderLockedError`
-  naming the process that holds it (its pid and command, written into the lock file);
+- an exclusive ``fcntl.flock`` is taken on the folder itself (a descriptor of the
+  directory: no lock file joins the outputs); the kernel drops it when the process ends,
+  however it ends (kill -9 included), so a lock never goes stale. A second command into the
+  folder gets :class:`~taskspace_fsmc.errors.FolderLockedError` naming the process that
+  holds it (its pid from /proc/locks and its command line from /proc/PID/cmdline);
 - the temporary files of atomic writes an earlier, interrupted run left behind
   (``.<name>.<random>.tmp``, see :mod:`taskspace_fsmc.io`) are removed: holding the lock, no
   live writer can own them.
 
-The lock file itself stays (removing it would let two processes lock two different files),
-except in a folder the command created and that holds nothing else when the command fails:
-a refused run leaves no folder behind.
+A folder the command created is removed again when the command fails and left it empty: a
+refused run leaves no folder behind.
 """
 
 from __future__ import annotations
@@ -24,13 +24,11 @@ from __future__ import annotations
 import fcntl
 import os
 import re
-import sys
 import tempfile
 from pathlib import Path
 
 from taskspace_fsmc.errors import FolderLockedError, OutputFolderError
 
-LOCK_NAME = ".taskspace-fsmc.lock"
 #: the temporary names of io.atomic_write_bytes: ".<target>.<8 random chars>.tmp"
 _TEMP = re.compile(r"^\..+\.[a-z0-9_]{8}\.tmp$")
 #: lock descriptors of this process; a forked worker closes its copies (see close_inherited)
@@ -83,12 +81,11 @@ class OutputFolder:
 
     Args:
         folder: the output folder.
-        command: what holds the lock, written into the lock file for the refusal message.
+        option: the option that named it, for messages.
     """
 
-    def __init__(self, folder: str | Path, command: str = "", option: str = "--out"):
+    def __init__(self, folder: str | Path, option: str = "--out"):
         self.folder = Path(folder)
-        self.command = command or " ".join(sys.argv)
         self.option = option
         self.fd: int | None = None
         self.created = False
@@ -96,26 +93,22 @@ class OutputFolder:
     def __enter__(self) -> OutputFolder:
         self.created = not self.folder.exists()
         prepare(self.folder, self.option)
-        path = self.folder / LOCK_NAME
         try:
-            fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o644)
+            fd = os.open(self.folder, os.O_RDONLY | os.O_DIRECTORY | os.O_CLOEXEC)
         except OSError as exc:
-            self._remove_if_created()
-            raise OutputFolderError(f"{self.option} {self.folder}: cannot create its lock file "
-                                    f"{LOCK_NAME}: {exc.strerror or exc}") from None
+            raise OutputFolderError(f"{self.option} {self.folder} cannot be opened: "
+                                    f"{exc.strerror or exc}") from None
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
-            holder = _read_holder(fd)
+            pid = _lock_holder(os.fstat(fd))
             os.close(fd)
-            pid = holder.split(maxsplit=1)[0] if holder else "?"
+            who = (f"process {pid} ({_command_line(pid)})" if pid is not None
+                   else "another process")
             raise FolderLockedError(
-                f"{self.folder} is in use by process {pid} ({holder or 'unknown command'}); "
-                f"one command at a time may write into a folder: wait for it to end, stop it, "
-                f"or choose another {self.option}",
-                pid=int(pid) if pid.isdigit() else None) from None
-        os.ftruncate(fd, 0)
-        os.pwrite(fd, f"{os.getpid()} {self.command}\n".encode("utf-8", "replace"), 0)
+                f"{self.folder} is in use by {who}; one command at a time may write into a "
+                f"folder: wait for it to end, stop it, or choose another {self.option}",
+                pid=pid) from None
         self.fd = fd
         _HELD.add(fd)
         remove_stale_temporaries(self.folder)
@@ -124,8 +117,7 @@ class OutputFolder:
     def __exit__(self, kind, value, traceback) -> None:
         if self.fd is None:
             return
-        failed = kind is not None
-        if failed:
+        if kind is not None:
             self._remove_if_created()  # still locked: nobody else can be writing here
         _HELD.discard(self.fd)
         try:
@@ -135,19 +127,35 @@ class OutputFolder:
             self.fd = None
 
     def _remove_if_created(self) -> None:
-        """A folder this command created and left empty (but for the lock) goes again."""
-        if not self.created:
-            return
-        try:
-            if {p.name for p in self.folder.iterdir()} <= {LOCK_NAME}:
-                (self.folder / LOCK_NAME).unlink(missing_ok=True)
-                self.folder.rmdir()
-        except OSError:
-            pass
+        """A folder this command created and left empty goes again."""
+        if self.created:
+            try:
+                self.folder.rmdir()  # fails, harmlessly, unless empty
+            except OSError:
+                pass
 
 
-def _read_holder(fd: int) -> str:
+def _lock_holder(st: os.stat_result) -> int | None:
+    """The pid holding a flock on the file of ``st``, from /proc/locks (Linux), or None."""
+    device = f"{os.major(st.st_dev):02x}:{os.minor(st.st_dev):02x}:{st.st_ino}"
     try:
-        return os.pread(fd, 4096, 0).decode("utf-8", "replace").strip().splitlines()[0]
-    except (OSError, IndexError):
-        return ""
+        lines = Path("/proc/locks").read_text().splitlines()
+    except OSError:
+        return None
+    for line in lines:
+        fields = line.split()
+        # "1: FLOCK  ADVISORY  WRITE 12345 fd:01:1234567 0 EOF" ("->" marks a waiter)
+        if "->" not in fields and len(fields) >= 6 and fields[1] == "FLOCK" and \
+                fields[5] == device and fields[4].lstrip("-").isdigit():
+            pid = int(fields[4])
+            return pid if pid > 0 else None
+    return None
+
+
+def _command_line(pid: int) -> str:
+    try:
+        raw = Path(f"/proc/{pid}/cmdline").read_bytes()
+    except OSError:
+        return "command unknown"
+    text = raw.replace(b"\0", b" ").decode("utf-8", "replace").strip()
+    return text[:160] or "command unknown"
