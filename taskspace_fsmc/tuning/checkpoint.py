@@ -249,7 +249,8 @@ def _npy_bytes(archive: zipfile.ZipFile, info: zipfile.ZipInfo) -> int:
 
     with archive.open(info) as fh:
         version = npy.read_magic(fh)
-        shape, _, dtype = npy._read_array_header(fh, version)
+        read = npy.read_array_header_1_0 if version == (1, 0) else npy.read_array_header_2_0
+        shape, _, dtype = read(fh)
     return int(np.prod(shape, dtype=object)) * dtype.itemsize
 
 
