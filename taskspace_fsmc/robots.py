@@ -39,6 +39,7 @@ from taskspace_fsmc.errors import (
     TaskAxesError,
     UrdfError,
 )
+from taskspace_fsmc.inputs import MAX_URDF_BYTES, read_bounded
 from taskspace_fsmc.joints import (
     FREE_BASE_JOINTS,
     angle_limits,
@@ -46,7 +47,13 @@ from taskspace_fsmc.joints import (
     to_angles,
     to_configuration,
 )
-from taskspace_fsmc.model import AXIS_INDEX, TaskSpaceModel, frame_jacobian, parse_axes
+from taskspace_fsmc.model import (
+    AXIS_INDEX,
+    TaskSpaceModel,
+    check_inertia,
+    frame_jacobian,
+    parse_axes,
+)
 from taskspace_fsmc.urdf import Mimic, capture_native_stderr, check_urdf, locate, mimic_joints
 
 
@@ -346,9 +353,9 @@ def _parse(urdf_path: Path, allow_nonphysical_inertia: bool = False):
         raise UrdfError(f"URDF file not found: {urdf_path} {what}; pass the path of a .urdf "
                         f"file or a robot name ({', '.join(available_robots())})")
     try:
-        data = urdf_path.read_bytes()
-    except OSError as exc:
-        raise UrdfError(f"cannot read URDF {urdf_path}: {exc.strerror or exc}") from None
+        data = read_bounded(urdf_path, MAX_URDF_BYTES, "URDF")  # a size limit (issue 16)
+    except InvalidParameterError as exc:
+        raise UrdfError(str(exc)) from None
     root = check_urdf(data, str(urdf_path), allow_nonphysical_inertia)
     for el in root.findall("joint"):
         if el.attrib.get("type") in ("floating", "planar"):
@@ -372,6 +379,7 @@ def _parse(urdf_path: Path, allow_nonphysical_inertia: bool = False):
         raise UrdfError(f"invalid URDF {urdf_path}: {locate(root, said)}{said} (Pinocchio's "
                         "URDF parser)")
     _check_model(model, urdf_path)
+    check_inertia(model, str(urdf_path))  # no singular or infinite inertia (issue 16)
     return model, mimic_joints(root)
 
 
