@@ -337,10 +337,13 @@ def cmd_simulate(args) -> int:
     )
     from taskspace_fsmc.viz.figures import write_run_figures
 
-    gains = None
+    gains, scenario = None, None
+    given: set[str] = getattr(args, "given", set())
     if args.gains is not None:
-        controller, gains = load_gains_file(args.gains)
-        if controller is not None and controller != args.controller:
+        controller, gains, scenario = load_gains_file(args.gains)
+        if controller is not None and "controller" not in given:
+            args.controller = controller  # the file's controller, unless one is asked for
+        elif controller is not None and controller != args.controller:
             raise UserError(f"--gains file {args.gains} holds {controller} gains but "
                             f"--controller is {args.controller}")
     perturbation = plant_effects = None
@@ -357,6 +360,8 @@ def cmd_simulate(args) -> int:
         check_reference=not args.no_reference_check, plant=args.plant,
         mujoco_limits=not args.mujoco_ideal, locked_joints=_locks(args),
         allow_nonphysical_inertia=bool(args.allow_nonphysical_inertia))
+    if scenario is not None:
+        spec = _rerun_scenario(spec, scenario, given, args)
     from taskspace_fsmc.outdir import OutputFolder, prepare
 
     with OutputFolder(args.out):  # created, writable and ours before the run
@@ -380,6 +385,35 @@ def cmd_simulate(args) -> int:
           f"{start['how']} q0 = {[round(v, 3) for v in start['q_rad']]} rad; "
           f"wrote {args.out / 'metrics.json'}")
     return 0
+
+
+#: simulate's options that describe another scenario than a gains file's tuned one
+_SCENARIO_OPTIONS = ("robot", "frame", "task", "trajectory", "radius", "q0", "lock",
+                     "uncertainty", "allow_nonphysical_inertia")
+#: ... and those that change only part of it
+_SCENARIO_OVERRIDES = {"duration": "duration_s", "dt": "dt_s", "disturbance": "disturbance"}
+
+
+def _rerun_scenario(spec, scenario: dict, given: set[str], args):
+    """The spec that reruns a gains file's tuned scenario, with the options given on top."""
+    from dataclasses import replace
+
+    from taskspace_fsmc.experiment import with_tuned_scenario
+
+    replaced = [o for o in _SCENARIO_OPTIONS if o in given]
+    if replaced:
+        print(f"taskspace-fsmc: note: {_option(replaced[0])} given: running the scenario of "
+              f"the options, not the one {args.gains} was tuned on", file=sys.stderr)
+        return spec
+    tuned = with_tuned_scenario(spec, scenario)
+    changes = {field: getattr(spec, field) for option, field in _SCENARIO_OVERRIDES.items()
+               if option in given}
+    if "duration_s" in changes:
+        changes["settling_window_s"] = spec.settling_window_s
+    differ = [f"{_option(o)} {getattr(args, o)}" for o in _SCENARIO_OVERRIDES if o in given]
+    print(f"taskspace-fsmc: note: rerunning the scenario {args.gains} was tuned on"
+          + (f", except {', '.join(differ)}" if differ else ""), file=sys.stderr)
+    return replace(tuned, **changes)
 
 
 def _check_meshes(robot_name: str, frame: str | None) -> None:
@@ -652,6 +686,7 @@ def _run_tune(args) -> int:
     from taskspace_fsmc.tuning import (
         CostWeights,
         FSMCParameterization,
+        GainBounds,
         TuningObjective,
         stability_bounds,
         tune,
@@ -664,8 +699,9 @@ def _run_tune(args) -> int:
         raise UserError("--budget must be >= 1 and --population >= 4")
     weights = CostWeights(rms_torque=args.torque_weight, chattering=args.chattering_weight,
                           torque_violation=args.violation_weight)
-    if (args.robot == "two_link" and args.task is None and args.frame is None
-            and args.q0 is None and not args.lock):
+    paper_scenario = (args.robot == "two_link" and args.task is None and args.frame is None
+                      and args.q0 is None and not args.lock)
+    if paper_scenario:
         from taskspace_fsmc.paper import arm as paper
         from taskspace_fsmc.paper.scenario import PaperScenario, paper_rollout_spec, table_gains
 
@@ -686,12 +722,19 @@ def _run_tune(args) -> int:
             spec = replace(spec, duration_s=args.duration,
                            settling_window_s=min(1.0, args.duration / 2))
         rollout, start, limits = tuning_setup(spec, args.samples, args.aggregate)
-    parameterization = FSMCParameterization(len(start.lam), full_A=args.full_A)
+    import numpy as np
+
+    # the default gains' A couples the axes as the task inertia does: dropping its
+    # off-diagonal terms can destabilise the start, so it is searched in full (Cholesky)
+    coupled = not np.allclose(start.A, np.diag(np.diag(start.A)), rtol=0, atol=1e-12)
+    parameterization = FSMCParameterization(len(start.lam), full_A=args.full_A or coupled)
     resources.check_tuning(args.population, len(parameterization.names()), args.samples,
                            rollout.settings.n_steps, len(rollout.axes or "xyz"))
     objective = TuningObjective(rollout, parameterization, weights, torque_limits=limits)
     print("evaluating the stability bounds along the motion ...", file=sys.stderr)
-    bounds = stability_bounds(objective, start, margin=args.margin)
+    # the paper's arm keeps the paper's box; any other arm is searched at its own scale
+    user_box = None if paper_scenario else GainBounds.around(start)
+    bounds = stability_bounds(objective, start, user=user_box, margin=args.margin)
     security = None
     if args.tls_ca or args.tls_cert:
         from distributed.security import Security
@@ -817,6 +860,23 @@ COMMANDS = {"reproduce": cmd_reproduce, "simulate": cmd_simulate, "tune": cmd_tu
             "inspect": cmd_inspect}
 
 
+def _given_options(parser: argparse.ArgumentParser, argv: list[str]) -> set[str]:
+    """The destinations of the options written on the command line (not their defaults)."""
+    given: set[str] = set()
+    words = {w.split("=", 1)[0] for w in argv if w.startswith("-")}
+    for action in parser._actions:  # the subcommands' options are one level down
+        choices = getattr(action, "choices", None)
+        if not isinstance(choices, dict):
+            continue
+        for subparser in choices.values():
+            if not isinstance(subparser, argparse.ArgumentParser):
+                continue
+            for a in subparser._actions:
+                if any(o in words for o in a.option_strings):
+                    given.add(a.dest)
+    return given
+
+
 def main(argv: list[str] | None = None) -> int:
     from taskspace_fsmc import resources
     from taskspace_fsmc.lifecycle import Terminated, exit_status, termination_as_interrupt
@@ -825,6 +885,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         with termination_as_interrupt():
             args = parser.parse_args(argv)
+            args.given = _given_options(parser, argv if argv is not None else sys.argv[1:])
             resources.set_memory_limit(getattr(args, "max_memory", None))
             try:
                 return COMMANDS[args.command](args)

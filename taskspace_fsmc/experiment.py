@@ -45,7 +45,7 @@ from taskspace_fsmc.workspace import follow_reference
 #: the estimate used when the robot ships none and no uncertainty file is given
 DEFAULT_PERTURBATION = ModelPerturbation(mass_scale=1.1)
 TRAJECTORIES = ("circle", "point-to-point")
-DISTURBANCES = ("constant", "challenging", "none")
+DISTURBANCES = ("constant", "challenging", "none", "tuned")
 PLANTS = ("pinocchio", "mujoco")
 
 
@@ -80,6 +80,10 @@ class ExperimentSpec:
             compiled by MuJoCo; simulation/mujoco_plant.py).
         mujoco_limits: with the MuJoCo plant, carry the URDF's joint ranges, damping and
             effort saturation over (False: the ideal arm ours integrates).
+        tuned_scenario: a tuning run's scenario (best_gains.json's "scenario"): the arm,
+            task, start, estimate, reference and disturbance come from it instead of the
+            fields above (duration_s, dt_s and disturbance may still override it, see
+            :func:`with_tuned_scenario`).
         fit_radius: when the start is chosen and no start keeps the circle within the arm's
             reach and limits, halve the radius (twice at most) and say so.
     """
@@ -108,12 +112,16 @@ class ExperimentSpec:
     locked_joints: dict[str, float] = field(default_factory=dict)
     allow_nonphysical_inertia: bool = False
     fit_radius: bool = True
+    tuned_scenario: dict | None = None
 
     def __post_init__(self):
         controller_class(self.controller)  # raises, listing the names, if unknown
         choice("plant", self.plant, PLANTS)
         flag("mujoco_limits", self.mujoco_limits)
         choice("disturbance", self.disturbance, DISTURBANCES)
+        if self.disturbance == "tuned" and self.tuned_scenario is None:
+            raise InvalidParameterError(
+                "disturbance 'tuned' is the one of a tuned scenario; give tuned_scenario")
         for name in ("radius_m", "period_s", "duration_s", "dt_s"):
             positive(name, getattr(self, name))
         finite("disturbance_N", self.disturbance_N)
@@ -199,6 +207,10 @@ def build_reference(spec: ExperimentSpec, plant: TaskSpaceModel, q0: np.ndarray)
 
 
 def build_disturbance(spec: ExperimentSpec, plant: TaskSpaceModel):
+    if spec.tuned_scenario is not None and spec.disturbance == "tuned":
+        from taskspace_fsmc.descriptions import disturbance_from
+
+        return disturbance_from(spec.tuned_scenario["disturbance"], plant.n_axes)
     if spec.disturbance == "none":
         return NoDisturbance(plant.n_axes)
     if spec.disturbance == "challenging":
@@ -250,9 +262,44 @@ def _better(a: StartChoice, b: StartChoice) -> bool:
     return (a.push_error_m or 0.0) < (b.push_error_m or 0.0)
 
 
+def with_tuned_scenario(spec: ExperimentSpec, scenario: dict) -> ExperimentSpec:
+    """``spec`` set to rerun a tuning run's scenario: its arm, task, start, estimate, reference
+    and, unless ``spec.disturbance`` names another, its disturbance; duration, control period
+    and settling window are the scenario's unless changed afterwards."""
+    from taskspace_fsmc.tuning import RolloutSpec
+
+    rollout = RolloutSpec.from_document(scenario)  # checks the whole document once
+    return replace(spec, robot=rollout.robot, frame=rollout.frame,
+                   task=",".join(rollout.axes) if rollout.axes else None,
+                   duration_s=rollout.settings.duration_s, dt_s=rollout.settings.dt_s,
+                   integrator=rollout.settings.integrator,
+                   settling_window_s=rollout.settling_window_s, perturbation=rollout.estimate,
+                   locked_joints=dict(rollout.locked_joints),
+                   allow_nonphysical_inertia=rollout.allow_nonphysical_inertia,
+                   q0=None, disturbance="tuned", tuned_scenario=scenario)
+
+
+def _prepare_tuned(spec: ExperimentSpec):
+    """prepare() for a tuned scenario: the rollout the tuner measured, rebuilt."""
+    from taskspace_fsmc.descriptions import reference_from
+    from taskspace_fsmc.start import StartChoice
+
+    robot, plant, estimate = build_models(spec)
+    doc = spec.tuned_scenario
+    assert doc is not None
+    q0 = np.asarray(doc["q0_rad"], dtype=float)  # Pinocchio's q, as the tuner ran it
+    plant.check_state(q0)
+    start = StartChoice(q0, "tuning scenario", "the tuned scenario's start (best_gains.json)")
+    reference = reference_from(doc["reference"], plant.n_axes)
+    gains = build_gains(spec, estimate, start.q)
+    return spec, robot, plant, estimate, start, reference, gains, ()
+
+
 def prepare(spec: ExperimentSpec):
     """(spec, robot, plant, estimate, start, reference, gains, notes): everything before the
     run; the spec returned has the radius the run uses."""
+    if spec.tuned_scenario is not None:
+        return _prepare_tuned(spec)
     robot, plant, estimate = build_models(spec)
     start = resolve_start(spec, robot, plant)
     notes = []
@@ -418,8 +465,9 @@ def _refuse_nulls(value, path, what: str, where: str = "") -> None:
             _refuse_nulls(v, path, what, f"{where}[{i}]")
 
 
-def load_gains_file(path: str | Path) -> tuple[str | None, dict]:
-    """(controller name or None, gains dict) from a JSON file (best_gains.json format).
+def load_gains_file(path: str | Path) -> tuple[str | None, dict, dict | None]:
+    """(controller name or None, gains dict, tuned scenario or None) from a JSON file: a
+    best_gains.json, or a plain dict of gains.
 
     Read with the size and depth limits of :func:`taskspace_fsmc.inputs.load_json`; nulls in
     the gains are refused (null is not a default).
@@ -435,9 +483,14 @@ def load_gains_file(path: str | Path) -> tuple[str | None, dict]:
             raise InvalidParameterError(
                 f"gains file {path}: controller must be a name like 'fsmc', got {controller!r}")
         _refuse_nulls(data["gains"], path, "gains file", "gains")
-        return controller, data["gains"]
+        scenario = data.get("scenario") or None
+        if scenario is not None and not isinstance(scenario, dict):
+            raise InvalidParameterError(
+                f"gains file {path}: scenario must be the JSON object tune writes, got "
+                f"{type(scenario).__name__}")
+        return controller, data["gains"], scenario
     _refuse_nulls(data, path, "gains file")
-    return None, data
+    return None, data, None
 
 
 def load_uncertainty_file(path: str | Path) -> tuple[ModelPerturbation, PlantEffects | None]:

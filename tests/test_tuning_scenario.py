@@ -60,3 +60,28 @@ def test_best_gains_reruns_the_tuned_scenario_to_the_same_mrse():
                               FSMCParameterization(2))
     again = rebuilt.evaluate(rebuilt.parameterization.encode(result.gains))
     assert again.mrse_m == pytest.approx(result.evaluation.mrse_m, rel=1e-9)
+
+
+@pytest.mark.parametrize("robot, extra", [
+    ("two_link", []), ("ur5", []),
+    ("tests/fixtures/three_joint_arm.urdf", []),
+])
+def test_tune_then_simulate_gains_gives_the_same_mrse(robot, extra, tmp_path, capsys):
+    """`tune` then `simulate --gains` with no other option reruns the tuned scenario: the
+    same MRSE to 1e-9 relative (one rollout, the same engine, the same floats)."""
+    from pathlib import Path
+
+    from taskspace_fsmc.cli import main
+
+    root = Path(__file__).resolve().parent.parent
+    robot = str(root / robot) if robot.endswith(".urdf") else robot
+    assert main(["tune", "--robot", robot, "--budget", "12", "--population", "6",
+                 "--duration", "0.6", "--out", str(tmp_path / "tune"), "--no-progress",
+                 *extra]) == 0
+    tuned = json.loads((tmp_path / "tune" / "best_gains.json").read_text())
+    assert tuned["scenario"]["robot"] == robot
+    assert main(["simulate", "--gains", str(tmp_path / "tune" / "best_gains.json"),
+                 "--out", str(tmp_path / "sim")]) == 0
+    ran = json.loads((tmp_path / "sim" / "metrics.json").read_text())
+    assert ran["mrse_m"] == pytest.approx(tuned["mrse_m"], rel=1e-9)
+    assert "rerunning the scenario" in capsys.readouterr().err

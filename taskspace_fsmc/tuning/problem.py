@@ -148,6 +148,24 @@ class GainBounds:
     A_offdiag: tuple[float, float] = (-5.0, 5.0)
     gamma: tuple[float, float] = (0.02, 1.0)
 
+    @classmethod
+    def around(cls, start: FSMCGains, factor: float = 4.0) -> GainBounds:
+        """A box scaled to the arm: from ``start / factor`` to ``start * factor`` (over the
+        axes' smallest and largest values), so that a 1 kg arm and a 30 kg one are searched
+        at their own scale. The paper's arm keeps the absolute default box."""
+        def span(values) -> tuple[float, float]:
+            v = np.abs(np.asarray(values, dtype=float)).ravel()
+            v = v[v > 0]
+            return float(v.min()) / factor, float(v.max()) * factor
+
+        A = np.asarray(start.A, dtype=float)
+        diag = np.abs(np.diag(A)) if A.ndim == 2 else np.abs(A)
+        off = float(np.max(np.abs(A - np.diag(np.diag(A))))) if A.ndim == 2 else 0.0
+        off_bound = max(off * factor, float(np.sqrt(diag.max())) / factor)
+        return cls(lam=span(start.lam), K=span(start.K), A=span(diag),
+                   A_offdiag=(-off_bound, off_bound),
+                   gamma=span([start.gamma1, start.gamma2]))
+
     def __post_init__(self):
         for name in ("lam", "K", "A", "gamma", "A_offdiag"):
             pair = getattr(self, name)
