@@ -13,7 +13,10 @@ What is drawn: the arm's visual geometry from the URDF through Pinocchio's geome
 (meshes as triangle meshes, primitives as primitives) or, for an arm without visuals such
 as the paper's point-mass arm, a skeleton: a cylinder per link, a sphere per point mass. The
 end effector carries a marker and a triad; the desired path is a dark line and the actual
-path is traced in red as the animation plays.
+path is traced in red over it as the animation plays. The camera looks down on the arm's
+bounding box (over the whole motion) from above the floor. A bar at the bottom has a
+play/pause button, a time scrubber and a readout of the time and the tracking-error norm at
+the frame shown.
 """
 
 from __future__ import annotations
@@ -41,6 +44,7 @@ ROBOT_PATH = "/meshcat/robot"
 EE_PATH = "/meshcat/robot/end_effector"
 DESIRED_PATH = "/meshcat/paths/desired"
 ACTUAL_PATH = "/meshcat/paths/actual"
+FLOOR_PATH = "/meshcat/floor"
 
 LINK_COLOR = 0xE07B39
 MASS_COLOR = 0x1F4E79
@@ -48,6 +52,7 @@ JOINT_COLOR = 0x444444
 EE_COLOR = 0x2CA02C
 DESIRED_COLOR = 0x202020
 ACTUAL_COLOR = 0xD62728
+FLOOR_COLOR = 0x8C8C8C
 
 _AXIS_INDEX = {"x": 0, "y": 1, "z": 2}
 #: z-up world (Pinocchio) to y-up three.js world, as the viewer's scene root turns it
@@ -144,9 +149,14 @@ def _cylinder_between(ids: _Ids, a, b, radius: float, color: int) -> dict | None
     return _object(ids, "Mesh", geometry, _material(ids, "MeshPhongMaterial", color), M)
 
 
-def _line(ids: _Ids, points: np.ndarray, color: int) -> dict:
-    return _object(ids, "Line", _buffer_geometry(ids, points),
-                   _material(ids, "LineBasicMaterial", color, linewidth=2))
+def _line(ids: _Ids, points: np.ndarray, color: int, on_top: bool = False) -> dict:
+    """A polyline; ``on_top`` draws it after everything else, over what is in front."""
+    extra: dict[str, Any] = {"depthTest": False, "depthWrite": False} if on_top else {}
+    line = _object(ids, "Line", _buffer_geometry(ids, points),
+                   _material(ids, "LineBasicMaterial", color, linewidth=2, **extra))
+    if on_top:
+        line["object"]["renderOrder"] = 10
+    return line
 
 
 def _set_object(path: str, obj: dict) -> dict:
@@ -321,27 +331,86 @@ def _ee_positions(robot: Robot, frame_id: int, qs: np.ndarray) -> tuple[np.ndarr
     return np.array([p.translation for p in poses]), poses
 
 
-def _camera_commands(points: np.ndarray, plane_normal: np.ndarray | None) -> tuple[list, list]:
-    """Commands and the orbit target (three.js world) that frame ``points`` (z up) in view."""
+#: the camera looks down on the arm from this elevation above the horizontal
+CAMERA_ELEVATION_DEG = 25.0
+#: the floor (meshcat's grid) sits at z = 0, or this far below the arm's lowest point if
+#: the arm reaches below z = 0 (a fraction of the scene's size)
+FLOOR_CLEARANCE = 0.02
+
+
+def camera_placement(points: np.ndarray, plane_normal: np.ndarray | None = None) -> dict:
+    """Where the camera goes to frame ``points`` (world, z up) from above the floor.
+
+    The camera looks at the centre of the points' bounding box from ``CAMERA_ELEVATION_DEG``
+    above the horizontal, far enough back for the box's bounding sphere to fit the viewer's
+    field of view. Its azimuth faces the plane of motion when the motion is planar (and the
+    plane is not horizontal), else a three-quarter view from -y. The floor is z = 0, lowered
+    below the arm if the arm reaches under it, so the camera is always above the floor.
+
+    Returns {"position", "target", "floor_z"} in world coordinates (m), and "radius" (m),
+    the bounding sphere's.
+    """
+    points = np.asarray(points, dtype=float)
     lo, hi = points.min(axis=0), points.max(axis=0)
     center = (lo + hi) / 2
     radius = max(float(np.linalg.norm(hi - lo)) / 2, 0.05)
-    if plane_normal is not None:  # look at the plane of motion, slightly from above
-        n = plane_normal / np.linalg.norm(plane_normal)
-        if n @ np.array([0.3, -1.0, 0.2]) < 0:
-            n = -n
-        direction = n + np.array([0.15, 0.0, 0.25])
-    else:
-        direction = np.array([1.0, -1.4, 0.8])
-    direction /= np.linalg.norm(direction)
-    distance = 1.15 * radius / np.sin(np.radians(_CAMERA_FOV_DEG) / 2)
+    azimuth = np.array([1.0, -1.4])
+    if plane_normal is not None:
+        horizontal = np.asarray(plane_normal, dtype=float)[:2]
+        if np.linalg.norm(horizontal) > 0.3 * np.linalg.norm(plane_normal):
+            azimuth = horizontal if horizontal @ np.array([0.3, -1.0]) >= 0 else -horizontal
+    azimuth = azimuth / np.linalg.norm(azimuth)
+    elevation = np.radians(CAMERA_ELEVATION_DEG)
+    direction = np.array([azimuth[0] * np.cos(elevation), azimuth[1] * np.cos(elevation),
+                          np.sin(elevation)])
+    distance = 1.1 * radius / np.sin(np.radians(_CAMERA_FOV_DEG) / 2)
+    floor_z = min(0.0, float(lo[2]) - FLOOR_CLEARANCE * radius)
+    position = center + direction * distance
+    position[2] = max(position[2], floor_z + 0.25 * radius)
+    return {"position": position.tolist(), "target": center.tolist(), "floor_z": floor_z,
+            "radius": radius}
+
+
+def _nice_step(length: float) -> float:
+    """1, 2 or 5 times a power of ten, about ``length``."""
+    exponent = np.floor(np.log10(length))
+    mantissa = length / 10**exponent
+    return float(min((1.0, 2.0, 5.0, 10.0), key=lambda m: abs(np.log(m / mantissa)))
+                 * 10**exponent)
+
+
+def _floor_grid(ids: _Ids, placement: dict, radius: float) -> dict:
+    """A square grid on the floor around the arm, its lines cut into cell-long pieces.
+
+    meshcat's own grid is one 20 m line per row: lines that reach behind the camera are
+    dropped by some renderers (headless Chromium's software GL among them), which left only
+    the far rows on screen, like a ceiling over the arm. Short pieces do not have this
+    problem, and a grid sized to the arm reads as a scale."""
+    step = _nice_step(radius / 3)
+    half = step * np.ceil(3 * radius / step)
+    cx, cy = (np.round(np.asarray(placement["target"][:2]) / step) * step).tolist()
+    ticks = np.arange(-half, half + step / 2, step)
+    z = placement["floor_z"]
+    pieces = []
+    for u in ticks:
+        for a, b in zip(ticks[:-1], ticks[1:], strict=True):
+            pieces += [[cx + u, cy + a, z], [cx + u, cy + b, z],
+                       [cx + a, cy + u, z], [cx + b, cy + u, z]]
+    return _object(ids, "LineSegments", _buffer_geometry(ids, np.array(pieces)),
+                   _material(ids, "LineBasicMaterial", FLOOR_COLOR, 0.8))
+
+
+def _camera_commands(placement: dict) -> tuple[list, list]:
+    """Commands that put the camera where :func:`camera_placement` says (and hide meshcat's
+    own grid), and the orbit target in three.js world coordinates."""
     # The viewer turns the whole scene by -90 deg about x (three.js is y-up) and hangs the
     # camera under a node turned back by +90 deg, so the camera's position and its orbit
     # target are both given in three.js world coordinates: (x, y, z) -> (x, z, -y).
-    local = _Y_UP @ (center + direction * distance)
+    local = _Y_UP @ np.asarray(placement["position"])
     commands = [_set_property("/Cameras/default/rotated/<object>", "position",
-                              [float(v) for v in local])]
-    return commands, [float(v) for v in _Y_UP @ center]
+                              [float(v) for v in local]),
+                _set_property("/Grid", "visible", False)]
+    return commands, [float(v) for v in _Y_UP @ np.asarray(placement["target"])]
 
 
 def _plane_normal(points: np.ndarray) -> np.ndarray | None:
@@ -351,6 +420,19 @@ def _plane_normal(points: np.ndarray) -> np.ndarray | None:
     if sv[0] <= 0 or sv[-1] > 0.02 * sv[0]:
         return None
     return vt[-1]
+
+
+def _readout_series(result: SimulationResult, idx: np.ndarray) -> dict:
+    """Per animation frame: the position error norm (m), the orientation one (rad), and the
+    largest per-axis |e| with its axis, for the page's readout."""
+    e = np.asarray(result.e, dtype=float)[idx]
+    pos = [k for k, a in enumerate(result.axes) if a in _AXIS_INDEX]
+    rot = [k for k, a in enumerate(result.axes) if a not in _AXIS_INDEX]
+    series: dict[str, Any] = {"position_axes": [result.axes[k] for k in pos],
+                              "orientation_axes": [result.axes[k] for k in rot]}
+    series["error_norm_m"] = (np.linalg.norm(e[:, pos], axis=1).tolist() if pos else None)
+    series["error_norm_rad"] = (np.linalg.norm(e[:, rot], axis=1).tolist() if rot else None)
+    return series
 
 
 def animation_html(
@@ -419,6 +501,8 @@ def animation_html(
         for k, shape in enumerate(part.shapes):
             commands.append(_set_object(f"{part.path}/shape_{k}", shape))
     commands.append(_set_object(DESIRED_PATH, _line(ids, desired, DESIRED_COLOR)))
+    # the actual path is drawn after, and over, the desired one (no depth test): where the
+    # two coincide the red line is what shows
     clips = [{"path": part.path, "clip": {"fps": fps_eff, "name": "default",
                                           "tracks": _track_pair(part.poses, frames)}}
              for part in parts]
@@ -429,7 +513,8 @@ def animation_html(
     for s in range(len(bounds) - 1):
         a, b = bounds[s], bounds[s + 1]
         seg_path = f"{ACTUAL_PATH}/segment_{s:03d}"
-        commands.append(_set_object(seg_path, _line(ids, actual[a:b + 1], ACTUAL_COLOR)))
+        segment = _line(ids, actual[a:b + 1], ACTUAL_COLOR, on_top=True)
+        commands.append(_set_object(seg_path, segment))
         shown = float(result.t[line_idx[b]] * fps_eff)
         keys = sorted({0.0: False, shown: True, end_frame: True}.items())
         clips.append({"path": seg_path, "clip": {"fps": fps_eff, "name": "default", "tracks": [
@@ -437,8 +522,10 @@ def animation_html(
              "keys": [{"time": t, "value": v} for t, v in keys]}]}})
     cam_points = np.vstack([desired, actual] + [np.array([p.translation for p in part.poses])
                                                 for part in parts])
-    cam_commands, target = _camera_commands(cam_points, _plane_normal(cam_points))
+    placement = camera_placement(cam_points, _plane_normal(np.vstack([desired, actual])))
+    cam_commands, target = _camera_commands(placement)
     commands += cam_commands
+    commands.append(_set_object(FLOOR_PATH, _floor_grid(ids, placement, placement["radius"])))
     commands.append({"type": "set_animation", "animations": clips,
                      "options": {"play": True, "repetitions": 1}, "path": ""})
 
@@ -447,9 +534,86 @@ def animation_html(
         "robot": robot.name, "frame": robot.model.frames[frame_id].name,
         "controller": result.controller, "duration_s": duration, "fps": fps_eff,
         "n_frames": int(len(idx)), "end_effector_path": EE_PATH, "robot_path": ROBOT_PATH,
-        "camera_target": target, "frame_times_s": [float(t) for t in result.t[idx]],
+        "camera_target": target, "camera_position_m": placement["position"],
+        "camera_target_m": placement["target"], "floor_z_m": placement["floor_z"],
+        "frame_times_s": [float(t) for t in result.t[idx]],
+        "readout": _readout_series(result, idx),
     }
     return _page(commands, info)
+
+
+_PAGE_CSS = """
+  body { margin: 0; font-family: system-ui, sans-serif; }
+  #meshcat-pane { width: 100vw; height: 100vh; overflow: hidden; }
+  #player { position: absolute; left: 8px; right: 8px; bottom: 8px; padding: 6px 10px;
+            font-size: 13px; background: rgba(255, 255, 255, 0.88); border-radius: 6px;
+            display: flex; flex-wrap: wrap; align-items: center; gap: 4px 12px; }
+  #player .title { flex-basis: 100%; }
+  #play { font-size: 14px; min-width: 5.5em; padding: 3px 8px; cursor: pointer; }
+  #scrubber { flex: 1 1 200px; min-width: 120px; height: 24px; cursor: pointer; }
+  #readout { font-family: ui-monospace, monospace; white-space: nowrap; }
+  .key-desired { color: #202020; font-weight: bold; }
+  .key-actual { color: #d62728; font-weight: bold; }
+"""
+
+_PLAYER_JS = """
+(function () {
+  var A = TASKSPACE_FSMC_ANIMATION, R = A.readout, times = A.frame_times_s;
+  var play = document.getElementById("play"), scrub = document.getElementById("scrubber");
+  var out = document.getElementById("readout");
+  function now() {
+    var acts = viewer.animator.actions, t = 0;
+    for (var i = 0; i < acts.length; i++) t = Math.max(t, acts[i].time);
+    return t;
+  }
+  function frameAt(t) {  // the frame shown at time t: the nearest sample
+    var lo = 0, hi = times.length - 1;
+    while (hi - lo > 1) { var mid = (lo + hi) >> 1; if (times[mid] <= t) lo = mid; else hi = mid; }
+    return (t - times[lo] <= times[hi] - t) ? lo : hi;
+  }
+  function fmt(v, digits) { return v.toPrecision(digits); }
+  function readout(t) {
+    var k = frameAt(t), parts = ["t = " + times[k].toFixed(3) + " s"];
+    if (R.error_norm_m) parts.push("|e| = " + fmt(R.error_norm_m[k] * 1e3, 4) + " mm (" +
+                                   R.position_axes.join(", ") + ")");
+    if (R.error_norm_rad) parts.push("|e_rot| = " + fmt(R.error_norm_rad[k] * 1e3, 4) +
+                                     " mrad (" + R.orientation_axes.join(", ") + ")");
+    return {frame: k, t: times[k], text: parts.join("   ")};
+  }
+  var last = null;
+  function refresh() {
+    var t = now(), r = readout(t);
+    if (r.text !== last) { out.textContent = r.text; last = r.text; }
+    if (viewer.animator.playing) scrub.value = t;
+    play.textContent = viewer.animator.playing ? "\u275a\u275a pause" : "\u25b6 play";
+    play.setAttribute("aria-pressed", viewer.animator.playing ? "true" : "false");
+  }
+  function seek(t) {
+    viewer.animator.pause();
+    viewer.animator.seek(t);
+    scrub.value = t;
+    refresh();
+  }
+  scrub.max = A.duration_s;
+  scrub.step = 1 / A.fps;
+  scrub.addEventListener("input", function () { seek(parseFloat(scrub.value)); });
+  play.addEventListener("click", function () {
+    if (viewer.animator.playing) { viewer.animator.pause(); }
+    else {
+      if (now() >= A.duration_s - 0.5 / A.fps) viewer.animator.seek(0);
+      viewer.animator.play();
+    }
+    refresh();
+  });
+  document.addEventListener("keydown", function (ev) {
+    if (ev.key === " " && ev.target === document.body) { ev.preventDefault(); play.click(); }
+  });
+  (function loop() { refresh(); requestAnimationFrame(loop); })();
+  // for scripts and tests: seek as the scrubber does, and read what the readout says
+  window.taskspaceSeek = seek;
+  window.taskspaceReadout = function () { refresh(); return readout(now()); };
+})();
+"""
 
 
 def _page(commands: list[dict], info: dict) -> str:
@@ -461,18 +625,22 @@ def _page(commands: list[dict], info: dict) -> str:
 <html lang="en">
 <head>
 <meta charset="utf-8">
+<meta name="viewport" content="width=device-width, initial-scale=1">
 <title>{title}</title>
-<style>
-  body {{ margin: 0; font-family: system-ui, sans-serif; }}
-  #meshcat-pane {{ width: 100vw; height: 100vh; overflow: hidden; }}
-  #caption {{ position: absolute; left: 8px; bottom: 8px; padding: 4px 8px; font-size: 13px;
-             background: rgba(255, 255, 255, 0.8); border-radius: 4px; }}
-</style>
+<style>{_PAGE_CSS}</style>
 </head>
 <body>
 <div id="meshcat-pane"></div>
-<div id="caption"><b>{title}</b> &mdash; {info['duration_s']:g} s;
-desired path black, actual path red. Open Controls &rarr; Animations to play or seek.</div>
+<div id="player">
+  <span class="title"><b>{title}</b> &mdash; {info['duration_s']:g} s;
+  <span class="key-desired">desired path black</span>,
+  <span class="key-actual">actual path red</span> (drawn on top). Drag to orbit, scroll to
+  zoom.</span>
+  <button id="play" type="button" aria-pressed="true">&#x275a;&#x275a; pause</button>
+  <input id="scrubber" type="range" min="0" max="{info['duration_s']:g}" step="any" value="0"
+         aria-label="time (s)">
+  <span id="readout" aria-live="off">t = 0.000 s</span>
+</div>
 <script>
 {viewer_js}
 </script>
@@ -489,8 +657,12 @@ var TASKSPACE_FSMC_ANIMATION = {info_json};
   }}
   var c = TASKSPACE_FSMC_ANIMATION.camera_target;
   viewer.controls.target.set(c[0], c[1], c[2]);
+  viewer.controls.update();  // turn the camera towards the target
   viewer.set_dirty();
 }})();
+</script>
+<script>
+{_PLAYER_JS}
 </script>
 </body>
 </html>
