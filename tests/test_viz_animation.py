@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
 import textwrap
@@ -224,3 +225,195 @@ def test_bad_arguments_are_named(two_link_run):
         animation_html(two_link_run, tf.load_robot("two_link"), fps=0)
     with pytest.raises(tf.InvalidParameterError, match="frame"):
         animation_html(two_link_run, tf.load_robot("two_link"), frame="no_such_frame")
+
+
+# --- camera, floor, the two paths, the player -------------------------------------------
+
+#: a spatial arm written by hand: yaw, two pitch joints, a bent tool link; primitives only
+THREE_JOINT_URDF = """<?xml version="1.0"?>
+<robot name="three_joint">
+  <link name="base_link">
+    <inertial><mass value="2.0"/><origin xyz="0 0 0.05"/>
+      <inertia ixx="0.01" iyy="0.01" izz="0.01" ixy="0" ixz="0" iyz="0"/></inertial>
+    <visual><origin xyz="0 0 0.05"/><geometry><cylinder radius="0.08" length="0.1"/></geometry>
+      <material name="grey"><color rgba="0.5 0.5 0.55 1"/></material></visual>
+  </link>
+  <link name="link1">
+    <inertial><mass value="1.5"/><origin xyz="0 0 0.15"/>
+      <inertia ixx="0.012" iyy="0.012" izz="0.002" ixy="0" ixz="0" iyz="0"/></inertial>
+    <visual><origin xyz="0 0 0.15"/><geometry><cylinder radius="0.04" length="0.3"/></geometry>
+      <material name="orange"><color rgba="0.88 0.48 0.22 1"/></material></visual>
+  </link>
+  <link name="link2">
+    <inertial><mass value="1.2"/><origin xyz="0.175 0 0"/>
+      <inertia ixx="0.001" iyy="0.012" izz="0.012" ixy="0" ixz="0" iyz="0"/></inertial>
+    <visual><origin xyz="0.175 0 0"/><geometry><box size="0.35 0.05 0.05"/></geometry>
+      <material name="blue"><color rgba="0.2 0.4 0.75 1"/></material></visual>
+  </link>
+  <link name="link3">
+    <inertial><mass value="0.8"/><origin xyz="0.12 0 -0.07"/>
+      <inertia ixx="0.004" iyy="0.006" izz="0.004" ixy="0" ixz="0" iyz="0"/></inertial>
+    <visual><origin xyz="0.125 0 -0.075" rpy="0 2.111 0"/><geometry>
+      <cylinder radius="0.025" length="0.29"/></geometry><material name="green">
+      <color rgba="0.3 0.65 0.3 1"/></material></visual>
+  </link>
+  <link name="tool"/>
+  <joint name="base_yaw" type="revolute"><parent link="base_link"/><child link="link1"/>
+    <origin xyz="0 0 0.1"/><axis xyz="0 0 1"/>
+    <limit lower="-3.0" upper="3.0" effort="60" velocity="3"/></joint>
+  <joint name="shoulder_pitch" type="revolute"><parent link="link1"/><child link="link2"/>
+    <origin xyz="0 0 0.3"/><axis xyz="0 1 0"/>
+    <limit lower="-2.0" upper="2.0" effort="80" velocity="3"/></joint>
+  <joint name="elbow_pitch" type="revolute"><parent link="link2"/><child link="link3"/>
+    <origin xyz="0.35 0 0"/><axis xyz="0 1 0"/>
+    <limit lower="-2.5" upper="2.5" effort="40" velocity="3"/></joint>
+  <joint name="tool_fixed" type="fixed"><parent link="link3"/><child link="tool"/>
+    <origin xyz="0.25 0 -0.15"/></joint>
+</robot>
+"""
+
+CAMERA_AND_FLOOR = """() => {
+  const T = MeshCat.THREE;
+  viewer.scene.updateMatrixWorld(true);
+  const toScene = viewer.scene.matrixWorld.clone().invert();  // three.js world -> z-up world
+  const cam = new T.Vector3(); viewer.camera.getWorldPosition(cam); cam.applyMatrix4(toScene);
+  const dir = new T.Vector3(); viewer.camera.getWorldDirection(dir);
+  dir.transformDirection(toScene);
+  const box = (path) => { const b = new T.Box3().setFromObject(
+      viewer.scene_tree.find(path).object); b.applyMatrix4(toScene);
+      return [b.min.toArray(), b.max.toArray()]; };
+  return {camera: cam.toArray(), direction: dir.toArray(), floor: box(['meshcat', 'floor']),
+          robot: box(['meshcat', 'robot']),
+          meshcat_grid_visible: viewer.scene_tree.find(['Grid']).object.visible};
+}"""
+
+
+@pytest.fixture(scope="module")
+def three_joint_arm(tmp_path_factory):
+    """The hand-written arm through simulate's defaults (circle, gains, estimate)."""
+    from taskspace_fsmc.experiment import ExperimentSpec, run_experiment
+
+    folder = tmp_path_factory.mktemp("three_joint")
+    urdf = folder / "three_joint.urdf"
+    urdf.write_text(THREE_JOINT_URDF)
+    outcome = run_experiment(ExperimentSpec(robot=str(urdf), duration_s=1.5))
+    page = write_animation(outcome.result, outcome.robot, folder / "three_joint.html")
+    return outcome, page
+
+
+@pytest.fixture(scope="module")
+def ur5_page(tmp_path_factory, ur5_run):
+    robot, result = ur5_run
+    return write_animation(result, robot, tmp_path_factory.mktemp("ur5") / "ur5.html")
+
+
+def _check_framing(page):
+    got = page.evaluate(CAMERA_AND_FLOOR)
+    floor_z = got["floor"][1][2]
+    assert got["floor"][0][2] == pytest.approx(floor_z, abs=1e-9)  # a flat floor
+    assert got["meshcat_grid_visible"] is False
+    robot_lo, robot_hi = np.array(got["robot"][0]), np.array(got["robot"][1])
+    assert floor_z <= robot_lo[2] + 1e-6, "the floor cuts through the arm"
+    assert got["camera"][2] > floor_z + 0.05, "the camera is under (or on) the floor"
+    assert got["direction"][2] < 0, "the camera does not look down"
+    # the floor is under the whole arm, and the camera is outside the arm's box
+    assert np.all(np.array(got["floor"][0][:2]) < robot_lo[:2])
+    assert np.all(np.array(got["floor"][1][:2]) > robot_hi[:2])
+    assert np.any((np.array(got["camera"]) < robot_lo) | (np.array(got["camera"]) > robot_hi))
+    return got
+
+
+@pytest.mark.parametrize("which", ["two_link", "ur5", "three_joint"])
+def test_camera_looks_down_from_above_the_floor(browser, which, two_link_page, ur5_page,
+                                                three_joint_arm):
+    path = {"two_link": two_link_page, "ur5": ur5_page, "three_joint": three_joint_arm[1]}[which]
+    page, log = browser.open(path)
+    assert log.errors == []
+    info = page.evaluate("() => TASKSPACE_FSMC_ANIMATION")
+    for t in (0.0, info["duration_s"] / 2, info["duration_s"]):
+        page.evaluate("(t) => taskspaceSeek(t)", t)
+        _check_framing(page)
+    page.close()
+
+
+def test_actual_path_is_drawn_over_the_desired_one(browser, three_joint_arm):
+    page, _ = browser.open(three_joint_arm[1])
+    got = page.evaluate("""() => {
+      const desired = viewer.scene_tree.find(['meshcat', 'paths', 'desired']).object.children[0];
+      const segs = Object.values(viewer.scene_tree.find(['meshcat', 'paths', 'actual'])
+          .children).map(n => n.object.children[0]);
+      return {desired: [desired.renderOrder, desired.material.depthTest],
+              actual: segs.map(s => [s.renderOrder, s.material.depthTest])};
+    }""")
+    page.evaluate("(t) => taskspaceSeek(t)", 1.5)
+    page.wait_for_timeout(200)
+    pixels = screenshot_pixels(page)
+    page.close()
+    assert got["actual"] and all(order > got["desired"][0] and depth is False
+                                 for order, depth in got["actual"])
+    red = np.linalg.norm(pixels - np.array([0xD6, 0x27, 0x28]) / 255.0, axis=2) < 0.2
+    assert red.sum() > 100, "the actual (red) path is not on screen"
+
+
+READOUT = re.compile(r"t = (?P<t>[\d.]+) s\s+\|e\| = (?P<e>[\d.e+-]+) mm \((?P<axes>[^)]*)\)")
+
+
+def _scrub(page, t: float) -> str:
+    """Move the scrubber as a person drags it, and read the readout."""
+    page.evaluate("""(t) => { const s = document.getElementById('scrubber');
+                     s.value = t; s.dispatchEvent(new Event('input', {bubbles: true})); }""", t)
+    page.wait_for_timeout(50)
+    return page.inner_text("#readout")
+
+
+@pytest.mark.parametrize("which", ["two_link", "ur5"])
+def test_readout_matches_the_simulation_at_seek_times(browser, which, two_link_page,
+                                                      two_link_run, ur5_page, ur5_run):
+    path, result = {"two_link": (two_link_page, two_link_run),
+                    "ur5": (ur5_page, ur5_run[1])}[which]
+    page, _ = browser.open(path)
+    info = page.evaluate("() => TASKSPACE_FSMC_ANIMATION")
+    frame_t = np.asarray(info["frame_times_s"])
+    dt = result.settings.dt_s
+    for t in np.linspace(0, result.t[-1], 5)[[0, 1, 2, 4]].tolist() + [0.37 * result.t[-1]]:
+        text = _scrub(page, t)
+        m = READOUT.search(text)
+        assert m, text
+        shown = frame_t[np.argmin(np.abs(frame_t - min(t, frame_t[-1])))]  # nearest frame
+        k = int(round(shown / dt))
+        assert float(m["t"]) == pytest.approx(result.t[k], abs=1e-3)
+        assert float(m["e"]) == pytest.approx(np.linalg.norm(result.e[k]) * 1e3, rel=1e-3,
+                                              abs=1e-6)
+        assert m["axes"] == ", ".join(result.axes)
+        # the scrubber snaps to that frame, and the arm shows the same instant: the end
+        # effector is where the simulation had it
+        got = page.evaluate(SEEK_AND_READ, [float(page.eval_on_selector(
+            "#scrubber", "s => parseFloat(s.value)")), info["end_effector_path"]])
+        M = np.array(got["matrix"]).reshape(4, 4, order="F")
+        lin = [i for i, a in enumerate(result.axes) if a in "xyz"]
+        np.testing.assert_allclose(M[["xyz".index(result.axes[i]) for i in lin], 3],
+                                   result.x[k, lin], atol=2e-5)
+    page.close()
+
+
+def test_play_pause_button_and_scrubber_follow_the_animation(browser, two_link_page):
+    page, _ = browser.open(two_link_page, settle_ms=300)
+    # a tenth of real time: on a loaded machine a click can take a second or two
+    page.evaluate("() => { viewer.animator.mixer.timeScale = 0.1; }")
+    button = page.locator("#play")
+    if page.evaluate("() => viewer.animator.playing"):
+        button.click()  # the page starts playing: pause it
+    assert page.evaluate("() => viewer.animator.playing") is False
+    assert "play" in button.inner_text()
+    _scrub(page, 0.2)
+    button.click()
+    assert page.evaluate("() => viewer.animator.playing") is True
+    assert "pause" in button.inner_text()
+    page.wait_for_function("() => parseFloat(document.getElementById('scrubber').value) > 0.25")
+    button.click()
+    later = page.evaluate("() => parseFloat(document.getElementById('scrubber').value)")
+    assert later > 0.2  # it played on from where the scrubber was, and the scrubber followed
+    assert page.evaluate("() => viewer.animator.playing") is False
+    assert float(READOUT.search(page.inner_text("#readout"))["t"]) == pytest.approx(
+        later, abs=0.05)
+    page.close()

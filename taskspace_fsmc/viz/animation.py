@@ -333,6 +333,8 @@ def _ee_positions(robot: Robot, frame_id: int, qs: np.ndarray) -> tuple[np.ndarr
 
 #: the camera looks down on the arm from this elevation above the horizontal
 CAMERA_ELEVATION_DEG = 25.0
+#: and from this far round from the normal of a planar motion (a three-quarter view)
+CAMERA_TURN_DEG = 30.0
 #: the floor (meshcat's grid) sits at z = 0, or this far below the arm's lowest point if
 #: the arm reaches below z = 0 (a fraction of the scene's size)
 FLOOR_CLEARANCE = 0.02
@@ -344,7 +346,8 @@ def camera_placement(points: np.ndarray, plane_normal: np.ndarray | None = None)
     The camera looks at the centre of the points' bounding box from ``CAMERA_ELEVATION_DEG``
     above the horizontal, far enough back for the box's bounding sphere to fit the viewer's
     field of view. Its azimuth faces the plane of motion when the motion is planar (and the
-    plane is not horizontal), else a three-quarter view from -y. The floor is z = 0, lowered
+    plane is not horizontal), turned by ``CAMERA_TURN_DEG``, else a three-quarter view from
+    -y. The floor is z = 0, lowered
     below the arm if the arm reaches under it, so the camera is always above the floor.
 
     Returns {"position", "target", "floor_z"} in world coordinates (m), and "radius" (m),
@@ -359,6 +362,9 @@ def camera_placement(points: np.ndarray, plane_normal: np.ndarray | None = None)
         horizontal = np.asarray(plane_normal, dtype=float)[:2]
         if np.linalg.norm(horizontal) > 0.3 * np.linalg.norm(plane_normal):
             azimuth = horizontal if horizontal @ np.array([0.3, -1.0]) >= 0 else -horizontal
+            turn = np.radians(CAMERA_TURN_DEG)  # a three-quarter view of the plane
+            azimuth = np.array([[np.cos(turn), -np.sin(turn)],
+                                [np.sin(turn), np.cos(turn)]]) @ azimuth
     azimuth = azimuth / np.linalg.norm(azimuth)
     elevation = np.radians(CAMERA_ELEVATION_DEG)
     direction = np.array([azimuth[0] * np.cos(elevation), azimuth[1] * np.cos(elevation),
@@ -588,14 +594,14 @@ _PLAYER_JS = """
     play.textContent = viewer.animator.playing ? "\u275a\u275a pause" : "\u25b6 play";
     play.setAttribute("aria-pressed", viewer.animator.playing ? "true" : "false");
   }
-  function seek(t) {
+  function seek(t) {  // to the frame nearest t: the arm, the paths and the readout agree
+    var k = frameAt(t);
     viewer.animator.pause();
-    viewer.animator.seek(t);
-    scrub.value = t;
+    viewer.animator.seek(times[k]);
+    scrub.value = times[k];
     refresh();
   }
   scrub.max = A.duration_s;
-  scrub.step = 1 / A.fps;
   scrub.addEventListener("input", function () { seek(parseFloat(scrub.value)); });
   play.addEventListener("click", function () {
     if (viewer.animator.playing) { viewer.animator.pause(); }
