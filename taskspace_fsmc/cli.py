@@ -238,7 +238,8 @@ def cmd_simulate(args) -> int:
         mujoco_limits=not args.mujoco_ideal)
     outcome = run_experiment(spec, progress=args.progress)
     summary = write_metrics(outcome, args.out)
-    write_run_figures(outcome.result, outcome.robot.name, args.out, spec.settling_window_s)
+    write_run_figures(outcome.result, outcome.robot.name, args.out, spec.settling_window_s,
+                      model=outcome.plant)
     if args.html is not None:
         from taskspace_fsmc.viz.animation import write_animation
 

@@ -18,7 +18,8 @@ FIGURE_KEYS = [
     "fig3_trajectory_smc", "fig4_errors_smc", "fig5_torques_smc", "fig6_errors_fsmc",
     "fig7_torques_fsmc", "fig9_disturbance_ofsmc", "fig10_errors_ofsmc",
     "fig11_torques_ofsmc", "extra_trajectory_fsmc", "extra_sliding_smc",
-    "extra_sliding_fsmc", "extra_torque_zoom", "extra_stability",
+    "extra_sliding_fsmc", "extra_torque_zoom", "extra_stability", "extra_error_norm",
+    "extra_phase_smc", "extra_phase_fsmc", "extra_spectrum_smc", "extra_spectrum_fsmc",
 ]
 
 
@@ -65,7 +66,7 @@ def test_report_html_has_the_claims_figures_and_animations(report_dir):
     page = (out / "report.html").read_text()
     assert "<h1>Reproduction of the paper" in page
     assert "Paper: the torques chatter" in page  # the paper's claim, from report.md
-    assert page.count("<table>") == 3
+    assert page.count("<table>") == 4  # the claims summary, then one per step
     for name in figures.values():
         assert f'src="{name}"' in page
     for name in animations.values():

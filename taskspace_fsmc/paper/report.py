@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from taskspace_fsmc.io import atomic_write_text
+from taskspace_fsmc.paper.figures import PAPER_CAPTIONS
 
 
 def _fmt(values, scale=1.0, digits=3) -> str:
@@ -38,6 +39,66 @@ def torque_comparison(outcomes: dict) -> dict:
     }
 
 
+def claims(summary: dict, tc: dict | None = None) -> list[tuple[str, str, str]]:
+    """(paper claim, ours, verdict) per claim of the paper, from the reproduction's numbers.
+
+    Verdicts: "reproduced", "partly" (the effect is there, the number differs because the
+    paper leaves the scenario open), "not reproduced" (with the reason in the report).
+    """
+    steps = summary["steps"]
+    sc = summary["scenario"]
+    smc, fsmc, ofsmc = steps["smc"], steps["fsmc"], steps["ofsmc"]
+    settle = sc["settling_window_s"]
+    ratio = min(a / b if b > 0 else float("inf")
+                for a, b in zip(smc["chattering_index"], fsmc["chattering_index"], strict=True))
+    rows = []
+    smc_range = ""
+    if tc is not None:
+        smc_range = (f"; torque after {settle:g} s spans {_fmt(tc['smc_torque_range_Nm'][0])} "
+                     f"/ {_fmt(tc['smc_torque_range_Nm'][1])} N m (joints 1 / 2)")
+    rows.append(("Step 1: SMC chatters (torques over 46-786 N m, joint 1; 24-358 N m, "
+                 "joint 2)",
+                 f"chattering index {_fmt(smc['chattering_index'])} N m{smc_range}",
+                 "reproduced" if ratio > 10 else "not reproduced"))
+    after = smc["max_abs_error_after_settling_m"]
+    rows.append(("Step 1: max error 0.014 mm on X, 0.32 mm on Y",
+                 f"max abs error after {settle:g} s: {_fmt(after, 1e3)} mm (world x / z)",
+                 "partly (same order)" if max(after) < 3.2e-3 else
+                 "partly (larger; trajectory and start not given in the paper)"))
+    rows.append(("Step 2: FSMC removes the chattering",
+                 f"SMC's chattering index is {ratio:.3g} times FSMC's or more",
+                 "reproduced" if ratio > 10 else "not reproduced"))
+    conv = fsmc["convergence_time_s"]
+    rows.append(("Step 2: X error reaches zero after 0.189 s; Y error below 8e-4 mm",
+                 f"within {sc['convergence_tol_m'] * 1e3:g} mm after {_fmt(conv)} s; "
+                 f"max abs error after {settle:g} s "
+                 f"{_fmt(fsmc['max_abs_error_after_settling_m'], 1e3)} mm",
+                 "not reproduced: a small residual error remains (a smooth switching law "
+                 "cannot reach exactly zero)"))
+    if "step3_table_ii" in steps:
+        base, base_name = steps["step3_table_ii"], "Table II gains on the Step 3 scenario"
+    else:
+        base, base_name = fsmc, "Step 2"
+    better = ofsmc["mrse_m"] < base["mrse_m"]
+    gains = "our SAMBA gains" if summary.get("tuning") else "Table III gains"
+    rows.append(("Step 3: SAMBA-tuned gains give smaller errors than Step 2",
+                 f"MRSE {_fmt(ofsmc['mrse_m'], 1e3, 4)} mm with {gains} against "
+                 f"{_fmt(base['mrse_m'], 1e3, 4)} mm with {base_name}",
+                 "reproduced" if better else "not reproduced"))
+    held = {k: steps[k]["stability"]["satisfied"] for k in ("smc", "fsmc", "ofsmc")
+            if steps[k].get("stability")}
+    rows.append(("The gains satisfy the stability conditions (32)-(33)",
+                 "; ".join(f"{k.upper()}: {'hold' if v else 'fail'}" for k, v in held.items()),
+                 "reproduced" if held and all(held.values()) else "not reproduced"))
+    return rows
+
+
+def claims_table(summary: dict, tc: dict | None = None) -> str:
+    lines = ["| paper claim | ours | verdict |", "|---|---|---|"]
+    lines += [f"| {a} | {b} | {c} |" for a, b, c in claims(summary, tc)]
+    return "\n".join(lines)
+
+
 def write_report(path: Path, summary: dict, figures: dict[str, str], outcomes: dict) -> Path:
     steps = summary["steps"]
     sc = summary["scenario"]
@@ -45,12 +106,18 @@ def write_report(path: Path, summary: dict, figures: dict[str, str], outcomes: d
     smc, fsmc, ofsmc = steps["smc"], steps["fsmc"], steps["ofsmc"]
     ratio = [a / b if b > 0 else float("inf")
              for a, b in zip(smc["chattering_index"], fsmc["chattering_index"], strict=True)]
-    img = lambda key, alt: f"![{alt}]({figures[key]})"  # noqa: E731
+    def img(key: str, alt: str) -> str:
+        """The image, then its caption as an italic line (report.html shows it under it)."""
+        if key not in figures:  # a figure set without it: no broken link
+            return ""
+        caption = PAPER_CAPTIONS.get(key, alt)
+        return f"![{alt}]({figures[key]})\n*{caption}*\n"
 
     def step_table(step: dict) -> str:
         rows = [
-            ("max abs error, X / Y (mm)", _fmt(step["max_abs_error_m"], 1e3)),
-            (f"max abs error after {sc['settling_window_s']:g} s (mm)",
+            ("max abs error, world x / world z (the paper's X / Y) (mm)",
+             _fmt(step["max_abs_error_m"], 1e3)),
+            (f"max abs error after {sc['settling_window_s']:g} s, world x / world z (mm)",
              _fmt(step["max_abs_error_after_settling_m"], 1e3)),
             ("MRSE, eq 53 (mm)", _fmt(step["mrse_m"], 1e3, 4)),
             (f"convergence time to {sc['convergence_tol_m'] * 1e3:g} mm (s)",
@@ -74,6 +141,10 @@ def write_report(path: Path, summary: dict, figures: dict[str, str], outcomes: d
 
 Paper: *{summary['paper']}*. All numbers below were produced by `taskspace-fsmc reproduce`;
 `metrics.json` beside this file holds them with every setting.
+
+## Summary: the paper's claims and ours
+
+{claims_table(summary, tc)}
 
 ## Scenario (settings the paper leaves open)
 
@@ -155,8 +226,13 @@ abs(u3 - u2) over time); RMS torque changes by {_fmt(tc['step2_to_step3_rms_chan
 
 ## Chattering and stability, all steps
 
+{img('extra_error_norm', 'error norm, all steps')}
 {img('extra_torque_zoom', 'torque zoom')}
-{img('extra_stability', 'stability')}
+{img('extra_spectrum_smc', 'torque spectrum, SMC')}
+{img('extra_spectrum_fsmc', 'torque spectrum, FSMC')}
+{img('extra_phase_smc', 'phase portrait, SMC')}
+{img('extra_phase_fsmc', 'phase portrait, FSMC')}
+{img('extra_stability', 'stability conditions')}
 
 ## Where we differ from the paper, and why
 
@@ -236,7 +312,8 @@ def tuning_section(summary: dict, figures: dict[str, str]) -> str:
                     f"{t['cost']:.4g} ({t.get('message', '')}). Search box (stability-derived "
                     "lower bounds for K and A): "
                     + ", ".join(f"{k} [{lo:.3g}, {hi:.3g}]" for k, (lo, hi) in box.items()))
-    img = (f"![tuning convergence]({figures['step3_tuning_convergence']})"
+    img = (f"![tuning convergence]({figures['step3_tuning_convergence']})\n"
+           f"*{PAPER_CAPTIONS['step3_tuning_convergence']}*\n"
            if "step3_tuning_convergence" in figures else "")
     return ("## Step 3 tuning: our SAMBA beside the paper's gains\n\n"
             "All rows on the Step 3 scenario (challenging disturbance). The box for K and A "

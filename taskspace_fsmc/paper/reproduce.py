@@ -9,7 +9,7 @@ from importlib import resources
 from pathlib import Path
 
 from taskspace_fsmc.io import atomic_write_json, atomic_write_text
-from taskspace_fsmc.paper.figures import paper_figures
+from taskspace_fsmc.paper.figures import PAPER_CAPTIONS, paper_figures
 from taskspace_fsmc.paper.report import write_report
 from taskspace_fsmc.paper.scenario import PaperScenario, TuningPlan, run_paper_steps
 from taskspace_fsmc.robots import Robot, load_robot
@@ -58,7 +58,7 @@ def reproduce(out_dir: str | Path, scenario: PaperScenario | None = None,
     animations = write_step_animations(
         {k: o for k, o in outcomes.items() if k in ("smc", "fsmc", "ofsmc")}, out,
         robot=load_robot(scenario.robot))
-    write_html_report(out, summary, figures, animations)
+    write_html_report(out, summary, figures, animations, captions=PAPER_CAPTIONS)
     log(f"wrote {out / 'metrics.json'}, {out / 'report.md'}, {out / 'report.html'}, "
         f"{len(figures)} figures and {len(animations)} animations")
     return summary

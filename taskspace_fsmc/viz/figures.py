@@ -3,6 +3,19 @@
 Figures are :class:`matplotlib.figure.Figure` objects drawn on their own canvas: nothing here
 touches pyplot's global state or the user's backend, so the package works inside a notebook
 or a GUI application as it does headless.
+
+Conventions, the same in every figure:
+
+- task axes are named by the world axis they measure: "world x", "world y", "world z" and,
+  for orientation rows, "rot x", "rot y", "rot z" (rotation about the world axis);
+- tracking errors are in millimetres (mm) and milliradians (mrad), sliding variables in mm/s
+  and mrad/s; ticks never carry an offset or a "1e-5" multiplier;
+- joints are named as in the URDF (``TaskSpaceModel.joint_names``) when the figure is given
+  the model, else "joint 1", "joint 2", ...;
+- torque plots draw the URDF's effort limits and joint plots its position limits (from the
+  Pinocchio model's ``effortLimit``, ``lowerPositionLimit`` and ``upperPositionLimit``); a
+  limit far outside the data is written in the panel instead of squashing the curve;
+- :data:`CAPTIONS` says, per figure, what to look at.
 """
 
 from __future__ import annotations
@@ -14,8 +27,9 @@ from typing import Any
 import matplotlib
 import numpy as np
 from matplotlib.figure import Figure
+from matplotlib.ticker import MaxNLocator, ScalarFormatter
 
-from taskspace_fsmc.io import atomic_write_bytes
+from taskspace_fsmc.io import atomic_write_bytes, atomic_write_text
 from taskspace_fsmc.simulation import SimulationResult
 
 STYLE: dict[str, Any] = {
@@ -27,10 +41,51 @@ STYLE: dict[str, Any] = {
     "axes.spines.right": False,
     "font.size": 10,
     "lines.linewidth": 1.2,
+    "axes.formatter.useoffset": False,
+    "axes.formatter.limits": (-4, 5),
 }
-#: the paper calls world z "Y"; the labels say both
-AXIS_LABEL = {"x": "X (world x)", "y": "world y", "z": "Y (world z)", "rx": "rot x",
-              "ry": "rot y", "rz": "rot z"}
+#: the name of each task axis in every label (the paper's X, Y are world x, z)
+AXIS_LABEL = {"x": "world x", "y": "world y", "z": "world z", "rx": "rot x", "ry": "rot y",
+              "rz": "rot z"}
+LIMIT_STYLE = {"color": "C3", "ls": "--", "lw": 1.0}
+
+#: what each figure of a run shows and what to look at (the report and figures.md use them)
+CAPTIONS = {
+    "trajectory": "Desired (dashed) and actual (solid) end-effector path in the two world "
+                  "axes the reference moves along most. The inset magnifies the end of the "
+                  "run (+ desired, x actual), in a box ten times the final error wide.",
+    "errors": "Tracking error per task axis (mm, or mrad on orientation axes), over the whole "
+              "run (left) and after the settling window (right, its own scale): the residual "
+              "error the controller leaves.",
+    "error_norm": "Norm of the position error |e| (mm, log scale) against time; the dotted "
+                  "line marks the end of the settling window. A straight fall is exponential "
+                  "convergence; a floor is the residual error.",
+    "torques": "Joint torques (N m) with the URDF's effort limits (red dashed, or written in "
+               "the panel when far off scale). Fast switching between two levels is "
+               "chattering.",
+    "joints": "Joint positions (rad) with the URDF's position limits (red dashed, or written "
+              "in the panel when far off scale).",
+    "torque_spectrum": "Amplitude spectrum of each joint torque after the settling window "
+                       "(log scale). A smooth law has its energy at the reference's "
+                       "frequency; chattering shows as a broad hump or peaks at high "
+                       "frequency (marked).",
+    "sliding": "Sliding variable s = e' + lambda e per task axis (mm/s or mrad/s): it should "
+               "reach and stay near zero; its width after settling is the boundary layer.",
+    "phase": "Sliding phase portrait: s against ds/dt per task axis, from the start (circle) "
+             "to the end (square). The state reaches s = 0 and stays in a band about it; "
+             "sliding-mode chattering draws a thick vertical smear there.",
+    "disturbance": "External disturbance T_d applied to the task axes (N, or N m on "
+                   "orientation axes).",
+    "stability": "Stability conditions along the run. Left, eq (32): the uncertainty "
+                 "|Delta f_i| (N) must stay under the switching gain K_i (dashed). Right, eq "
+                 "(33): |dD_x,ii/dt| / 2 must stay under A_ii (dashed). A curve above its "
+                 "line is where the proof's condition fails.",
+}
+
+
+def axis_label(axis: str) -> str:
+    """'world x' for x, 'rot z' for rz (see :data:`AXIS_LABEL`)."""
+    return AXIS_LABEL.get(axis, axis)
 
 
 def unit(axis: str, linear: str, angular: str) -> str:
@@ -57,83 +112,394 @@ def save(fig: Figure, path: Path) -> Path:
     return atomic_write_bytes(path, buf.getvalue())
 
 
-def trajectory_figure(result: SimulationResult, title: str):
-    with styled():
-        fig, ax = new_figure(figsize=(5.2, 5.0))
-        # the two position axes along which the reference moves most
-        lin = [k for k, a in enumerate(result.axes) if not a.startswith("r")] or [0]
-        spread = np.ptp(result.x_d[:, lin], axis=0)
-        i, j = sorted(np.array(lin)[np.argsort(-spread, kind="stable")[:2]].tolist()
-                      if len(lin) >= 2 else [lin[0], lin[0]])
-        ax.plot(result.x_d[:, i], result.x_d[:, j], "k--", label="desired")
-        ax.plot(result.x[:, i], result.x[:, j], "C0", label="actual", alpha=0.85)
-        ax.plot(result.x[0, i], result.x[0, j], "o", color="C3", label="start")
-        ax.set_xlabel(f"{AXIS_LABEL[result.axes[i]]} {unit(result.axes[i], '(m)', '(rad)')}")
-        ax.set_ylabel(f"{AXIS_LABEL[result.axes[j]]} {unit(result.axes[j], '(m)', '(rad)')}")
-        ax.set_aspect("equal", adjustable="datalim")
-        ax.set_title(title)
-        ax.legend()
-    return fig
+def plain_ticks(ax, nbins: int = 5) -> None:
+    """At most ``nbins`` ticks per axis, plain numbers: no offset, no 1e-5 multiplier."""
+    for axis in (ax.xaxis, ax.yaxis):
+        if axis.get_scale() != "linear":
+            continue
+        axis.set_major_locator(MaxNLocator(nbins=nbins))
+        formatter = ScalarFormatter(useOffset=False)
+        formatter.set_scientific(False)
+        axis.set_major_formatter(formatter)
 
 
-def per_axis_figure(t, values, labels, ylabel, title, zoom_after: float | None = None):
-    """``ylabel`` is one unit for all panels or a list with one per panel."""
-    """One panel per column; with ``zoom_after`` a second column zooms on t >= zoom_after."""
+def _joint_labels(n: int, model=None) -> list[str]:
+    names = list(model.joint_names) if model is not None else []
+    return names if len(names) == n else [f"joint {j + 1}" for j in range(n)]
+
+
+def _draw_limits(ax, values: np.ndarray, low: float | None, high: float | None,
+                 unit_text: str, what: str) -> None:
+    """Dashed lines at the limits if they are near the data, else a note in the panel."""
+    finite = [v for v in (low, high) if v is not None and np.isfinite(v)]
+    if not finite:
+        return
+    span = max(float(np.ptp(values)), 1e-9)
+    lo, hi = float(np.min(values)), float(np.max(values))
+    drawn: list[float] = []
+    off: list[float] = []
+    for v in finite:
+        (drawn if lo - 2 * span <= v <= hi + 2 * span else off).append(v)
+    for k, v in enumerate(drawn):
+        ax.axhline(v, **LIMIT_STYLE, label=f"{what} limit" if k == 0 else None)
+    if off:
+        if len(off) == 2 and np.isclose(off[0], -off[1]):
+            text = f"±{abs(off[0]):g}"
+        else:
+            text = ", ".join(f"{v:g}" for v in off)
+        ax.set_title(f"{what} limit {text} {unit_text} (off scale)", fontsize=7, color="C3",
+                     loc="right", pad=2)
+
+
+def per_axis_figure(t, values, labels, ylabel, title, zoom_after: float | None = None,
+                    limits: list[tuple[float | None, float | None]] | None = None,
+                    limit_name: str = "", limit_unit: str = ""):
+    """One panel per column; with ``zoom_after`` a second column zooms on t >= zoom_after.
+
+    ``ylabel`` is one unit for all panels or a list with one per panel; ``limits`` one
+    (low, high) per panel, drawn with :func:`_draw_limits`.
+    """
+    values = np.asarray(values, dtype=float)
     n = values.shape[1]
     with styled():
         cols = 2 if zoom_after is not None else 1
         fig, axes = new_figure(n, cols, sharex="col", squeeze=False,
-                                 figsize=(9.0 if cols == 2 else 7.0, 2.2 * n + 0.6))
+                               figsize=(9.0 if cols == 2 else 7.0, 1.9 * n + 0.9))
         for r in range(n):
-            axes[r, 0].plot(t, values[:, r], color=f"C{r}")
             unit_r = ylabel[r] if isinstance(ylabel, list) else ylabel
+            axes[r, 0].plot(t, values[:, r], color=f"C{r % 10}")
             axes[r, 0].set_ylabel(f"{labels[r]}\n{unit_r}")
+            if limits is not None:
+                _draw_limits(axes[r, 0], values[:, r], *limits[r], limit_unit, limit_name)
             if zoom_after is not None:
                 mask = t >= zoom_after
-                axes[r, 1].plot(t[mask], values[mask, r], color=f"C{r}")
-                axes[r, 1].set_title(f"t >= {zoom_after:g} s", fontsize=9)
+                axes[r, 1].plot(t[mask], values[mask, r], color=f"C{r % 10}")
+                axes[r, 1].set_ylabel(unit_r)
+                if r == 0:
+                    axes[r, 1].set_title(f"after the settling window, t >= {zoom_after:g} s",
+                                         fontsize=9)
+        for ax in axes.flat:
+            plain_ticks(ax, 4 if n > 3 else 5)
         for c in range(cols):
             axes[-1, c].set_xlabel("time (s)")
         fig.suptitle(title)
+        if limits is not None and any(ax.get_legend_handles_labels()[1] for ax in axes.flat):
+            handles, names = next(ax.get_legend_handles_labels() for ax in axes.flat
+                                  if ax.get_legend_handles_labels()[1])
+            fig.legend(handles[:1], names[:1], loc="upper right", fontsize=8, frameon=False)
+        fig.tight_layout()
+    return fig
+
+
+def _error_scale(axis: str) -> tuple[float, str]:
+    return (1e3, "(mrad)") if axis.startswith("r") else (1e3, "(mm)")
+
+
+def trajectory_figure(result: SimulationResult, title: str):
+    """Desired and actual path in the two position axes the reference spans most (m), with an
+    inset magnifying the end of the run."""
+    with styled():
+        fig, ax = new_figure(figsize=(5.6, 5.2))
+        lin = [k for k, a in enumerate(result.axes) if not a.startswith("r")] or [0]
+        spread = np.ptp(result.x_d[:, lin], axis=0)
+        i, j = sorted(np.array(lin)[np.argsort(-spread, kind="stable")[:2]].tolist()
+                      if len(lin) >= 2 else [lin[0], lin[0]])
+        ax.plot(result.x_d[:, i], result.x_d[:, j], "k--", lw=1.0, label="desired")
+        ax.plot(result.x[:, i], result.x[:, j], "C0", label="actual", alpha=0.85)
+        ax.plot(result.x[0, i], result.x[0, j], "o", color="C3", label="start")
+        ax.set_xlabel(f"{axis_label(result.axes[i])} {unit(result.axes[i], '(m)', '(rad)')}")
+        ax.set_ylabel(f"{axis_label(result.axes[j])} {unit(result.axes[j], '(m)', '(rad)')}")
+        ax.set_aspect("equal", adjustable="datalim")
+        plain_ticks(ax, 5)
+        ax.set_title(title)
+        ax.legend(loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize=8, frameon=False)
+        # the inset: around the end of the run, a box ten times the final error wide
+        gap = float(np.hypot(result.x[-1, i] - result.x_d[-1, i],
+                             result.x[-1, j] - result.x_d[-1, j]))
+        if i != j and len(result.t) > 2:
+            half = max(5 * gap, 1e-5)
+            cx = (result.x[-1, i] + result.x_d[-1, i]) / 2
+            cy = (result.x[-1, j] + result.x_d[-1, j]) / 2
+            inset = ax.inset_axes((1.05, 0.05, 0.5, 0.5))
+            inset.plot(result.x_d[:, i], result.x_d[:, j], "k--", lw=1.0)
+            inset.plot(result.x[:, i], result.x[:, j], "C0")
+            inset.plot(result.x_d[-1, i], result.x_d[-1, j], "k+", ms=7)
+            inset.plot(result.x[-1, i], result.x[-1, j], "x", color="C0", ms=6)
+            inset.set_xlim(cx - half, cx + half)
+            inset.set_ylim(cy - half, cy + half)
+            inset.set_xticks([])
+            inset.set_yticks([])
+            inset.set_title(f"at t = {result.t[-1]:g} s: box {2 * half * 1e3:.2g} mm,\n"
+                            f"error {gap * 1e3:.2g} mm", fontsize=7)
         fig.tight_layout()
     return fig
 
 
 def error_figure(result: SimulationResult, title: str, settle: float):
-    labels = [f"e {AXIS_LABEL[a]}" for a in result.axes]
-    units = [unit(a, "(m)", "(rad)") for a in result.axes]
-    return per_axis_figure(result.t, result.e, labels, units, title, zoom_after=settle)
+    """Tracking error per axis in mm (mrad), whole run and after ``settle`` seconds."""
+    labels = [f"e {axis_label(a)}" for a in result.axes]
+    scales = np.array([_error_scale(a)[0] for a in result.axes])
+    units = [_error_scale(a)[1] for a in result.axes]
+    return per_axis_figure(result.t, result.e * scales, labels, units, title, zoom_after=settle)
 
 
-def torque_figure(result: SimulationResult, title: str):
-    labels = [f"u{j + 1} joint {j + 1}" for j in range(result.u.shape[1])]
-    return per_axis_figure(result.t, result.u, labels, "(N m)", title)
+def error_norm_figure(result: SimulationResult, title: str, settle: float | None = None,
+                      tolerance_m: float | None = None):
+    """|e| of the position rows in mm (and of the orientation rows in mrad), log scale."""
+    pos = [k for k, a in enumerate(result.axes) if not a.startswith("r")]
+    rot = [k for k, a in enumerate(result.axes) if a.startswith("r")]
+    floor = 1e-6
+    with styled():
+        fig, ax = new_figure(figsize=(7.0, 3.6))
+        if pos:
+            norm = np.linalg.norm(result.e[:, pos], axis=1) * 1e3
+            names = ", ".join(axis_label(result.axes[k]) for k in pos)
+            ax.semilogy(result.t, np.maximum(norm, floor), color="C0",
+                        label=f"|e| position ({names}) (mm)")
+        if rot:
+            norm_r = np.linalg.norm(result.e[:, rot], axis=1) * 1e3
+            ax.semilogy(result.t, np.maximum(norm_r, floor), color="C1",
+                        label="|e| orientation (mrad)")
+        if tolerance_m is not None:
+            ax.axhline(tolerance_m * 1e3, color="0.4", ls=":", lw=1.0,
+                       label=f"tolerance {tolerance_m * 1e3:g} mm")
+        if settle is not None:
+            ax.axvline(settle, color="0.5", ls=":", lw=1.0, label=f"settling window {settle:g} s")
+        ax.set_xlabel("time (s)")
+        ax.set_ylabel("|e| (mm; mrad)" if rot and pos else
+                      ("|e| (mrad)" if rot else "|e| (mm)"))
+        ax.set_title(title)
+        ax.legend(fontsize=8, loc="upper right", framealpha=0.9)
+        plain_ticks(ax)
+        fig.tight_layout()
+    return fig
+
+
+def torque_figure(result: SimulationResult, title: str, model=None):
+    """Joint torques (N m), named after the URDF's joints, with the effort limits when
+    ``model`` (a TaskSpaceModel) is given."""
+    n = result.u.shape[1]
+    labels = [f"τ {name}" for name in _joint_labels(n, model)]
+    limits = None
+    if model is not None:
+        effort = np.asarray(model.model.effortLimit, dtype=float)
+        if effort.shape[0] == n:
+            limits = [(-v, v) if v > 0 and np.isfinite(v) else (None, None) for v in effort]
+    return per_axis_figure(result.t, result.u, labels, "(N m)", title, limits=limits,
+                           limit_name="effort", limit_unit="N m")
+
+
+def joint_figure(result: SimulationResult, title: str, model=None):
+    """Joint positions (rad) with the URDF's position limits (for 1-dof joints)."""
+    n = result.q.shape[1]
+    labels = [f"q {name}" for name in _joint_labels(n, model)]
+    limits = None
+    if model is not None and model.model.nq == model.model.nv == n:
+        lo = np.asarray(model.model.lowerPositionLimit, dtype=float)
+        hi = np.asarray(model.model.upperPositionLimit, dtype=float)
+        limits = [(a if np.isfinite(a) and abs(a) < 1e6 else None,
+                   b if np.isfinite(b) and abs(b) < 1e6 else None) for a, b in zip(lo, hi,
+                                                                                 strict=True)]
+    return per_axis_figure(result.t, result.q, labels, "(rad)", title, limits=limits,
+                           limit_name="position", limit_unit="rad")
+
+
+def torque_spectrum_figure(result: SimulationResult, title: str, settle: float = 0.0,
+                           model=None):
+    """Amplitude spectrum (N m, log) of each joint torque for t >= settle."""
+    mask = result.t >= settle
+    u = np.asarray(result.u[mask], dtype=float)
+    dt = float(result.settings.dt_s)
+    n = u.shape[1]
+    names = _joint_labels(n, model)
+    with styled():
+        fig, axes = new_figure(n, 1, sharex=True, squeeze=False,
+                               figsize=(7.0, 1.8 * n + 0.9))
+        if len(u) < 8:
+            axes[0, 0].text(0.5, 0.5, "run too short after the settling window",
+                            ha="center", transform=axes[0, 0].transAxes)
+        else:
+            window = np.hanning(len(u))
+            freqs = np.fft.rfftfreq(len(u), dt)
+            for j in range(n):
+                x = (u[:, j] - u[:, j].mean()) * window
+                amp = 2 * np.abs(np.fft.rfft(x)) / window.sum()
+                ax = axes[j, 0]
+                ax.semilogy(freqs[1:], np.maximum(amp[1:], 1e-12), color=f"C{j % 10}", lw=0.8)
+                ax.set_ylabel(f"|τ {names[j]}|\n(N m)")
+                high = freqs > 10.0  # above the references' frequencies: where chattering is
+                if np.any(high[1:]):
+                    k = int(np.argmax(np.where(high, amp, -1.0)))
+                    ax.plot(freqs[k], amp[k], "v", color="C3", ms=5)
+                    ax.annotate(f"{freqs[k]:.0f} Hz: {amp[k]:.2g} N m", (freqs[k], amp[k]),
+                                textcoords="offset points", xytext=(4, 4), fontsize=7)
+        axes[-1, 0].set_xlabel(f"frequency (Hz), up to the Nyquist {0.5 / dt:g} Hz")
+        axes[-1, 0].set_xscale("log")
+        fig.suptitle(title)
+        fig.tight_layout()
+    return fig
 
 
 def sliding_figure(result: SimulationResult, title: str, settle: float):
-    labels = [f"s {AXIS_LABEL[a]}" for a in result.axes]
-    units = [unit(a, "(m/s)", "(rad/s)") for a in result.axes]
-    return per_axis_figure(result.t, result.s, labels, units, title, zoom_after=settle)
+    labels = [f"s {axis_label(a)}" for a in result.axes]
+    units = [unit(a, "(mm/s)", "(mrad/s)") for a in result.axes]
+    return per_axis_figure(result.t, result.s * 1e3, labels, units, title, zoom_after=settle)
+
+
+def phase_figure(result: SimulationResult, title: str):
+    """s against ds/dt per task axis (mm/s against mm/s^2), or e against de/dt for a
+    controller without a sliding variable."""
+    use_s = bool(np.any(result.s))
+    y = np.asarray(result.s if use_s else result.e, dtype=float) * 1e3
+    dt = float(result.settings.dt_s)
+    ydot = np.gradient(y, dt, axis=0)
+    n = y.shape[1]
+    cols = min(n, 3)
+    rows = int(np.ceil(n / cols))
+    name = "s" if use_s else "e"
+    with styled():
+        fig, axes = new_figure(rows, cols, squeeze=False, figsize=(3.3 * cols, 3.0 * rows + 0.6))
+        for k in range(n):
+            ax = axes[k // cols, k % cols]
+            a = result.axes[k]
+            u = unit(a, "mm", "mrad")
+            ax.plot(y[:, k], ydot[:, k], color=f"C{k % 10}", lw=0.7)
+            ax.plot(y[0, k], ydot[0, k], "o", color="k", ms=4)
+            ax.plot(y[-1, k], ydot[-1, k], "s", color="k", ms=4)
+            ax.axvline(0, color="0.5", lw=0.6)
+            ax.axhline(0, color="0.5", lw=0.6)
+            ax.set_xlabel(f"{name} {axis_label(a)} ({u}/s)" if use_s
+                          else f"{name} {axis_label(a)} ({u})")
+            ax.set_ylabel(f"d{name}/dt ({u}/s²)" if use_s else f"d{name}/dt ({u}/s)")
+            plain_ticks(ax, 4)
+        for k in range(n, rows * cols):
+            axes[k // cols, k % cols].set_visible(False)
+        fig.suptitle(title)
+        fig.tight_layout()
+    return fig
 
 
 def disturbance_figure(result: SimulationResult, title: str):
-    labels = [f"T_d {AXIS_LABEL[a]}" for a in result.axes]
+    labels = [f"T_d {axis_label(a)}" for a in result.axes]
     units = [unit(a, "(N)", "(N m)") for a in result.axes]
     return per_axis_figure(result.t, result.disturbance, labels, units, title)
 
 
+def stability_figure(traces: dict, gains: dict, axes_names: list[str] | tuple[str, ...] | None
+                     = None, title: str = "Stability conditions (32) and (33) along the run"):
+    """Both conditions per task axis, for one or several runs.
+
+    Left column, eq (32): |Delta f_i| (N) against K_i. Right column, eq (33):
+    |dD_x,ii/dt| / 2 against A_ii (N s/m). ``traces``/``gains``: {run label: StabilityTrace /
+    gains dict (lam, K, A)}. Each run has its colour; its gain is a dashed line of that colour
+    with its value in the legend, so equal gains of two runs stay readable.
+    """
+    n = next(iter(traces.values())).delta_f.shape[1]
+    names = list(axes_names) if axes_names is not None else [f"axis {i + 1}" for i in range(n)]
+    dashes = [(6, 3), (2, 2), (8, 2, 2, 2), (4, 4)]
+    with styled():
+        fig, axes = new_figure(n, 2, sharex=True, squeeze=False,
+                               figsize=(10.0, 2.1 * n + 1.4))
+        for c, (label, tr) in enumerate(traces.items()):
+            K = np.asarray(gains[label]["K"], dtype=float)
+            A = np.asarray(gains[label]["A"], dtype=float)
+            half_dd = 0.5 * np.abs(np.diagonal(tr.dDx_dt, axis1=1, axis2=2))
+            for i in range(n):
+                lin = not str(names[i]).startswith("rot")
+                axes[i, 0].semilogy(tr.t, np.maximum(np.abs(tr.delta_f[:, i]), 1e-9),
+                                    color=f"C{c}", lw=0.9,
+                                    label=f"|Δf| {label}" if i == 0 else None)
+                axes[i, 0].axhline(K[i], color=f"C{c}", lw=1.3, dashes=dashes[c % 4],
+                                   label=f"K {label} = {K[i]:.3g}")
+                axes[i, 1].semilogy(tr.t, np.maximum(half_dd[:, i], 1e-9), color=f"C{c}",
+                                    lw=0.9, label=f"|dD/dt|/2 {label}" if i == 0 else None)
+                axes[i, 1].axhline(A[i, i], color=f"C{c}", lw=1.3, dashes=dashes[c % 4],
+                                   label=f"A {label} = {A[i, i]:.3g}")
+                axes[i, 0].set_ylabel(f"{names[i]}\n{'(N)' if lin else '(N m)'}")
+                _log_floor(axes[i, 0], np.abs(tr.delta_f[:, i]), K[i])
+                _log_floor(axes[i, 1], half_dd[:, i], A[i, i])
+                axes[i, 1].set_ylabel("(N s/m)" if lin else "(N m s/rad)")
+        axes[0, 0].set_title("(32): |Δf_i| must stay below K_i", fontsize=9)
+        axes[0, 1].set_title("(33): |dD_x,ii/dt| / 2 must stay below A_ii", fontsize=9)
+        for c in range(2):
+            axes[-1, c].set_xlabel("time (s)")
+        # legends under the panels, off the data
+        for c in range(2):
+            handles, labels = [], []
+            for i in range(n):
+                for h, lab in zip(*axes[i, c].get_legend_handles_labels(), strict=True):
+                    if lab not in labels:
+                        handles.append(h)
+                        labels.append(lab)
+            axes[-1, c].legend(handles, labels, loc="upper center", bbox_to_anchor=(0.5, -0.35),
+                               ncol=2, fontsize=7, frameon=False)
+        fig.suptitle(title)
+        fig.tight_layout()
+    return fig
 
 
-def write_run_figures(result: SimulationResult, name: str, out_dir: str | Path,
-                      settle: float) -> dict[str, Path]:
-    """The figures of one run (trajectory, errors, torques, disturbance, sliding variable)."""
-    out = Path(out_dir)
+def _log_floor(ax, data: np.ndarray, line: float) -> None:
+    """Start a log axis a decade under the data's 2nd percentile (not at a lone near-zero
+    sample), and at most four decades under the line."""
+    positive = data[data > 0]
+    low = float(np.percentile(positive, 2)) if positive.size else line
+    bottom = max(min(low, line) / 10, line * 1e-4) if line > 0 else low / 10
+    previous = getattr(ax, "_taskspace_floor", None)  # several runs share the panel
+    bottom = bottom if previous is None else min(previous, bottom)
+    ax._taskspace_floor = bottom  # type: ignore[attr-defined]
+    ax.set_ylim(bottom=bottom)
+
+
+def run_stability_trace(result: SimulationResult, model, stride: int = 10):
+    """The stability trace of a run of a sliding-mode law on its true ``model``, or None."""
+    gains = result.gains or {}
+    if not all(k in gains for k in ("lam", "K", "A")) or model is None:
+        return None
+    from taskspace_fsmc.stability import stability_trace
+
+    return stability_trace(result, model, np.asarray(gains["lam"], dtype=float), stride=stride)
+
+
+def run_figures(result: SimulationResult, name: str, settle: float, model=None,
+                trace=None, tolerance_m: float | None = None) -> dict[str, Figure]:
+    """The figures of one run, {key: Figure}; keys as in :data:`CAPTIONS`.
+
+    ``model`` (the plant's TaskSpaceModel) names the joints, draws their limits and gives
+    the stability trace when ``trace`` is None.
+    """
     figures = {
         "trajectory": trajectory_figure(result, f"{name}: desired and actual"),
         "errors": error_figure(result, f"{name}: tracking error", settle),
-        "torques": torque_figure(result, f"{name}: joint torques"),
+        "error_norm": error_norm_figure(result, f"{name}: tracking error norm", settle,
+                                        tolerance_m),
+        "torques": torque_figure(result, f"{name}: joint torques", model),
+        "joints": joint_figure(result, f"{name}: joint positions", model),
+        "torque_spectrum": torque_spectrum_figure(
+            result, f"{name}: torque spectrum after {settle:g} s", settle, model),
         "disturbance": disturbance_figure(result, f"{name}: disturbance"),
+        "phase": phase_figure(result, f"{name}: phase portrait"),
     }
     if np.any(result.s):  # controllers without a sliding variable record zeros
         figures["sliding"] = sliding_figure(result, f"{name}: sliding variable", settle)
-    return {key: save(fig, out / f"{key}.png") for key, fig in figures.items()}
+    if trace is None:
+        trace = run_stability_trace(result, model)
+    if trace is not None:
+        figures["stability"] = stability_figure({name: trace}, {name: result.gains},
+                                                [axis_label(a) for a in result.axes])
+    return figures
+
+
+def write_run_figures(result: SimulationResult, name: str, out_dir: str | Path,
+                      settle: float, model=None, trace=None) -> dict[str, Path]:
+    """Write the figures of one run as PNGs, and figures.md: each with its caption.
+
+    Returns {key: path}. See :func:`run_figures` for ``model`` and ``trace``.
+    """
+    out = Path(out_dir)
+    figures = run_figures(result, name, settle, model, trace)
+    paths = {key: save(fig, out / f"{key}.png") for key, fig in figures.items()}
+    lines = [f"# Figures of {name}", ""]
+    for key in figures:
+        lines += [f"![{key}]({key}.png)", "", f"*{key}.png*: {CAPTIONS[key]}", ""]
+    atomic_write_text(out / "figures.md", "\n".join(lines))
+    return paths

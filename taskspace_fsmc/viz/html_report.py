@@ -24,12 +24,27 @@ th, td { border: 1px solid #ccc; padding: .25rem .6rem; text-align: left; }
 th { background: #f3f3f3; }
 figure { margin: 1rem 0; }
 figure img { max-width: 100%; height: auto; border: 1px solid #eee; }
-figcaption { font-size: .85rem; color: #555; }
-code { background: #f4f4f4; padding: 0 .2rem; border-radius: 3px; }
+figcaption { font-size: .88rem; color: #444; max-width: 46rem; }
+code { background: #f4f4f4; padding: 0 .2rem; border-radius: 3px; overflow-wrap: anywhere; }
+.table-wrap { overflow-x: auto; -webkit-overflow-scrolling: touch; max-width: 100%; }
 .animation iframe { width: 100%; height: 420px; border: 1px solid #ccc; }
+.verdict-reproduced { color: #1a7f37; font-weight: 600; }
+.verdict-partly { color: #9a6700; font-weight: 600; }
+.verdict-not { color: #cf222e; font-weight: 600; }
+img, iframe, table { max-width: 100%; }
+p, li { overflow-wrap: break-word; }
+@media (max-width: 640px) {
+  body { padding: .6rem; font-size: 15px; }
+  h1 { font-size: 1.35rem; }
+  h2 { font-size: 1.15rem; }
+  table { font-size: .8rem; }
+  th, td { padding: .2rem .35rem; }
+  .animation iframe { height: 70vw; min-height: 260px; }
+}
 """
 
 _IMAGE = re.compile(r"^!\[([^\]]*)\]\(([^)\s]+)\)$")
+_CAPTION = re.compile(r"^\*[^*].*[^*]\*$")
 
 
 def _inline(text: str) -> str:
@@ -69,10 +84,15 @@ def markdown_to_html(text: str) -> str:
                 image = _IMAGE.match(lines[i].strip())
                 assert image is not None  # the loop condition matched it
                 alt, src = image.groups()
-                out.append(f'<figure><img src="{html.escape(src)}" alt="{html.escape(alt)}" '
-                           f'loading="lazy"><figcaption>{html.escape(alt)}</figcaption>'
-                           "</figure>")
                 i += 1
+                caption = html.escape(alt)
+                # an italic line right under the image is its caption
+                nxt = lines[i].strip() if i < len(lines) else ""
+                if _CAPTION.match(nxt):
+                    caption = _inline(nxt[1:-1])
+                    i += 1
+                out.append(f'<figure><img src="{html.escape(src)}" alt="{html.escape(alt)}" '
+                           f'loading="lazy"><figcaption>{caption}</figcaption></figure>')
         elif line.lstrip().startswith("|"):
             rows = []
             while i < len(lines) and lines[i].lstrip().startswith("|"):
@@ -99,18 +119,27 @@ def markdown_to_html(text: str) -> str:
     return "\n".join(out)
 
 
+def _cell(text: str) -> str:
+    """A table cell; a verdict ("reproduced", "partly ...", "not reproduced ...") is coloured."""
+    for prefix, css in (("reproduced", "verdict-reproduced"), ("partly", "verdict-partly"),
+                        ("not reproduced", "verdict-not")):
+        if text.startswith(prefix):
+            return f'<td class="{css}">{_inline(text)}</td>'
+    return f"<td>{_inline(text)}</td>"
+
+
 def _table(rows: list[list[str]]) -> str:
     if len(rows) >= 2 and all(re.fullmatch(r":?-{3,}:?", c) for c in rows[1]):
         head, body = rows[0], rows[2:]
     else:
         head, body = None, rows
-    parts = ["<table>"]
+    parts = ['<div class="table-wrap"><table>']
     if head:
         parts.append("<thead><tr>" + "".join(f"<th>{_inline(c)}</th>" for c in head)
                      + "</tr></thead>")
     parts.append("<tbody>" + "".join(
-        "<tr>" + "".join(f"<td>{_inline(c)}</td>" for c in row) + "</tr>" for row in body)
-        + "</tbody></table>")
+        "<tr>" + "".join(_cell(c) for c in row) + "</tr>" for row in body)
+        + "</tbody></table></div>")
     return "".join(parts)
 
 
@@ -133,18 +162,20 @@ def _animation_section(summary: dict, animations: dict[str, str], embed: bool) -
     return "\n".join(parts)
 
 
-def _extra_figures(body: str, figures: dict[str, str]) -> str:
+def _extra_figures(body: str, figures: dict[str, str], captions: dict[str, str]) -> str:
     extra = [(k, f) for k, f in figures.items() if f'src="{html.escape(f)}"' not in body]
     if not extra:
         return ""
     return "<h2>More figures</h2>\n" + "\n".join(
         f'<figure><img src="{html.escape(f)}" alt="{html.escape(k)}" loading="lazy">'
-        f"<figcaption>{html.escape(k)}</figcaption></figure>" for k, f in extra)
+        f"<figcaption>{html.escape(captions.get(k, k))}</figcaption></figure>"
+        for k, f in extra)
 
 
 def write_html_report(out_dir: str | Path, summary: dict, figures: dict[str, str],
                       animations: dict[str, str], *, markdown: str | None = None,
-                      embed_animations: bool = True) -> Path:
+                      embed_animations: bool = True,
+                      captions: dict[str, str] | None = None) -> Path:
     """Write ``report.html`` into ``out_dir`` beside report.md.
 
     Args:
@@ -155,6 +186,7 @@ def write_html_report(out_dir: str | Path, summary: dict, figures: dict[str, str
         animations: {step key: file name} of HTML animations in out_dir.
         markdown: the report's Markdown; default: out_dir/report.md.
         embed_animations: also show each animation in an iframe (else links only).
+        captions: {figure key: caption} for the figures the Markdown does not show.
 
     Returns:
         The path of report.html.
@@ -168,7 +200,7 @@ def write_html_report(out_dir: str | Path, summary: dict, figures: dict[str, str
         body = body[:first_step] + section + "\n" + body[first_step:]
     else:
         body += "\n" + section
-    body += "\n" + _extra_figures(body, figures)
+    body += "\n" + _extra_figures(body, figures, captions or {})
     title = html.escape(summary.get("paper", "Reproduction report"))
     page = f"""<!DOCTYPE html>
 <html lang="en">

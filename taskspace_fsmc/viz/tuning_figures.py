@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from matplotlib.ticker import LogFormatterSciNotation, LogLocator, MaxNLocator
+
 from taskspace_fsmc.viz.figures import new_figure, styled
 
 
@@ -19,14 +21,23 @@ def convergence_figure(runs: dict, title: str = "SAMBA tuning convergence",
             nfev = [r.nfev for r in records]
             costs = [r.best_cost for r in records]
             scale = costs[0] if relative and costs and costs[0] > 0 else 1.0
-            ax.plot(nfev, [v / scale for v in costs], color=f"C{c}", label=label)
+            ax.plot(nfev, [v / scale for v in costs], color=f"C{c}", label=label,
+                    drawstyle="steps-post")
             axp.plot(nfev, [r.pr1 for r in records], color=f"C{c}", label=f"Pr1 {label}")
             axp.plot(nfev, [r.pr2 for r in records], color=f"C{c}", ls="--",
                      label=f"Pr2 {label}")
         ax.set_yscale("log")
+        # labelled ticks at 1, 2 and 5 times each power of ten, so a run that improves by
+        # less than a decade still has several; the x axis starts at zero evaluations
+        ax.yaxis.set_major_locator(LogLocator(subs=(1.0, 2.0, 5.0)))
+        ax.yaxis.set_major_formatter(LogFormatterSciNotation(labelOnlyBase=False))
+        ax.yaxis.set_minor_formatter(LogFormatterSciNotation(labelOnlyBase=False,
+                                                             minor_thresholds=(2, 0.5)))
+        axp.set_xlim(left=0)
+        axp.xaxis.set_major_locator(MaxNLocator(nbins=6, integer=True))
         ax.set_ylabel("best cost / first iteration's" if relative else "best cost (m for MRSE)")
         ax.set_title(title)
-        ax.legend()
+        ax.legend(fontsize=8, loc="upper right", framealpha=0.9)
         axp.set_ylabel("modification\nprobability")
         axp.set_xlabel("evaluations (rollouts)")
         axp.set_ylim(0, 1)
