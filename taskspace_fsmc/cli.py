@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 import sys
 from pathlib import Path
 
@@ -26,11 +27,61 @@ class UserError(Exception):
     """A bad command-line value, reported in one line."""
 
 
+class DefaultsHelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """Every option's help ends with its default, unless the help already says it."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        if "default" in text.lower() or action.default in (None, False, argparse.SUPPRESS):
+            return text
+        if action.option_strings or action.nargs in (argparse.OPTIONAL, argparse.ZERO_OR_MORE):
+            return f"{text} (default: %(default)s)"
+        return text
+
+
+#: a value that starts like a negative number: -0.3, -.5, -1e-3, -0.3,1.2
+_NEGATIVE_VALUE = re.compile(r"^-(\d|\.\d)")
+
+
 class OneLineParser(argparse.ArgumentParser):
-    """argparse that reports a bad argument in one line instead of usage plus message."""
+    """argparse that reports a bad argument in one line instead of usage plus message, shows
+    defaults in --help, and takes negative values after an option (``--q -0.3,1.2``)."""
+
+    def __init__(self, *args, **kwargs):
+        kwargs.setdefault("formatter_class", DefaultsHelpFormatter)
+        super().__init__(*args, **kwargs)
 
     def error(self, message: str):  # noqa: D102
         raise UserError(f"{self.prog}: {message} (see --help)")
+
+    def parse_known_args(self, args=None, namespace=None):  # noqa: D102
+        return super().parse_known_args(self._join_negative_values(args), namespace)
+
+    def _join_negative_values(self, args):
+        """``--opt -0.3,1.2`` -> ``--opt=-0.3,1.2`` for options that take one value.
+
+        argparse reads a token that starts with '-' and is not a plain number (a
+        comma-separated vector is not) as an option, so ``--q -0.3,1.2`` failed with
+        "expected one argument"; joining the two is what ``--q=-0.3,1.2`` always did.
+        """
+        if args is None:
+            args = sys.argv[1:]
+        args = list(args)
+        out, i = [], 0
+        while i < len(args):
+            token = args[i]
+            action = self._option_string_actions.get(token) if isinstance(token, str) else None
+            if (action is not None and action.nargs is None and i + 1 < len(args)
+                    and isinstance(args[i + 1], str) and _NEGATIVE_VALUE.match(args[i + 1])):
+                out.append(f"{token}={args[i + 1]}")
+                i += 2
+                continue
+            if token == "--":
+                out.extend(args[i:])
+                break
+            out.append(token)
+            i += 1
+        return out
 
 
 def _floats(text: str) -> np.ndarray:
@@ -53,18 +104,22 @@ def build_parser() -> argparse.ArgumentParser:
 
     rep = sub.add_parser("reproduce", help="run the paper's three simulation steps",
                          description="Run Steps 1-3 of the paper on its two-link arm and write "
-                                     "metrics.json, report.md and the figures into --out.")
-    rep.add_argument("--out", required=True, type=Path, help="output folder (created)")
+                                     "metrics.json, report.md, report.html, the figures and "
+                                     "one HTML animation per step into --out. Takes about two "
+                                     "minutes on two cores with the default budget.")
+    rep.add_argument("--out", required=True, type=Path, metavar="DIR",
+                     help="output folder (created; files in it are replaced)")
     rep.add_argument("--progress", action="store_true", help="show a progress bar per run")
-    rep.add_argument("--duration", type=float, default=None,
-                     help="simulated seconds per step (default: the scenario's 10 s)")
+    rep.add_argument("--duration", type=float, default=None, metavar="SECONDS",
+                     help="simulated seconds per step, > the 1 s settling window (default: "
+                          "the scenario's 10 s)")
     rep.add_argument("--budget", type=int, default=None,
                      help="SAMBA rollouts per tuning run in Step 3 (default: "
                           f"{DEFAULT_REPRODUCE_BUDGET['compiled']} with the compiled kernel, "
                           f"{DEFAULT_REPRODUCE_BUDGET['python']} without); 0 keeps the paper's "
                           "Table III gains")
-    rep.add_argument("--population", type=int, default=20, help="SAMBA bats (default 20)")
-    rep.add_argument("--seed", type=int, default=0, help="SAMBA seed (default 0)")
+    rep.add_argument("--population", type=int, default=20, help="SAMBA bats, >= 4")
+    rep.add_argument("--seed", type=int, default=0, help="SAMBA's random seed")
     rep.add_argument("--workers", type=int, default=None,
                      help="worker processes for tuning (default: one per core)")
 
@@ -72,17 +127,22 @@ def build_parser() -> argparse.ArgumentParser:
         "simulate", help="closed-loop simulation of any arm",
         description="Simulate a task-space controller on any arm. Every option has a default: "
                     "a 10 cm circle starting at the end-effector's home position, gains from "
-                    "the task-space inertia, link masses of the estimate 10 %% too heavy, 5 N "
-                    "on each position axis. Writes metrics.json and figures into --out.")
+                    "the task-space inertia, link masses of the estimate 10 % too heavy (unless "
+                    "the robot ships an estimate), 5 N "
+                    "on each position axis. Writes metrics.json, the figures (PNG) and "
+                    "figures.md (their captions) into --out. Vectors are comma-separated, "
+                    "negative values welcome: --q0 -0.3,1.2.")
     sim.add_argument("--robot", default="two_link",
-                     help="robots/ name, URDF path or example-robot-data arm (default two_link)")
+                     help="robots/ name (two_link, ...), URDF path, or example-robot-data arm "
+                          "(ur5, panda, xarm7, ...); default two_link")
     sim.add_argument("--frame", default=None, help="end-effector frame (default: the robot's)")
     sim.add_argument("--task", default=None,
-                     help="position, pose, or axes like x,z,rz (default: the robot's position "
-                          "axes)")
+                     help="position, pose, or task axes from x,y,z,rx,ry,rz like x,z,rz "
+                          "(default: the robot's position axes)")
     sim.add_argument("--trajectory", default="circle",
-                     help="circle, point-to-point, or a CSV file (t, then one column per "
-                          "position axis)")
+                     help="circle, point-to-point, or a CSV file with a header: t (s), then "
+                          "one column per position axis of the task (m), e.g. "
+                          "examples/circle_xz.csv")
     sim.add_argument("--plant", default="pinocchio", choices=("pinocchio", "mujoco"),
                      help="what integrates the true arm: ours (pinocchio, default) or the same "
                           "URDF compiled by MuJoCo (needs pip install 'taskspace-fsmc[mujoco]')")
@@ -90,20 +150,35 @@ def build_parser() -> argparse.ArgumentParser:
                      help="with --plant mujoco: no joint ranges, damping or torque saturation "
                           "(the ideal arm our plant integrates)")
     sim.add_argument("--controller", default=FuzzySlidingModeController.name,
-                     choices=list(CONTROLLERS))
-    sim.add_argument("--gains", type=Path, default=None,
-                     help="JSON gains file (e.g. tune's best_gains.json)")
-    sim.add_argument("--uncertainty", type=Path, default=None,
+                     choices=list(CONTROLLERS),
+                     help="control law: " + ", ".join(CONTROLLERS) + " (default "
+                          f"{FuzzySlidingModeController.name})")
+    sim.add_argument("--gains", type=Path, default=None, metavar="FILE",
+                     help='JSON gains file: {"controller": "fsmc", "gains": {"lam": [...], '
+                          '"K": [...], "A": [[...]], "gamma1": g, "gamma2": g}}, one value per '
+                          "task axis, e.g. tune's best_gains.json or examples/gains_two_link."
+                          "json (default: derived from the task-space inertia)")
+    sim.add_argument("--uncertainty", type=Path, default=None, metavar="FILE",
                      help='JSON {"model": {mass_scale, com_shift_m, length_scale, payload_kg, '
                           '...}, "plant": {viscous, coulomb, position_noise_m, delay_steps, '
-                          '...}}')
+                          '...}}, e.g. examples/unc.json (default: the robot\'s shipped '
+                          "estimate, else link masses x 1.1)")
     sim.add_argument("--disturbance", default="constant", choices=["constant", "challenging",
-                                                                   "none"])
-    sim.add_argument("--radius", type=float, default=0.1, help="circle radius (m), default 0.1")
-    sim.add_argument("--duration", type=float, default=6.0, help="simulated seconds (default 6)")
-    sim.add_argument("--dt", type=float, default=1e-3, help="control period (s), default 0.001")
-    sim.add_argument("--q0", type=_floats, default=None, help="start configuration (rad)")
-    sim.add_argument("--out", required=True, type=Path, help="output folder (created)")
+                                                                   "none"],
+                     help="constant: 5 N on every position axis; challenging: the paper's "
+                          "Step 3 profile (steps, a 0.5 Hz sinusoid, an 8 Hz burst); none")
+    sim.add_argument("--radius", type=float, default=0.1, metavar="M",
+                     help="circle radius (m)")
+    sim.add_argument("--duration", type=float, default=6.0, metavar="SECONDS",
+                     help="simulated seconds")
+    sim.add_argument("--dt", type=float, default=1e-3, metavar="SECONDS",
+                     help="control period (s)")
+    sim.add_argument("--q0", type=_floats, default=None, metavar="Q1,Q2,...",
+                     help="start configuration, comma-separated, one value per joint "
+                          "coordinate (rad or m), e.g. --q0 -0.3,1.2 (default: the robot's "
+                          "home)")
+    sim.add_argument("--out", required=True, type=Path, metavar="DIR",
+                     help="output folder (created)")
     sim.add_argument("--progress", action="store_true", help="show a progress bar")
     sim.add_argument("--no-reference-check", action="store_true",
                      help="skip the check, before the run, that the trajectory stays within "
@@ -123,12 +198,17 @@ def build_parser() -> argparse.ArgumentParser:
                     "with the result of an uninterrupted one.")
     # the settings a run's result depends on default to None here, so that --resume can tell
     # the ones given on its command line (TUNE_DEFAULTS fills in the rest)
-    tun.add_argument("--robot", default=None, help="robot (default two_link)")
-    tun.add_argument("--frame", default=None, help="end-effector frame")
-    tun.add_argument("--task", default=None, help="position, pose or axes (default position)")
-    tun.add_argument("--budget", type=int, default=None, help="rollouts (default 200)")
-    tun.add_argument("--population", type=int, default=None, help="bats (default 20)")
-    tun.add_argument("--seed", type=int, default=None, help="seed (default 0)")
+    tun.add_argument("--robot", default=None,
+                     help="robots/ name, URDF path or example-robot-data arm (default "
+                          "two_link)")
+    tun.add_argument("--frame", default=None, help="end-effector frame (default: the robot's)")
+    tun.add_argument("--task", default=None,
+                     help="position, pose or axes like x,z,rz (default: position)")
+    tun.add_argument("--budget", type=int, default=None, metavar="N",
+                     help="rollouts, >= 1 (default 200)")
+    tun.add_argument("--population", type=int, default=None, metavar="N",
+                     help="bats, >= 4 (default 20)")
+    tun.add_argument("--seed", type=int, default=None, help="random seed (default 0)")
     where = tun.add_mutually_exclusive_group()
     where.add_argument("--workers", type=int, default=None,
                        help="local worker processes (default: one process running the compiled "
@@ -137,26 +217,34 @@ def build_parser() -> argparse.ArgumentParser:
                        help="run on an existing Dask cluster, e.g. tcp://10.0.0.5:8786")
     where.add_argument("--local-dask", type=int, default=None, metavar="N",
                        help="start a local Dask cluster of N workers on 127.0.0.1")
-    tun.add_argument("--tls-ca", default=None, help="TLS CA file for --dask-scheduler tls://")
-    tun.add_argument("--tls-cert", default=None, help="TLS client certificate")
-    tun.add_argument("--tls-key", default=None, help="TLS client key")
-    tun.add_argument("--duration", type=float, default=None,
-                     help="rollout length (s); default: the scenario's")
-    tun.add_argument("--disturbance", default=None, choices=["constant", "challenging", "none"])
+    tun.add_argument("--tls-ca", default=None, metavar="FILE",
+                     help="TLS CA file (PEM) for --dask-scheduler tls://... (default: none)")
+    tun.add_argument("--tls-cert", default=None, metavar="FILE",
+                     help="TLS client certificate (PEM) (default: none)")
+    tun.add_argument("--tls-key", default=None, metavar="FILE",
+                     help="TLS client key (PEM) (default: none)")
+    tun.add_argument("--duration", type=float, default=None, metavar="SECONDS",
+                     help="rollout length (s); default: the scenario's (10 s for two_link, "
+                          "6 s otherwise)")
+    tun.add_argument("--disturbance", default=None, choices=["constant", "challenging", "none"],
+                     help="default: challenging for two_link's paper scenario, constant "
+                          "otherwise")
     tun.add_argument("--full-A", action="store_true", default=None,
-                     help="tune a full positive-definite A")
+                     help="tune a full positive-definite A (default: diagonal)")
     tun.add_argument("--torque-weight", type=float, default=None,
-                     help="cost weight on mean RMS torque (m per N m)")
+                     help="cost weight on mean RMS torque (m per N m; default 0)")
     tun.add_argument("--chattering-weight", type=float, default=None,
-                     help="cost weight on the chattering index (m per N m)")
+                     help="cost weight on the chattering index (m per N m; default 0)")
     tun.add_argument("--violation-weight", type=float, default=None,
-                     help="cost weight on torque above the URDF limits (m per N m)")
-    tun.add_argument("--samples", type=int, default=None,
-                     help="perturbed plants to take the cost over (masses +-10 %%)")
-    tun.add_argument("--aggregate", default=None, choices=["mean", "worst"])
+                     help="cost weight on torque above the URDF limits (m per N m; default 0)")
+    tun.add_argument("--samples", type=int, default=None, metavar="N",
+                     help="perturbed plants to take the cost over (masses +-10 %%; default 0: "
+                          "the nominal plant only)")
+    tun.add_argument("--aggregate", default=None, choices=["mean", "worst"],
+                     help="how --samples' costs combine (default mean)")
     tun.add_argument("--margin", type=float, default=None,
                      help="stability margin on the K and A lower bounds (default 1.2)")
-    tun.add_argument("--out", default=None, type=Path,
+    tun.add_argument("--out", default=None, type=Path, metavar="DIR",
                      help="output folder (created); required unless --resume")
     tun.add_argument("--overwrite", action="store_true",
                      help="start a new run in --out even if it holds an unfinished one "
@@ -173,9 +261,12 @@ def build_parser() -> argparse.ArgumentParser:
     ins.add_argument("--robot", required=True, help="robots/ name, URDF path or "
                                                      "example-robot-data arm (ur5, panda, ...)")
     ins.add_argument("--frame", default=None, help="end-effector frame (default: the robot's)")
-    ins.add_argument("--axes", default=None, help="task axes, e.g. xz or xyz (default: robot's)")
-    ins.add_argument("--q", required=True, type=_floats, help="joint positions, comma-separated")
-    ins.add_argument("--qd", type=_floats, default=None, help="joint velocities (default 0)")
+    ins.add_argument("--axes", default=None,
+                     help="task axes, e.g. xz, xyz or x,y,z,rz (default: the robot's)")
+    ins.add_argument("--q", required=True, type=_floats, metavar="Q1,Q2,...",
+                     help="joint positions (rad or m), comma-separated, e.g. --q -0.3,1.2")
+    ins.add_argument("--qd", type=_floats, default=None, metavar="V1,V2,...",
+                     help="joint velocities (rad/s or m/s), comma-separated (default: zeros)")
     ins.add_argument("--estimated", action="store_true", help="use the estimated model")
     ins.add_argument("--json", action="store_true", help="print JSON")
     return parser
@@ -235,7 +326,8 @@ def cmd_simulate(args) -> int:
         q0=tuple(args.q0) if args.q0 is not None else None,
         settling_window_s=min(1.0, args.duration / 2),
         check_reference=not args.no_reference_check, plant=args.plant,
-        mujoco_limits=not args.mujoco_ideal)
+        mujoco_limits=not args.mujoco_ideal,
+        extra={"gains_source": f"file {args.gains}"} if args.gains is not None else {})
     outcome = run_experiment(spec, progress=args.progress)
     summary = write_metrics(outcome, args.out)
     write_run_figures(outcome.result, outcome.robot.name, args.out, spec.settling_window_s,
@@ -246,8 +338,12 @@ def cmd_simulate(args) -> int:
         write_animation(outcome.result, outcome.robot, args.html,
                         title=f"{outcome.robot.name}: {outcome.result.controller}")
     print(f"{summary['robot']} {summary['controller']}: {_error_summary(summary)}; "
-          f"torques within limits: {summary['effort']['within_limits']}; "
+          f"torques within the URDF's effort limits: {summary['effort']['within_limits']}; "
           f"wrote {args.out / 'metrics.json'}")
+    ran = summary["ran"]
+    print(f"  ran: plant {ran['plant']}; estimate {ran['estimate']}; gains {ran['gains']}; "
+          f"start {ran['start_configuration']}, q0 = "
+          f"({', '.join(f'{v:.4g}' for v in ran['initial_q_rad'])}) rad")
     return 0
 
 

@@ -255,11 +255,44 @@ def effort_report(outcome: ExperimentOutcome) -> dict:
     }
 
 
+def what_ran(outcome: ExperimentOutcome) -> dict:
+    """Which estimate, gains, start configuration and plant the run used, in words.
+
+    ``spec.extra["gains_source"]`` (set by the CLI to the --gains file) overrides the
+    generic "given" for gains passed in the spec.
+    """
+    spec = outcome.spec
+    if spec.perturbation is not None:
+        estimate = (f"the nominal model perturbed by {spec.perturbation.to_dict()} (the plant "
+                    "is the URDF's model with the perturbation's true-model part)")
+    else:
+        try:
+            shipped = load_robot(spec.robot, frame=spec.frame, estimated=True)
+            estimate = f"the robot's shipped estimate ({shipped.urdf_path.name})"
+        except InvalidParameterError:  # what build_models falls back to
+            estimate = (f"the URDF's model with link masses scaled by "
+                        f"{DEFAULT_PERTURBATION.mass_scale:g} (no shipped estimate)")
+    if spec.gains is None:
+        gains = ("derived from the estimate's task-space inertia at the start "
+                 "(controllers/defaults.py)")
+    else:
+        gains = str(spec.extra.get("gains_source", "given in the experiment spec"))
+    start = ("the robot's home configuration" if spec.q0 is None
+             else "given (--q0 / ExperimentSpec.q0)")
+    plant = {"pinocchio": "taskspace_fsmc's Pinocchio integrator (ideal joints)",
+             "mujoco": "MuJoCo compiling the same URDF" + (
+                 " with its joint ranges, damping and effort saturation"
+                 if spec.mujoco_limits else ", ideal (no limits)")}[spec.plant]
+    return {"estimate": estimate, "gains": gains, "start_configuration": start,
+            "initial_q_rad": outcome.result.q[0].tolist(), "plant": plant}
+
+
 def summary(outcome: ExperimentOutcome) -> dict:
     """The metrics.json document of one experiment: the scenario, the metrics, the limits."""
     r, spec = outcome.result, outcome.spec
     metrics = outcome.metrics.to_dict()
     metrics["units"].update(SUMMARY_UNITS)
+    ran = what_ran(outcome)
     return {
         "robot": outcome.robot.name, "frame": outcome.plant.frame, "axes": list(r.axes),
         "nq": outcome.robot.nq, "controller": r.controller, "gains": r.gains,
@@ -267,8 +300,9 @@ def summary(outcome: ExperimentOutcome) -> dict:
                      "duration_s": spec.duration_s, "dt_s": spec.dt_s,
                      "integrator": spec.integrator, "initial_q_rad": r.q[0].tolist(),
                      "perturbation": (spec.perturbation.to_dict() if spec.perturbation
-                                      else "robot's shipped estimate or mass_scale 1.1"),
+                                      else ran["estimate"]),
                      "plant_effects": r.plant_effects},
+        "ran": ran,
         **metrics,
         "effort": effort_report(outcome),
         "singularity": {"min_sigma_min": float(r.sigma_min.min()),
@@ -289,6 +323,7 @@ SUMMARY_UNITS = {
     "singularity.max_lambda_condition": "condition number of J M^-1 J^T (1)",
     "singularity.damped_steps": "count of control ticks",
     "nq": "count of joint coordinates",
+    "ran": "words; initial_q_rad in rad",
 }
 
 

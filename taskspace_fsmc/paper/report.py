@@ -61,10 +61,14 @@ def claims(summary: dict, tc: dict | None = None) -> list[tuple[str, str, str]]:
                  f"chattering index {_fmt(smc['chattering_index'])} N m{smc_range}",
                  "reproduced" if ratio > 10 else "not reproduced"))
     after = smc["max_abs_error_after_settling_m"]
+    factors = [a / p for a, p in zip(after, (14e-6, 32e-5), strict=False)]
     rows.append(("Step 1: max error 0.014 mm on X, 0.32 mm on Y",
-                 f"max abs error after {settle:g} s: {_fmt(after, 1e3)} mm (world x / z)",
-                 "partly (same order)" if max(after) < 3.2e-3 else
-                 "partly (larger; trajectory and start not given in the paper)"))
+                 f"max abs error after {settle:g} s: {_fmt(after, 1e3)} mm (world x / z), "
+                 f"{_fmt(factors, 1, 2)} times the paper's",
+                 "partly: within a factor of 10 (the paper gives no trajectory or start)"
+                 if all(0.1 <= f <= 10 for f in factors) else
+                 "partly: another order of magnitude (the paper gives no trajectory or "
+                 "start)"))
     rows.append(("Step 2: FSMC removes the chattering",
                  f"SMC's chattering index is {ratio:.3g} times FSMC's or more",
                  "reproduced" if ratio > 10 else "not reproduced"))
@@ -76,15 +80,20 @@ def claims(summary: dict, tc: dict | None = None) -> list[tuple[str, str, str]]:
                  "not reproduced: a small residual error remains (a smooth switching law "
                  "cannot reach exactly zero)"))
     if "step3_table_ii" in steps:
-        base, base_name = steps["step3_table_ii"], "Table II gains on the Step 3 scenario"
+        base = steps["step3_table_ii"]
+        gains = "our SAMBA gains" if summary.get("tuning") else "Table III gains"
+        better = ofsmc["mrse_m"] < base["mrse_m"]
+        rows.append(("Step 3: SAMBA-tuned gains give smaller errors than Table II's",
+                     f"MRSE {_fmt(ofsmc['mrse_m'], 1e3, 4)} mm with {gains} against "
+                     f"{_fmt(base['mrse_m'], 1e3, 4)} mm with Table II, both under Step 3's "
+                     "disturbance", "reproduced" if better else "not reproduced"))
     else:
-        base, base_name = fsmc, "Step 2"
-    better = ofsmc["mrse_m"] < base["mrse_m"]
-    gains = "our SAMBA gains" if summary.get("tuning") else "Table III gains"
-    rows.append(("Step 3: SAMBA-tuned gains give smaller errors than Step 2",
-                 f"MRSE {_fmt(ofsmc['mrse_m'], 1e3, 4)} mm with {gains} against "
-                 f"{_fmt(base['mrse_m'], 1e3, 4)} mm with {base_name}",
-                 "reproduced" if better else "not reproduced"))
+        rows.append(("Step 3: SAMBA-tuned gains give smaller errors than Step 2",
+                     f"MRSE {_fmt(ofsmc['mrse_m'], 1e3, 4)} mm with Table III gains under the "
+                     f"challenging disturbance; Step 2: {_fmt(fsmc['mrse_m'], 1e3, 4)} mm under "
+                     "a constant one",
+                     "not tested in this run: Table II was not run on Step 3's scenario "
+                     "(reproduce --budget N > 0 tunes and compares)"))
     held = {k: steps[k]["stability"]["satisfied"] for k in ("smc", "fsmc", "ofsmc")
             if steps[k].get("stability")}
     rows.append(("The gains satisfy the stability conditions (32)-(33)",
