@@ -7,6 +7,9 @@ OUT    ?= out/reproduce
 .PHONY: reproduce test bench lint clean
 
 $(VENV)/.installed: pyproject.toml
+	@echo "First run: creating $(VENV) and installing taskspace_fsmc with its dependencies from"
+	@echo "PyPI, then compiling its C++ rollout kernel. This prints little and takes about 5"
+	@echo "minutes (longer on a slow network or a busy machine); later runs start at once."
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade "pip>=24,<27"
 	$(PY) -m pip install --quiet -e ".[test,bench]"

@@ -32,7 +32,10 @@ class DefaultsHelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
 
     def _get_help_string(self, action: argparse.Action) -> str:
         text = action.help or ""
-        if "default" in text.lower() or action.default in (None, False, argparse.SUPPRESS):
+        if action.required and "required" not in text:
+            return f"{text} (required)"
+        if ("default" in text.lower() or action.default is None or action.default is False
+                or action.default is argparse.SUPPRESS):
             return text
         if action.option_strings or action.nargs in (argparse.OPTIONAL, argparse.ZERO_OR_MORE):
             return f"{text} (default: %(default)s)"
@@ -185,7 +188,8 @@ def build_parser() -> argparse.ArgumentParser:
                           "the arm's reach and away from singularities")
     sim.add_argument("--html", type=Path, default=None, metavar="PATH",
                      help="also write the run as a self-contained HTML animation (opens from "
-                          "file://, no server)")
+                          "file://, no server; play/pause, scrubber, time and error readout) "
+                          "(default: none)")
 
     tun = sub.add_parser(
         "tune", help="tune an FSMC with SAMBA",
@@ -214,9 +218,11 @@ def build_parser() -> argparse.ArgumentParser:
                        help="local worker processes (default: one process running the compiled "
                             "kernel on every core, or one process per core without it)")
     where.add_argument("--dask-scheduler", default=None, metavar="ADDR",
-                       help="run on an existing Dask cluster, e.g. tcp://10.0.0.5:8786")
+                       help="run on an existing Dask cluster, e.g. tcp://10.0.0.5:8786 "
+                            "(default: none, local worker processes)")
     where.add_argument("--local-dask", type=int, default=None, metavar="N",
-                       help="start a local Dask cluster of N workers on 127.0.0.1")
+                       help="start a local Dask cluster of N workers on 127.0.0.1 (default: "
+                            "none)")
     tun.add_argument("--tls-ca", default=None, metavar="FILE",
                      help="TLS CA file (PEM) for --dask-scheduler tls://... (default: none)")
     tun.add_argument("--tls-cert", default=None, metavar="FILE",
@@ -252,7 +258,7 @@ def build_parser() -> argparse.ArgumentParser:
     tun.add_argument("--resume", default=None, type=Path, metavar="DIR",
                      help="continue the interrupted run whose --out was DIR, with its settings "
                           "(executor options may be given anew); the result is the one of an "
-                          "uninterrupted run")
+                          "uninterrupted run (default: none, a new run)")
     tun.add_argument("--no-progress", action="store_true", help="hide the progress bar")
 
     ins = sub.add_parser("inspect", help="print the task-space model terms at a state",
