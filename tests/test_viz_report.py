@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import shutil
 
 import numpy as np
@@ -50,7 +51,10 @@ def report_dir(tmp_path_factory):
     figures["tuning_convergence"] = "tuning_convergence.png"
     write_report(out / "report.md", summary, figures, outcomes)
     animations = write_step_animations(outcomes, out)
-    write_html_report(out, summary, figures, animations)
+    from taskspace_fsmc.paper.figures import PAPER_CAPTIONS
+
+    write_html_report(out, summary, figures, animations, captions={
+        "tuning_convergence": PAPER_CAPTIONS["step3_tuning_convergence"]})
     return out, summary, figures, animations
 
 
@@ -119,3 +123,37 @@ def test_tuning_convergence_figure_shows_costs_and_probabilities():
     np.testing.assert_array_equal(cost_line.get_xdata(), [10, 20, 30, 40])
     assert fig.axes[1].get_xlabel() == "evaluations (rollouts)"
     assert len(fig.axes[1].get_lines()) == 2
+
+
+def test_report_opens_with_the_claims_table_and_captions(report_dir):
+    out, summary, figures, _ = report_dir
+    page = (out / "report.html").read_text()
+    top = page.index("<h2>Summary: the paper's claims and ours</h2>")
+    assert top < page.index("<h2>Scenario")
+    table = page[top:page.index("</table>", top)]
+    assert "<th>paper claim</th><th>ours</th><th>verdict</th>" in table
+    assert table.count("<tr>") >= 7  # the header and six claims
+    assert 'class="verdict-reproduced"' in table
+    # every figure has a caption that is a sentence, not its file or figure number
+    captions = re.findall(r"<figcaption>(.*?)</figcaption>", page, flags=re.S)
+    assert len(captions) == len(figures)
+    assert all(len(c) > 50 for c in captions), [c for c in captions if len(c) <= 50]
+
+
+def test_report_reads_on_a_phone_width_screen(browser, report_dir):
+    out = report_dir[0]
+    page = browser.context.new_page()
+    page.set_viewport_size({"width": 390, "height": 844})
+    page.goto((out / "report.html").resolve().as_uri(), wait_until="load")
+    page.wait_for_timeout(500)
+    got = page.evaluate("""() => ({
+      page: document.documentElement.scrollWidth, view: window.innerWidth,
+      images: Array.from(document.images).map(i => i.getBoundingClientRect().right),
+      tables: Array.from(document.querySelectorAll('.table-wrap'))
+          .map(t => t.getBoundingClientRect().right),
+      font: parseFloat(getComputedStyle(document.body).fontSize)})""")
+    page.close()
+    assert got["page"] <= got["view"], "the page scrolls sideways on a phone"
+    assert max(got["images"]) <= got["view"] + 0.5
+    assert max(got["tables"]) <= got["view"] + 0.5  # wide tables scroll inside their box
+    assert got["font"] >= 14
