@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import re
 import sys
 from pathlib import Path
 
@@ -29,11 +30,64 @@ class UserError(Exception):
     """A bad command-line value, reported in one line."""
 
 
+class DefaultsHelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """Every option's help ends with its default, unless the help already says it."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        if action.required and "required" not in text:
+            return f"{text} (required)"
+        if ("default" in text.lower() or action.default is None or action.default is False
+                or action.default is argparse.SUPPRESS):
+            return text
+        if action.option_strings or action.nargs in (argparse.OPTIONAL, argparse.ZERO_OR_MORE):
+            return f"{text} (default: %(default)s)"
+        return text
+
+
+#: a value that starts like a negative number: -0.3, -.5, -1e-3, -0.3,1.2
+_NEGATIVE_VALUE = re.compile(r"^-(\d|\.\d)")
+
+
 class OneLineParser(argparse.ArgumentParser):
-    """argparse that reports a bad argument in one line instead of usage plus message."""
+    """argparse that reports a bad argument in one line instead of usage plus message, shows
+    defaults in --help, and takes negative values after an option (``--q -0.3,1.2``)."""
+
+    def __init__(self, *args, **kwargs):
+        kwargs.setdefault("formatter_class", DefaultsHelpFormatter)
+        super().__init__(*args, **kwargs)
 
     def error(self, message: str):  # noqa: D102
         raise UserError(f"{self.prog}: {message} (see --help)")
+
+    def parse_known_args(self, args=None, namespace=None):  # noqa: D102
+        return super().parse_known_args(self._join_negative_values(args), namespace)
+
+    def _join_negative_values(self, args):
+        """``--opt -0.3,1.2`` -> ``--opt=-0.3,1.2`` for options that take one value.
+
+        argparse reads a token that starts with '-' and is not a plain number (a
+        comma-separated vector is not) as an option, so ``--q -0.3,1.2`` failed with
+        "expected one argument"; joining the two is what ``--q=-0.3,1.2`` always did.
+        """
+        if args is None:
+            args = sys.argv[1:]
+        args = list(args)
+        out, i = [], 0
+        while i < len(args):
+            token = args[i]
+            action = self._option_string_actions.get(token) if isinstance(token, str) else None
+            if (action is not None and action.nargs is None and i + 1 < len(args)
+                    and isinstance(args[i + 1], str) and _NEGATIVE_VALUE.match(args[i + 1])):
+                out.append(f"{token}={args[i + 1]}")
+                i += 2
+                continue
+            if token == "--":
+                out.extend(args[i:])
+                break
+            out.append(token)
+            i += 1
+        return out
 
 
 def _floats(text: str):
@@ -71,7 +125,8 @@ def _arm_options(parser: argparse.ArgumentParser, task_flag: str | None = "--tas
                                  "plane's axes for a planar one)")
     if task_flag is None:  # inspect: its --q is the configuration
         parser.add_argument("--lock", type=_lock, action="append", default=None,
-                            metavar="NAME=VALUE", help="hold a joint fixed at VALUE (rad or m)")
+                            metavar="NAME=VALUE",
+                            help="hold a joint fixed at VALUE (rad or m) (default: none)")
         parser.add_argument("--allow-nonphysical-inertia", action="store_true", default=None,
                             help="load a URDF whose link inertias no rigid body has")
         return
@@ -82,7 +137,7 @@ def _arm_options(parser: argparse.ArgumentParser, task_flag: str | None = "--tas
     parser.add_argument("--lock", type=_lock, action="append", default=None,
                         metavar="NAME=VALUE",
                         help="hold a joint fixed at VALUE (rad or m), e.g. a gripper's "
-                             "finger_joint1=0.02; repeat for more joints")
+                             "finger_joint1=0.02; repeat for more joints (default: none)")
     parser.add_argument("--allow-nonphysical-inertia", action="store_true", default=None,
                         help="load a URDF whose link inertias no rigid body has (refused "
                              "otherwise, naming the link)")
@@ -147,11 +202,15 @@ def build_parser() -> argparse.ArgumentParser:
 
     rep = sub.add_parser("reproduce", help="run the paper's three simulation steps",
                          description="Run Steps 1-3 of the paper on its two-link arm and write "
-                                     "metrics.json, report.md and the figures into --out.")
-    rep.add_argument("--out", required=True, type=Path, help="output folder (created)")
+                                     "metrics.json, report.md, report.html, the figures and "
+                                     "one HTML animation per step into --out. Takes about two "
+                                     "minutes on two cores with the default budget.")
+    rep.add_argument("--out", required=True, type=Path, metavar="DIR",
+                     help="output folder (created; files in it are replaced)")
     rep.add_argument("--progress", action="store_true", help="show a progress bar per run")
-    rep.add_argument("--duration", type=float, default=None,
-                     help="simulated seconds per step (default: the scenario's 10 s)")
+    rep.add_argument("--duration", type=float, default=None, metavar="SECONDS",
+                     help="simulated seconds per step, > the 1 s settling window (default: "
+                          "the scenario's 10 s)")
     rep.add_argument("--budget", type=int, default=None,
                      help="SAMBA rollouts per tuning run in Step 3 (default: "
                           f"{DEFAULT_REPRODUCE_BUDGET['compiled']} with the compiled kernel, "
@@ -168,16 +227,20 @@ def build_parser() -> argparse.ArgumentParser:
         "simulate", help="closed-loop simulation of any arm",
         description="Simulate a task-space controller on any arm. Every option has a default: "
                     "a 10 cm circle starting at the end-effector's home position, gains from "
-                    "the task-space inertia, link masses of the estimate 10 %% too heavy, 5 N "
-                    "on each position axis. Writes metrics.json and figures into --out.")
+                    "the task-space inertia, link masses of the estimate 10 % too heavy (unless "
+                    "the robot ships an estimate), 5 N "
+                    "on each position axis. Writes metrics.json, the figures (PNG) and "
+                    "figures.md (their captions) into --out. Vectors are comma-separated, "
+                    "negative values welcome: --q0 -0.3,1.2.")
     sim.add_argument("--robot", default="two_link",
                      help="robots/ name, URDF path or example-robot-data arm (default two_link)")
     sim.add_argument("--frame", default=None, help="end-effector frame (default: the robot's; "
                                                    "by path the tip of the longest chain)")
     _arm_options(sim)
     sim.add_argument("--trajectory", default="circle",
-                     help="circle, point-to-point, or a CSV file (t, then one column per "
-                          "position axis)")
+                     help="circle, point-to-point, or a CSV file with a header: t (s), then "
+                          "one column per position axis of the task (m), e.g. "
+                          "examples/circle_xz.csv")
     sim.add_argument("--plant", default="pinocchio", choices=("pinocchio", "mujoco"),
                      help="what integrates the true arm: ours (pinocchio, default) or the same "
                           "URDF compiled by MuJoCo (needs pip install 'taskspace-fsmc[mujoco]')")
@@ -185,15 +248,24 @@ def build_parser() -> argparse.ArgumentParser:
                      help="with --plant mujoco: no joint ranges, damping or torque saturation "
                           "(the ideal arm our plant integrates)")
     sim.add_argument("--controller", default=FuzzySlidingModeController.name,
-                     choices=list(CONTROLLERS))
-    sim.add_argument("--gains", type=Path, default=None,
-                     help="JSON gains file (e.g. tune's best_gains.json)")
-    sim.add_argument("--uncertainty", type=Path, default=None,
+                     choices=list(CONTROLLERS),
+                     help="control law: " + ", ".join(CONTROLLERS) + " (default "
+                          f"{FuzzySlidingModeController.name})")
+    sim.add_argument("--gains", type=Path, default=None, metavar="FILE",
+                     help='JSON gains file: {"controller": "fsmc", "gains": {"lam": [...], '
+                          '"K": [...], "A": [[...]], "gamma1": g, "gamma2": g}}, one value per '
+                          "task axis, e.g. tune's best_gains.json or examples/gains_two_link."
+                          "json (default: derived from the task-space inertia)")
+    sim.add_argument("--uncertainty", type=Path, default=None, metavar="FILE",
                      help='JSON {"model": {mass_scale, com_shift_m, length_scale, payload_kg, '
                           '...}, "plant": {viscous, coulomb, position_noise_m, delay_steps, '
-                          '...}}')
+                          '...}}, e.g. examples/unc.json (default: the robot\'s shipped '
+                          "estimate, else link masses x 1.1)")
     sim.add_argument("--disturbance", default="constant", choices=["constant", "challenging",
-                                                                   "none"])
+                                                                   "none"],
+                     help="constant: 5 N on every position axis; challenging: the paper's "
+                          "Step 3 profile (steps, a 0.5 Hz sinusoid, an 8 Hz burst); none "
+                          "(default: constant)")
     sim.add_argument("--radius", type=float, default=None,
                      help="circle radius (m), default 0.1 (halved when it does not fit the "
                           "arm)")
@@ -206,7 +278,8 @@ def build_parser() -> argparse.ArgumentParser:
                           "the arm's reach and away from singularities")
     sim.add_argument("--html", type=Path, default=None, metavar="PATH",
                      help="also write the run as a self-contained HTML animation (opens from "
-                          "file://, no server)")
+                          "file://, no server; play/pause, scrubber, time and error readout) "
+                          "(default: none)")
     _add_max_memory(sim)
 
     tun = sub.add_parser(
@@ -221,7 +294,7 @@ def build_parser() -> argparse.ArgumentParser:
     # the settings a run's result depends on default to None here, so that --resume can tell
     # the ones given on its command line (TUNE_DEFAULTS fills in the rest)
     tun.add_argument("--robot", default=None, help="robot (default two_link)")
-    tun.add_argument("--frame", default=None, help="end-effector frame")
+    tun.add_argument("--frame", default=None, help="end-effector frame (default: the robot's)")
     _arm_options(tun)
     tun.add_argument("--no-reference-check", action="store_true", default=None,
                      help="skip the check, before the run, that the trajectory stays within "
@@ -234,29 +307,38 @@ def build_parser() -> argparse.ArgumentParser:
                        help="local worker processes (default: one process running the compiled "
                             "kernel on every core, or one process per core without it)")
     where.add_argument("--dask-scheduler", default=None, metavar="ADDR",
-                       help="run on an existing Dask cluster, e.g. tcp://10.0.0.5:8786")
+                       help="run on an existing Dask cluster, e.g. tcp://10.0.0.5:8786 "
+                            "(default: none, local worker processes)")
     where.add_argument("--local-dask", type=_count(1), default=None, metavar="N",
-                       help="start a local Dask cluster of N workers on 127.0.0.1")
-    tun.add_argument("--tls-ca", default=None, help="TLS CA file for --dask-scheduler tls://")
-    tun.add_argument("--tls-cert", default=None, help="TLS client certificate")
-    tun.add_argument("--tls-key", default=None, help="TLS client key")
+                       help="start a local Dask cluster of N workers on 127.0.0.1 (default: "
+                            "none)")
+    tun.add_argument("--tls-ca", default=None, metavar="FILE",
+                     help="TLS CA file (PEM) for --dask-scheduler tls://... (default: none)")
+    tun.add_argument("--tls-cert", default=None, metavar="FILE",
+                     help="TLS client certificate (PEM) (default: none)")
+    tun.add_argument("--tls-key", default=None, metavar="FILE",
+                     help="TLS client key (PEM) (default: none)")
     tun.add_argument("--duration", type=float, default=None,
                      help="rollout length (s); default: the scenario's")
-    tun.add_argument("--disturbance", default=None, choices=["constant", "challenging", "none"])
+    tun.add_argument("--disturbance", default=None, choices=["constant", "challenging", "none"],
+                     help="default: challenging for two_link's paper scenario, constant "
+                          "otherwise")
     tun.add_argument("--full-A", action="store_true", default=None,
-                     help="tune a full positive-definite A")
+                     help="tune a full positive-definite A (default: diagonal)")
     tun.add_argument("--torque-weight", type=float, default=None,
-                     help="cost weight on mean RMS torque (m per N m)")
+                     help="cost weight on mean RMS torque (m per N m; default 0)")
     tun.add_argument("--chattering-weight", type=float, default=None,
-                     help="cost weight on the chattering index (m per N m)")
+                     help="cost weight on the chattering index (m per N m; default 0)")
     tun.add_argument("--violation-weight", type=float, default=None,
-                     help="cost weight on torque above the URDF limits (m per N m)")
+                     help="cost weight on torque above the URDF limits (m per N m; default 0)")
     tun.add_argument("--samples", type=_count(0), default=None,
-                     help="perturbed plants to take the cost over (masses +-10 %%)")
-    tun.add_argument("--aggregate", default=None, choices=["mean", "worst"])
+                     help="perturbed plants to take the cost over (masses +-10 %%; default 0: "
+                          "the nominal plant only)")
+    tun.add_argument("--aggregate", default=None, choices=["mean", "worst"],
+                     help="how --samples' costs combine (default mean)")
     tun.add_argument("--margin", type=float, default=None,
                      help="stability margin on the K and A lower bounds (default 1.2)")
-    tun.add_argument("--out", default=None, type=Path,
+    tun.add_argument("--out", default=None, type=Path, metavar="DIR",
                      help="output folder (created); required unless --resume")
     tun.add_argument("--overwrite", action="store_true",
                      help="start a new run in --out even if it holds an unfinished one "
@@ -264,7 +346,7 @@ def build_parser() -> argparse.ArgumentParser:
     tun.add_argument("--resume", default=None, type=Path, metavar="DIR",
                      help="continue the interrupted run whose --out was DIR, with its settings "
                           "(executor options may be given anew); the result is the one of an "
-                          "uninterrupted run")
+                          "uninterrupted run (default: none, a new run)")
     tun.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     tun.add_argument("--worker-timeout", type=_seconds, default=None, metavar="S",
                      help="seconds without any result after which worker processes count as "
@@ -359,7 +441,8 @@ def cmd_simulate(args) -> int:
         settling_window_s=min(1.0, args.duration / 2),
         check_reference=not args.no_reference_check, plant=args.plant,
         mujoco_limits=not args.mujoco_ideal, locked_joints=_locks(args),
-        allow_nonphysical_inertia=bool(args.allow_nonphysical_inertia))
+        allow_nonphysical_inertia=bool(args.allow_nonphysical_inertia),
+        extra={"gains_source": f"file {args.gains}"} if args.gains is not None else {})
     if scenario is not None:
         spec = _rerun_scenario(spec, scenario, given, args)
     from taskspace_fsmc.outdir import OutputFolder, prepare
@@ -372,7 +455,8 @@ def cmd_simulate(args) -> int:
                                  notify=lambda text: print(f"taskspace-fsmc: note: {text}",
                                                            file=sys.stderr))
         summary = write_metrics(outcome, args.out)
-        write_run_figures(outcome.result, outcome.robot.name, args.out, spec.settling_window_s)
+        write_run_figures(outcome.result, outcome.robot.name, args.out, spec.settling_window_s,
+                          model=outcome.plant)
         if args.html is not None:
             from taskspace_fsmc.viz.animation import write_animation
 
@@ -381,9 +465,14 @@ def cmd_simulate(args) -> int:
     start = summary["start"]
     print(f"{summary['robot']} {summary['controller']} ({summary['frame']}, "
           f"{','.join(summary['axes'])}): {_error_summary(summary)}; "
-          f"torques within limits: {summary['effort']['within_limits']}; start: "
+          f"torques within the URDF's effort limits: {summary['effort']['within_limits']}; "
+          f"start: "
           f"{start['how']} q0 = {[round(v, 3) for v in start['q_rad']]} rad; "
           f"wrote {args.out / 'metrics.json'}")
+    ran = summary["ran"]
+    print(f"  ran: plant {ran['plant']}; estimate {ran['estimate']}; gains {ran['gains']}; "
+          f"start {ran['start_configuration']}, q0 = "
+          f"({', '.join(f'{v:.4g}' for v in ran['initial_q_rad'])}) rad")
     return 0
 
 

@@ -162,5 +162,10 @@ def test_simulate_gains_file_for_another_controller(tmp_path, capsys):
     gains = tmp_path / "g.json"
     gains.write_text(json.dumps({"controller": "smc", "gains": {"lam": [1, 1], "K": [1, 1],
                                                                 "A": [1, 1]}}))
-    code, _, err = run(["simulate", "--gains", str(gains), "--out", str(tmp_path)], capsys)
+    code, _, err = run(["simulate", "--gains", str(gains), "--controller", "fsmc", "--out",
+                        str(tmp_path)], capsys)
     assert code == 2 and "holds smc gains" in err
+    # without --controller, the file's controller runs
+    code, out, _ = run(["simulate", "--gains", str(gains), "--duration", "0.5", "--out",
+                        str(tmp_path / "smc")], capsys)
+    assert code == 0 and "smc" in out
