@@ -30,6 +30,7 @@
 #include <chrono>
 #include <cmath>
 #include <cstdint>
+#include <limits>
 #include <stdexcept>
 #include <string>
 #include <thread>
@@ -94,7 +95,8 @@ const char * const kStatusNames[] = {
 #define TF_SETTINGS(X)                                                                  \
   X(dt) X(substeps) X(integrator) X(n_steps) X(min_sigma) X(max_error) X(max_qd)         \
   X(settling) X(conv_tol) X(posture_kp) X(posture_kd) X(viscous) X(coulomb)             \
-  X(coulomb_velocity) X(delay)
+  X(coulomb_velocity) X(delay) X(ideal_plant) X(posture_compensate) X(limit_gain)       \
+  X(anti_windup)
 enum Setting {
 #define TF_ENUM(name) S_##name,
   TF_SETTINGS(TF_ENUM)
@@ -113,17 +115,25 @@ const char * const kSizeNames[] = {"1", "nq", "nv", "n", "n*n"};
 
 // A packed gain set (one row of `gains`): every law reads the fields it needs.
 #define TF_GAINS(X) X(lam, NA) X(K, NA) X(A, NN) X(gamma1, ONE) X(gamma2, ONE) X(phi, ONE) \
-  X(kp, NA) X(kd, NA)
+  X(kp, NA) X(kd, NA) X(windup_decay, NA)
 // One tick of the time series (one row of `series[b]`).
 #define TF_SERIES(X) X(q, NQ) X(qd, NV) X(x, NA) X(xdot, NA) X(e, NA) X(s, NA) X(F, NA)    \
   X(F_hat, NA) X(u, NV) X(tau_null, NV) X(sigma_min, ONE) X(lambda_condition, ONE)         \
-  X(damping, ONE)
+  X(damping, ONE) X(tau, NV) X(windup_offset, NA)
 // The running metrics of one rollout (one row of `metrics`).
 #define TF_METRICS(X) X(max_abs_error, NA) X(max_abs_error_after_settling, NA)            \
   X(sum_error_norm_linear, ONE) X(sum_error_norm_angular, ONE) X(last_tick_above_tol, NA) \
-  X(sum_u_squared, NV) X(peak_abs_u, NV) X(sum_u_second_difference_squared, NV)
+  X(sum_u_squared, NV) X(peak_abs_u, NV) X(sum_u_second_difference_squared, NV)           \
+  X(min_margin_lower, NV) X(min_margin_upper, NV) X(ticks_at_position_limit, NV)          \
+  X(ticks_at_effort_limit, NV) X(peak_abs_tau, NV) X(peak_abs_tau_step, NV)              \
+  X(peak_abs_qd, NV)
 // The state at the tick where a rollout stopped (one row of `snapshot`).
 #define TF_SNAPSHOT(X) X(sigma_min, ONE) X(q, NQ) X(qd, NV) X(u, NV) X(e, NA)
+// The limits of one joint (one row of `plant_limits` / `controller_limits`, nv rows):
+// q_index < 0 where the joint has no position limit; effort, velocity inf where none; zone:
+// the width of the controller's joint-limit avoidance zone (taskspace_fsmc/limits.py).
+#define TF_JOINT_LIMITS(X) X(q_index, ONE) X(lower, ONE) X(upper, ONE) X(effort, ONE)     \
+  X(velocity, ONE) X(zone, ONE)
 
 #define TF_FIELD_ROW(name, size) {#name, size},
 struct FieldSpec { const char * name; Size size; };
@@ -156,6 +166,13 @@ enum SnapshotField {
   P_COUNT
 };
 const FieldSpec kSnapshotFields[] = {TF_SNAPSHOT(TF_FIELD_ROW)};
+enum JointLimitField {
+#define TF_L(name, size) L_##name,
+  TF_JOINT_LIMITS(TF_L)
+#undef TF_L
+  L_COUNT
+};
+const FieldSpec kJointLimitFields[] = {TF_JOINT_LIMITS(TF_FIELD_ROW)};
 
 // Offsets of a table's fields for one problem's sizes; offset[count] is the row width.
 template <int Count>
@@ -176,6 +193,7 @@ using GainLayout = Layout<G_COUNT>;
 using SeriesLayout = Layout<R_COUNT>;
 using MetricLayout = Layout<M_COUNT>;
 using SnapshotLayout = Layout<P_COUNT>;
+using JointLimitLayout = Layout<L_COUNT>;
 
 Model load_model(const std::string & text) {
   Model m;
@@ -270,6 +288,9 @@ struct Inputs {
   const double * force_limit;   // n or null
   const double * posture;       // nq or null (then q0)
   const double * noise;         // (N+1, 12): position, velocity, rotation noise; or null
+  const double * plant_limits;  // (nv, LW): kJointLimitFields of the plant's joints
+  const double * ctrl_limits;   // (nv, LW): the same of the controller's model
+  const double * torque_rate_limit;  // nv (N m/s) or null
   double * series;              // (B, N+1, W) or null: rows laid out by kSeriesFields
   double * metrics;             // (B, MW): kMetricFields
   int64_t * status;             // (B, 2): status, tick
@@ -278,6 +299,7 @@ struct Inputs {
   SeriesLayout sl;
   MetricLayout ml;
   SnapshotLayout pl;
+  JointLimitLayout jl;
 };
 
 // Workspace of one thread.
@@ -286,7 +308,11 @@ struct Work {
   Matrix6x J6;
   MatrixXd Jp, J, M, MinvJT, lam, lam_raw, L2, Dd, D, A, JbarT;
   VectorXd q, qd, u, tau, zero, h, jdqd, F, s, e, edot, rhs, tau0, tmp, tau_null, Hx, Fhat,
-      sw, y, acc0, u_prev1, u_prev2;
+      sw, y, acc0, u_prev1, u_prev2, ta, ta_prev, u_cmd, u_last, z, e_prev, ec, la, qd_free,
+      lam_s, b_s;
+  MatrixXd Minv, A_s;
+  std::vector<int> side, S;
+  std::vector<char> outward;
   Eigen::JacobiSVD<MatrixXd> svd_l;
   Eigen::SelfAdjointEigenSolver<MatrixXd> eig;
   MatrixXd gram;
@@ -304,7 +330,13 @@ struct Work {
         svd_l(p.n, p.n), eig(p.n), gram(p.n, p.n), a1(p.nv),
         a2(p.nv), a3(p.nv), a4(p.nv), v2(p.nv), v3(p.nv), v4(p.nv), q2(p.nq), q3(p.nq),
         q4(p.nq), qn(p.nq), qdn(p.nv), dq(p.nv), llM(p.nv), luL(p.n),
-        eye(MatrixXd::Identity(p.n, p.n)) {}
+        eye(MatrixXd::Identity(p.n, p.n)) {
+    for (VectorXd * v : {&ta, &ta_prev, &u_cmd, &u_last, &la, &qd_free}) v->setZero(p.nv);
+    for (VectorXd * v : {&z, &e_prev, &ec}) v->setZero(p.n);
+    Minv.setZero(p.nv, p.nv);
+    side.assign(p.nv, 0);
+    outward.assign(p.nv, 0);
+  }
 };
 
 struct Measurement {
@@ -320,15 +352,16 @@ void plant_jacobian(const Problem & p, Work & w, const VectorXd & q) {
   for (int i = 0; i < p.n; ++i) w.Jp.row(i) = w.J6.row(p.rows[i]);
 }
 
-// Plant.acceleration: ABA with u - J^T T_dx (+ friction). Uses w.Jp if fresh.
+// Plant.acceleration: ABA with tau - J^T T_dx (+ friction), tau the torque that reaches the
+// joints (w.ta: the command after the actuator saturation). Uses w.Jp if fresh.
 void acceleration(const Problem & p, Work & w, const Inputs & in, const VectorXd & q,
                   const VectorXd & qd, const double * d, bool jacobian_fresh, VectorXd & out) {
   Map<const VectorXd> dv(d, p.n);
-  if (dv.isZero(0.0)) {  // u - J^T 0 is u, to the bit: no Jacobian needed
-    w.tau = w.u;
+  if (dv.isZero(0.0)) {  // tau - J^T 0 is tau, to the bit: no Jacobian needed
+    w.tau = w.ta;
   } else {
     if (!jacobian_fresh) plant_jacobian(p, w, q);
-    w.tau = w.u;
+    w.tau = w.ta;
     w.tau.noalias() -= w.Jp.transpose() * dv;
   }
   const double visc = in.settings[S_viscous], coul = in.settings[S_coulomb];
@@ -340,6 +373,56 @@ void acceleration(const Problem & p, Work & w, const Inputs & in, const VectorXd
   out = pinocchio::aba(p.plant, w.dp, CRef(q), CRef(qd), CRef(w.tau));
 }
 
+// limits.apply_stops: the rigid position stops after one integration step (w.q, w.qd).
+void apply_stops(const Problem & p, Work & w, const Inputs & in) {
+  const JointLimitLayout & jl = in.jl;
+  const int nv = p.nv;
+  bool any = false;
+  for (int v = 0; v < nv; ++v) {
+    const double * L = in.plant_limits + static_cast<size_t>(v) * jl.width();
+    w.side[v] = 0;
+    const int iq = static_cast<int>(L[jl[L_q_index]]);
+    if (iq < 0) continue;
+    const double lo = L[jl[L_lower]], hi = L[jl[L_upper]];
+    if (w.q[iq] >= hi) { w.q[iq] = hi; w.side[v] = 1; any = true; }
+    else if (w.q[iq] <= lo) { w.q[iq] = lo; w.side[v] = -1; any = true; }
+  }
+  if (!any) return;
+  bool out_any = false;
+  for (int v = 0; v < nv; ++v) {
+    w.outward[v] = static_cast<double>(w.side[v]) * w.qd[v] > 0;
+    out_any = out_any || w.outward[v];
+  }
+  if (!out_any) return;
+  pinocchio::computeMinverse(p.plant, w.dp, CRef(w.q));
+  w.Minv = w.dp.Minv;
+  w.Minv.triangularView<Eigen::StrictlyLower>() = w.Minv.transpose();
+  w.qd_free = w.qd;
+  while (true) {
+    w.S.clear();
+    for (int v = 0; v < nv; ++v)
+      if (w.outward[v]) w.S.push_back(v);
+    const int m = static_cast<int>(w.S.size());
+    w.A_s.resize(m, m);
+    w.b_s.resize(m);
+    for (int a = 0; a < m; ++a) {
+      w.b_s[a] = w.qd_free[w.S[a]];
+      for (int c = 0; c < m; ++c) w.A_s(a, c) = w.Minv(w.S[a], w.S[c]);
+    }
+    w.lam_s = w.A_s.partialPivLu().solve(w.b_s);
+    w.qd = w.qd_free;
+    for (int a = 0; a < m; ++a) w.qd.noalias() -= w.Minv.col(w.S[a]) * w.lam_s[a];
+    for (int a = 0; a < m; ++a) w.qd[w.S[a]] = 0.0;
+    bool more = false;
+    for (int v = 0; v < nv; ++v)
+      if (!w.outward[v] && static_cast<double>(w.side[v]) * w.qd[v] > 0) {
+        w.outward[v] = 1;
+        more = true;
+      }
+    if (!more) return;
+  }
+}
+
 void run_one(const Problem & p, const Inputs & in, int b) {
   Work w(p);
   const double * g = in.gains + static_cast<size_t>(b) * in.P;
@@ -347,6 +430,7 @@ void run_one(const Problem & p, const Inputs & in, int b) {
   const GainLayout & gl = in.gl;
   Map<const VectorXd> lam(g + gl[G_lam], n), K(g + gl[G_K], n);
   Map<const VectorXd> kp(g + gl[G_kp], n), kd(g + gl[G_kd], n);
+  Map<const VectorXd> windup_decay(g + gl[G_windup_decay], n);
   w.A = Map<const RowMat>(g + gl[G_A], n, n);  // row-major
   const double gamma1 = g[gl[G_gamma1]], gamma2 = g[gl[G_gamma2]], phi = g[gl[G_phi]];
   const double * S = in.settings;
@@ -359,6 +443,16 @@ void run_one(const Problem & p, const Inputs & in, int b) {
   const double hstep = dt / substeps;
   const int delay = static_cast<int>(S[S_delay]);
   const bool redundant = nv > n;
+  const bool ideal = S[S_ideal_plant] != 0;
+  const bool anti_windup = S[S_anti_windup] != 0;
+  const JointLimitLayout & jl = in.jl;
+  auto plant_limit = [&](int v, int field) {
+    return in.plant_limits[static_cast<size_t>(v) * jl.width() + jl[field]];
+  };
+  auto ctrl_limit = [&](int v, int field) {
+    return in.ctrl_limits[static_cast<size_t>(v) * jl.width() + jl[field]];
+  };
+  bool clipped_prev = false;
 
   w.q = Map<const VectorXd>(in.q0, nq);
   w.qd = Map<const VectorXd>(in.qd0, nv);
@@ -376,7 +470,15 @@ void run_one(const Problem & p, const Inputs & in, int b) {
   double * m_u2 = met + ml[M_sum_u_squared];
   double * m_peak = met + ml[M_peak_abs_u];
   double * m_chat = met + ml[M_sum_u_second_difference_squared];
+  double * m_mlo = met + ml[M_min_margin_lower];
+  double * m_mhi = met + ml[M_min_margin_upper];
+  double * m_stop = met + ml[M_ticks_at_position_limit];
+  double * m_eff = met + ml[M_ticks_at_effort_limit];
+  double * m_ptau = met + ml[M_peak_abs_tau];
+  double * m_pstep = met + ml[M_peak_abs_tau_step];
+  double * m_pqd = met + ml[M_peak_abs_qd];
   for (int i = 0; i < n; ++i) m_last[i] = -1.0;
+  for (int v = 0; v < nv; ++v) m_mlo[v] = m_mhi[v] = std::numeric_limits<double>::infinity();
   VectorXd & u_prev1 = w.u_prev1;
   VectorXd & u_prev2 = w.u_prev2;
 
@@ -482,18 +584,28 @@ void run_one(const Problem & p, const Inputs & in, int b) {
       for (int i : p.rot) w.e[i] = er[p.rows[i] - 3];
     }
     for (int i = 0; i < n; ++i) w.edot[i] = meas.vel[p.rows[i]] - xdr[i];
+    // saturation-aware switching (TaskSpaceController.compute): the error offset z
+    if (anti_windup) {
+      if (clipped_prev && k > 0) {
+        for (int i = 0; i < n; ++i) w.z[i] = w.z[i] + (w.e[i] - w.e_prev[i]);
+      } else {
+        for (int i = 0; i < n; ++i) w.z[i] = w.z[i] * windup_decay[i];
+      }
+    }
+    w.e_prev = w.e;
+    for (int i = 0; i < n; ++i) w.ec[i] = w.e[i] - w.z[i];
 
     // task force
     VectorXd & Fhat = w.Fhat;
     if (in.law == LAW_computed_torque_pd) {
-      for (int i = 0; i < n; ++i) w.tmp[i] = xddr[i] - kd[i] * w.edot[i] - kp[i] * w.e[i];
+      for (int i = 0; i < n; ++i) w.tmp[i] = xddr[i] - kd[i] * w.edot[i] - kp[i] * w.ec[i];
       w.F.noalias() = w.D * w.tmp;
       w.F += Hx;
       Fhat = w.F;
       w.s.setZero();
     } else {
       for (int i = 0; i < n; ++i) {
-        w.s[i] = w.edot[i] + lam[i] * w.e[i];
+        w.s[i] = w.edot[i] + lam[i] * w.ec[i];
         w.tmp[i] = xddr[i] - lam[i] * w.edot[i];
       }
       Fhat.noalias() = w.D * w.tmp;
@@ -515,16 +627,47 @@ void run_one(const Problem & p, const Inputs & in, int b) {
     if (redundant) {
       const double kp = S[S_posture_kp], kd = S[S_posture_kd];
       for (int i = 0; i < nv; ++i) w.acc0[i] = -kp * (w.q[i] - q_posture[i]) - kd * w.qd[i];
+      const double gain = S[S_limit_gain];
+      if (gain > 0) {  // TaskSpaceController.limit_acceleration
+        w.la.setZero();
+        for (int v = 0; v < nv; ++v) {
+          const int iq = static_cast<int>(ctrl_limit(v, L_q_index));
+          if (iq < 0) continue;
+          const double rho = ctrl_limit(v, L_zone);
+          double d = w.q[iq] - ctrl_limit(v, L_lower);
+          if (d < rho) w.la[v] += gain * rho * (1.0 / std::max(d, 0.05 * rho) - 1.0 / rho);
+          d = ctrl_limit(v, L_upper) - w.q[iq];
+          if (d < rho) w.la[v] -= gain * rho * (1.0 / std::max(d, 0.05 * rho) - 1.0 / rho);
+        }
+        for (int i = 0; i < nv; ++i) w.acc0[i] = w.acc0[i] + w.la[i];
+      }
       w.tau0.noalias() = w.M * w.acc0;
+      if (S[S_posture_compensate] != 0) w.tau0 += w.h;
       w.JbarT.noalias() = w.D * w.MinvJT.transpose();
       w.y.noalias() = w.JbarT * w.tau0;
       w.tau_null = w.tau0;
       w.tau_null.noalias() -= w.J.transpose() * w.y;
       w.u += w.tau_null;
     }
+    w.u_cmd = w.u;
     if (in.torque_limit)
       for (int i = 0; i < nv; ++i)
         w.u[i] = std::clamp(w.u[i], -in.torque_limit[i], in.torque_limit[i]);
+    if (in.torque_rate_limit && k > 0)
+      for (int i = 0; i < nv; ++i) {
+        const double step = in.torque_rate_limit[i] * dt;
+        w.u[i] = std::clamp(w.u[i], w.u_last[i] - step, w.u_last[i] + step);
+      }
+    clipped_prev = false;
+    for (int i = 0; i < nv; ++i) clipped_prev = clipped_prev || (w.u[i] != w.u_cmd[i]);
+    w.u_last = w.u;
+    // the plant's actuators (Plant.actuate): the torque that reaches the joints
+    w.ta = w.u;
+    if (!ideal)
+      for (int i = 0; i < nv; ++i) {
+        const double lim = plant_limit(i, L_effort);
+        w.ta[i] = std::clamp(w.ta[i], -lim, lim);
+      }
 
     // _check_step
     if (!w.q.allFinite() || !w.qd.allFinite() || !w.u.allFinite() || !w.e.allFinite()) {
@@ -552,6 +695,8 @@ void run_one(const Problem & p, const Inputs & in, int b) {
       Map<VectorXd>(r + sl[R_F_hat], n) = Fhat;
       Map<VectorXd>(r + sl[R_u], nv) = w.u;
       Map<VectorXd>(r + sl[R_tau_null], nv) = w.tau_null;
+      Map<VectorXd>(r + sl[R_tau], nv) = w.ta;
+      Map<VectorXd>(r + sl[R_windup_offset], n) = w.z;
       r[sl[R_sigma_min]] = sigma_true;
       w.svd_l.compute(w.lam_raw);  // np.linalg.cond(J @ Minv_JT)
       const VectorXd & sv = w.svd_l.singularValues();
@@ -580,6 +725,20 @@ void run_one(const Problem & p, const Inputs & in, int b) {
     }
     u_prev2 = u_prev1;
     u_prev1 = w.u;
+    for (int v = 0; v < nv; ++v) {  // limits: measured against the plant's, ideal or not
+      const double at = std::abs(w.ta[v]);
+      m_ptau[v] = std::max(m_ptau[v], at);
+      if (at >= plant_limit(v, L_effort)) m_eff[v] += 1.0;
+      if (k >= 1) m_pstep[v] = std::max(m_pstep[v], std::abs(w.ta[v] - w.ta_prev[v]));
+      m_pqd[v] = std::max(m_pqd[v], std::abs(w.qd[v]));
+      const int iq = static_cast<int>(plant_limit(v, L_q_index));
+      if (iq < 0) continue;
+      const double lo = plant_limit(v, L_lower), hi = plant_limit(v, L_upper);
+      m_mlo[v] = std::min(m_mlo[v], w.q[iq] - lo);
+      m_mhi[v] = std::min(m_mhi[v], hi - w.q[iq]);
+      if (w.q[iq] <= lo || w.q[iq] >= hi) m_stop[v] += 1.0;
+    }
+    w.ta_prev = w.ta;
     if (k == N) break;
 
     // plant: Plant.step, substeps times, torque held
@@ -612,6 +771,7 @@ void run_one(const Problem & p, const Inputs & in, int b) {
       }
       w.q = w.qn;
       w.qd = w.qdn;
+      if (!ideal) apply_stops(p, w, in);
     }
   }
 }
@@ -623,13 +783,15 @@ const T * opt_ptr(const A & a) {
 
 void run(const Problem & p, int law, In2 gains, In1 settings, In1 q0, In1 qd0, In2 xr,
          In2 xdr, In2 xddr, In2 Rr, In2 dist, In1 torque_limit, In1 force_limit, In1 posture,
-         In2 noise, Out3 series, Out2 metrics, OutI2 status, Out2 snapshot, int threads) {
+         In2 noise, In2 plant_limits, In2 controller_limits, In1 torque_rate_limit,
+         Out3 series, Out2 metrics, OutI2 status, Out2 snapshot, int threads) {
   if (settings.shape(0) != S_COUNT) throw std::invalid_argument("settings has the wrong length");
   if (law < 0 || law >= LAW_COUNT) throw std::invalid_argument("unknown control law");
   const GainLayout gl(kGainFields, p.nq, p.nv, p.n);
   const SeriesLayout sl(kSeriesFields, p.nq, p.nv, p.n);
   const MetricLayout ml(kMetricFields, p.nq, p.nv, p.n);
   const SnapshotLayout pl(kSnapshotFields, p.nq, p.nv, p.n);
+  const JointLimitLayout jl(kJointLimitFields, p.nq, p.nv, p.n);
   const long N = static_cast<long>(settings(S_n_steps));
   const int substeps = static_cast<int>(settings(S_substeps));
   const int stages = settings(S_integrator) != 0 ? 1 : 3;
@@ -647,6 +809,9 @@ void run(const Problem & p, int law, In2 gains, In1 settings, In1 q0, In1 qd0, I
   need(force_limit.shape(0) == 0 || force_limit.shape(0) == static_cast<size_t>(p.n), "force_limit");
   need(posture.shape(0) == 0 || posture.shape(0) == static_cast<size_t>(p.nq), "posture");
   need(noise.shape(0) == 0 || (noise.shape(0) == static_cast<size_t>(N + 1) && noise.shape(1) == 12), "noise");
+  for (const In2 * a : {&plant_limits, &controller_limits})
+    need(a->shape(0) == static_cast<size_t>(p.nv) && a->shape(1) == static_cast<size_t>(jl.width()), "joint limits");
+  need(torque_rate_limit.shape(0) == 0 || torque_rate_limit.shape(0) == static_cast<size_t>(p.nv), "torque_rate_limit");
   const int W = sl.width();
   const bool keep = series.shape(0) != 0;
   need(!keep || (series.shape(0) == B && series.shape(1) == static_cast<size_t>(N + 1) &&
@@ -660,9 +825,10 @@ void run(const Problem & p, int law, In2 gains, In1 settings, In1 q0, In1 qd0, I
             qd0.data(), xr.data(), xdr.data(), xddr.data(),
             p.rot.empty() ? nullptr : Rr.data(), dist.data(),
             opt_ptr<double>(torque_limit), opt_ptr<double>(force_limit),
-            opt_ptr<double>(posture), opt_ptr<double>(noise),
+            opt_ptr<double>(posture), opt_ptr<double>(noise), plant_limits.data(),
+            controller_limits.data(), opt_ptr<double>(torque_rate_limit),
             keep ? series.data() : nullptr, metrics.data(), status.data(), snapshot.data(),
-            gl, sl, ml, pl};
+            gl, sl, ml, pl, jl};
   const int T = std::max(1, std::min<int>(threads, static_cast<int>(B)));
   nb::gil_scoped_release release;
   std::atomic<size_t> next{0};
@@ -772,6 +938,7 @@ NB_MODULE(_kernel, m) {
   m.attr("SERIES_FIELDS") = fields(kSeriesFields, R_COUNT);
   m.attr("METRIC_FIELDS") = fields(kMetricFields, M_COUNT);
   m.attr("SNAPSHOT_FIELDS") = fields(kSnapshotFields, P_COUNT);
+  m.attr("JOINT_LIMIT_FIELDS") = fields(kJointLimitFields, L_COUNT);
   nb::class_<Problem>(m, "Problem")
       .def(nb::init<const std::string &, const std::string &, int, int, std::vector<int>, double,
                     double>(),

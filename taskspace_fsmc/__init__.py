@@ -27,6 +27,7 @@ from taskspace_fsmc.disturbances import (
 from taskspace_fsmc.errors import (
     FrameNotFoundError,
     InvalidParameterError,
+    JointLimitError,
     RobotNotFoundError,
     ShapeError,
     SimulationDivergedError,
@@ -38,7 +39,8 @@ from taskspace_fsmc.errors import (
     UrdfError,
     WorkspaceError,
 )
-from taskspace_fsmc.metrics import Metrics, compute_metrics
+from taskspace_fsmc.limits import JointLimits
+from taskspace_fsmc.metrics import LimitMetrics, Metrics, compute_metrics
 from taskspace_fsmc.model import TaskSpaceModel, TaskSpaceTerms
 from taskspace_fsmc.references import (
     CallableReference,
@@ -69,6 +71,9 @@ __all__ = [
     "FrameNotFoundError",
     "FuzzySlidingModeController",
     "InvalidParameterError",
+    "JointLimitError",
+    "JointLimits",
+    "LimitMetrics",
     "Metrics",
     "ModelPerturbation",
     "PlantEffects",

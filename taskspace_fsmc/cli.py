@@ -102,6 +102,13 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--no-reference-check", action="store_true",
                      help="skip the check, before the run, that the trajectory stays within "
                           "the arm's reach and away from singularities")
+    sim.add_argument("--ideal-plant", action="store_true",
+                     help="a plant without the URDF's limits (no effort saturation, no joint "
+                          "stops), for studies of the control law alone; by default the plant "
+                          "enforces them")
+    sim.add_argument("--torque-rate-limit", type=float, default=None, metavar="NM_PER_S",
+                     help="limit the rate of change of every joint's torque command (N m/s), "
+                          "as real drives do (Franka: 1000)")
     sim.add_argument("--html", type=Path, default=None, metavar="PATH",
                      help="also write the run as a self-contained HTML animation (opens from "
                           "file://, no server)")
@@ -209,6 +216,7 @@ def cmd_simulate(args) -> int:
         load_uncertainty_file,
         run_experiment,
         write_metrics,
+        write_timeseries,
     )
     from taskspace_fsmc.viz.figures import write_run_figures
 
@@ -228,9 +236,11 @@ def cmd_simulate(args) -> int:
         dt_s=args.dt, disturbance=args.disturbance,
         q0=tuple(args.q0) if args.q0 is not None else None,
         settling_window_s=min(1.0, args.duration / 2),
-        check_reference=not args.no_reference_check)
+        check_reference=not args.no_reference_check, ideal_plant=args.ideal_plant,
+        torque_rate_limit=args.torque_rate_limit)
     outcome = run_experiment(spec, progress=args.progress)
     summary = write_metrics(outcome, args.out)
+    write_timeseries(outcome, args.out)
     write_run_figures(outcome.result, outcome.robot.name, args.out, spec.settling_window_s)
     if args.html is not None:
         from taskspace_fsmc.viz.animation import write_animation
@@ -238,9 +248,35 @@ def cmd_simulate(args) -> int:
         write_animation(outcome.result, outcome.robot, args.html,
                         title=f"{outcome.robot.name}: {outcome.result.controller}")
     print(f"{summary['robot']} {summary['controller']}: {_error_summary(summary)}; "
-          f"torques within limits: {summary['effort']['within_limits']}; "
-          f"wrote {args.out / 'metrics.json'}")
+          f"{_limits_summary(summary)}; wrote {args.out / 'metrics.json'} and "
+          f"{args.out / 'timeseries.npz'}")
     return 0
+
+
+def _limits_summary(metrics: dict) -> str:
+    """Within limits or not, then the tightest joint of each limit."""
+    lim = metrics.get("limits")
+    if not lim:
+        return "limits: n/a"
+    names = lim["joint_names"]
+
+    def worst(values, key=max):
+        pairs = [(v, j) for j, v in enumerate(values) if v is not None]
+        return key(pairs) if pairs else (None, None)
+
+    parts = [f"within limits: {lim['within_limits']}"
+             + ("" if lim["enforced"] else " (ideal plant: limits not enforced)")]
+    margin, j = worst(lim["min_margin"], min)
+    if margin is not None:
+        parts.append(f"smallest position margin {margin:.3g} ({names[j]})")
+    ratio, j = worst(lim["peak_torque_over_limit"])
+    if ratio is not None:
+        parts.append(f"peak torque {100 * ratio:.3g} % of its limit ({names[j]})")
+    rate, j = worst(lim["peak_torque_rate_Nm_s"])
+    parts.append(f"peak torque rate {rate:.3g} N m/s ({names[j]})")
+    parts.append(f"time on stops {sum(lim['time_at_position_limit_s']):.3g} s")
+    parts.append(f"ticks at effort limit {100 * max(lim['effort_limit_fraction']):.3g} %")
+    return ", ".join(parts)
 
 
 def _error_summary(metrics: dict) -> str:

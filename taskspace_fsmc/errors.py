@@ -98,3 +98,16 @@ class WorkspaceError(TrajectoryError):
 
 class TrajectorySingularError(TrajectoryError):
     """Following the reference takes the arm through (or too near) a singular configuration."""
+
+
+class JointLimitError(TrajectoryError):
+    """Following the reference drives a joint of a non-redundant arm beyond its position limit.
+
+    ``joint`` names the joint and ``limit`` is the limit it would pass (rad, m).
+    """
+
+    def __init__(self, message: str, time: float | None = None, point=None,
+                 joint: str | None = None, limit: float | None = None):
+        super().__init__(message, time=time, point=point)
+        self.joint = joint
+        self.limit = limit

@@ -67,6 +67,11 @@ class ExperimentSpec:
         settling_window_s: metrics after this time are the "after settling" ones.
         check_reference: check the reference against the arm's reach and singularities
             before the run (SimulationSettings.check_reference).
+        ideal_plant: a plant without the URDF's limits (SimulationSettings.ideal_plant).
+            With the limits (default) the controller also clips its command to the URDF's
+            effort limits, with saturation-aware switching.
+        torque_rate_limit: the controller's torque-rate limit on every joint (N m/s), or
+            None.
     """
 
     robot: str = "two_link"
@@ -88,6 +93,8 @@ class ExperimentSpec:
     integrator: str = "rk4"
     extra: dict = field(default_factory=dict)
     check_reference: bool = True
+    ideal_plant: bool = False
+    torque_rate_limit: float | None = None
 
     def __post_init__(self):
         controller_class(self.controller)  # raises, listing the names, if unknown
@@ -97,6 +104,9 @@ class ExperimentSpec:
         finite("disturbance_N", self.disturbance_N)
         number("settling_window_s", self.settling_window_s)
         flag("check_reference", self.check_reference)
+        flag("ideal_plant", self.ideal_plant)
+        if self.torque_rate_limit is not None:
+            positive("torque_rate_limit", self.torque_rate_limit)
         if not 0 <= self.settling_window_s < self.duration_s:
             raise InvalidParameterError(
                 f"settling_window_s must be in [0, duration_s = {self.duration_s}), got "
@@ -187,11 +197,10 @@ def run_experiment(spec: ExperimentSpec, progress: bool = False) -> ExperimentOu
     q0 = np.asarray(spec.q0 if spec.q0 is not None else robot.home_q, dtype=float)
     plant.check_state(q0)
     gains = build_gains(spec, estimate, q0)
-    controller = controller_class(spec.controller)(estimate, gains)
+    controller = controller_class(spec.controller)(estimate, gains,
+                                                   **controller_limits(spec, robot))
     reference = build_reference(spec, plant, q0)
-    settings = SimulationSettings(duration_s=spec.duration_s, dt_s=spec.dt_s,
-                                  integrator=spec.integrator,
-                                  check_reference=spec.check_reference)
+    settings = simulation_settings(spec)
     result = simulate(plant, controller, reference, build_disturbance(spec, plant), q0=q0,
                       settings=settings, plant_effects=spec.plant_effects, progress=progress)
     stability = None
@@ -199,6 +208,22 @@ def run_experiment(spec: ExperimentSpec, progress: bool = False) -> ExperimentOu
         stability = stability_margins(stability_trace(result, plant, gains.lam, stride=10), gains)
     metrics = compute_metrics(result, settling_window=spec.settling_window_s, stability=stability)
     return ExperimentOutcome(spec, robot, plant, result, metrics)
+
+
+def simulation_settings(spec: ExperimentSpec) -> SimulationSettings:
+    """The SimulationSettings of ``spec``'s run."""
+    return SimulationSettings(duration_s=spec.duration_s, dt_s=spec.dt_s,
+                              integrator=spec.integrator, check_reference=spec.check_reference,
+                              ideal_plant=spec.ideal_plant)
+
+
+def controller_limits(spec: ExperimentSpec, robot: Robot) -> dict:
+    """The controller's torque and torque-rate limits for ``spec``: the URDF's effort limits
+    when the plant enforces them (the controller knows its actuators), none otherwise."""
+    effort = robot.effort_limits
+    use = not spec.ideal_plant and np.any(np.isfinite(effort))
+    return {"torque_limit": effort if use else None,
+            "torque_rate_limit": spec.torque_rate_limit}
 
 
 def tuning_setup(spec: ExperimentSpec, plant_samples: int = 0, aggregate: str = "mean"):
@@ -217,14 +242,19 @@ def tuning_setup(spec: ExperimentSpec, plant_samples: int = 0, aggregate: str = 
         robot=spec.robot, frame=spec.frame, axes=plant.axes, estimate=spec.perturbation,
         reference=build_reference(spec, plant, q0), disturbance=build_disturbance(spec, plant),
         q0=tuple(q0), settings=SimulationSettings(duration_s=spec.duration_s, dt_s=spec.dt_s,
-                                                  integrator=spec.integrator),
+                                                  integrator=spec.integrator,
+                                                  ideal_plant=spec.ideal_plant),
         settling_window_s=spec.settling_window_s, plant_samples=plant_samples,
         aggregate=aggregate)
     return rollout, start, robot.effort_limits
 
 
 def effort_report(outcome: ExperimentOutcome) -> dict:
-    """Peak torque per joint against the URDF's effort limits (N m)."""
+    """Peak commanded torque per joint against the URDF's effort limits (N m).
+
+    What reached the joints, and every other limit, is in ``metrics.limits``
+    (:class:`~taskspace_fsmc.metrics.LimitMetrics`).
+    """
     limits = outcome.robot.effort_limits
     peak = np.array(outcome.metrics.peak_torque_Nm)
     return {
@@ -248,7 +278,12 @@ def summary(outcome: ExperimentOutcome) -> dict:
                                       else "robot's shipped estimate or mass_scale 1.1"),
                      "plant_effects": r.plant_effects},
         "units": "per-axis values in m (position rows) or rad (orientation rows); torques N m",
+        "plant": ("ideal: no limits enforced" if spec.ideal_plant else
+                  "the URDF's limits enforced: effort saturation, rigid position stops "
+                  "(no penetration), velocity reported"),
         **outcome.metrics.to_dict(),
+        "within_limits": (outcome.metrics.limits.within_limits
+                          if outcome.metrics.limits is not None else None),
         "effort": effort_report(outcome),
         "singularity": {"min_sigma_min": float(r.sigma_min.min()),
                         "max_lambda_condition": float(np.nanmax(r.lambda_condition)),
@@ -268,6 +303,46 @@ def write_metrics(outcome: ExperimentOutcome, out_dir: str | Path) -> dict:
     document = summary(outcome)
     atomic_write_json(out / "metrics.json", document)
     return document
+
+
+#: timeseries.npz: key -> unit (README: "The run's time series")
+TIMESERIES_UNITS = {
+    "t": "s",
+    "q": "rad (m for prismatic joints), (N+1, nq)",
+    "qd": "rad/s (m/s), (N+1, nv)",
+    "x": "task coordinates: m (position axes), rad (rotation vector, orientation axes)",
+    "xdot": "m/s, rad/s", "x_d": "m, rad", "xdot_d": "m/s, rad/s", "xddot_d": "m/s^2, rad/s^2",
+    "e": "tracking error x - x_d: m, rad (log3(R R_d^T))", "s": "sliding variable: m/s, rad/s",
+    "F": "task-space force command: N, N m", "F_hat": "model-based feed-forward: N, N m",
+    "u": "the controller's joint torque command: N m (N for prismatic joints), (N+1, nv)",
+    "tau": "the torque that reached the joints (u after the actuator saturation): N m",
+    "tau_null": "null-space part of u: N m", "disturbance": "task-space disturbance: N, N m",
+    "windup_offset": "the saturation-aware switching's error offset: m, rad",
+    "sigma_min": "sigma_min of the true task Jacobian: m/rad",
+    "damping": "mu^2 of the damped task-inertia inversion (0: exact)",
+    "position_lower": "URDF position limits per joint: rad (m); NaN where none",
+    "position_upper": "rad (m); NaN where none", "effort_limit": "N m (N); inf where none",
+    "velocity_limit": "rad/s (m/s); inf where none",
+    "joint_names": "one per joint (velocity index)", "axes": "task axes, one per column of x",
+}
+
+
+def write_timeseries(outcome: ExperimentOutcome, out_dir: str | Path) -> Path:
+    """timeseries.npz of one experiment in ``out_dir`` (keys and units: TIMESERIES_UNITS)."""
+    from taskspace_fsmc.io import atomic_write_npz
+    from taskspace_fsmc.limits import JointLimits
+
+    r = outcome.result
+    limits = r.joint_limits or JointLimits.from_model(outcome.plant.model)
+    arrays = {k: getattr(r, k) for k in (
+        "t", "q", "qd", "x", "xdot", "x_d", "xdot_d", "xddot_d", "e", "s", "F", "F_hat", "u",
+        "tau", "tau_null", "disturbance", "windup_offset", "sigma_min", "damping")}
+    arrays.update(position_lower=limits.lower, position_upper=limits.upper,
+                  effort_limit=limits.effort, velocity_limit=limits.velocity,
+                  joint_names=np.array(limits.names, dtype=str),
+                  axes=np.array(r.axes, dtype=str),
+                  units=np.array([f"{k}: {v}" for k, v in TIMESERIES_UNITS.items()], dtype=str))
+    return atomic_write_npz(Path(out_dir) / "timeseries.npz", **arrays)
 
 
 def load_gains_file(path: str | Path) -> tuple[str | None, dict]:

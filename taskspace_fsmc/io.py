@@ -1,6 +1,6 @@
 """Atomic file output: a file either has its complete new content or its old one.
 
-Every file the package writes (JSON, JSON lines, Markdown, HTML, PNG, URDF) goes through
+Every file the package writes (JSON, JSON lines, Markdown, HTML, PNG, URDF, NPZ) goes through
 :func:`atomic_write_bytes`: the data goes to a temporary ``.<name>.<random>.tmp`` beside the
 target, is flushed to disk, and is renamed over the target with ``os.replace``, so a run that
 is interrupted or fails never leaves a half-written file under the final name.
@@ -53,6 +53,17 @@ def atomic_write_text(path: str | Path, text: str) -> Path:
 
 def atomic_write_json(path: str | Path, obj) -> Path:
     return atomic_write_text(path, json.dumps(obj, indent=2, allow_nan=False) + "\n")
+
+
+def atomic_write_npz(path: str | Path, **arrays) -> Path:
+    """``numpy.savez_compressed`` of ``arrays`` into ``path``, atomically (no pickles)."""
+    import io
+
+    import numpy as np
+
+    buf = io.BytesIO()
+    np.savez_compressed(buf, **{k: np.asarray(v) for k, v in arrays.items()})
+    return atomic_write_bytes(path, buf.getvalue())
 
 
 def _umask() -> int:

@@ -10,7 +10,141 @@ import numpy as np
 from taskspace_fsmc.errors import InvalidParameterError
 
 if TYPE_CHECKING:  # the compiled path builds Metrics too: no run-time import of simulation
+    from taskspace_fsmc.limits import JointLimits
     from taskspace_fsmc.simulation import SimulationResult
+
+#: relative slack on the torque-rate check: a command on the rate limit differs from the
+#: previous one by step * (1 +- eps), in floating point
+_RATE_SLACK = 1e-9
+
+
+@dataclass(frozen=True)
+class LimitMetrics:
+    """How a run went against the arm's limits (taskspace_fsmc.limits); per-joint lists.
+
+    Measured on the plant's joints and on the torque that reached them, whether the plant
+    enforced the limits or not (``enforced``). None marks a joint without that limit.
+    Positions in rad (m for prismatic joints), velocities in rad/s (m/s).
+
+    Attributes:
+        enforced: the plant enforced the limits (SimulationSettings.ideal_plant False).
+        joint_names: one per joint (velocity index).
+        position_lower, position_upper: the URDF's position limits.
+        min_margin_lower, min_margin_upper: the smallest q - lower and upper - q over the
+            run; 0 on a stop, negative beyond it (only an ideal plant goes beyond).
+        min_margin: the smaller of the two.
+        time_at_position_limit_s: time spent on (or beyond) a position limit.
+        effort_limit_Nm: the URDF's effort limits (N m; N for prismatic joints).
+        peak_applied_torque_Nm: max |tau| of the torque that reached the joint.
+        peak_torque_over_limit: peak_applied_torque_Nm / effort_limit_Nm.
+        effort_limit_fraction: fraction of the control ticks with |tau| at (or beyond) the
+            effort limit, 0..1.
+        velocity_limit, peak_velocity: the URDF's velocity limit and max |qd| (reported).
+        torque_rate_limit_Nm_s: the controller's torque-rate limit, or None.
+        peak_torque_rate_Nm_s: max |tau_k - tau_(k-1)| / dt.
+        within_limits: no joint reached a position limit, no tick at an effort limit, no
+            velocity above its limit, no torque rate above the rate limit.
+        violations: one line per limit that was not kept.
+    """
+
+    enforced: bool
+    joint_names: list[str]
+    position_lower: list[float | None]
+    position_upper: list[float | None]
+    min_margin_lower: list[float | None]
+    min_margin_upper: list[float | None]
+    min_margin: list[float | None]
+    time_at_position_limit_s: list[float]
+    effort_limit_Nm: list[float | None]
+    peak_applied_torque_Nm: list[float]
+    peak_torque_over_limit: list[float | None]
+    effort_limit_fraction: list[float]
+    velocity_limit: list[float | None]
+    peak_velocity: list[float]
+    torque_rate_limit_Nm_s: list[float] | None
+    peak_torque_rate_Nm_s: list[float]
+    within_limits: bool
+    violations: list[str]
+
+
+def _opt(values) -> list[float | None]:
+    return [float(v) if np.isfinite(v) else None for v in values]
+
+
+def limit_metrics(limits: JointLimits, enforced: bool, torque_rate_limit, N: int, dt: float, *,
+                  margin_lower, margin_upper, ticks_at_position_limit, ticks_at_effort_limit,
+                  peak_torque, peak_torque_step, peak_velocity) -> LimitMetrics:
+    """LimitMetrics from per-joint reductions of a run of N + 1 ticks (both engines).
+
+    margin_* are the min over ticks of q - lower and upper - q (any value for joints
+    without a position limit), ticks_* counts of ticks, peak_torque_step max |tau_k -
+    tau_(k-1)|.
+    """
+    has = limits.has_position_limit
+    lo = np.where(has, np.asarray(margin_lower, dtype=float), np.nan)
+    hi = np.where(has, np.asarray(margin_upper, dtype=float), np.nan)
+    both = np.where(has, np.minimum(lo, hi), np.nan)
+    time_stop = np.asarray(ticks_at_position_limit, dtype=float) * dt
+    fraction = np.asarray(ticks_at_effort_limit, dtype=float) / (N + 1)
+    peak_tau = np.asarray(peak_torque, dtype=float)
+    rate = np.asarray(peak_torque_step, dtype=float) / dt
+    peak_qd = np.asarray(peak_velocity, dtype=float)
+    rate_limit = (None if torque_rate_limit is None
+                  else np.broadcast_to(np.asarray(torque_rate_limit, dtype=float),
+                                       (limits.nv,)))
+    violations: list[str] = []
+    for v, name in enumerate(limits.names):
+        if has[v] and (time_stop[v] > 0 or both[v] <= 0):
+            side = "lower" if lo[v] <= hi[v] else "upper"
+            violations.append(
+                f"joint {name}: on its {side} position limit for {time_stop[v]:.4g} s "
+                f"(smallest margin {both[v]:.4g})")
+        if fraction[v] > 0:
+            violations.append(f"joint {name}: at its effort limit {limits.effort[v]:.4g} on "
+                              f"{100 * fraction[v]:.3g} % of the ticks")
+        if peak_qd[v] > limits.velocity[v]:
+            violations.append(f"joint {name}: peak velocity {peak_qd[v]:.4g} above its limit "
+                              f"{limits.velocity[v]:.4g}")
+        if rate_limit is not None and rate[v] > rate_limit[v] * (1 + _RATE_SLACK):
+            violations.append(f"joint {name}: peak torque rate {rate[v]:.4g} N m/s above the "
+                              f"limit {rate_limit[v]:.4g} N m/s")
+    with np.errstate(divide="ignore", invalid="ignore"):
+        over = peak_tau / limits.effort
+    return LimitMetrics(
+        enforced=bool(enforced), joint_names=list(limits.names),
+        position_lower=_opt(limits.lower), position_upper=_opt(limits.upper),
+        min_margin_lower=_opt(lo), min_margin_upper=_opt(hi), min_margin=_opt(both),
+        time_at_position_limit_s=time_stop.tolist(), effort_limit_Nm=_opt(limits.effort),
+        peak_applied_torque_Nm=peak_tau.tolist(),
+        peak_torque_over_limit=[float(r) if np.isfinite(e) else None
+                                for r, e in zip(over, limits.effort, strict=True)],
+        effort_limit_fraction=fraction.tolist(), velocity_limit=_opt(limits.velocity),
+        peak_velocity=peak_qd.tolist(),
+        torque_rate_limit_Nm_s=None if rate_limit is None else rate_limit.tolist(),
+        peak_torque_rate_Nm_s=rate.tolist(), within_limits=not violations,
+        violations=violations)
+
+
+def result_limit_metrics(result: SimulationResult) -> LimitMetrics | None:
+    """:func:`limit_metrics` of a run's time series (None without joint limits)."""
+    limits = result.joint_limits
+    if limits is None:
+        return None
+    x = limits.positions(result.q)
+    has = limits.has_position_limit
+    with np.errstate(invalid="ignore"):
+        at_stop = ((x <= limits.lower) | (x >= limits.upper)) & has
+    tau = result.tau
+    step = (np.max(np.abs(np.diff(tau, axis=0)), axis=0) if len(tau) >= 2
+            else np.zeros(tau.shape[1]))
+    return limit_metrics(
+        limits, not result.settings.ideal_plant, result.torque_rate_limit, len(result.t) - 1,
+        result.settings.dt_s,
+        margin_lower=np.min(x - limits.lower, axis=0), margin_upper=np.min(limits.upper - x, axis=0),
+        ticks_at_position_limit=np.count_nonzero(at_stop, axis=0),
+        ticks_at_effort_limit=np.count_nonzero(np.abs(tau) >= limits.effort, axis=0),
+        peak_torque=np.abs(tau).max(axis=0), peak_torque_step=step,
+        peak_velocity=np.abs(result.qd).max(axis=0))
 
 
 @dataclass(frozen=True)
@@ -37,6 +171,7 @@ class Metrics:
             control rate, sqrt(mean((u[k+1] - 2 u[k] + u[k-1])^2)). A smooth torque gives about
             |u''| dt^2 (1e-3 N m or less at 1 kHz); sgn switching gives about 2 K |J|.
         settling_window_s, convergence_tol_m, convergence_tol_rad: the settings used.
+        limits: the run against the arm's limits (:class:`LimitMetrics`), or None.
         stability: margins of eqs 32-33 (see stability.stability_margins), or None.
     """
 
@@ -54,6 +189,7 @@ class Metrics:
     settling_window_s: float
     convergence_tol_m: float
     convergence_tol_rad: float
+    limits: LimitMetrics | None = None
     stability: dict | None = None
 
     @property
@@ -75,6 +211,9 @@ UNITS = {
     "axes": "task axes: x, y, z position (m); rx, ry, rz orientation (rad)",
     "stability": "N for Delta f and K on position axes (N m on orientation axes); "
                  "N s/m for A and dD_x/dt",
+    "limits": "per joint: position limits and margins in rad (m for prismatic joints), "
+              "velocities in rad/s (m/s), effort_limit_fraction and peak_torque_over_limit "
+              "dimensionless; the rest carry their unit",
 }
 
 
@@ -152,5 +291,6 @@ def compute_metrics(
         settling_window_s=float(settling_window),
         convergence_tol_m=float(convergence_tol),
         convergence_tol_rad=float(convergence_tol),
+        limits=result_limit_metrics(result),
         stability=stability,
     )

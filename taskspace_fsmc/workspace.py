@@ -21,6 +21,12 @@ sampled reference with warm starts follows the arm's path; sigma_min(J) below th
 ``min_singular_value`` along it is reported before the run. Redundant arms (more joints
 than axes) have no unique path, so only the reach check applies; the run-time check of
 sigma_min stays on for every arm.
+
+Joint limits (the same square tasks, when the plant enforces the limits). Along the same
+inverse-kinematics path, the first sample where a joint leaves its position limits is
+reported with the time, the joint and the limit: the task would drive that joint into its
+stop, which a non-redundant arm cannot avoid. Redundant arms keep away from their limits in
+the null space (controllers.gains.PostureGains).
 """
 
 from __future__ import annotations
@@ -30,7 +36,8 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from taskspace_fsmc.errors import TrajectorySingularError, WorkspaceError
+from taskspace_fsmc.errors import JointLimitError, TrajectorySingularError, WorkspaceError
+from taskspace_fsmc.limits import JointLimits
 from taskspace_fsmc.model import TaskSpaceModel
 from taskspace_fsmc.references import PoseReference, Reference
 
@@ -152,14 +159,20 @@ def check_reach(task: TaskSpaceModel, reference: Reference, t: np.ndarray) -> No
 
 
 def check_singularities(task: TaskSpaceModel, reference: Reference, q0: np.ndarray,
-                        duration: float, dt: float, min_singular_value: float) -> None:
-    """Track the reference by inverse kinematics from q0; raise where sigma_min(J) is too small.
+                        duration: float, dt: float, min_singular_value: float | None,
+                        joint_limits: bool = False) -> None:
+    """Track the reference by inverse kinematics from q0; raise where sigma_min(J) is too small
+    (unless ``min_singular_value`` is None) or, with ``joint_limits``, where a joint leaves
+    its position limits.
 
     Only for square tasks (as many axes as joints) on arms whose configuration is a plain
     vector (nq == nv). Stops silently where the tracking loses the path (no convergence with
     sigma_min still large), since from there on it says nothing about the arm.
     """
     if task.n_axes != task.nv or task.nq != task.nv:
+        return
+    limits = JointLimits.from_model(task.model) if joint_limits else None
+    if limits is not None and not limits.stops and min_singular_value is None:
         return
     step = max(dt, IK_MIN_STEP_S, duration / IK_MAX_SAMPLES)
     times = np.append(np.arange(0.0, duration, step), duration)
@@ -171,7 +184,21 @@ def check_singularities(task: TaskSpaceModel, reference: Reference, q0: np.ndarr
         if k == 0 and not converged:
             return  # the start is too far from the reference to pin down the arm's branch
         sigma = task.smallest_singular_value(task.jacobian(q))
-        if sigma < min_singular_value:
+        if limits is not None and converged:
+            bad = limits.first_violation(q)
+            if bad is not None:
+                v, side, limit = bad
+                value = limits.positions(q)[v]
+                raise JointLimitError(
+                    f"the reference drives joint {limits.names[v]!r} (joint {v + 1}) beyond "
+                    f"its {side} position limit at t = {t:.4f} s: following it from q0 the "
+                    f"arm needs q{v + 1} = {value:.4g} there, and the limit is {limit:.4g} "
+                    f"(point {_point(task.axes, ref.x)}); this arm has no joint to spare, so "
+                    "move or shrink the trajectory, or pass SimulationSettings("
+                    "check_reference=False) (command line: --no-reference-check) to run "
+                    "into the stop", time=float(t), point=np.asarray(ref.x).copy(),
+                    joint=limits.names[v], limit=float(limit))
+        if min_singular_value is not None and sigma < min_singular_value:
             raise TrajectorySingularError(
                 f"the reference passes a singular configuration at t = {t:.4f} s: following "
                 f"it from q0 the arm reaches q = {np.round(q, 4).tolist()} at point "
@@ -202,15 +229,19 @@ def _track(task: TaskSpaceModel, q: np.ndarray, ref, rest: np.ndarray, iteration
 
 
 def check_reference(task: TaskSpaceModel, reference: Reference, q0: np.ndarray,
-                    duration: float, dt: float, min_singular_value: float | None) -> None:
-    """Both checks of the module text, at the run's control ticks (reach) and along an IK path.
+                    duration: float, dt: float, min_singular_value: float | None,
+                    joint_limits: bool = True) -> None:
+    """The checks of the module text, at the run's control ticks (reach) and along an IK path.
 
     Raises:
         WorkspaceError: the reference leaves the reachable workspace; the message gives the
             time, the point and the limit.
         TrajectorySingularError: following it passes sigma_min(J) < min_singular_value.
+        JointLimitError: (``joint_limits``) following it takes a joint of a non-redundant
+            arm beyond its position limit; the message gives the time, the joint and the limit.
     """
     n = int(round(duration / dt))
     check_reach(task, reference, np.arange(n + 1) * dt)
-    if min_singular_value is not None:
-        check_singularities(task, reference, q0, duration, dt, min_singular_value)
+    if min_singular_value is not None or joint_limits:
+        check_singularities(task, reference, q0, duration, dt, min_singular_value,
+                            joint_limits=joint_limits)

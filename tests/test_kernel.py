@@ -14,7 +14,10 @@ while the chattering SMC's |s| at the ticks is spread over ~1e-3 m/s.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
+import pinocchio as pin
 import pytest
 
 import taskspace_fsmc as tf
@@ -28,8 +31,12 @@ needs_kernel = pytest.mark.skipif(not kernel.available(),
                                   reason=f"compiled kernel not built: {kernel.IMPORT_ERROR}")
 
 TOL = 1e-9
+#: with the limits acting (stops, saturation, rate limit, anti-windup): the issue's bound
+LIMITS_TOL = 1e-10
 FIELDS = ("q", "qd", "x", "xdot", "e", "s", "F", "F_hat", "u", "tau_null", "sigma_min",
-          "damping", "disturbance", "x_d", "xdot_d", "xddot_d")
+          "damping", "disturbance", "x_d", "xdot_d", "xddot_d", "tau", "windup_offset")
+IIWA = str(Path(__file__).parent / "fixtures" / "iiwa14.urdf")
+IIWA_Q0 = np.array([0.0, 0.6, 0.0, -1.4, 0.0, 0.9, 0.0])
 CLASSES = {"smc": tf.SlidingModeController, "fsmc": tf.FuzzySlidingModeController,
            "bl-smc": tf.BoundaryLayerSMC, "ct-pd": tf.ComputedTorquePD}
 
@@ -41,13 +48,13 @@ def relative_difference(a, b) -> float:
     return float(diff / scale) if scale > 0 else float(diff)
 
 
-def assert_same_run(plant, controller, reference, disturbance, q0, settings, **kw):
+def assert_same_run(plant, controller, reference, disturbance, q0, settings, tol=TOL, **kw):
     expected = simulate(plant, controller, reference, disturbance, q0=q0, settings=settings,
                         engine="python", **kw)
     got = kernel.simulate_compiled(plant, controller, reference, disturbance, q0=q0,
                                    settings=settings, **kw)
     worst = {f: relative_difference(getattr(got, f), getattr(expected, f)) for f in FIELDS}
-    assert max(worst.values()) < TOL, worst
+    assert max(worst.values()) < tol, worst
     # the condition number is a diagnostic computed by another SVD: looser
     assert relative_difference(got.lambda_condition, expected.lambda_condition) < 1e-7
     np.testing.assert_array_equal(got.t, expected.t)
@@ -161,14 +168,7 @@ def test_batch_metrics_match_compute_metrics_and_threads_agree():
                           engine="python")
         expected = tf.compute_metrics(result, settling_window=0.5).to_dict()
         assert got["ok"] and got["error"] is None
-        for key, value in expected.items():
-            if key == "stability":
-                continue
-            if key in ("convergence_time_s", "mrse_orientation_rad", "axes", "position_axes",
-                       "orientation_axes", "units") or value == []:
-                assert got[key] == value
-                continue
-            assert relative_difference(got[key], value) < TOL, key
+        metrics_agree(got, expected, TOL)
 
 
 @needs_kernel
@@ -238,3 +238,88 @@ def test_simulate_uses_the_kernel_by_default_and_says_so():
     with pytest.raises(tf.InvalidParameterError, match="engine"):
         simulate(plant, controller, scenario.reference(), None, q0=q0, settings=settings,
                  engine="fast")
+
+
+def metrics_agree(got: dict, expected: dict, tol: float) -> None:
+    """A kernel metrics dict against compute_metrics().to_dict(), key by key."""
+    for key, value in expected.items():
+        if key == "stability":
+            continue
+        if key == "limits":
+            for k, v in value.items():
+                if isinstance(v, (bool, str)) or v is None or k in ("joint_names", "violations"):
+                    assert got[key][k] == v, k
+                    continue
+                g = [np.nan if x is None else x for x in got[key][k]]
+                e = [np.nan if x is None else x for x in v]
+                np.testing.assert_array_equal(np.isnan(g), np.isnan(e))
+                assert relative_difference(np.nan_to_num(g), np.nan_to_num(e)) < tol, k
+            continue
+        if key in ("convergence_time_s", "mrse_orientation_rad", "axes", "position_axes",
+                   "orientation_axes", "units") or value == []:
+            assert got[key] == value, key
+            continue
+        assert relative_difference(got[key], value) < tol, key
+
+
+def iiwa_setup(effort_scale: float = 1.0):
+    """The 7-DOF iiwa-like fixture: plant (effort limits scaled), estimate, reference."""
+    robot = tf.load_robot(IIWA)
+    model = pin.Model(robot.model)
+    model.effortLimit = model.effortLimit * effort_scale
+    plant = tf.TaskSpaceModel(model, robot.frame, "position")
+    estimate = plant.with_model(tf.ModelPerturbation(mass_scale=1.1).estimated_model(model))
+    x0 = plant.position(IIWA_Q0)
+    reference = tf.Circle(center=x0 - np.array([0.0, 0.1, 0.0]), radius=0.1, period=2.0,
+                          plane=(1, 2), ramp=0.3)
+    return plant, estimate, reference
+
+
+@needs_kernel
+def test_limits_active_match_python_to_1e10():
+    """Stops, effort saturation in the plant, the torque-rate limit and the anti-windup, all
+    acting: the two engines agree to 1e-10 (series and metrics)."""
+    plant, estimate, reference = iiwa_setup(effort_scale=0.3)
+    beyond = IIWA_Q0.copy()
+    beyond[3] = -3.0  # the elbow's posture 0.9 rad past its limit: it hits its stop
+    posture = tf.PostureGains(posture=beyond, kp=100.0, limit_gain=0.0)
+    controller = tf.FuzzySlidingModeController(
+        estimate, default_gains("fsmc", estimate, IIWA_Q0), posture=posture,
+        torque_rate_limit=1000.0)
+    settings = tf.SimulationSettings(duration_s=1.5)
+    expected, got = assert_same_run(plant, controller, reference, tf.ConstantDisturbance([5, 5, 5]),
+                                    IIWA_Q0, settings, tol=LIMITS_TOL)
+    m = tf.compute_metrics(expected, settling_window=0.5)
+    lim = m.limits
+    assert lim.enforced
+    assert max(lim.time_at_position_limit_s) > 0  # a joint was driven onto its stop
+    assert max(lim.effort_limit_fraction) > 0  # the plant saturated
+    assert np.any(expected.tau != expected.u)
+    assert np.max(np.abs(expected.windup_offset)) > 0  # the anti-windup acted
+    assert np.all(np.abs(np.diff(expected.u, axis=0)) <= 1000.0 * 1e-3 * (1 + 1e-9))
+    (entry,) = kernel.rollout_batch(
+        plant, estimate, "fsmc", [controller.gains], reference,
+        tf.ConstantDisturbance([5, 5, 5]), IIWA_Q0, None, settings, settling_window=0.5,
+        posture=posture, torque_rate_limit=1000.0)
+    metrics_agree(entry, m.to_dict(), LIMITS_TOL)
+    metrics_agree(tf.compute_metrics(got, settling_window=0.5).to_dict(), m.to_dict(),
+                  LIMITS_TOL)
+
+
+@needs_kernel
+def test_ideal_plant_matches_python_and_enforces_nothing():
+    plant, estimate, reference = iiwa_setup()
+    beyond = IIWA_Q0.copy()
+    beyond[1] = 2.8  # the shoulder's posture 0.7 rad past its limit
+    controller = tf.FuzzySlidingModeController(
+        estimate, default_gains("fsmc", estimate, IIWA_Q0),
+        posture=tf.PostureGains(posture=beyond, kp=100.0, limit_gain=0.0))
+    x0 = plant.position(IIWA_Q0)
+    reference = tf.PointToPoint(x0, x0, 1.0)  # hold the end-effector; the posture pushes
+    settings = tf.SimulationSettings(duration_s=1.0, ideal_plant=True)
+    expected, _ = assert_same_run(plant, controller, reference, None, IIWA_Q0, settings,
+                                  tol=LIMITS_TOL)
+    np.testing.assert_array_equal(expected.tau, expected.u)
+    lim = tf.compute_metrics(expected, settling_window=0.5).limits
+    assert not lim.enforced and not lim.within_limits
+    assert min(m for m in lim.min_margin if m is not None) < 0  # beyond a limit: no stop

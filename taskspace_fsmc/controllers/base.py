@@ -10,8 +10,10 @@ import numpy as np
 
 from taskspace_fsmc.controllers.gains import PostureGains
 from taskspace_fsmc.errors import InvalidParameterError, ShapeError
+from taskspace_fsmc.limits import JointLimits
 from taskspace_fsmc.model import TaskMeasurement, TaskSpaceModel, TaskSpaceTerms
 from taskspace_fsmc.references import ReferenceSample
+from taskspace_fsmc.validation import flag
 
 
 @dataclass(frozen=True)
@@ -28,6 +30,8 @@ class ControlCommand:
         tau_null: the null-space part N^T tau_0 of u (N m); zeros for non-redundant tasks.
         sigma_min: sigma_min of the controller's J (m/rad).
         damping: mu^2 of the damped task-inertia inversion (0: exact inverse).
+        clipped: the torque or torque-rate limit changed the command this tick.
+        windup_offset: the error offset z of the saturation-aware switching (m / rad).
     """
 
     u: np.ndarray
@@ -39,6 +43,8 @@ class ControlCommand:
     tau_null: np.ndarray
     sigma_min: float = 0.0
     damping: float = 0.0
+    clipped: bool = False
+    windup_offset: np.ndarray | None = None
 
 
 class TaskSpaceController(ABC):
@@ -49,9 +55,24 @@ class TaskSpaceController(ABC):
         gains: the controller's gains; their axis count must match the task's.
         torque_limit: optional per-joint |u| bound (N m); the command is clipped to it.
         force_limit: optional per-axis |F| bound (N), the force-bound memberships of eqs 39-40.
-        posture: null-space posture gains for redundant arms (more joints than task axes);
-            default :class:`PostureGains` (toward the configuration at the first step).
-            Ignored when the task uses every joint.
+        posture: null-space task for redundant arms (more joints than task axes): posture
+            hold with gravity compensation and joint-limit avoidance; default
+            :class:`PostureGains` (toward the configuration at the first step). Ignored when
+            the task uses every joint.
+        torque_rate_limit: optional per-joint |du/dt| bound (N m/s), as real drives have
+            (Franka: 1000 N m/s): each tick the command moves at most torque_rate_limit * dt
+            from the previous one (the first tick is free). Applied after torque_limit.
+        anti_windup: saturation-aware switching (default True). While the torque or
+            torque-rate limit clips the command, the error growth it causes is moved into an
+            offset z (z_k = z_(k-1) + e_k - e_(k-1) after a clipped tick), and the control law
+            sees e - z; once the command is free again, z bleeds back at the sliding surface's
+            rate (z_k = z_(k-1) / (1 + r dt), r = lam, or kd / 2 for the PD). The sliding
+            variable then does not wind up while the arm cannot follow, and the arm returns
+            to the reference at the surface's pace instead of with a torque burst. Without
+            clipping z stays exactly 0 and the law is the unmodified one.
+
+    Stateful across ticks (the previous command, the offset z, the captured posture):
+    :meth:`reset` starts a new run.
     """
 
     #: registry name, used in results, the command line and reports (controllers.CONTROLLERS)
@@ -78,8 +99,16 @@ class TaskSpaceController(ABC):
         ``_kernel.GAIN_FIELDS``); fields left out are zero."""
         raise NotImplementedError(f"{cls.__name__} has no compiled law")
 
+    @classmethod
+    def windup_rate(cls, gains: Any) -> np.ndarray:
+        """Per axis, the rate (1/s) at which the anti-windup offset bleeds back: the gains'
+        lam (the sliding surface's rate), else 20 1/s."""
+        lam = getattr(gains, "lam", None)
+        return np.asarray(lam if lam is not None else 20.0, dtype=float)
+
     def __init__(self, model: TaskSpaceModel, gains, *, torque_limit=None, force_limit=None,
-                 posture: PostureGains | None = None):
+                 posture: PostureGains | None = None, torque_rate_limit=None,
+                 anti_windup: bool = True):
         if gains.n_axes != model.n_axes:
             raise ShapeError(
                 f"{type(gains).__name__} has {gains.n_axes} axes but the task {model.axes} "
@@ -92,13 +121,21 @@ class TaskSpaceController(ABC):
         if self.posture.posture is not None and self.posture.posture.shape != (model.nq,):
             raise ShapeError(f"posture must have shape ({model.nq},), got "
                              f"{self.posture.posture.shape}")
-        self._q_posture = self.posture.posture
-        self.last_terms: TaskSpaceTerms | None = None
+        self.torque_rate_limit = self._limit("torque_rate_limit", torque_rate_limit, model.nv)
+        self.anti_windup = flag("anti_windup", anti_windup)
+        self.limits = JointLimits.from_model(model.model)
+        self._zone = self.limits.zone(self.posture.limit_zone)
+        self._rate = np.broadcast_to(self.windup_rate(gains), (model.n_axes,)).astype(float)
+        self.reset()
 
     def reset(self) -> None:
-        """Forget state from a previous run (the captured posture)."""
+        """Forget state from a previous run (posture, previous command, windup offset)."""
         self._q_posture = self.posture.posture
         self.last_terms = None
+        self._u_prev: np.ndarray | None = None
+        self._e_prev: np.ndarray | None = None
+        self._clipped = False
+        self._z = np.zeros(self.model.n_axes)
 
     @staticmethod
     def _limit(name: str, value, n: int) -> np.ndarray | None:
@@ -118,16 +155,25 @@ class TaskSpaceController(ABC):
         qd: np.ndarray,
         measurement: TaskMeasurement,
         ref: ReferenceSample,
+        dt: float | None = None,
     ) -> ControlCommand:
         """Joint torque for the joint state (q, qd), the measured end-effector and a reference.
 
         The model terms come from the controller's own (estimated) model at q; the error from
-        the measurement, so kinematic errors of the model do not bias the tracking.
+        the measurement, so kinematic errors of the model do not bias the tracking. ``dt`` is
+        the control period (s), which the torque-rate limit and the anti-windup decay need
+        (simulate passes it); without it neither acts.
         """
         terms = self.model.evaluate(q, qd)
         self.last_terms = terms
         e, edot = self.model.error(measurement, ref)
-        F, s, F_hat = self.task_force(terms, e, edot, ref)
+        if self.anti_windup:
+            if self._clipped and self._e_prev is not None:
+                self._z = self._z + (e - self._e_prev)
+            elif dt is not None:
+                self._z = self._z * (1.0 / (1.0 + self._rate * dt))
+        self._e_prev = e
+        F, s, F_hat = self.task_force(terms, e - self._z, edot, ref)
         if self.force_limit is not None:
             F = np.clip(F, -self.force_limit, self.force_limit)
         u = terms.J.T @ F
@@ -135,24 +181,52 @@ class TaskSpaceController(ABC):
         if self.model.is_redundant:
             tau_null = self.null_space_torque(terms, q, qd)
             u = u + tau_null
+        command = u
         if self.torque_limit is not None:
             u = np.clip(u, -self.torque_limit, self.torque_limit)
+        if self.torque_rate_limit is not None and self._u_prev is not None and dt is not None:
+            step = self.torque_rate_limit * dt
+            u = np.clip(u, self._u_prev - step, self._u_prev + step)
+        self._clipped = bool(np.any(u != command))
+        self._u_prev = u
         return ControlCommand(u=u, F=F, s=s, e=e, edot=edot, F_hat=F_hat, tau_null=tau_null,
-                              sigma_min=terms.sigma_min, damping=terms.damping)
+                              sigma_min=terms.sigma_min, damping=terms.damping,
+                              clipped=self._clipped, windup_offset=self._z.copy())
 
     def null_space_torque(self, terms: TaskSpaceTerms, q: np.ndarray, qd: np.ndarray):
         """N^T tau_0 with the dynamically consistent projector N = I - Jbar J.
 
         Jbar = M^-1 J^T D_x, so N^T = I - J^T Jbar^T = I - J^T D_x J M^-1; tau_0 is the
-        posture PD M (-kp (q - q_posture) - kd qd). J M^-1 N^T = 0: it adds no task
-        acceleration.
+        posture PD plus the joint-limit avoidance at the acceleration level, times M, plus h
+        (PostureGains): M (-kp (q - q_posture) - kd qd + a_limits) + h. J M^-1 N^T = 0: it
+        adds no task acceleration. With h in tau_0 the whole torque J^T F + N^T tau_0
+        carries h exactly once (J^T F holds the task's part J^T D_x J M^-1 h through H_x).
         """
         if self._q_posture is None:
             self._q_posture = np.array(q, dtype=float)
         p = self.posture
-        tau0 = terms.M @ (-p.kp * (q - self._q_posture) - p.kd * qd)
+        acc = -p.kp * (q - self._q_posture) - p.kd * qd
+        if p.limit_gain > 0:
+            acc = acc + self.limit_acceleration(q)
+        tau0 = terms.M @ acc
+        if p.compensate:
+            tau0 = tau0 + terms.h
         Jbar_T = terms.D_x @ terms.Minv_JT.T  # = D_x J M^-1
         return tau0 - terms.J.T @ (Jbar_T @ tau0)
+
+    def limit_acceleration(self, q: np.ndarray) -> np.ndarray:
+        """a_limits of :class:`PostureGains`: away from every limit nearer than its zone."""
+        g = self.posture.limit_gain
+        a = np.zeros(self.model.nv)
+        for v, i, lo, hi in self.limits.stops:
+            rho = self._zone[v]
+            d = q[i] - lo
+            if d < rho:
+                a[v] += g * rho * (1.0 / max(d, 0.05 * rho) - 1.0 / rho)
+            d = hi - q[i]
+            if d < rho:
+                a[v] -= g * rho * (1.0 / max(d, 0.05 * rho) - 1.0 / rho)
+        return a
 
     @abstractmethod
     def task_force(

@@ -36,6 +36,11 @@ class ComputedTorquePD(TaskSpaceController):
     def kernel_gains(cls, g) -> dict:
         return {"kp": g.kp, "kd": g.kd}
 
+    @classmethod
+    def windup_rate(cls, gains) -> np.ndarray:
+        """kd / 2: the double pole of the critically damped default PD."""
+        return 0.5 * np.asarray(gains.kd, dtype=float)
+
     def task_force(self, terms: TaskSpaceTerms, e, edot, ref: ReferenceSample):
         g = self.gains
         xddot_cmd = ref.xddot - g.kd * edot - g.kp * e

@@ -9,6 +9,7 @@ import numpy as np
 
 from taskspace_fsmc.errors import InvalidParameterError, ShapeError
 from taskspace_fsmc.validation import (
+    flag,
     known_keys,
     positive_definite,
     positive_single,
@@ -113,7 +114,15 @@ class PDGains(_GainsBase):
 
 @dataclass(frozen=True, eq=False)
 class PostureGains(_GainsBase):
-    """Null-space posture task of a redundant arm: tau_0 = M (-kp (q - posture) - kd qd).
+    """Null-space task of a redundant arm: hold a posture, keep away from the joint limits.
+
+    tau_0 = M (-kp (q - posture) - kd qd + a_limits) + h, projected into the task's null space
+    (controllers.base.TaskSpaceController.null_space_torque). With ``compensate`` the h term
+    (gravity, Coriolis) makes the posture hold against gravity and the task's reaction instead
+    of sagging. a_limits is the joint-limit avoidance: for a joint whose distance d to a
+    limit is below its zone rho = min(limit_zone, range / 4), an acceleration away from the
+    limit of ``limit_gain * rho * (1 / max(d, rho / 20) - 1 / rho)``: zero at the zone's edge,
+    growing as 1 / d toward the limit (about 19 limit_gain at it).
 
     Acceleration-level gains, so the same values suit arms of any size.
 
@@ -122,11 +131,18 @@ class PostureGains(_GainsBase):
         kd: joint damping (1/s), > 0.
         posture: the joint configuration to hold (rad); None: the configuration at the
             first control step of each run.
+        compensate: add the model's h(q, qd) to tau_0 (default True).
+        limit_gain: strength of the joint-limit avoidance (1/s^2), >= 0; 0 turns it off.
+        limit_zone: width of the zone near each limit where it acts (rad; m for prismatic
+            joints), > 0.
     """
 
     kp: float = 25.0
     kd: float = 10.0
     posture: np.ndarray | None = None
+    compensate: bool = True
+    limit_gain: float = 20.0
+    limit_zone: float = 0.3
 
     def __post_init__(self):
         kp = single("posture kp", self.kp)
@@ -134,6 +150,14 @@ class PostureGains(_GainsBase):
             raise InvalidParameterError(f"posture kp must be finite and >= 0, got {self.kp!r}")
         object.__setattr__(self, "kp", kp)
         object.__setattr__(self, "kd", positive_single("posture kd", self.kd))
+        object.__setattr__(self, "compensate", flag("posture compensate", self.compensate))
+        gain = single("posture limit_gain", self.limit_gain)
+        if not (np.isfinite(gain) and gain >= 0):
+            raise InvalidParameterError(
+                f"posture limit_gain must be finite and >= 0, got {self.limit_gain!r}")
+        object.__setattr__(self, "limit_gain", gain)
+        object.__setattr__(self, "limit_zone",
+                           positive_single("posture limit_zone", self.limit_zone))
         if self.posture is not None:
             arr = np.asarray(self.posture, dtype=float)
             if arr.ndim != 1:

@@ -85,7 +85,10 @@ Paper: *{summary['paper']}*. All numbers below were produced by `taskspace-fsmc 
   the circle's start, q0 = ({_fmt(sc['initial_q_rad'], 1, 4)}) rad.
 - {sc['duration_s']} s simulated; controller at {sc['controller_rate_Hz']:g} Hz with
   zero-order hold; plant integrated by {sc['integrator'].upper()} with {sc['substeps']}
-  step(s) per control period, on the true model (Pinocchio's ABA).
+  step(s) per control period, on the true model (Pinocchio's ABA). The plant enforces
+  the URDF's limits (joint stops at +-6.2832 rad, 2000 N m effort saturation): they never
+  act in these runs, which are the same to the bit on an ideal plant
+  (`tests/test_limits.py`), so they do not change the figures.
 - The tracking error uses the true end-effector position and velocity (task-space
   sensing); the model terms D_x^, H_x^ and the Jacobian come from the estimated model.
 - Disturbance: constant {_fmt(sc['constant_disturbance_N'])} N per axis in Steps 1-2; in

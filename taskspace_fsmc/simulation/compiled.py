@@ -43,12 +43,14 @@ from taskspace_fsmc.errors import (
     ShapeError,
     SimulationError,
 )
-from taskspace_fsmc.metrics import Metrics, by_unit, is_orientation
+from taskspace_fsmc.limits import JointLimits
+from taskspace_fsmc.metrics import Metrics, by_unit, is_orientation, limit_metrics
 from taskspace_fsmc.model import TaskSpaceModel
 from taskspace_fsmc.references import Reference
 from taskspace_fsmc.simulation.settings import (
     SimulationResult,
     SimulationSettings,
+    check_start_within_limits,
     check_step,
     singular_error,
 )
@@ -104,7 +106,7 @@ def supports_controller(cls: type) -> bool:
 
 def _layouts(nq: int, nv: int, n: int) -> dict[str, Layout]:
     return {name: Layout(getattr(_kernel, f"{name.upper()}_FIELDS"), nq, nv, n)
-            for name in ("gain", "series", "metric", "snapshot")}
+            for name in ("gain", "series", "metric", "snapshot", "joint_limit")}
 
 
 def available() -> bool:
@@ -176,13 +178,30 @@ def _gains_object(cls: type[TaskSpaceController], gains):
     return gains
 
 
-def _pack_gains(cls: type[TaskSpaceController], gains_list: Sequence,
-                layout: Layout) -> np.ndarray:
-    """(B, gain row width): each gain set's cls.kernel_gains() at its fields' offsets."""
+def _pack_gains(cls: type[TaskSpaceController], gains_list: Sequence, layout: Layout,
+                dt: float, n_axes: int) -> np.ndarray:
+    """(B, gain row width): each gain set's cls.kernel_gains() at its fields' offsets, and the
+    anti-windup decay 1 / (1 + r dt) of TaskSpaceController.compute."""
     out = np.zeros((len(gains_list), layout.width))
     for b, g in enumerate(gains_list):
         for name, value in cls.kernel_gains(g).items():
             out[b, layout[name]] = np.asarray(value, dtype=float).reshape(-1)
+        rate = np.broadcast_to(cls.windup_rate(g), (n_axes,)).astype(float)
+        out[b, layout["windup_decay"]] = 1.0 / (1.0 + rate * dt)
+    return out
+
+
+def joint_limit_table(limits: JointLimits, layout: Layout, zone: np.ndarray | None = None
+                      ) -> np.ndarray:
+    """(nv, row width): the kernel's rows of joint limits (kJointLimitFields)."""
+    out = np.zeros((limits.nv, layout.width))
+    out[:, layout["q_index"]] = limits.q_index[:, None]
+    has = limits.has_position_limit
+    for name, values in (("lower", limits.lower), ("upper", limits.upper),
+                         ("zone", zone if zone is not None else np.zeros(limits.nv))):
+        out[:, layout[name]] = np.where(has, values, 0.0)[:, None]
+    out[:, layout["effort"]] = limits.effort[:, None]
+    out[:, layout["velocity"]] = limits.velocity[:, None]
     return out
 
 
@@ -268,7 +287,7 @@ def sample_noise(plant_effects: PlantEffects | None, settings: SimulationSetting
 
 def _settings_vector(settings: SimulationSettings, posture: PostureGains,
                      plant_effects: PlantEffects | None, settling_window: float,
-                     convergence_tol: float) -> np.ndarray:
+                     convergence_tol: float, anti_windup: bool) -> np.ndarray:
     e = plant_effects or PlantEffects()
     friction = e.has_friction
     values = {
@@ -279,6 +298,8 @@ def _settings_vector(settings: SimulationSettings, posture: PostureGains,
         "conv_tol": convergence_tol, "posture_kp": posture.kp, "posture_kd": posture.kd,
         "viscous": e.viscous if friction else 0.0, "coulomb": e.coulomb if friction else 0.0,
         "coulomb_velocity": e.coulomb_velocity, "delay": e.delay_steps,
+        "ideal_plant": settings.ideal_plant, "posture_compensate": posture.compensate,
+        "limit_gain": posture.limit_gain, "anti_windup": anti_windup,
     }
     return np.array([float(values[k]) for k in _kernel.SETTINGS])
 
@@ -294,10 +315,12 @@ def _limit(value, n: int) -> np.ndarray:
 _METRIC_KEYS = ("max_abs_error_m", "max_abs_error_rad", "max_abs_error_after_settling_m",
                 "max_abs_error_after_settling_rad", "mrse_m", "mrse_orientation_rad",
                 "convergence_time_s", "rms_torque_Nm", "peak_torque_Nm", "chattering_index")
+# (and "limits", None for a stopped rollout)
 
 
 def _metrics_dict(row: np.ndarray, layout: Layout, axes: tuple[str, ...], N: int, dt: float,
-                  settling_window: float, convergence_tol: float) -> dict[str, Any]:
+                  settling_window: float, convergence_tol: float, limits: JointLimits,
+                  enforced: bool, torque_rate_limit) -> dict[str, Any]:
     """Metrics.to_dict() of one rollout, from the kernel's running sums."""
     t_axis = np.arange(N + 1) * dt
     has_lin = any(not is_orientation(a) for a in axes)
@@ -321,7 +344,16 @@ def _metrics_dict(row: np.ndarray, layout: Layout, axes: tuple[str, ...], N: int
         chattering_index=(np.sqrt(chat / (N - 1)) if N + 1 >= 3
                           else np.zeros_like(chat)).tolist(),
         settling_window_s=float(settling_window), convergence_tol_m=float(convergence_tol),
-        convergence_tol_rad=float(convergence_tol)).to_dict()
+        convergence_tol_rad=float(convergence_tol),
+        limits=limit_metrics(
+            limits, enforced, torque_rate_limit, N, dt,
+            margin_lower=row[layout["min_margin_lower"]],
+            margin_upper=row[layout["min_margin_upper"]],
+            ticks_at_position_limit=row[layout["ticks_at_position_limit"]],
+            ticks_at_effort_limit=row[layout["ticks_at_effort_limit"]],
+            peak_torque=row[layout["peak_abs_tau"]],
+            peak_torque_step=row[layout["peak_abs_tau_step"]],
+            peak_velocity=row[layout["peak_abs_qd"]])).to_dict()
 
 
 def _failure(code: int, k: int, snap: np.ndarray, layout: Layout,
@@ -365,6 +397,8 @@ class RolloutPlan:
         plant_effects: PlantEffects | None = None,
         settling_window: float = 1.0,
         convergence_tol: float = 1e-3,
+        torque_rate_limit=None,
+        anti_windup: bool = True,
     ):
         if _kernel is None:
             raise RuntimeError(f"the compiled kernel is not available: {IMPORT_ERROR}")
@@ -399,10 +433,23 @@ class RolloutPlan:
         self.noise = sample_noise(plant_effects, settings)
         self.problem = _problem(plant_model, estimated_model)
         self.settings_vector = _settings_vector(settings, posture, plant_effects,
-                                                settling_window, convergence_tol)
+                                                settling_window, convergence_tol,
+                                                bool(anti_windup))
         self.torque_limit, self.force_limit = _limit(torque_limit, nv), _limit(force_limit, n)
+        self.torque_rate_limit = _limit(torque_rate_limit, nv)
+        self.limits = JointLimits.from_model(plant_model.model)
+        estimated_limits = JointLimits.from_model(estimated_model.model)
+        self.plant_limits = joint_limit_table(self.limits, self.layouts["joint_limit"])
+        self.controller_limits = joint_limit_table(
+            estimated_limits, self.layouts["joint_limit"],
+            estimated_limits.zone(posture.limit_zone))
+        if not settings.ideal_plant:
+            check_start_within_limits(self.limits, q)
         self.posture = (np.empty(0) if posture.posture is None
                         else np.asarray(posture.posture, dtype=float))
+
+    def _rate_limit(self) -> np.ndarray | None:
+        return self.torque_rate_limit if self.torque_rate_limit.size else None
 
     def run(self, gains_list: Sequence, keep_series: bool = False,
             threads: int | None = None) -> list:
@@ -424,9 +471,12 @@ class RolloutPlan:
         snapshot = np.zeros((B, layouts["snapshot"].width))
         refs = self.refs
         self.problem.run(
-            _law_code(cls), _pack_gains(cls, gains_objs, layouts["gain"]), self.settings_vector,
+            _law_code(cls), _pack_gains(cls, gains_objs, layouts["gain"], settings.dt_s,
+                                        plant_model.n_axes),
+            self.settings_vector,
             self.q0, self.qd0, refs["x_d"], refs["xdot_d"], refs["xddot_d"], refs["rotation"],
-            self.dist, self.torque_limit, self.force_limit, self.posture, self.noise, series,
+            self.dist, self.torque_limit, self.force_limit, self.posture, self.noise,
+            self.plant_limits, self.controller_limits, self.torque_rate_limit, series,
             metrics, status, snapshot,
             int(threads) if threads is not None else default_threads())
         wall = (time.perf_counter() - start) / B
@@ -439,15 +489,18 @@ class RolloutPlan:
                 out.append(error if error is not None else _result(
                     series[b], layouts["series"], refs, self.dist, self.disturbance,
                     self.reference, plant_model, cls.name, g, settings, self.plant_effects,
-                    wall))
+                    wall, self.limits, self._rate_limit()))
                 continue
             entry = _metrics_dict(metrics[b], layouts["metric"], plant_model.axes, N,
-                                  settings.dt_s, self.settling_window, self.convergence_tol)
+                                  settings.dt_s, self.settling_window, self.convergence_tol,
+                                  self.limits, not settings.ideal_plant, self._rate_limit())
             if error is not None:  # a stopped run has no metrics
                 for key in _METRIC_KEYS:
                     value = entry[key]
                     entry[key] = ([np.nan] * len(value) if isinstance(value, list)
                                   else (None if value is None else np.nan))
+            if error is not None:
+                entry["limits"] = None
             entry.update(ok=error is None, error=str(error) if error else None,
                          error_type=type(error).__name__ if error else None,
                          error_time_s=error.time if error else None)
@@ -474,6 +527,8 @@ def rollout_batch(
     plant_effects: PlantEffects | None = None,
     settling_window: float = 1.0,
     convergence_tol: float = 1e-3,
+    torque_rate_limit=None,
+    anti_windup: bool = True,
 ) -> list:
     """Closed-loop rollouts of one scenario for a batch of gain sets, in compiled code.
 
@@ -485,7 +540,8 @@ def rollout_batch(
         reference, disturbance, q0, qd0, settings, plant_effects: as for simulate().
         keep_series: return SimulationResults (full time series) instead of metrics.
         threads: worker threads (default: the cores available); the GIL is released.
-        torque_limit, force_limit, posture: the controller options of TaskSpaceController.
+        torque_limit, force_limit, posture, torque_rate_limit, anti_windup: the controller
+            options of TaskSpaceController.
         settling_window, convergence_tol: as for compute_metrics() (s, m).
 
     Returns:
@@ -501,12 +557,14 @@ def rollout_batch(
     plan = RolloutPlan(plant_model, estimated_model, controller, reference, disturbance,
                        q0, qd0, settings, torque_limit=torque_limit, force_limit=force_limit,
                        posture=posture, plant_effects=plant_effects,
-                       settling_window=settling_window, convergence_tol=convergence_tol)
+                       settling_window=settling_window, convergence_tol=convergence_tol,
+                       torque_rate_limit=torque_rate_limit, anti_windup=anti_windup)
     return plan.run(gains_list, keep_series=keep_series, threads=threads)
 
 
 def _result(rows: np.ndarray, layout: Layout, refs, dist, disturbance, reference, plant_model,
-            name: str, gains, settings, plant_effects, wall) -> SimulationResult:
+            name: str, gains, settings, plant_effects, wall, limits,
+            torque_rate_limit) -> SimulationResult:
     n = plant_model.n_axes
     cols = {field: rows[:, layout[field]] for field in layout.slices}
     for field in ("sigma_min", "lambda_condition", "damping"):  # one number per tick
@@ -523,7 +581,8 @@ def _result(rows: np.ndarray, layout: Layout, refs, dist, disturbance, reference
         settings=settings,
         reference=reference.describe(), disturbance_info=disturbance.describe(),
         plant_effects=plant_effects.to_dict() if plant_effects is not None else {},
-        wall_time_s=wall, engine="compiled")
+        wall_time_s=wall, engine="compiled", joint_limits=limits,
+        torque_rate_limit=torque_rate_limit)
 
 
 def simulate_compiled(
@@ -555,8 +614,8 @@ def simulate_compiled(
         plant_model, controller.model, type(controller), [controller.gains], reference,
         disturbance, q0, qd0, settings, keep_series=True, threads=1,
         torque_limit=controller.torque_limit, force_limit=controller.force_limit,
-        posture=controller.posture,
-        plant_effects=plant_effects)
+        posture=controller.posture, plant_effects=plant_effects,
+        torque_rate_limit=controller.torque_rate_limit, anti_windup=controller.anti_windup)
     if isinstance(entry, SimulationError):
         raise entry
     return entry

@@ -3,7 +3,10 @@
 The plant is the *true* model; the controller carries its own (estimated) model. Each control
 tick the controller reads the joint state (encoders) and the true end-effector position and
 velocity (the paper's task-space measurement), and its torque is held until the next tick.
-The task-space disturbance reaches the plant through the true Jacobian: M qdd + h = u - J^T T_dx.
+The task-space disturbance reaches the plant through the true Jacobian: M qdd + h = tau - J^T T_dx,
+with tau the command after the actuator saturation. Unless the settings ask for an ideal plant,
+the URDF's limits act as :mod:`taskspace_fsmc.limits` documents: effort saturation, rigid
+position stops after every integration step.
 """
 
 from __future__ import annotations
@@ -15,6 +18,7 @@ import pinocchio as pin
 
 from taskspace_fsmc.controllers.base import TaskSpaceController
 from taskspace_fsmc.disturbances import Disturbance, NoDisturbance
+from taskspace_fsmc.limits import JointLimits, apply_stops
 from taskspace_fsmc.model import TaskSpaceModel
 from taskspace_fsmc.references import Reference
 from taskspace_fsmc.simulation.settings import (
@@ -27,13 +31,22 @@ from taskspace_fsmc.uncertainty import PlantEffects
 
 
 class Plant:
-    """The true arm plus the disturbance and friction: joint accelerations for a held torque."""
+    """The true arm plus the disturbance and friction: joint accelerations for a held torque.
+
+    With ``limits`` (the plant's :class:`~taskspace_fsmc.limits.JointLimits`) the actuators
+    saturate (:meth:`actuate`) and the joints stop at their position limits (:meth:`step`).
+    """
 
     def __init__(self, model: TaskSpaceModel, disturbance: Disturbance,
-                 effects: PlantEffects | None = None):
+                 effects: PlantEffects | None = None, limits: JointLimits | None = None):
         self.model = model
         self.disturbance = disturbance
         self.effects = effects if effects is not None and effects.has_friction else None
+        self.limits = limits
+
+    def actuate(self, u: np.ndarray) -> np.ndarray:
+        """The torque that reaches the joints for the command u."""
+        return u if self.limits is None else self.limits.saturate(u)
 
     def acceleration(self, t: float, q: np.ndarray, qd: np.ndarray, u: np.ndarray):
         J = self.model.jacobian(q)
@@ -43,6 +56,14 @@ class Plant:
         return self.model.forward_dynamics(q, qd, tau)
 
     def step(self, t, q, qd, u, h, integrator):
+        """One integration step of length h under the joint torque u, then the stops."""
+        q_next, qd_next = self._integrate(t, q, qd, u, h, integrator)
+        if self.limits is not None:
+            q_next, qd_next = apply_stops(self.model.model, self.model.data, self.limits,
+                                          q_next, qd_next)
+        return q_next, qd_next
+
+    def _integrate(self, t, q, qd, u, h, integrator):
         m = self.model.model
         if integrator == "semi-implicit-euler":
             qd_next = qd + h * self.acceleration(t, q, qd, u)
@@ -80,7 +101,9 @@ def simulate_python(
     disturbance = disturbance or NoDisturbance(n_axes)
     q = np.array(q0, dtype=float)
     qd = np.zeros(plant_model.nv) if qd0 is None else np.array(qd0, dtype=float)
-    plant = Plant(plant_model, disturbance, plant_effects)
+    limits = JointLimits.from_model(plant_model.model)
+    plant = Plant(plant_model, disturbance, plant_effects,
+                  None if settings.ideal_plant else limits)
     sensor = plant_effects.sensor() if plant_effects is not None else None
     controller.reset()
     N = settings.n_steps
@@ -90,7 +113,9 @@ def simulate_python(
     rec_q = np.empty((N + 1, plant_model.nq))
     rec_qd = np.empty((N + 1, plant_model.nv))
     rec_u = np.empty((N + 1, plant_model.nv))
+    rec_tau = np.empty((N + 1, plant_model.nv))
     rec_null = np.empty((N + 1, plant_model.nv))
+    rec_z = np.empty((N + 1, n_axes))
     sigma = np.empty(N + 1)
     condition = np.empty(N + 1)
     damping = np.empty(N + 1)
@@ -106,9 +131,13 @@ def simulate_python(
         if settings.min_singular_value is not None and sigma[k] < settings.min_singular_value:
             raise singular_error(t, sigma[k], q, settings)
         ref = reference.sample(t)
-        cmd = controller.compute(q, qd, truth if sensor is None else sensor(truth), ref)
+        cmd = controller.compute(q, qd, truth if sensor is None else sensor(truth), ref,
+                                 dt=settings.dt_s)
         check_step(t, q, qd, cmd.u, cmd.e, settings)
+        tau = plant.actuate(cmd.u)
         rec_q[k], rec_qd[k], rec_u[k], rec_null[k] = q, qd, cmd.u, cmd.tau_null
+        rec_tau[k] = tau
+        rec_z[k] = cmd.windup_offset if cmd.windup_offset is not None else 0.0
         damping[k] = cmd.damping
         condition[k] = _condition(cmd, controller)
         for key, value in (("x", x), ("xdot", xdot), ("x_d", ref.x), ("xdot_d", ref.xdot),
@@ -118,14 +147,15 @@ def simulate_python(
         if k == N:
             break
         for sub in range(settings.substeps):
-            q, qd = plant.step(t + sub * h, q, qd, cmd.u, h, settings.integrator)
+            q, qd = plant.step(t + sub * h, q, qd, tau, h, settings.integrator)
         if bar is not None and k % max(N // 100, 1) == 0:
             bar.update(max(N // 100, 1))
     if bar is not None:
         bar.close()
     return SimulationResult(
         t=t_axis, q=rec_q, qd=rec_qd, u=rec_u, sigma_min=sigma, lambda_condition=condition,
-        damping=damping, tau_null=rec_null,
+        damping=damping, tau_null=rec_null, tau=rec_tau, windup_offset=rec_z,
+        joint_limits=limits, torque_rate_limit=controller.torque_rate_limit,
         plant_effects=plant_effects.to_dict() if plant_effects is not None else {},
         controller=controller.name, gains=controller.gains.to_dict(), axes=plant_model.axes,
         settings=settings, reference=reference.describe(),

@@ -11,7 +11,13 @@ from taskspace_fsmc.model import TaskSpaceModel
 from taskspace_fsmc.references import Reference
 from taskspace_fsmc.simulation import compiled
 from taskspace_fsmc.simulation.python_loop import simulate_python
-from taskspace_fsmc.simulation.settings import ENGINES, SimulationResult, SimulationSettings
+from taskspace_fsmc.limits import JointLimits
+from taskspace_fsmc.simulation.settings import (
+    ENGINES,
+    SimulationResult,
+    SimulationSettings,
+    check_start_within_limits,
+)
 from taskspace_fsmc.uncertainty import PlantEffects
 
 
@@ -50,9 +56,14 @@ def simulate(
         SimulationDivergedError: a non-finite state or torque, or a bound exceeded; the
             message says when and which quantity.
         SingularConfigurationError: sigma_min(J) fell below its bound.
-        WorkspaceError, TrajectorySingularError: found before the run (unless
-            ``settings.check_reference`` is False): the reference leaves the arm's reach, or
-            following it passes a singular configuration; the message gives time and point.
+        WorkspaceError, TrajectorySingularError, JointLimitError: found before the run
+            (unless ``settings.check_reference`` is False): the reference leaves the arm's
+            reach, or following it passes a singular configuration or (a plant with limits)
+            drives a joint beyond its position limit; the message gives time and point.
+        InvalidParameterError: q0 is beyond a position limit of a plant with limits.
+
+    Unless ``settings.ideal_plant``, the plant enforces the URDF's limits
+    (:mod:`taskspace_fsmc.limits`).
     """
     if engine not in ENGINES:
         raise InvalidParameterError(f"engine {engine!r} is not known; choose one of {ENGINES}")
@@ -62,11 +73,15 @@ def simulate(
     if reference.dim != n_axes:
         raise ShapeError(f"reference has {reference.dim} axes but the task {plant_model.axes} "
                          f"has {n_axes}")
+    if not settings.ideal_plant:
+        check_start_within_limits(JointLimits.from_model(plant_model.model),
+                                  np.asarray(q0, dtype=float))
     if settings.check_reference:
         from taskspace_fsmc.workspace import check_reference
 
         check_reference(plant_model, reference, np.asarray(q0, dtype=float), settings.duration_s,
-                        settings.dt_s, settings.min_singular_value)
+                        settings.dt_s, settings.min_singular_value,
+                        joint_limits=not settings.ideal_plant)
     if engine != "python":
         reason = compiled.unsupported_reason(plant_model, controller, plant_effects)
         if reason is None:

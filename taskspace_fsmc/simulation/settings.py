@@ -16,6 +16,7 @@ from taskspace_fsmc.errors import (
     SimulationDivergedError,
     SingularConfigurationError,
 )
+from taskspace_fsmc.limits import JointLimits
 from taskspace_fsmc.validation import choice, flag, integer, positive
 
 INTEGRATORS = ("rk4", "semi-implicit-euler")
@@ -38,7 +39,13 @@ class SimulationSettings:
         max_joint_velocity: stop when any |qd| exceeds this (rad/s).
         check_reference: before the run, check that the reference stays within the arm's
             reach and (tasks with as many axes as joints) that following it keeps
-            sigma_min(J) >= min_singular_value (taskspace_fsmc.workspace); False skips both.
+            sigma_min(J) >= min_singular_value and every joint within its position limits
+            (taskspace_fsmc.workspace); False skips these checks.
+        ideal_plant: False (default): the plant enforces the URDF's limits (taskspace_fsmc.
+            limits): the effort limit saturates the torque that reaches the joints, the
+            position limits are rigid stops, velocity limits are reported. True: none of
+            them, for studies of the control law alone (the metrics still measure the run
+            against the limits).
     """
 
     duration_s: float = 10.0
@@ -49,9 +56,11 @@ class SimulationSettings:
     max_error: float = 2.0
     max_joint_velocity: float = 100.0
     check_reference: bool = True
+    ideal_plant: bool = False
 
     def __post_init__(self):
         flag("check_reference", self.check_reference)
+        flag("ideal_plant", self.ideal_plant)
         for name in ("duration_s", "dt_s", "max_error", "max_joint_velocity"):
             positive(name, getattr(self, name))
         if self.min_singular_value is not None:
@@ -73,7 +82,10 @@ class SimulationResult:
 
     Units (position rows / orientation rows): t (s), q (rad), qd (rad/s), x, x_d, e (m / rad),
     xdot, xdot_d, s (m/s / rad/s), xddot_d (m/s^2 / rad/s^2), F, F_hat, disturbance (N / N m),
-    u, tau_null (N m). Singularity log per tick: sigma_min (sigma_min of the true J, m/rad),
+    u (the controller's command), tau (the torque that reached the joints: u after the
+    plant's actuator saturation, equal to u with an ideal plant), tau_null (N m; N for
+    prismatic joints). windup_offset: the error offset z of the saturation-aware switching
+    (m / rad; zero while the command is never clipped, see controllers.base). Singularity log per tick: sigma_min (sigma_min of the true J, m/rad),
     lambda_condition (condition number of the controller's J M^-1 J^T), damping (mu^2 of the
     controller's damped inversion, 0 where the exact inverse was used). x of orientation rows
     is the rotation vector log3(R), for plots; the controller's error uses log3(R R_d^T).
@@ -97,6 +109,8 @@ class SimulationResult:
     lambda_condition: np.ndarray
     damping: np.ndarray
     tau_null: np.ndarray
+    tau: np.ndarray
+    windup_offset: np.ndarray
     controller: str
     gains: dict
     axes: tuple[str, ...]
@@ -107,6 +121,10 @@ class SimulationResult:
     wall_time_s: float = 0.0
     #: "python" (simulation.python_loop) or "compiled" (simulation.compiled)
     engine: str = "python"
+    #: the plant's limits (taskspace_fsmc.limits), enforced unless settings.ideal_plant
+    joint_limits: JointLimits | None = None
+    #: the controller's torque-rate limit per joint (N m/s), or None
+    torque_rate_limit: np.ndarray | None = None
 
     @property
     def damped_steps(self) -> int:
@@ -125,6 +143,21 @@ def singular_error(t: float, sigma: float, q: np.ndarray,
         "trajectory away from configurations where the task Jacobian loses rank, or pass "
         "min_singular_value=None to let the damped inversion carry the run through",
         time=t)
+
+
+def check_start_within_limits(limits: JointLimits, q0: np.ndarray) -> None:
+    """Refuse a start beyond a position limit when the plant enforces the limits."""
+    bad = limits.first_violation(np.asarray(q0, dtype=float))
+    if bad is None:
+        return
+    v, side, limit = bad
+    value = limits.positions(np.asarray(q0, dtype=float))[v]
+    raise InvalidParameterError(
+        f"the start q0 puts joint {limits.names[v]!r} (joint {v + 1}) at {value:.6g}, beyond "
+        f"its {side} position limit {limit:.6g} (URDF); start within the limits "
+        f"[{limits.lower[v]:.6g}, {limits.upper[v]:.6g}] or pass "
+        "SimulationSettings(ideal_plant=True) (command line: --ideal-plant) for a plant "
+        "without limits")
 
 
 def check_step(t, q, qd, u, e, settings: SimulationSettings) -> None:

@@ -70,9 +70,13 @@ def trajectory_figure(result: SimulationResult, title: str):
     return fig
 
 
-def per_axis_figure(t, values, labels, ylabel, title, zoom_after: float | None = None):
-    """``ylabel`` is one unit for all panels or a list with one per panel."""
-    """One panel per column; with ``zoom_after`` a second column zooms on t >= zoom_after."""
+def per_axis_figure(t, values, labels, ylabel, title, zoom_after: float | None = None,
+                    bounds=None):
+    """One panel per column; with ``zoom_after`` a second column zooms on t >= zoom_after.
+
+    ``ylabel`` is one unit for all panels or a list with one per panel. ``bounds`` gives per
+    panel the (lower, upper) limits to draw (None or NaN/inf for none; see draw_limits).
+    """
     n = values.shape[1]
     with matplotlib.rc_context(STYLE):
         cols = 2 if zoom_after is not None else 1
@@ -82,6 +86,8 @@ def per_axis_figure(t, values, labels, ylabel, title, zoom_after: float | None =
             axes[r, 0].plot(t, values[:, r], color=f"C{r}")
             unit_r = ylabel[r] if isinstance(ylabel, list) else ylabel
             axes[r, 0].set_ylabel(f"{labels[r]}\n{unit_r}")
+            if bounds is not None:
+                draw_limits(axes[r, 0], values[:, r], *bounds[r])
             if zoom_after is not None:
                 mask = t >= zoom_after
                 axes[r, 1].plot(t[mask], values[mask, r], color=f"C{r}")
@@ -93,6 +99,40 @@ def per_axis_figure(t, values, labels, ylabel, title, zoom_after: float | None =
     return fig
 
 
+def draw_limits(ax, values, lower, upper) -> None:
+    """Dashed red lines at the limits; a limit far outside the data (more than half its
+    span beyond it) is written in the corner instead, so the curve keeps its scale."""
+    span = max(float(np.ptp(values)), 1e-9)
+    lo_v, hi_v = float(np.min(values)), float(np.max(values))
+    far = []
+    for value in (lower, upper):
+        if value is None or not np.isfinite(value):
+            continue
+        if lo_v - 0.5 * span <= value <= hi_v + 0.5 * span:
+            ax.axhline(value, color="C3", linestyle="--", linewidth=0.9, alpha=0.8)
+        else:
+            far.append(f"{value:.4g}")
+    if far:
+        ax.text(0.99, 0.95, f"limits {' / '.join(far)} off scale", transform=ax.transAxes,
+                ha="right", va="top", fontsize=7, color="C3")
+
+
+def joint_figure(result: SimulationResult, title: str):
+    """Joint positions with their position limits (the plant's stops)."""
+    limits = result.joint_limits
+    plain = result.q.shape[1] == result.qd.shape[1]  # q has one entry per joint
+    if limits is None:
+        values = result.q if plain else result.q[:, :result.qd.shape[1]]
+        names = [f"joint {j + 1}" for j in range(values.shape[1])]
+        bounds = None
+    else:
+        values = result.q if plain else limits.positions(result.q)
+        names = list(limits.names)
+        bounds = list(zip(limits.lower, limits.upper, strict=True))
+    labels = [f"q{j + 1} {names[j]}" for j in range(values.shape[1])]
+    return per_axis_figure(result.t, values, labels, "(rad)", title, bounds=bounds)
+
+
 def error_figure(result: SimulationResult, title: str, settle: float):
     labels = [f"e {AXIS_LABEL[a]}" for a in result.axes]
     units = [unit(a, "(m)", "(rad)") for a in result.axes]
@@ -100,8 +140,13 @@ def error_figure(result: SimulationResult, title: str, settle: float):
 
 
 def torque_figure(result: SimulationResult, title: str):
-    labels = [f"u{j + 1} joint {j + 1}" for j in range(result.u.shape[1])]
-    return per_axis_figure(result.t, result.u, labels, "(N m)", title)
+    """The torque that reached the joints, with the effort limits."""
+    labels = [f"tau{j + 1} joint {j + 1}" for j in range(result.tau.shape[1])]
+    bounds = None
+    if result.joint_limits is not None:
+        effort = result.joint_limits.effort
+        bounds = list(zip(-effort, effort, strict=True))
+    return per_axis_figure(result.t, result.tau, labels, "(N m)", title, bounds=bounds)
 
 
 def sliding_figure(result: SimulationResult, title: str, settle: float):
@@ -120,12 +165,14 @@ def disturbance_figure(result: SimulationResult, title: str):
 
 def write_run_figures(result: SimulationResult, name: str, out_dir: str | Path,
                       settle: float) -> dict[str, Path]:
-    """The figures of one run (trajectory, errors, torques, disturbance, sliding variable)."""
+    """The figures of one run (trajectory, errors, torques and joint positions with their
+    limits, disturbance, sliding variable)."""
     out = Path(out_dir)
     figures = {
         "trajectory": trajectory_figure(result, f"{name}: desired and actual"),
         "errors": error_figure(result, f"{name}: tracking error", settle),
-        "torques": torque_figure(result, f"{name}: joint torques"),
+        "torques": torque_figure(result, f"{name}: joint torques (limits dashed)"),
+        "joints": joint_figure(result, f"{name}: joint positions (limits dashed)"),
         "disturbance": disturbance_figure(result, f"{name}: disturbance"),
     }
     if np.any(result.s):  # controllers without a sliding variable record zeros
