@@ -140,7 +140,8 @@ def result_limit_metrics(result: SimulationResult) -> LimitMetrics | None:
     return limit_metrics(
         limits, not result.settings.ideal_plant, result.torque_rate_limit, len(result.t) - 1,
         result.settings.dt_s,
-        margin_lower=np.min(x - limits.lower, axis=0), margin_upper=np.min(limits.upper - x, axis=0),
+        margin_lower=np.min(x - limits.lower, axis=0),
+        margin_upper=np.min(limits.upper - x, axis=0),
         ticks_at_position_limit=np.count_nonzero(at_stop, axis=0),
         ticks_at_effort_limit=np.count_nonzero(np.abs(tau) >= limits.effort, axis=0),
         peak_torque=np.abs(tau).max(axis=0), peak_torque_step=step,

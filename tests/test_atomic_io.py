@@ -12,6 +12,7 @@ import json
 import os
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from taskspace_fsmc import io
@@ -156,6 +157,8 @@ def test_an_interrupted_simulate_leaves_only_complete_files(tmp_path, monkeypatc
         data = path.read_bytes()
         if path.suffix == ".json":
             assert json.loads(data)["robot"] == "two_link"
+        elif path.suffix == ".npz":
+            assert np.load(path)["q"].shape == (501, 2)
         else:
             assert path.suffix == ".png" and data.endswith(PNG_END)
 

@@ -95,7 +95,9 @@ def huge_gain_run():
     plant, _ = two_link_setup()
     ctrl = tf.FuzzySlidingModeController(plant, tf.FSMCGains(lam=[50, 100], K=[1e9, 1e9],
                                                              A=[1, 1]))
-    run_line(START + [0.05, 0.0], controller=ctrl)
+    # an ideal plant: the URDF's 2000 N m effort limit would saturate the torque and stop it
+    run_line(START + [0.05, 0.0], controller=ctrl,
+             settings=tf.SimulationSettings(duration_s=1.5, ideal_plant=True))
 
 
 def circle_run(**circle):
@@ -386,8 +388,8 @@ CLI_CASES = {
     "singular at run time": (["simulate", "--trajectory", "{d}/to_singular.csv", "--duration",
                               "1.5", "--no-reference-check", "--out", "{d}/o"],
                              ["SingularConfigurationError", "singular configuration at t = "]),
-    "diverged": (["simulate", "--gains", "{d}/huge_K.json", "--duration", "1", "--out",
-                  "{d}/o"],
+    "diverged": (["simulate", "--gains", "{d}/huge_K.json", "--duration", "1",
+                  "--ideal-plant", "--out", "{d}/o"],
                  ["SimulationDivergedError", "diverged at t = ", "max_joint_velocity"]),
     "bad option": (["simulate", "--controller", "pid", "--out", "{d}/o"], ["invalid choice"]),
 }

@@ -93,8 +93,8 @@ def test_singular_trajectory_stops_with_diagnosis(plant, estimate):
 def test_divergence_stops_with_diagnosis_not_nan(plant):
     ref = tf.Circle([0.9, 0.9], 0.1, 4.0)
     with pytest.raises(tf.SimulationDivergedError, match=r"diverged at t = .*") as info:
-        tf.simulate(plant, Exploding(plant), ref, q0=np.array([0.3, 1.2]),
-                    settings=tf.SimulationSettings(duration_s=1.0))
+        tf.simulate(plant, Exploding(plant), ref, q0=np.array([0.3, 1.2]),  # no saturation:
+                    settings=tf.SimulationSettings(duration_s=1.0, ideal_plant=True))
     assert info.value.time is not None
     assert isinstance(info.value, tf.SimulationError)
 

@@ -76,7 +76,8 @@ def test_failed_rollout_is_penalised_not_fatal():
     # rollout reaches the singularity and stops there
     spec = RolloutSpec(robot="two_link", reference=ref, disturbance=tf.NoDisturbance(2),
                        q0=tuple(q0), settings=tf.SimulationSettings(duration_s=1.0,
-                                                                    check_reference=False),
+                                                                    check_reference=False,
+                                                                    ideal_plant=True),
                        settling_window_s=0.5)
     obj = TuningObjective(spec, FSMCParameterization(2))
     ev = obj.evaluate(obj.parameterization.encode(table_gains(paper.TABLE_II, fuzzy=True)))

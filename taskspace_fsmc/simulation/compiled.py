@@ -4,13 +4,15 @@ The extension (cpp/kernel.cpp, built by the package's own build) runs the loop o
 :func:`taskspace_fsmc.simulation.simulate` step for step: zero-order-hold control at ``dt``, the
 plant by RK4 or semi-implicit Euler with ``substeps``, the disturbance applied as
 u - J_true^T T_dx(t) at each stage time, friction, sensor noise and delay, and the control
-laws of the registered controllers that name one (``kernel_law``), with force and torque
-limits and the null-space posture of redundant arms. The layout of every array that crosses
-over is the extension's own (:class:`Layout`). Python does what is generic: the models are
-handed over with ``model.saveToString()``, the reference is sampled on the control grid and
-the disturbance at the integrator's stage times (the very float times the Python path uses),
-the sensor noise is drawn from the same seeded generator. The kernel then returns the metrics
-(running sums, memory independent of the duration) or the full time series.
+laws of the registered controllers that name one (``kernel_law``), with force, torque and
+torque-rate limits, the saturation-aware switching, the null-space posture of redundant arms
+(gravity-compensated, with joint-limit avoidance), and the plant's limits of
+:mod:`taskspace_fsmc.limits` (effort saturation, rigid stops; ``JOINT_LIMIT_FIELDS`` rows).
+The layout of every array that crosses over is the extension's own (:class:`Layout`). Python does
+what is generic: the models are handed over with ``model.saveToString()``, the reference is sampled
+on the control grid and the disturbance at the integrator's stage times (the very float times
+the Python path uses), the sensor noise is drawn from the same seeded generator. The kernel then
+returns the metrics (running sums, memory independent of the duration) or the full time series.
 
 Two entry points:
 

@@ -7,11 +7,11 @@ import numpy as np
 from taskspace_fsmc.controllers.base import TaskSpaceController
 from taskspace_fsmc.disturbances import Disturbance
 from taskspace_fsmc.errors import InvalidParameterError, ShapeError
+from taskspace_fsmc.limits import JointLimits
 from taskspace_fsmc.model import TaskSpaceModel
 from taskspace_fsmc.references import Reference
 from taskspace_fsmc.simulation import compiled
 from taskspace_fsmc.simulation.python_loop import simulate_python
-from taskspace_fsmc.limits import JointLimits
 from taskspace_fsmc.simulation.settings import (
     ENGINES,
     SimulationResult,

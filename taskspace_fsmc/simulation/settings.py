@@ -85,10 +85,11 @@ class SimulationResult:
     u (the controller's command), tau (the torque that reached the joints: u after the
     plant's actuator saturation, equal to u with an ideal plant), tau_null (N m; N for
     prismatic joints). windup_offset: the error offset z of the saturation-aware switching
-    (m / rad; zero while the command is never clipped, see controllers.base). Singularity log per tick: sigma_min (sigma_min of the true J, m/rad),
-    lambda_condition (condition number of the controller's J M^-1 J^T), damping (mu^2 of the
-    controller's damped inversion, 0 where the exact inverse was used). x of orientation rows
-    is the rotation vector log3(R), for plots; the controller's error uses log3(R R_d^T).
+    (m / rad; zero while the command is never clipped, see controllers.base). Singularity
+    log per tick: sigma_min (sigma_min of the true J, m/rad), lambda_condition (condition
+    number of the controller's J M^-1 J^T), damping (mu^2 of the controller's damped inversion, 0
+    where the exact inverse was used). x of orientation rows is the rotation vector log3(R), for
+    plots; the controller's error uses log3(R R_d^T).
     """
 
     t: np.ndarray

@@ -288,7 +288,8 @@ class TuningObjective:
                 from taskspace_fsmc.workspace import check_reference
 
                 check_reference(plants[0], self.spec.reference, np.asarray(self.spec.q0),
-                                settings.duration_s, settings.dt_s, settings.min_singular_value)
+                                settings.duration_s, settings.dt_s, settings.min_singular_value,
+                                joint_limits=not settings.ideal_plant)
             _MODEL_CACHE[self.key] = (plants, estimate)
         return _MODEL_CACHE[self.key]
 
