@@ -634,10 +634,19 @@ void run_one(const Problem & p, const Inputs & in, int b) {
           const int iq = static_cast<int>(ctrl_limit(v, L_q_index));
           if (iq < 0) continue;
           const double rho = ctrl_limit(v, L_zone);
+          const double qdv = w.qd[v];
           double d = w.q[iq] - ctrl_limit(v, L_lower);
-          if (d < rho) w.la[v] += gain * rho * (1.0 / std::max(d, 0.05 * rho) - 1.0 / rho);
+          if (d < rho) {
+            const double dd = std::max(d, 0.05 * rho);
+            w.la[v] += gain * rho * (1.0 / dd - 1.0 / rho);
+            if (qdv < 0) w.la[v] += qdv * qdv / (2.0 * dd);
+          }
           d = ctrl_limit(v, L_upper) - w.q[iq];
-          if (d < rho) w.la[v] -= gain * rho * (1.0 / std::max(d, 0.05 * rho) - 1.0 / rho);
+          if (d < rho) {
+            const double dd = std::max(d, 0.05 * rho);
+            w.la[v] -= gain * rho * (1.0 / dd - 1.0 / rho);
+            if (qdv > 0) w.la[v] -= qdv * qdv / (2.0 * dd);
+          }
         }
         for (int i = 0; i < nv; ++i) w.acc0[i] = w.acc0[i] + w.la[i];
       }

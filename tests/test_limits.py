@@ -105,14 +105,17 @@ def test_unreachable_posture_stops_hold_and_the_time_on_the_stop_is_reported(eng
     ideal = tf.simulate(plant, controller, reference, q0=q0, engine=engine,
                         settings=tf.SimulationSettings(duration_s=2.0, ideal_plant=True))
     assert ideal.q[:, 1].max() > limits.upper[1] + 0.2
-    # with the joint-limit avoidance on (the default), the null space keeps it off the stop
+    # with the joint-limit avoidance on (the default) and the default posture stiffness, the
+    # null space keeps the shoulder off its stop (the posture still asks for the impossible,
+    # so other joints may reach theirs: the stops hold them)
     avoiding = tf.FuzzySlidingModeController(
-        plant, controller.gains, posture=tf.PostureGains(posture=beyond, kp=100.0),
+        plant, controller.gains, posture=tf.PostureGains(posture=beyond),
         torque_limit=robot.effort_limits)
     kept = tf.simulate(plant, avoiding, reference, q0=q0, engine=engine,
                        settings=tf.SimulationSettings(duration_s=2.0))
     lim = tf.compute_metrics(kept, settling_window=1.0).limits
     assert lim.time_at_position_limit_s[1] == 0 and 0 < lim.min_margin_upper[1] < 0.3
+    assert np.all(kept.q <= limits.upper) and np.all(kept.q >= limits.lower)
 
 
 def test_effort_saturates_in_the_plant_whatever_the_command():

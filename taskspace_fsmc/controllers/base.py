@@ -207,25 +207,35 @@ class TaskSpaceController(ABC):
         p = self.posture
         acc = -p.kp * (q - self._q_posture) - p.kd * qd
         if p.limit_gain > 0:
-            acc = acc + self.limit_acceleration(q)
+            acc = acc + self.limit_acceleration(q, qd)
         tau0 = terms.M @ acc
         if p.compensate:
             tau0 = tau0 + terms.h
         Jbar_T = terms.D_x @ terms.Minv_JT.T  # = D_x J M^-1
         return tau0 - terms.J.T @ (Jbar_T @ tau0)
 
-    def limit_acceleration(self, q: np.ndarray) -> np.ndarray:
-        """a_limits of :class:`PostureGains`: away from every limit nearer than its zone."""
+    def limit_acceleration(self, q: np.ndarray, qd: np.ndarray | None = None) -> np.ndarray:
+        """a_limits of :class:`PostureGains`: away from every limit nearer than its zone.
+
+        Inside the zone, a joint moving toward the limit also gets the braking qd^2 / (2 d)
+        that would stop it there (d floored at rho / 20 like the repulsion).
+        """
         g = self.posture.limit_gain
         a = np.zeros(self.model.nv)
         for v, i, lo, hi in self.limits.stops:
             rho = self._zone[v]
             d = q[i] - lo
             if d < rho:
-                a[v] += g * rho * (1.0 / max(d, 0.05 * rho) - 1.0 / rho)
+                dd = max(d, 0.05 * rho)
+                a[v] += g * rho * (1.0 / dd - 1.0 / rho)
+                if qd is not None and qd[v] < 0:
+                    a[v] += qd[v] * qd[v] / (2.0 * dd)
             d = hi - q[i]
             if d < rho:
-                a[v] -= g * rho * (1.0 / max(d, 0.05 * rho) - 1.0 / rho)
+                dd = max(d, 0.05 * rho)
+                a[v] -= g * rho * (1.0 / dd - 1.0 / rho)
+                if qd is not None and qd[v] > 0:
+                    a[v] -= qd[v] * qd[v] / (2.0 * dd)
         return a
 
     @abstractmethod

@@ -122,7 +122,8 @@ class PostureGains(_GainsBase):
     of sagging. a_limits is the joint-limit avoidance: for a joint whose distance d to a
     limit is below its zone rho = min(limit_zone, range / 4), an acceleration away from the
     limit of ``limit_gain * rho * (1 / max(d, rho / 20) - 1 / rho)``: zero at the zone's edge,
-    growing as 1 / d toward the limit (about 19 limit_gain at it).
+    growing as 1 / d toward the limit (about 19 limit_gain at it), plus, for a joint moving
+    toward the limit, the braking qd^2 / (2 max(d, rho / 20)) that would stop it there.
 
     Acceleration-level gains, so the same values suit arms of any size.
 

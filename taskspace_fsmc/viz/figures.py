@@ -71,11 +71,12 @@ def trajectory_figure(result: SimulationResult, title: str):
 
 
 def per_axis_figure(t, values, labels, ylabel, title, zoom_after: float | None = None,
-                    bounds=None):
+                    bounds=None, show_bounds: bool = False):
     """One panel per column; with ``zoom_after`` a second column zooms on t >= zoom_after.
 
     ``ylabel`` is one unit for all panels or a list with one per panel. ``bounds`` gives per
-    panel the (lower, upper) limits to draw (None or NaN/inf for none; see draw_limits).
+    panel the (lower, upper) limits to draw (None or NaN/inf for none; see draw_limits), with
+    ``show_bounds`` always within the panel's range.
     """
     n = values.shape[1]
     with matplotlib.rc_context(STYLE):
@@ -87,7 +88,7 @@ def per_axis_figure(t, values, labels, ylabel, title, zoom_after: float | None =
             unit_r = ylabel[r] if isinstance(ylabel, list) else ylabel
             axes[r, 0].set_ylabel(f"{labels[r]}\n{unit_r}")
             if bounds is not None:
-                draw_limits(axes[r, 0], values[:, r], *bounds[r])
+                draw_limits(axes[r, 0], values[:, r], *bounds[r], always=show_bounds)
             if zoom_after is not None:
                 mask = t >= zoom_after
                 axes[r, 1].plot(t[mask], values[mask, r], color=f"C{r}")
@@ -99,16 +100,17 @@ def per_axis_figure(t, values, labels, ylabel, title, zoom_after: float | None =
     return fig
 
 
-def draw_limits(ax, values, lower, upper) -> None:
-    """Dashed red lines at the limits; a limit far outside the data (more than half its
-    span beyond it) is written in the corner instead, so the curve keeps its scale."""
+def draw_limits(ax, values, lower, upper, always: bool = False) -> None:
+    """Dashed red lines at the limits; unless ``always``, a limit far outside the data (more
+    than half its span beyond it) is written in the corner instead, so the curve keeps its
+    scale."""
     span = max(float(np.ptp(values)), 1e-9)
     lo_v, hi_v = float(np.min(values)), float(np.max(values))
     far = []
     for value in (lower, upper):
         if value is None or not np.isfinite(value):
             continue
-        if lo_v - 0.5 * span <= value <= hi_v + 0.5 * span:
+        if always or lo_v - 0.5 * span <= value <= hi_v + 0.5 * span:
             ax.axhline(value, color="C3", linestyle="--", linewidth=0.9, alpha=0.8)
         else:
             far.append(f"{value:.4g}")
@@ -130,7 +132,8 @@ def joint_figure(result: SimulationResult, title: str):
         names = list(limits.names)
         bounds = list(zip(limits.lower, limits.upper, strict=True))
     labels = [f"q{j + 1} {names[j]}" for j in range(values.shape[1])]
-    return per_axis_figure(result.t, values, labels, "(rad)", title, bounds=bounds)
+    return per_axis_figure(result.t, values, labels, "(rad)", title, bounds=bounds,
+                           show_bounds=True)
 
 
 def error_figure(result: SimulationResult, title: str, settle: float):
