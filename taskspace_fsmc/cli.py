@@ -276,6 +276,13 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--no-reference-check", action="store_true",
                      help="skip the check, before the run, that the trajectory stays within "
                           "the arm's reach and away from singularities")
+    sim.add_argument("--ideal-plant", action="store_true",
+                     help="a plant without the URDF's limits (no effort saturation, no joint "
+                          "stops), for studies of the control law alone; by default the plant "
+                          "enforces them")
+    sim.add_argument("--torque-rate-limit", type=float, default=None, metavar="NM_PER_S",
+                     help="limit the rate of change of every joint's torque command (N m/s), "
+                          "as real drives do (Franka: 1000)")
     sim.add_argument("--html", type=Path, default=None, metavar="PATH",
                      help="also write the run as a self-contained HTML animation (opens from "
                           "file://, no server; play/pause, scrubber, time and error readout) "
@@ -416,6 +423,7 @@ def cmd_simulate(args) -> int:
         load_uncertainty_file,
         run_experiment,
         write_metrics,
+        write_timeseries,
     )
     from taskspace_fsmc.viz.figures import write_run_figures
 
@@ -442,6 +450,7 @@ def cmd_simulate(args) -> int:
         check_reference=not args.no_reference_check, plant=args.plant,
         mujoco_limits=not args.mujoco_ideal, locked_joints=_locks(args),
         allow_nonphysical_inertia=bool(args.allow_nonphysical_inertia),
+        ideal_plant=args.ideal_plant, torque_rate_limit=args.torque_rate_limit,
         extra={"gains_source": f"file {args.gains}"} if args.gains is not None else {})
     if scenario is not None:
         spec = _rerun_scenario(spec, scenario, given, args)
@@ -455,6 +464,7 @@ def cmd_simulate(args) -> int:
                                  notify=lambda text: print(f"taskspace-fsmc: note: {text}",
                                                            file=sys.stderr))
         summary = write_metrics(outcome, args.out)
+        write_timeseries(outcome, args.out)
         write_run_figures(outcome.result, outcome.robot.name, args.out, spec.settling_window_s,
                           model=outcome.plant)
         if args.html is not None:
@@ -465,15 +475,40 @@ def cmd_simulate(args) -> int:
     start = summary["start"]
     print(f"{summary['robot']} {summary['controller']} ({summary['frame']}, "
           f"{','.join(summary['axes'])}): {_error_summary(summary)}; "
-          f"torques within the URDF's effort limits: {summary['effort']['within_limits']}; "
-          f"start: "
+          f"{_limits_summary(summary)}; start: "
           f"{start['how']} q0 = {[round(v, 3) for v in start['q_rad']]} rad; "
-          f"wrote {args.out / 'metrics.json'}")
+          f"wrote {args.out / 'metrics.json'} and {args.out / 'timeseries.npz'}")
     ran = summary["ran"]
     print(f"  ran: plant {ran['plant']}; estimate {ran['estimate']}; gains {ran['gains']}; "
           f"start {ran['start_configuration']}, q0 = "
           f"({', '.join(f'{v:.4g}' for v in ran['initial_q_rad'])}) rad")
     return 0
+
+
+def _limits_summary(metrics: dict) -> str:
+    """Within limits or not, then the tightest joint of each limit."""
+    lim = metrics.get("limits")
+    if not lim:
+        return "limits: n/a"
+    names = lim["joint_names"]
+
+    def worst(values, key=max):
+        pairs = [(v, j) for j, v in enumerate(values) if v is not None]
+        return key(pairs) if pairs else (None, None)
+
+    parts = [f"within limits: {lim['within_limits']}"
+             + ("" if lim["enforced"] else " (ideal plant: limits not enforced)")]
+    margin, j = worst(lim["min_margin"], min)
+    if margin is not None:
+        parts.append(f"smallest position margin {margin:.3g} ({names[j]})")
+    ratio, j = worst(lim["peak_torque_over_limit"])
+    if ratio is not None:
+        parts.append(f"peak torque {100 * ratio:.3g} % of its limit ({names[j]})")
+    rate, j = worst(lim["peak_torque_rate_Nm_s"])
+    parts.append(f"peak torque rate {rate:.3g} N m/s ({names[j]})")
+    parts.append(f"time on stops {sum(lim['time_at_position_limit_s']):.3g} s")
+    parts.append(f"ticks at effort limit {100 * max(lim['effort_limit_fraction']):.3g} %")
+    return ", ".join(parts)
 
 
 #: simulate's options that describe another scenario than a gains file's tuned one

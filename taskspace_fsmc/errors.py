@@ -173,3 +173,16 @@ class CheckpointCorruptError(CheckpointMismatchError):
 
 class AllEvaluationsFailedError(TaskspaceFsmcError, RuntimeError):
     """Every evaluation of a tuning run failed, so it has no best gains to report."""
+
+
+class JointLimitError(TrajectoryError):
+    """Following the reference drives a joint of a non-redundant arm beyond its position limit.
+
+    ``joint`` names the joint and ``limit`` is the limit it would pass (rad, m).
+    """
+
+    def __init__(self, message: str, time: float | None = None, point=None,
+                 joint: str | None = None, limit: float | None = None):
+        super().__init__(message, time=time, point=point)
+        self.joint = joint
+        self.limit = limit

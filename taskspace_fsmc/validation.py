@@ -8,6 +8,7 @@ and what is allowed. Booleans are never numbers, and neither are strings.
 
 from __future__ import annotations
 
+import math
 import numbers
 from dataclasses import fields
 from typing import Any
@@ -188,3 +189,33 @@ def known_keys(cls: type, data: Any, subject: str, keys: str = "keys") -> dict[s
     if unknown:
         raise InvalidParameterError(f"unknown {keys} {sorted(unknown)}; allowed: {allowed}")
     return dict(data)
+
+
+def check_int(name: str, value: Any, minimum: int) -> int:
+    """``value`` as an int >= minimum, else InvalidParameterError naming it."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < minimum:
+        raise InvalidParameterError(f"{name} must be an int >= {minimum}, got {value!r}")
+    return int(value)
+
+
+def check_real(
+    name: str,
+    value: Any,
+    low: float = -math.inf,
+    high: float = math.inf,
+    *,
+    low_open: bool = False,
+    high_open: bool = False,
+) -> float:
+    """``value`` as a finite float in the stated interval, else InvalidParameterError."""
+    ok = isinstance(value, numbers.Real) and not isinstance(value, bool)
+    v = float(value) if ok else math.nan
+    ok = ok and math.isfinite(v)
+    ok = ok and (v > low if low_open else v >= low) and (v < high if high_open else v <= high)
+    if not ok:
+        lb = "(" if low_open else "["
+        hb = ")" if high_open else "]"
+        raise InvalidParameterError(
+            f"{name} must be a real number in {lb}{low}, {high}{hb}, got {value!r}"
+        )
+    return v

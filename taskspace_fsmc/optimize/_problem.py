@@ -22,6 +22,7 @@ import numpy as np
 from scipy.optimize import Bounds
 
 from taskspace_fsmc.errors import InvalidParameterError, ShapeError
+from taskspace_fsmc.validation import check_int, check_real  # noqa: F401 (used here and by the optimizers)
 
 __all__ = ["Executor", "OptimizeResult", "reflect_into_bounds"]
 
@@ -132,36 +133,6 @@ def as_generator(seed: int | np.random.Generator | None) -> np.random.Generator:
     raise InvalidParameterError(
         f"seed must be an int, None or numpy.random.Generator, got {type(seed).__name__}"
     )
-
-
-def check_int(name: str, value: Any, minimum: int) -> int:
-    """``value`` as an int >= minimum, else InvalidParameterError naming it."""
-    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < minimum:
-        raise InvalidParameterError(f"{name} must be an int >= {minimum}, got {value!r}")
-    return int(value)
-
-
-def check_real(
-    name: str,
-    value: Any,
-    low: float = -math.inf,
-    high: float = math.inf,
-    *,
-    low_open: bool = False,
-    high_open: bool = False,
-) -> float:
-    """``value`` as a finite float in the stated interval, else InvalidParameterError."""
-    ok = isinstance(value, numbers.Real) and not isinstance(value, bool)
-    v = float(value) if ok else math.nan
-    ok = ok and math.isfinite(v)
-    ok = ok and (v > low if low_open else v >= low) and (v < high if high_open else v <= high)
-    if not ok:
-        lb = "(" if low_open else "["
-        hb = ")" if high_open else "]"
-        raise InvalidParameterError(
-            f"{name} must be a real number in {lb}{low}, {high}{hb}, got {value!r}"
-        )
-    return v
 
 
 def reflect_into_bounds(

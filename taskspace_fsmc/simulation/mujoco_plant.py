@@ -178,6 +178,10 @@ class MujocoPlant:
             qd[iv] = self.data.qvel[dof]
         return q, qd
 
+    def actuate(self, u: np.ndarray) -> np.ndarray:
+        """The torque that reaches the joints: saturated at the effort limits with limits on."""
+        return np.clip(u, -self.effort, self.effort) if self.limits else np.asarray(u)
+
     def step(self, t: float, q: np.ndarray, qd: np.ndarray, u: np.ndarray, h: float,
              integrator: str) -> tuple[np.ndarray, np.ndarray]:
         """(q, qd) after ``h`` seconds of the held torque ``u`` from (q, qd) at time ``t``."""
@@ -186,7 +190,7 @@ class MujocoPlant:
         self.model.opt.integrator = (mj.mjtIntegrator.mjINT_RK4 if integrator == "rk4"
                                      else mj.mjtIntegrator.mjINT_EULER)
         self._set_state(q, qd)
-        tau = np.clip(u, -self.effort, self.effort) if self.limits else np.asarray(u)
+        tau = self.actuate(u)
         force = self.disturbance(t)
         if np.any(force):
             tau = tau - self.plant_model.jacobian(q).T @ force

@@ -285,7 +285,9 @@ def torque_figure(result: SimulationResult, title: str, model=None):
         effort = np.asarray(model.model.effortLimit, dtype=float)
         if effort.shape[0] == n:
             limits = [(-v, v) if v > 0 and np.isfinite(v) else (None, None) for v in effort]
-    return per_axis_figure(result.t, result.u, labels, "(N m)", title, limits=limits,
+    # the torque that reached the joints (after the actuators' saturation), where recorded
+    applied = result.tau if getattr(result, "tau", None) is not None else result.u
+    return per_axis_figure(result.t, applied, labels, "(N m)", title, limits=limits,
                            limit_name="effort", limit_unit="N m")
 
 
