@@ -127,6 +127,7 @@ from taskspace_fsmc.optimize._problem import (
 __all__ = [
     "ALPHA_SCHEDULES",
     "MOD1_SELECTIONS",
+    "VARIANTS",
     "VELOCITIES",
     "WALKS",
     "alpha_factor",
@@ -142,6 +143,7 @@ VELOCITIES = ("accepted", "always")
 #: walk_scale when None: 0.1 of the bound widths (BA's default), 3 swarm spreads otherwise.
 DEFAULT_WALK_SCALE = {"width": 0.1, "spread": 3.0, "distance": 3.0}
 MOD1_SELECTIONS = ("acceptance", "greedy")
+VARIANTS = ("default", "paper")
 
 
 def default_population(dim: int) -> int:
@@ -234,6 +236,7 @@ def samba(
     velocity: Literal["accepted", "always"] = "accepted",
     mod1_selection: Literal["acceptance", "greedy"] = "acceptance",
     polish: float = 0.2,
+    variant: Literal["default", "paper"] = "default",
 ) -> OptimizeResult:
     """Minimise ``fun`` over a box with SAMBA (see the module docstring for every reading).
 
@@ -296,6 +299,8 @@ def samba(
         InvalidParameterError: bad bounds, budget, population or algorithm parameter.
         ShapeError: bounds, ``x0`` or a vectorized objective's output of the wrong shape.
     """
+    if variant not in VARIANTS:
+        raise InvalidParameterError(f"variant must be one of {VARIANTS}, got {variant!r}")
     if alpha_schedule not in ALPHA_SCHEDULES:
         raise InvalidParameterError(
             f"alpha_schedule must be one of {ALPHA_SCHEDULES}, got {alpha_schedule!r}"
