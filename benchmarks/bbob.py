@@ -391,6 +391,28 @@ def ecdf_plot(runs: list[Run], names: list[str], path: str, budget_factor: int) 
     plt.close(fig)
 
 
+def load(paths: str) -> dict:
+    """Merge saved bbob.json files (comma-separated paths): their runs, one per key."""
+    merged: dict | None = None
+    runs: dict[tuple, dict] = {}
+    for path in paths.split(","):
+        with open(path) as fh:
+            saved = json.load(fh)
+        if merged is None:
+            merged = {k: v for k, v in saved.items() if k != "runs"}
+            merged["optimizers"] = []
+        elif saved["budget_factor"] != merged["budget_factor"]:
+            raise SystemExit(f"{path}: budget_factor {saved['budget_factor']} differs")
+        merged["optimizers"] += [n for n in saved["optimizers"] if n not in merged["optimizers"]]
+        for r in saved["runs"]:
+            runs[(r["optimizer"], r["dim"], r["function"], r["instance"], r["seed"])] = r
+    assert merged is not None
+    merged["dims"] = sorted({r["dim"] for r in runs.values()})
+    merged["functions"] = sorted({r["function"] for r in runs.values()})
+    merged["runs"] = list(runs.values())
+    return merged
+
+
 def save(path: str, meta: dict, runs: list[Run], summary: dict | None = None) -> None:
     tmp = path + ".tmp"
     with open(tmp, "w") as fh:
@@ -410,19 +432,29 @@ def main(argv: list[str] | None = None) -> int:
                    help="smoke test: 2-D, f1,f8,f15, 1 seed, 100 x dim (unless given)")
     p.add_argument("--out", default="bbob-out", help="output folder (bbob-out)")
     p.add_argument("--no-coco", action="store_true", help="do not write COCO data")
-    p.add_argument("--report", metavar="FILE", help="print a saved bbob.json; run nothing")
-    p.add_argument("--reuse", metavar="FILE",
-                   help="take the runs of optimizers not named by --only from FILE")
+    p.add_argument("--report", metavar="FILES",
+                   help="print saved bbob.json files (comma-separated, merged); run nothing")
+    p.add_argument("--write", action="store_true",
+                   help="with --report: also write the merged bbob.json and ecdf.png to --out")
+    p.add_argument("--reuse", metavar="FILES",
+                   help="take the runs of optimizers not named by --only from FILES "
+                   "(comma-separated bbob.json files, merged)")
     p.add_argument("--only", metavar="NAMES", help="with --reuse: optimizers to run (samba)")
     p.add_argument("--samba-kw", metavar="JSON", default="{}",
                    help="extra keywords for the samba column, a JSON dict")
     args = p.parse_args(argv)
     if args.report:
-        with open(args.report) as fh:
-            saved = json.load(fh)
+        saved = load(args.report)
         runs = [Run(**r) for r in saved["runs"]]
-        names = saved["optimizers"]
-        report(runs, names)
+        names = [n for n in OPTIMIZERS if n in saved["optimizers"]]
+        summary = report(runs, names)
+        if args.write:
+            out = os.path.abspath(args.out)
+            os.makedirs(out, exist_ok=True)
+            ecdf_plot(runs, names, os.path.join(out, "ecdf.png"), saved["budget_factor"])
+            save(os.path.join(out, "bbob.json"), {k: v for k, v in saved.items()
+                                                  if k not in ("runs", "summary")},
+                 runs, summary)
         return 0
     if args.quick:
         args.dims = "2" if args.dims == "5,10,20" else args.dims
@@ -448,8 +480,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.only and not args.reuse:
         p.error("--only needs --reuse")
     if args.reuse:
-        with open(args.reuse) as fh:
-            saved = json.load(fh)
+        saved = load(args.reuse)
         if saved["budget_factor"] != args.budget_factor:
             p.error(f"{args.reuse} was run at {saved['budget_factor']} x dim evaluations")
         to_run = args.only.split(",") if args.only else ["samba"]

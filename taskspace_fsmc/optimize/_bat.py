@@ -140,6 +140,18 @@ class _Swarm:
             return np.abs(self.X - self.ev.best_x)
         return self.width
 
+    def walk_matrix(self) -> np.ndarray:
+        """``walk="covariance"``: a square root ``L`` of the population's covariance.
+
+        ``L = V sqrt(Lambda)`` from the eigendecomposition of ``cov(X)`` (divided by N, as
+        the spread's standard deviation), so ``L eps`` has, per coordinate, the spread of
+        the "spread" walk and, across coordinates, the swarm's own correlations: the walk
+        follows a rotated or ill-conditioned valley instead of the coordinate axes.
+        """
+        C = np.cov(self.X, rowvar=False, bias=True).reshape(self.dim, self.dim)
+        lam, V = np.linalg.eigh(C)
+        return V * np.sqrt(np.maximum(lam, 0.0))
+
     def bat_move(self, alpha: np.ndarray) -> None:
         """Eqs. (43)-(46) for every bat: one batch of N evaluations."""
         rng, gbest = self.rng, self.ev.best_x
@@ -150,8 +162,12 @@ class _Swarm:
         flight = self.X + v_new
         walk = rng.random(self.n) > self.r
         eps = rng.uniform(-1.0, 1.0, (self.n, self.dim))
-        step = float(np.mean(self.A)) * self.walk_scale * self.walk_extent()
-        cand = np.where(walk[:, None], gbest + eps * step, flight)
+        if self.walk == "covariance":  # SAMBA's rotation-invariant walk (samba's docstring)
+            step = eps @ (float(np.mean(self.A)) * self.walk_scale * self.walk_matrix()).T
+            cand = np.where(walk[:, None], gbest + step, flight)
+        else:
+            step = float(np.mean(self.A)) * self.walk_scale * self.walk_extent()
+            cand = np.where(walk[:, None], gbest + eps * step, flight)
         cand = reflect_into_bounds(cand, self.low, self.high, rng)
         cost, n_done = self.ev.evaluate(cand)
         evaluated = np.arange(self.n) < n_done

@@ -96,6 +96,7 @@ pulse_rate=0.5, alpha=0.9, population=40`` (bit-identical to the runs of commit 
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
 from dataclasses import replace
 from typing import Any, Literal
@@ -116,6 +117,7 @@ from taskspace_fsmc.optimize._bat import (
 )
 from taskspace_fsmc.optimize._polish import polish_lbfgsb
 from taskspace_fsmc.optimize._problem import (
+    Evaluator,
     Executor,
     OptimizeResult,
     as_bounds,
@@ -138,12 +140,19 @@ __all__ = [
 ]
 
 ALPHA_SCHEDULES = ("initial", "acceptance")
-WALKS = ("spread", "width", "distance")
+WALKS = ("spread", "width", "distance", "covariance")
 VELOCITIES = ("accepted", "always")
 #: walk_scale when None: 0.1 of the bound widths (BA's default), 3 swarm spreads otherwise.
-DEFAULT_WALK_SCALE = {"width": 0.1, "spread": 3.0, "distance": 3.0}
+DEFAULT_WALK_SCALE = {"width": 0.1, "spread": 3.0, "distance": 3.0, "covariance": 3.0}
 MOD1_SELECTIONS = ("acceptance", "greedy")
 VARIANTS = ("default", "paper")
+#: what ``variant`` sets for the options left at None (see samba's docstring)
+VARIANT_DEFAULTS: dict[str, dict[str, Any]] = {
+    "paper": {"walk": "spread", "polish": 0.2, "restarts": False,
+              "polish_memory": lambda dim: 10},
+    "default": {"walk": "covariance", "polish": 0.2, "restarts": True,
+                "polish_memory": lambda dim: max(10, 4 * dim)},
+}
 
 
 def default_population(dim: int) -> int:
@@ -232,11 +241,13 @@ def samba(
     walk_scale: float | None = None,
     alpha_schedule: Literal["initial", "acceptance"] = "initial",
     prob_floor: float = 0.05,
-    walk: Literal["spread", "width", "distance"] = "spread",
+    walk: Literal["spread", "width", "distance", "covariance"] | None = None,
     velocity: Literal["accepted", "always"] = "accepted",
     mod1_selection: Literal["acceptance", "greedy"] = "acceptance",
-    polish: float = 0.2,
+    polish: float | None = None,
     variant: Literal["default", "paper"] = "default",
+    restarts: bool | None = None,
+    polish_memory: int | None = None,
 ) -> OptimizeResult:
     """Minimise ``fun`` over a box with SAMBA (see the module docstring for every reading).
 
@@ -306,6 +317,16 @@ def samba(
             f"alpha_schedule must be one of {ALPHA_SCHEDULES}, got {alpha_schedule!r}"
         )
     prob_floor = check_real("prob_floor", prob_floor, 0.0, 0.5)
+    dim = len(as_bounds(bounds)[0])
+    chosen = VARIANT_DEFAULTS[variant]
+    walk = chosen["walk"] if walk is None else walk
+    polish = chosen["polish"] if polish is None else polish
+    restarts = chosen["restarts"] if restarts is None else restarts
+    if polish_memory is None:
+        polish_memory = chosen["polish_memory"](dim)
+    polish_memory = check_int("polish_memory", polish_memory, 1)
+    if not isinstance(restarts, bool):
+        raise InvalidParameterError(f"restarts must be True or False, got {restarts!r}")
     if velocity not in VELOCITIES:
         raise InvalidParameterError(f"velocity must be one of {VELOCITIES}, got {velocity!r}")
     if walk not in WALKS:
@@ -318,12 +339,16 @@ def samba(
     if walk_scale is None:
         walk_scale = DEFAULT_WALK_SCALE[walk]
     if population is None:
-        population = default_population(len(as_bounds(bounds)[0]))
+        population = default_population(dim)
     params = BatParameters(f_min, f_max, loudness, pulse_rate, alpha, gamma, walk_scale)
     ev, rng, x0 = prepare(fun, bounds, max_evals=max_evals, population=population,
                           max_iter=max_iter, seed=seed, callback=callback, vectorized=vectorized,
                           executor=executor, x0=x0, args=args)
-    dim = ev.low.size
+    if restarts:
+        return _samba_restarts(ev, rng, params, population, x0, max_iter, callback,
+                               alpha_schedule=alpha_schedule, prob_floor=prob_floor, walk=walk,
+                               velocity=velocity, greedy=mod1_selection == "greedy",
+                               polish=polish, memory=polish_memory)
     reserve = int(round(polish * max_evals))
     if reserve < 3 * (dim + 1) or max_evals - reserve < population:
         reserve = 0  # too small to pay for a few gradients, or to leave a whole swarm
@@ -356,7 +381,7 @@ def samba(
     # the polish gets its share (after max_iter) or everything left (after the budget)
     ev.max_evals = max_evals if max_iter is None else min(max_evals, ev.nfev + reserve)
     n_swarm = ev.nfev
-    stopped, iterations = _polish(sw, hist, probs, callback)
+    stopped, iterations = _polish(sw, hist, probs, callback, polish_memory)
     n_polish = ev.nfev - n_swarm
     summary = f"swarm {n_swarm}, L-BFGS-B polish {n_polish} evaluations in {iterations} iterations"
     if stopped:
@@ -371,7 +396,7 @@ def samba(
 
 
 def _polish(sw: _Swarm, hist: History, probs: np.ndarray,
-            callback: Callback | None) -> tuple[bool, int]:
+            callback: Callback | None, memory: int = 10) -> tuple[bool, int]:
     """The L-BFGS-B polish, one history entry per iteration; (stopped by callback, iterations)."""
     stopped = False
     recorded_at = sw.ev.nfev
@@ -385,7 +410,7 @@ def _polish(sw: _Swarm, hist: History, probs: np.ndarray,
             stopped = True
         return stopped
 
-    iterations = polish_lbfgsb(sw.ev, sw.ev.best_x.copy(), on_iteration)
+    iterations = polish_lbfgsb(sw.ev, sw.ev.best_x.copy(), on_iteration, maxcor=memory)
     if not stopped and sw.ev.nfev > recorded_at:
         on_iteration()  # the evaluations after the last L-BFGS-B iteration get an entry too
     return stopped, iterations
@@ -427,3 +452,166 @@ def _modification_1(sw: _Swarm, idx: np.ndarray, others: np.ndarray, alphas: np.
     sw.cost[acc] = cand_cost[ok]
     sw.A[acc] = loudness_update(sw.A[acc], alphas[idx][ok])
     sw.r[acc] = pulse_rate(sw.r0, sw.gamma, sw.t)
+
+
+class _OwnBest:
+    """The evaluator as a restarted swarm sees it: the run's budget, its own best point.
+
+    A swarm pulls every bat toward ``ev.best_x`` (eqs. 43, 44, 48). After a restart the new
+    swarm must search on its own instead of collapsing onto the basin the run already
+    found, so ``best_x`` is the best point this swarm (and its polish) evaluated, while
+    evaluations, the budget and ``best_cost`` (the history's) stay the run's.
+    """
+
+    def __init__(self, ev: Evaluator):
+        self.ev = ev
+        self.low, self.high = ev.low, ev.high
+        self.best_x = (ev.low + ev.high) / 2.0
+        self.own_cost = math.inf
+        self.has_own = False
+
+    @property
+    def nfev(self) -> int:
+        return self.ev.nfev
+
+    @property
+    def remaining(self) -> int:
+        return self.ev.remaining
+
+    @property
+    def best_cost(self) -> float:
+        return self.ev.best_cost
+
+    def evaluate(self, X: np.ndarray) -> tuple[np.ndarray, int]:
+        cost, n = self.ev.evaluate(X)
+        if n:
+            i = int(np.argmin(cost[:n]))
+            if cost[i] < self.own_cost or not self.has_own:
+                self.has_own = True
+                self.own_cost = float(cost[i])
+                self.best_x = np.asarray(X[i], dtype=float).copy()
+        return cost, n
+
+
+def _samba_restarts(ev: Evaluator, rng: np.random.Generator, params: BatParameters,
+                    population: int, x0: np.ndarray | None, max_iter: int | None,
+                    callback: Callback | None, *, alpha_schedule: str, prob_floor: float,
+                    walk: str, velocity: str, greedy: bool, polish: float,
+                    memory: int) -> OptimizeResult:
+    """SAMBA with IPOP-style restarts: swarm, polish, then a new swarm of twice the bats.
+
+    Each round k: a fresh swarm of ``N_k = 2^k N`` bats (positions uniform in the box,
+    loudness, pulse rate and Pr reset; the first one gets ``x0``) runs the paper's
+    iteration on the round's budget minus a ``polish`` share of it, and stops early when
+    it stalls (:func:`_stalled`); then L-BFGS-B polishes the swarm's own best point with
+    everything left and stops when it converges (see :mod:`._polish`). Whatever is left
+    starts round k + 1. The run's best is kept across rounds.
+    """
+    max_evals = ev.max_evals
+    dim = ev.low.size
+    hist = History()
+    nit = 0
+    n_polish = 0
+    rounds = 0
+    n = population
+    result_sw: Any = None
+    stopped = False
+    message = "maximum number of function evaluations reached"
+    while ev.remaining > 0 and not stopped:
+        start = ev.remaining
+        reserve = int(round(polish * start))
+        if reserve < 3 * (dim + 1) or start - reserve < n:
+            reserve = 0
+        ev.max_evals = max_evals - reserve
+        view = ev if rounds == 0 else _OwnBest(ev)
+        sw = _Swarm(view, rng, n, params, x0 if rounds == 0 else None)  # type: ignore[arg-type]
+        sw.walk, sw.velocity = walk, velocity
+        result_sw = sw
+        rounds += 1
+        probs = np.array([0.5, 0.5])
+        if rounds > 1:
+            nit += 1  # a new swarm's initial population counts as an iteration
+        hist.record(sw, probs)
+        others = np.array([[j for j in range(n) if j != i] for i in range(n)])
+        own_best = [float(np.min(sw.cost))]
+        while ev.remaining > 0:
+            if max_iter is not None and nit >= max_iter:
+                message = "maximum number of iterations reached"
+                break
+            sw.t += 1
+            nit += 1
+            choice = np.where(rng.random(n) <= probs[0], 1, 2)
+            c_t = alpha_factor(sw.t)
+            alpha_mod2 = sw.alpha * c_t if alpha_schedule == "initial" else c_t
+            alphas = np.where(choice == 2, alpha_mod2, sw.alpha)
+            sw.bat_move(alphas)
+            idx = np.flatnonzero(choice == 1)
+            if idx.size and ev.remaining > 0:
+                _modification_1(sw, idx, others, alphas, greedy)
+            probs = update_modification_probabilities(probs, choice, sw.cost, prob_floor)
+            hist.record(sw, probs)
+            if callback is not None and callback(_result(ev, hist, nit, "in progress", True)):
+                stopped = True
+                break
+            own_best.append(float(np.min(sw.cost)))
+            if _stalled(sw, own_best):
+                break
+        if stopped:
+            message = "stopped by the callback (it returned True)"
+            break
+        ev.max_evals = max_evals if max_iter is None else min(max_evals, ev.nfev + reserve)
+        if polish > 0 and ev.remaining >= 3 * (dim + 1):
+            before = ev.nfev
+            stopped, nit = _round_polish(sw, ev, hist, probs, callback, nit, memory)
+            n_polish += ev.nfev - before
+            if stopped:
+                message = "stopped by the callback (it returned True)"
+                break
+        if max_iter is not None:
+            break
+        n = 2 * n
+    if hist.rows["best"][-1] != ev.best_cost:  # evaluations after the last entry
+        nit += 1
+        hist.record(result_sw, np.array([hist.rows["pr1"][-1], hist.rows["pr2"][-1]]))
+    summary = (f"{rounds} swarm round(s) of {population} to {result_sw.n} bats, "
+               f"L-BFGS-B polish {n_polish} evaluations")
+    return replace(_result(ev, hist, nit, f"{message} ({summary})", not stopped),
+                   polish_nfev=n_polish)
+
+
+def _round_polish(sw: _Swarm, ev: Evaluator, hist: History, probs: np.ndarray,
+                  callback: Callback | None, nit: int, memory: int) -> tuple[bool, int]:
+    """Polish a round's best point (the swarm's own); (stopped by the callback, nit)."""
+    stopped = False
+
+    def on_iteration() -> bool:
+        nonlocal nit, stopped
+        nit += 1
+        hist.record(sw, probs)
+        if callback is not None and callback(_result(ev, hist, nit, "in progress", True)) is True:
+            stopped = True
+        return stopped
+
+    polish_lbfgsb(sw.ev, sw.ev.best_x.copy(), on_iteration, maxcor=memory)  # type: ignore[arg-type]
+    return stopped, nit
+
+
+def _stalled(sw: _Swarm, own_best: list[float]) -> bool:
+    """A swarm stalls when its best has not improved in ``10 + 30 dim / N`` iterations."""
+    patience = 10 + math.ceil(30 * sw.dim / sw.n)
+    if len(own_best) <= patience:
+        return False
+    return own_best[-1] >= own_best[-1 - patience]
+
+
+def _result(ev: Evaluator, hist: History, nit: int, message: str,
+            success: bool) -> OptimizeResult:
+    return OptimizeResult(
+        x=ev.best_x.copy(), fun=ev.best_raw, nfev=ev.nfev, nit=nit, message=message,
+        success=success,
+        best_history=np.array(hist.rows["best"]),
+        loudness_history=np.array(hist.rows["A"]),
+        pulse_rate_history=np.array(hist.rows["r"]),
+        pr1_history=np.array(hist.rows["pr1"]),
+        pr2_history=np.array(hist.rows["pr2"]),
+    )
