@@ -98,3 +98,90 @@ def test_paper_variant_is_bit_for_bit_the_algorithm_before_issue_19(case):
 def test_unknown_variant_is_refused():
     with pytest.raises(InvalidParameterError, match="variant"):
         samba(sphere, [(-1.0, 1.0)] * 2, max_evals=100, variant="fast")
+
+
+# --------------------------------------------------------------------------- the default's parts
+
+
+def test_default_is_not_the_paper_and_both_are_reproducible():
+    kw = {"max_evals": 3000, "seed": 11, "vectorized": True}
+    box = [(-5.0, 5.0)] * 5
+    a, b = samba(rastrigin, box, **kw), samba(rastrigin, box, **kw)
+    p = samba(rastrigin, box, variant="paper", **kw)
+    assert a.fun == b.fun and np.array_equal(a.x, b.x)
+    assert not np.array_equal(a.x, p.x)
+
+
+def test_covariance_walk_follows_the_swarm_shape():
+    """A swarm on the line x1 = x2 walks along that line, not across it (unlike "spread")."""
+    from taskspace_fsmc.optimize._bat import BatParameters, _Swarm, prepare
+
+    ev, rng, _ = prepare(sphere, [(-5.0, 5.0)] * 2, max_evals=1000, population=20, max_iter=None,
+                         seed=0, callback=None, vectorized=True, executor=None, x0=None, args=())
+    sw = _Swarm(ev, rng, 20, BatParameters(pulse_rate=0.0, walk_scale=1.0), None)
+    t = np.linspace(-3.0, 3.0, 20)
+    sw.X = np.column_stack([t, t])
+    L = None
+    for walk in ("covariance", "spread"):
+        sw.walk = walk
+        if walk == "covariance":
+            L = sw.walk_matrix()
+            np.testing.assert_allclose(L @ L.T, np.cov(sw.X, rowvar=False, bias=True), atol=1e-12)
+    # the square root has rank one, along (1, 1): every covariance step stays on the line
+    eps = np.random.default_rng(1).uniform(-1.0, 1.0, (50, 2))
+    steps = eps @ L.T
+    np.testing.assert_allclose(steps[:, 0], steps[:, 1], atol=1e-9)
+    spread_steps = eps * np.std(sw.X, axis=0)
+    assert np.max(np.abs(spread_steps[:, 0] - spread_steps[:, 1])) > 0.5
+
+
+def test_restarts_double_the_swarm_and_keep_the_best():
+    sizes = []
+
+    def rec(X):
+        sizes.append(len(X))
+        return rastrigin(X)
+
+    r = samba(rec, [(-5.0, 5.0)] * 3, max_evals=20_000, population=10, seed=3, vectorized=True)
+    assert "round(s)" in r.message
+    rounds = int(r.message.split("(")[1].split(" swarm round")[0])
+    assert rounds >= 3  # Rastrigin stalls a 10-bat swarm quickly
+    # every new round starts with one batch of its whole (doubled) population
+    for n in (20, 40):
+        assert n in sizes
+    assert r.fun == min(r.best_history) and r.fun == pytest.approx(float(rastrigin(r.x[None])[0]))
+    assert r.nfev == 20_000
+    no = samba(rec, [(-5.0, 5.0)] * 3, max_evals=20_000, population=10, seed=3,
+               vectorized=True, restarts=False)
+    assert "round(s)" not in no.message
+
+
+def test_a_restarted_swarm_searches_around_its_own_best():
+    from taskspace_fsmc.optimize._problem import Evaluator
+    from taskspace_fsmc.optimize._samba import _OwnBest
+
+    ev = Evaluator(sphere, np.full(2, -5.0), np.full(2, 5.0), 100, vectorized=True,
+                   executor=None)
+    ev.evaluate(np.array([[0.3, 0.3]]))  # the run's best, f = 0
+    own = _OwnBest(ev)
+    own.evaluate(np.array([[2.0, 2.0], [1.0, 1.0]]))
+    np.testing.assert_array_equal(own.best_x, [1.0, 1.0])  # the swarm's own
+    np.testing.assert_array_equal(ev.best_x, [0.3, 0.3])  # the run's is kept
+    assert own.best_cost == ev.best_cost == 0.0 and own.nfev == ev.nfev == 3
+
+
+def test_new_options_are_validated():
+    box = [(-1.0, 1.0)] * 2
+    with pytest.raises(InvalidParameterError, match="restarts"):
+        samba(sphere, box, max_evals=100, restarts="yes")
+    with pytest.raises(InvalidParameterError, match="polish_memory"):
+        samba(sphere, box, max_evals=100, polish_memory=0)
+    with pytest.raises(InvalidParameterError, match="walk"):
+        samba(sphere, box, max_evals=100, walk="diagonal")
+
+
+def test_paper_variant_with_explicit_paper_options_is_the_paper():
+    """variant only fills the options left at None: paper = the old defaults spelled out."""
+    case = PINNED[1]
+    r = _run(*case[:5], walk="spread", polish=0.2, restarts=False, polish_memory=10)
+    assert float(r.fun).hex() == case[8] and [float(v).hex() for v in r.x] == case[9]
