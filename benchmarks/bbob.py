@@ -302,48 +302,89 @@ def overhead_per_10k(runs: list[Run], name: str) -> float:
     return 1e4 * sum(r.seconds - r.seconds_in_f for r in rs) / n if n else math.nan
 
 
+def _cell(v: float, w: int, spec: str = ".2f") -> str:
+    return f"{'-':>{w}}" if v is None or (isinstance(v, float) and math.isnan(v)) \
+        else f"{v:>{w}{spec}}"
+
+
+def geo_mean(values: list[float]) -> float:
+    """Geometric mean of errors floored at FLOOR (a group's typical median error)."""
+    return float(10.0 ** np.mean(np.log10(np.maximum(values, FLOOR))))
+
+
 def report(runs: list[Run], names: list[str], out=sys.stdout) -> dict[str, object]:
+    """Print the tables; an optimizer missing in a dimension is left out of that dimension."""
     def say(text: str = "") -> None:
         print(text, file=out)
 
     med = medians(runs, names)
-    names = [n for n in names if all(n in row for row in med.values())]  # a partial file
     dims = sorted({d for d, _ in med})
     functions = sorted({f for _, f in med})
+    in_dim = {d: [n for n in names if all(n in row for (dd, _), row in med.items() if dd == d)]
+              for d in dims}
+    names = [n for n in names if any(n in in_dim[d] for d in dims)]
     w = 12
     summary: dict[str, object] = {}
     say("Mean rank by median final error (errors <= 1e-8 tie), per dimension")
     say(f"{'':<26}" + "".join(f"{n:>{w}}" for n in names))
     for d in dims:
-        mr = mean_ranks(med, names, d, functions)
+        nd = in_dim[d]
+        mr = mean_ranks(med, nd, d, functions)
         summary[f"mean rank {d}-D"] = mr
-        say(f"{f'{d}-D, all':<26}" + "".join(f"{mr[n]:>{w}.2f}" for n in names))
+        runs_d = sorted({sum(1 for r in runs if r.dim == d and r.function == f and r.optimizer == n)
+                         for n in nd for f in functions})
+        say(f"{f'{d}-D, all ({runs_d[0]} runs)':<26}"
+            + "".join(_cell(mr.get(n, math.nan), w) for n in names))
         for g, fs in GROUPS.items():
             fs = [f for f in fs if f in functions]
             if fs:
-                mr = mean_ranks(med, names, d, fs)
-                say(f"{f'  {g}':<26}" + "".join(f"{mr[n]:>{w}.2f}" for n in names))
+                mr = mean_ranks(med, nd, d, fs)
+                summary[f"mean rank {d}-D {g}"] = mr
+                say(f"{f'  {g}':<26}" + "".join(_cell(mr.get(n, math.nan), w) for n in names))
     keys = sorted(med)
-    say("\nsamba against each peer, median per (function, dim): wins/ties/losses")
-    for n in names:
-        if n == "samba" or "samba" not in names:
-            continue
-        per_dim = [tally(med, "samba", n, [k for k in keys if k[0] == d]) for d in dims]
-        total = tally(med, "samba", n, keys)
-        summary[f"samba vs {n}"] = total
-        cells = "  ".join(f"{d}-D {a}/{b}/{c}" for d, (a, b, c) in zip(dims, per_dim, strict=True))
-        say(f"  vs {n:<12} all {total[0]}/{total[1]}/{total[2]}   {cells}")
+    if "samba" in names:
+        say("\nsamba against each peer, median per (function, dim): wins/ties/losses")
+        for n in names:
+            if n == "samba":
+                continue
+            both = [k for k in keys if "samba" in med[k] and n in med[k]]
+            total = tally(med, "samba", n, both)
+            summary[f"samba vs {n}"] = total
+            cells = "  ".join(
+                f"{d}-D " + "/".join(map(str, tally(med, "samba", n, [k for k in both
+                                                                     if k[0] == d])))
+                for d in dims if n in in_dim[d])
+            say(f"  vs {n:<12} all {total[0]}/{total[1]}/{total[2]}   {cells}")
+        peers = [n for n in ("cma-IPOP", "samba-paper", "scipy-DE") if n in names]
+        say("\nPer group: geometric mean of the median errors (floored at 1e-8), and samba's "
+            "wins/ties/losses")
+        say(f"{'':<30}" + "".join(f"{n:>{w}}" for n in ["samba", *peers])
+            + "".join(f"{'vs ' + n:>{w + 4}}" for n in peers))
+        for d in dims:
+            for g, fs in GROUPS.items():
+                ks = [(d, f) for f in fs if (d, f) in med and "samba" in med[(d, f)]]
+                if not ks:
+                    continue
+                gm = [geo_mean([med[k][n] for k in ks]) if n in in_dim[d] else math.nan
+                      for n in ["samba", *peers]]
+                wtl = ["/".join(map(str, tally(med, "samba", n, ks))) if n in in_dim[d] else "-"
+                       for n in peers]
+                summary[f"group {d}-D {g}"] = {"geo mean": dict(zip(["samba", *peers], gm,
+                                                                    strict=True)),
+                                                "wtl": dict(zip(peers, wtl, strict=True))}
+                say(f"{f'{d}-D {g}':<30}" + "".join(_cell(v, w, ".2g") for v in gm)
+                    + "".join(f"{c:>{w + 4}}" for c in wtl))
     say("\nFraction of runs whose final error reaches the target")
     say(f"{'':<16}" + "".join(f"{n:>{w}}" for n in names))
     for d in dims:
         for t in REPORT_TARGETS:
             fr = [fraction_reached(runs, n, d, t) for n in names]
             summary[f"reached {t:g} {d}-D"] = dict(zip(names, fr, strict=True))
-            say(f"{f'{d}-D  {t:g}':<16}" + "".join(f"{v:>{w}.2f}" for v in fr))
+            say(f"{f'{d}-D  {t:g}':<16}" + "".join(_cell(v, w) for v in fr))
     say("\nOverhead: the optimizer's own seconds per 10,000 evaluations (wall minus objective)")
     oh = {n: overhead_per_10k(runs, n) for n in names}
     summary["overhead s per 10k"] = oh
-    say(f"{'':<16}" + "".join(f"{oh[n]:>{w}.3f}" for n in names))
+    say(f"{'':<16}" + "".join(_cell(oh[n], w, ".3f") for n in names))
     say("\nMedian final error per function")
     say(f"{'':<26}" + "".join(f"{n:>{w}}" for n in names))
     for d in dims:
@@ -351,7 +392,7 @@ def report(runs: list[Run], names: list[str], out=sys.stdout) -> dict[str, objec
             if (d, f) in med:
                 row = med[(d, f)]
                 say(f"{f'{d}-D f{f} {NAMES[f]}':<26}"
-                    + "".join(f"{_fmt(row[n]):>{w}}" for n in names))
+                    + "".join(f"{_fmt(row[n]) if n in row else '-':>{w}}" for n in names))
     return summary
 
 
@@ -424,7 +465,8 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--dims", default="5,10,20", help="comma-separated dimensions (5,10,20)")
     p.add_argument("--functions", default="1-24", help="bbob functions, e.g. 1-5,7 (1-24)")
-    p.add_argument("--seeds", type=int, default=5, help="seeds per instance (5)")
+    p.add_argument("--seeds", type=int, default=5,
+                   help="seeds per instance (5); with --report: use only the first ones")
     p.add_argument("--budget-factor", type=int, default=1000, help="evaluations / dim (1000)")
     p.add_argument("--optimizers", default=",".join(OPTIMIZERS),
                    help="comma-separated subset of: " + ", ".join(OPTIMIZERS))
@@ -445,7 +487,8 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     if args.report:
         saved = load(args.report)
-        runs = [Run(**r) for r in saved["runs"]]
+        # --seeds: the first seeds of each instance only (files may hold more than others)
+        runs = [Run(**r) for r in saved["runs"] if r["seed"] - 100 * r["instance"] < args.seeds]
         names = [n for n in OPTIMIZERS if n in saved["optimizers"]]
         summary = report(runs, names)
         if args.write:

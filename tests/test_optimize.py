@@ -628,7 +628,7 @@ def test_polish_batches_are_whole_stencils_inside_the_box():
         return _rotated_ellipsoid(X)
 
     res = samba(fun, [(-2.0, 3.0)] * 4, max_evals=2000, population=20, seed=0,
-                vectorized=True)
+                vectorized=True, variant="paper")  # the paper's layout: one final polish
     starts = np.concatenate([[0], np.cumsum(sizes)[:-1]])
     polish = [k for k, at in zip(sizes, starts, strict=True)
               if 1600 <= at < 1600 + res.polish_nfev]  # the swarm's share is 80 % of 2000
@@ -637,7 +637,8 @@ def test_polish_batches_are_whole_stencils_inside_the_box():
 
 
 def test_polish_share_is_respected_after_max_iter_and_its_validation():
-    res = samba(sphere, BOX3, max_evals=10_000, population=8, seed=0, max_iter=5)
+    res = samba(sphere, BOX3, max_evals=10_000, population=8, seed=0, max_iter=5,
+                variant="paper")  # its share: 20 % of max_evals
     swarm = res.nfev - res.polish_nfev
     assert 8 + 5 * 8 <= swarm <= 8 + 5 * 24 and 0 < res.polish_nfev <= 2000
     assert res.nit > 5 and "iterations reached" in res.message
@@ -656,6 +657,6 @@ def test_callback_can_stop_the_polish():
         return r.nfev > 1700  # the swarm ends at 1600 evaluations of 2000
 
     res = samba(_rotated_ellipsoid, [(-5.0, 5.0)] * 3, max_evals=2000, population=20, seed=1,
-                vectorized=True, callback=stop_in_polish)
+                vectorized=True, callback=stop_in_polish, variant="paper")
     assert not res.success and res.message.startswith("stopped by the callback")
     assert 0 < res.polish_nfev < 400 and seen[-1] == res.nit

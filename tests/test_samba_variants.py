@@ -185,3 +185,22 @@ def test_paper_variant_with_explicit_paper_options_is_the_paper():
     case = PINNED[1]
     r = _run(*case[:5], walk="spread", polish=0.2, restarts=False, polish_memory=10)
     assert float(r.fun).hex() == case[8] and [float(v).hex() for v in r.x] == case[9]
+
+
+def test_default_round_polish_share_after_max_iter_and_callback_stop():
+    """With restarts the polish share is of the round's budget; max_iter and the callback
+    still end the run (the polish after max_iter runs on its share only)."""
+    box = [(-5.0, 5.0)] * 3
+    res = samba(sphere, box, max_evals=10_000, population=8, seed=0, max_iter=5,
+                vectorized=True)
+    assert "iterations reached" in res.message and 0 < res.polish_nfev <= 6000
+    seen = []
+
+    def stop(r):
+        seen.append(r.nit)
+        return r.nfev > 1500
+
+    res = samba(ellipsoid, box, max_evals=4000, population=20, seed=1, vectorized=True,
+                callback=stop)
+    assert not res.success and res.message.startswith("stopped by the callback")
+    assert seen[-1] == res.nit and 1500 < res.nfev < 1600

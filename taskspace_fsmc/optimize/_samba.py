@@ -84,6 +84,29 @@ iterations: an iteration costs ``N + 2 n_1`` evaluations (n_1: bats on modificat
    coordinate, as the swarm's walk does. The polish draws no random numbers, so ``polish=0``
    reproduces the swarm-only runs bit for bit.
 
+7. ``variant`` (issue 19). ``variant="paper"`` is SAMBA as described above, with the
+   defaults ``walk="spread", polish=0.2, restarts=False, polish_memory=10``; its results
+   are pinned bit for bit (tests/test_samba_variants.py). ``variant="default"`` keeps every
+   mechanism of 1.-5. (frequency, loudness and pulse rate, both modifications, the
+   self-adaptation) and changes three things, each measured on COCO's bbob suite
+   (benchmarks/bbob.py, docs/optimizers.md) before it was kept:
+
+   - ``walk="covariance"``: the walk (44) is ``gbest + A_mean s L eps`` with ``L L^T`` the
+     population's covariance (:meth:`_Swarm.walk_matrix`). Per coordinate it has the spread
+     of the "spread" walk; across coordinates it follows the swarm's own correlations, so
+     it is invariant to rotations and follows ill-conditioned valleys (bbob f7 step
+     ellipsoid, f13 sharp ridge, rotated Rastrigin f15 and Weierstrass f16).
+   - ``restarts=True``: IPOP-style restarts, as for CMA-ES. A round is a swarm of N_k bats
+     on the round's budget minus the ``polish`` share of it; it ends early when the swarm
+     stalls (its best unchanged for ``10 + 30 dim / N_k`` iterations); then L-BFGS-B
+     polishes the round's best point until it converges (or the budget ends), and what is
+     left starts a new round with ``N_{k+1} = 2 N_k`` bats, uniform in the box, fresh
+     loudness, pulse rates and Pr. A new swarm is pulled toward its own best, not the
+     run's (:class:`_OwnBest`), so it searches other basins; the run's best is kept.
+   - ``polish_memory = max(10, 4 dim)``: L-BFGS-B's memory (SciPy's default 10). On the
+     ill-conditioned bbob functions the polish with 10 pairs ran out of budget far from
+     the optimum (rotated ellipsoid f10, 10-D: median 0.79 with 10 pairs, 2.6e-5 with 40).
+
 Defaults that differ from :func:`~taskspace_fsmc.optimize.bat` (all chosen on the benchmark,
 all within the literature's ranges): ``pulse_rate`` r0 = 0.1 (Yang 2010: "r_i^0 can be
 around zero"; with r0 = 0.5 half the bats fly, and flights rarely improve once the swarm has
@@ -150,7 +173,7 @@ VARIANTS = ("default", "paper")
 VARIANT_DEFAULTS: dict[str, dict[str, Any]] = {
     "paper": {"walk": "spread", "polish": 0.2, "restarts": False,
               "polish_memory": lambda dim: 10},
-    "default": {"walk": "covariance", "polish": 0.2, "restarts": True,
+    "default": {"walk": "covariance", "polish": 0.6, "restarts": True,
                 "polish_memory": lambda dim: max(10, 4 * dim)},
 }
 
@@ -280,9 +303,11 @@ def samba(
             ``walk="width"``, 3 for "spread" and "distance".
         alpha_schedule: Reading of eq. (49): ``"initial"`` (default) or ``"acceptance"``.
         prob_floor: Floor of the modification probabilities, in [0, 0.5]. Default 0.05.
-        walk: Extent ``E`` of the walk (44) per coordinate: ``"spread"`` (default, the
-            population's standard deviation), ``"width"`` (the bound widths, BA's) or
-            ``"distance"`` (each bat's ``|x_i - gbest|``).
+        walk: Extent ``E`` of the walk (44) per coordinate: ``"spread"`` (the paper
+            variant's, the population's standard deviation), ``"width"`` (the bound widths,
+            BA's), ``"distance"`` (each bat's ``|x_i - gbest|``) or ``"covariance"`` (the
+            default variant's: ``L eps`` with ``L L^T`` the population's covariance).
+            None: the variant's.
         velocity: Reading of (43): ``"accepted"`` (default; a bat takes the new velocity
             only with an accepted move) or ``"always"`` (Yang's code and BA's).
         mod1_selection: Modification 1's selection: ``"acceptance"`` (default, the test
@@ -296,7 +321,15 @@ def samba(
             the polish runs on its share only.
             The polish is skipped when its share cannot pay for three forward-difference
             gradients (``3 (dim + 1)`` evaluations) or would leave the swarm fewer
-            evaluations than bats.
+            evaluations than bats. None: the variant's (paper 0.2; default: see
+            ``VARIANT_DEFAULTS``). With ``restarts=True`` the share is taken of each
+            round's budget (module docstring, 7.).
+        variant: ``"default"`` (the stronger SAMBA of issue 19) or ``"paper"`` (SAMBA as
+            before it, bit for bit). It only fills the options left at None.
+        restarts: IPOP-style restarts with a doubling swarm (module docstring, 7.). None:
+            the variant's (default True, paper False).
+        polish_memory: L-BFGS-B's number of stored pairs (``maxcor``). None: the
+            variant's (default ``max(10, 4 dim)``, paper 10).
 
     Returns:
         :class:`OptimizeResult` with ``pr1_history`` and ``pr2_history`` (entry 0 is 0.5;
