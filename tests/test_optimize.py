@@ -646,7 +646,11 @@ def test_polish_share_is_respected_after_max_iter_and_its_validation():
         with pytest.raises(InvalidParameterError, match="polish must be a real number in"):
             samba(sphere, BOX3, max_evals=100, polish=bad)
     # too small a share to pay for three gradients: no polish at all
-    assert samba(sphere, BOX3, max_evals=50, population=8, seed=0).polish_nfev == 0
+    assert samba(sphere, BOX3, max_evals=50, population=8, seed=0,
+                 variant="paper").polish_nfev == 0
+    # the default's share is 60 % of the round: 9 of 15 cannot pay for three 4-point gradients
+    assert samba(sphere, BOX3, max_evals=15, population=8, seed=0).polish_nfev == 0
+    assert samba(sphere, BOX3, max_evals=50, population=8, seed=0).polish_nfev > 0
 
 
 def test_callback_can_stop_the_polish():
