@@ -396,6 +396,48 @@ def report(runs: list[Run], names: list[str], out=sys.stdout) -> dict[str, objec
     return summary
 
 
+def markdown(summary: dict[str, object], names: list[str], dims: list[int]) -> str:
+    """The summary's main tables as Markdown (for docs/optimizers.md)."""
+    def row(cells: list[str]) -> str:
+        return "| " + " | ".join(cells) + " |"
+
+    def num(v: object, spec: str = ".2f") -> str:
+        return "-" if v is None or (isinstance(v, float) and math.isnan(v)) else format(v, spec)
+
+    lines = ["Mean rank by median final error (1 = best; errors <= 1e-8 tie)", "",
+             row(["", *names]), row(["---"] * (len(names) + 1))]
+    for d in dims:
+        mr = summary.get(f"mean rank {d}-D", {})
+        lines.append(row([f"**{d}-D, all**", *[f"**{num(mr.get(n))}**" for n in names]]))
+        for g in GROUPS:
+            mg = summary.get(f"mean rank {d}-D {g}")
+            if mg:
+                lines.append(row([f"{d}-D {g}", *[num(mg.get(n)) for n in names]]))
+    peers = [n for n in ("cma-IPOP", "samba-paper", "scipy-DE") if n in names]
+    lines += ["", "Per group: geometric mean of the median final errors (floored at 1e-8) and "
+              "samba's wins/ties/losses by function", "",
+              row(["group", "samba", *peers, *[f"samba vs {n}" for n in peers]]),
+              row(["---"] * (1 + 2 * len(peers) + 1))]
+    for d in dims:
+        for g in GROUPS:
+            e = summary.get(f"group {d}-D {g}")
+            if e:
+                gm, wtl = e["geo mean"], e["wtl"]  # type: ignore[index]
+                lines.append(row([f"{d}-D {g}", *[num(gm[n], ".2g") for n in ["samba", *peers]],
+                                  *[wtl[n] for n in peers]]))
+    lines += ["", "Fraction of runs whose final error reaches the target", "",
+              row(["", *names]), row(["---"] * (len(names) + 1))]
+    for d in dims:
+        for t in REPORT_TARGETS:
+            fr = summary.get(f"reached {t:g} {d}-D", {})
+            lines.append(row([f"{d}-D, {t:g}", *[num(fr.get(n)) for n in names]]))  # type: ignore[union-attr]
+    oh = summary.get("overhead s per 10k", {})
+    lines += ["", row(["", *names]), row(["---"] * (len(names) + 1)),
+              row(["own seconds per 10,000 evaluations",
+                   *[num(oh.get(n), ".2f") for n in names]])]  # type: ignore[union-attr]
+    return "\n".join(lines)
+
+
 def ecdf_plot(runs: list[Run], names: list[str], path: str, budget_factor: int) -> None:
     """Runtime ECDF per dimension: fraction of (run, target) pairs reached vs evals / dim."""
     import matplotlib
@@ -478,6 +520,8 @@ def main(argv: list[str] | None = None) -> int:
                    help="print saved bbob.json files (comma-separated, merged); run nothing")
     p.add_argument("--write", action="store_true",
                    help="with --report: also write the merged bbob.json and ecdf.png to --out")
+    p.add_argument("--markdown", action="store_true",
+                   help="with --report: also print the main tables as Markdown")
     p.add_argument("--reuse", metavar="FILES",
                    help="take the runs of optimizers not named by --only from FILES "
                    "(comma-separated bbob.json files, merged)")
@@ -491,6 +535,8 @@ def main(argv: list[str] | None = None) -> int:
         runs = [Run(**r) for r in saved["runs"] if r["seed"] - 100 * r["instance"] < args.seeds]
         names = [n for n in OPTIMIZERS if n in saved["optimizers"]]
         summary = report(runs, names)
+        if args.markdown:
+            print("\n" + markdown(summary, names, sorted({r.dim for r in runs})))
         if args.write:
             out = os.path.abspath(args.out)
             os.makedirs(out, exist_ok=True)
