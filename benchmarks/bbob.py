@@ -180,7 +180,7 @@ def parse_functions(text: str) -> list[int]:
         out.extend(range(int(a), int(b or a) + 1))
     if any(not 1 <= f <= 24 for f in out):
         raise ValueError(f"bbob functions are 1..24, got {text!r}")
-    return sorted(set(out))
+    return list(dict.fromkeys(out))  # in the order given (a long run saves as it goes)
 
 
 def f_opt_of(function: int, dim: int, instance: int) -> float:
@@ -312,16 +312,28 @@ def geo_mean(values: list[float]) -> float:
     return float(10.0 ** np.mean(np.log10(np.maximum(values, FLOOR))))
 
 
+def comparable(runs: list[Run], names: list[str]):
+    """Medians, optimizers per dimension and the runs that the tables compare.
+
+    An optimizer is in a dimension's tables if it has runs there; every table of a
+    dimension uses only the functions where all of them have runs (a partial run: fewer).
+    """
+    med = medians(runs, names)
+    dims = sorted({d for d, _ in med})
+    in_dim = {d: [n for n in names if any(n in row for (dd, _), row in med.items() if dd == d)]
+              for d in dims}
+    med = {k: row for k, row in med.items() if all(n in row for n in in_dim[k[0]])}
+    return med, in_dim, [r for r in runs if (r.dim, r.function) in med]
+
+
 def report(runs: list[Run], names: list[str], out=sys.stdout) -> dict[str, object]:
     """Print the tables; an optimizer missing in a dimension is left out of that dimension."""
     def say(text: str = "") -> None:
         print(text, file=out)
 
-    med = medians(runs, names)
-    dims = sorted({d for d, _ in med})
+    med, in_dim, runs = comparable(runs, names)
+    dims = sorted(in_dim)
     functions = sorted({f for _, f in med})
-    in_dim = {d: [n for n in names if all(n in row for (dd, _), row in med.items() if dd == d)]
-              for d in dims}
     names = [n for n in names if any(n in in_dim[d] for d in dims)]
     w = 12
     summary: dict[str, object] = {}
@@ -331,9 +343,9 @@ def report(runs: list[Run], names: list[str], out=sys.stdout) -> dict[str, objec
         nd = in_dim[d]
         mr = mean_ranks(med, nd, d, functions)
         summary[f"mean rank {d}-D"] = mr
-        runs_d = sorted({sum(1 for r in runs if r.dim == d and r.function == f and r.optimizer == n)
-                         for n in nd for f in functions})
-        say(f"{f'{d}-D, all ({runs_d[0]} runs)':<26}"
+        fs_d = [f for f in functions if (d, f) in med]
+        summary[f"functions {d}-D"] = fs_d
+        say(f"{f'{d}-D, {len(fs_d)} functions':<26}"
             + "".join(_cell(mr.get(n, math.nan), w) for n in names))
         for g, fs in GROUPS.items():
             fs = [f for f in fs if f in functions]
@@ -463,7 +475,7 @@ def ecdf_plot(runs: list[Run], names: list[str], path: str, budget_factor: int) 
             color, ls, lw = styles.get(n, (f"C{k + 1}", "-", 1.0))
             ax.plot(grid, y, color=color, ls=ls, lw=lw, label=n)
         ax.set_xscale("log")
-        ax.set_title(f"bbob {d}-D, {len({r.function for r in runs})} functions")
+        ax.set_title(f"bbob {d}-D, {len({r.function for r in runs if r.dim == d})} functions")
         ax.set_xlabel("evaluations / dimension")
         ax.set_ylim(0, 1)
         ax.grid(alpha=0.3)
@@ -540,7 +552,8 @@ def main(argv: list[str] | None = None) -> int:
         if args.write:
             out = os.path.abspath(args.out)
             os.makedirs(out, exist_ok=True)
-            ecdf_plot(runs, names, os.path.join(out, "ecdf.png"), saved["budget_factor"])
+            ecdf_plot(comparable(runs, names)[2], names, os.path.join(out, "ecdf.png"),
+                      saved["budget_factor"])
             save(os.path.join(out, "bbob.json"), {k: v for k, v in saved.items()
                                                   if k not in ("runs", "summary")},
                  runs, summary)
@@ -599,13 +612,16 @@ def main(argv: list[str] | None = None) -> int:
             "seeds": args.seeds, "instances": list(INSTANCES), "optimizers": names,
             "ran": to_run, "reused_from": args.reuse, "samba_kw": samba_kw}
     json_path = os.path.join(out, "bbob.json")
-    for d in dims:  # saved after every (dim, optimizer): a long run keeps what it has done
+    for d in dims:  # saved after every function: a long run keeps what it has done
         for n in to_run:
-            runs.extend(run_optimizer(n, functions, d, args.seeds, args.budget_factor,
-                                      observers[n]))
-            save(json_path, meta, runs)
+            for f in functions:
+                runs.extend(run_optimizer(n, [f], d, args.seeds, args.budget_factor,
+                                          observers[n], progress=False))
+                save(json_path, meta, runs)
+                print(f"{n} {d}-D f{f} done", file=sys.stderr, flush=True)
     summary = report(runs, names)
-    ecdf_plot(runs, names, os.path.join(out, "ecdf.png"), args.budget_factor)
+    ecdf_plot(comparable(runs, names)[2], names, os.path.join(out, "ecdf.png"),
+              args.budget_factor)
     save(json_path, meta, runs, summary)
     print(f"\nwrote {out}/bbob.json, {out}/ecdf.png"
           + ("" if exdata is None else f", COCO data in {exdata}"), file=sys.stderr)
