@@ -9,6 +9,11 @@ end). The same calls with ``variant="paper"`` must reproduce them exactly.
 
 from __future__ import annotations
 
+import importlib.util
+import subprocess
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -36,6 +41,7 @@ def ellipsoid(X):
     return np.sum(w * ((X - 0.5) @ R.T) ** 2, axis=-1)
 
 
+ROOT = Path(__file__).resolve().parents[1]
 FUNCTIONS = {"sphere": sphere, "rastrigin": rastrigin, "rosenbrock": rosenbrock,
              "ellipsoid": ellipsoid}
 
@@ -204,3 +210,47 @@ def test_default_round_polish_share_after_max_iter_and_callback_stop():
                 callback=stop)
     assert not res.success and res.message.startswith("stopped by the callback")
     assert seen[-1] == res.nit and 1500 < res.nfev < 1600
+
+
+# --------------------------------------------------------------------------- benchmarks/bbob.py
+
+
+def test_bbob_budget_records_first_hits_and_stops():
+    from benchmarks.bbob import TARGETS, BBOBBudget
+    from benchmarks.optimizers import _BudgetExhausted
+
+    f = BBOBBudget(lambda x: 10.0 + float(np.sum(x**2)), budget=5, f_opt=10.0)
+    f(np.array([[10.0], [1.0], [0.1]]))  # errors 100, 1, 0.01
+    assert f.best == pytest.approx(0.01) and f.nfev == 3
+    assert f.hits[0] == 1  # 1e2 reached by the first evaluation
+    assert f.hits[np.searchsorted(-TARGETS, -1.0)] == 2  # 1e0 by the second
+    assert f.hits[np.searchsorted(-TARGETS, -1e-2)] == 3 and f.hits[-1] == -1
+    with pytest.raises(_BudgetExhausted):
+        f(np.zeros((4, 1)))  # only two of these fit
+    assert f.nfev == 5 and f.best == 0.0 and f.hits[-1] == 4
+
+
+@pytest.mark.skipif(importlib.util.find_spec("cocoex") is None,
+                    reason="benchmarks/bbob.py needs coco-experiment (the bench extra)")
+def test_bbob_benchmark_quick_runs_and_reuses(tmp_path):
+    import json
+
+    base = [sys.executable, "-m", "benchmarks.bbob", "--quick", "--functions", "1,15"]
+    first = subprocess.run(base + ["--optimizers", "samba,random", "--out", str(tmp_path / "a")],
+                           cwd=ROOT, capture_output=True, text=True, timeout=300, check=False)
+    assert first.returncode == 0, first.stderr
+    assert "Mean rank" in first.stdout and "vs random" in first.stdout
+    assert (tmp_path / "a" / "ecdf.png").stat().st_size > 1000
+    assert list((tmp_path / "a" / "exdata" / "samba").rglob("*.info"))  # COCO's own format
+    saved = json.loads((tmp_path / "a" / "bbob.json").read_text())
+    again = subprocess.run(base + ["--optimizers", "samba,random", "--no-coco",
+                                   "--reuse", str(tmp_path / "a" / "bbob.json"), "--only",
+                                   "samba", "--out", str(tmp_path / "b")],
+                           cwd=ROOT, capture_output=True, text=True, timeout=300, check=False)
+    assert again.returncode == 0, again.stderr
+    rerun = json.loads((tmp_path / "b" / "bbob.json").read_text())
+    assert rerun["ran"] == ["samba"]
+    key = ("optimizer", "dim", "function", "instance", "seed", "error", "nfev", "hits")
+    # samba is deterministic per seed, and the random column is the saved one
+    assert sorted(tuple(r[k] for k in key) for r in rerun["runs"]) == \
+        sorted(tuple(r[k] for k in key) for r in saved["runs"])
