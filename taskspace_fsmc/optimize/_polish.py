@@ -92,17 +92,12 @@ class _Stencil:
 
 
 def polish_lbfgsb(ev: Evaluator, x0: np.ndarray,
-                  on_iteration: Callable[[], bool] | None = None, maxcor: int = 10,
-                  repeat: bool = False) -> int:
+                  on_iteration: Callable[[], bool] | None = None, maxcor: int = 10) -> int:
     """Polish from ``x0`` with the evaluations ``ev`` has left; return the iterations made.
 
     ``on_iteration()`` runs after every L-BFGS-B iteration; returning True stops the polish.
     The best point is whatever ``ev`` has seen best, so the polish can only improve it.
-    ``maxcor``: L-BFGS-B's memory (SciPy's default 10). ``repeat``: when phase 2 stops on a
-    failed line search but has improved the best point, start it again from there with a
-    fresh memory (the curvature of functions like COCO's T_osz-distorted ellipsoids changes
-    with the scale, and an old memory then misleads the line search), until a phase
-    brings no improvement or the budget is spent.
+    ``maxcor``: L-BFGS-B's memory (SciPy's default 10; SAMBA's default variant uses more).
     """
     iterations = 0
     stopped = False
@@ -120,12 +115,7 @@ def polish_lbfgsb(ev: Evaluator, x0: np.ndarray,
     unit_box = Bounds(np.zeros_like(low), np.ones_like(low))
     options = {"maxiter": 10**9, "maxfun": 10**9, "ftol": 0.0, "gtol": 0.0, "maxcor": maxcor}
     start = np.asarray(x0, dtype=float)
-    phases = [False, True]
-    k = 0
-    while k < len(phases):
-        central = phases[k]
-        k += 1
-        before = ev.best_cost
+    for central in (False, True):
         stencil = _Stencil(ev, central)
 
         def in_box_units(u: np.ndarray, stencil: _Stencil = stencil) -> tuple[float, np.ndarray]:
@@ -142,6 +132,4 @@ def polish_lbfgsb(ev: Evaluator, x0: np.ndarray,
             if stopped or ev.remaining < stencil.batch_size:
                 break
         start = ev.best_x.copy()
-        if repeat and central and ev.best_cost < before:
-            phases.append(True)
     return iterations
