@@ -480,7 +480,11 @@ def ecdf_plot(runs: list[Run], names: list[str], path: str, budget_factor: int) 
         ax.set_ylim(0, 1)
         ax.grid(alpha=0.3)
     axes[0][0].set_ylabel("fraction of (run, target) pairs")
-    axes[0][-1].legend(fontsize=7, loc="upper left")
+    handles: dict[str, object] = {}
+    for ax in axes[0]:
+        for h, label in zip(*ax.get_legend_handles_labels(), strict=True):
+            handles.setdefault(label, h)
+    axes[0][0].legend(list(handles.values()), list(handles), fontsize=7, loc="upper left")
     fig.tight_layout()
     fig.savefig(path, dpi=72)
     plt.close(fig)
