@@ -92,11 +92,12 @@ class _Stencil:
 
 
 def polish_lbfgsb(ev: Evaluator, x0: np.ndarray,
-                  on_iteration: Callable[[], bool] | None = None) -> int:
+                  on_iteration: Callable[[], bool] | None = None, maxcor: int = 10) -> int:
     """Polish from ``x0`` with the evaluations ``ev`` has left; return the iterations made.
 
     ``on_iteration()`` runs after every L-BFGS-B iteration; returning True stops the polish.
     The best point is whatever ``ev`` has seen best, so the polish can only improve it.
+    ``maxcor``: L-BFGS-B's memory (SciPy's default 10; SAMBA's default variant uses more).
     """
     iterations = 0
     stopped = False
@@ -112,7 +113,7 @@ def polish_lbfgsb(ev: Evaluator, x0: np.ndarray,
     # a unit step means the same in every coordinate (gains of 100s beside widths of 0.1)
     low, width = ev.low, ev.high - ev.low
     unit_box = Bounds(np.zeros_like(low), np.ones_like(low))
-    options = {"maxiter": 10**9, "maxfun": 10**9, "ftol": 0.0, "gtol": 0.0}
+    options = {"maxiter": 10**9, "maxfun": 10**9, "ftol": 0.0, "gtol": 0.0, "maxcor": maxcor}
     start = np.asarray(x0, dtype=float)
     for central in (False, True):
         stencil = _Stencil(ev, central)
