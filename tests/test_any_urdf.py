@@ -396,3 +396,23 @@ def test_tune_runs_on_an_arm_by_path(path, tmp_path, capsys):
     out, err = capsys.readouterr()
     assert code == 0, err
     assert (tmp_path / "best_gains.json").is_file()
+
+
+@pytest.mark.parametrize("robot, task", [(str(FIXTURES / "three_joint_arm.urdf"), "x,z,ry"),
+                                         ("ur5", "x,y,z,rz")])
+def test_compiled_kernel_computes_partial_orientation_tasks_as_python(robot, task):
+    """Both engines take the same rows of log3(R R_d^T); the runs agree to 1e-9 m/rad (the
+    same double-precision operations in another order; measured ~1e-15)."""
+    from taskspace_fsmc.controllers import controller_class
+    from taskspace_fsmc.experiment import build_disturbance, prepare
+    from taskspace_fsmc.simulation import compiled
+
+    if not compiled.available():
+        pytest.skip("the compiled kernel is not built")
+    spec, _, plant, estimate, start, reference, gains, _ = prepare(
+        ExperimentSpec(robot=robot, task=task, duration_s=1.0, settling_window_s=0.5))
+    runs = [tf.simulate(plant, controller_class("fsmc")(estimate, gains), reference,
+                        build_disturbance(spec, plant), q0=start.q,
+                        settings=tf.SimulationSettings(duration_s=1.0), engine=engine)
+            for engine in ("python", "compiled")]
+    assert np.max(np.abs(runs[0].e - runs[1].e)) < 1e-9
