@@ -610,12 +610,22 @@ def _refuse_to_discard(out: Path) -> None:
             f"and start a new run there")
 
 
+def _as_json(value):
+    """A setting as tune_command.json stores it (--q0's array and --lock's pairs as lists)."""
+    if hasattr(value, "tolist"):
+        return value.tolist()
+    if isinstance(value, list):
+        return [list(v) if isinstance(v, tuple) else v for v in value]
+    return value
+
+
 def _tune_settings(args) -> None:
     """Fill in args from the defaults, or on --resume from the run's stored command line."""
     from taskspace_fsmc.errors import CheckpointMismatchError, CheckpointNotFoundError
     from taskspace_fsmc.tuning.checkpoint import checkpoint_path
 
-    given = {k: getattr(args, k) for k in TUNE_DEFAULTS if getattr(args, k) is not None}
+    given = {k: _as_json(getattr(args, k)) for k in TUNE_DEFAULTS
+             if getattr(args, k) is not None}
     executor = {k: getattr(args, k) for k in TUNE_EXECUTOR_OPTIONS}
     if args.resume is None:
         if args.out is None:

@@ -252,12 +252,16 @@ class _Source:
 
 def _finish(source: _Source, frame: str | None, locks: dict[str, float]) -> Robot:
     robot, full = source.robot, source.robot.model
-    grouped = {n for m in source.mimics.values() for n in (m.joint, m.follows)}
-    chosen = frame or robot.frame or default_frame(full, skip=grouped | set(locks))
-    if frame is not None:
-        TaskSpaceModel(full, chosen, "x")  # validates the name, listing the frames that exist
-    locks = _with_mimics(full, chosen, locks, source.mimics)
+    chosen = frame or robot.frame
+    if not chosen:  # the tip of the arm as it moves: with the locks and mimic groups held
+        held = _with_mimics(full, None, locks, source.mimics)
+        chosen = default_frame(_reduce(full, held) if held else full)
+    # a frame asked for must not ride on a mimic pair (it would have to move); the default
+    # one was chosen with the pairs held
+    locks = _with_mimics(full, frame, locks, source.mimics)
     model = _reduce(full, locks) if locks else full
+    add_com_frame(model, chosen)
+    TaskSpaceModel(model, chosen, "x")  # validates the name, listing the frames that exist
     home = robot.home_q
     if home is not None and locks and len(home) != model.nq:
         home = _drop_locked(full, home, locks)
@@ -266,7 +270,7 @@ def _finish(source: _Source, frame: str | None, locks: dict[str, float]) -> Robo
                     "home_q": home, "locked_joints": locks})
 
 
-def _with_mimics(model: pin.Model, frame: str, locks: dict[str, float],
+def _with_mimics(model: pin.Model, frame: str | None, locks: dict[str, float],
                  mimics: dict[str, Mimic]) -> dict[str, float]:
     """``locks`` plus every mimic group, each at its leader's value (given, else 0 within
     the limits); a mimic group on the frame's chain cannot be simulated and is refused."""
@@ -285,13 +289,15 @@ def _with_mimics(model: pin.Model, frame: str, locks: dict[str, float],
                 f"cannot lock {name!r} at {value}: outside its limits [{lower[i]:g}, "
                 f"{upper[i]:g}]")
     out = dict(locks)
-    chain = {model.names[j] for j in model.supports[model.frames[model.getFrameId(frame)]
-                                                       .parentJoint]}
+    fid = _frame_index(model, frame.removesuffix("_com") if frame and not model.existFrame(
+        frame) else frame)
+    chain = (set() if fid is None else
+             {model.names[j] for j in model.supports[model.frames[fid].parentJoint]})
     for m in mimics.values():
         if m.joint not in names or m.follows not in names:
             continue
         if m.follows not in out:
-            if {m.joint, m.follows} & chain:
+            if {m.joint, m.follows} & chain:  # (no chain yet while the frame is chosen)
                 raise UrdfError(
                     f"joint {m.joint!r} mimics {m.follows!r} on the chain of frame {frame!r}; "
                     "Pinocchio's forward dynamics cannot simulate mimic joints, so lock it: "
@@ -460,17 +466,32 @@ def _load_example_robot(name: str, options: dict) -> _Source:
     return _Source(robot, mimics, locks, from_path=False)
 
 
-def default_frame(model: pin.Model, skip: set[str] | frozenset[str] = frozenset()) -> str:
+def _frame_index(model: pin.Model, name: str | None) -> int | None:
+    """The first frame called ``name`` (a joint and its link may share a name)."""
+    return next((i for i, f in enumerate(model.frames) if f.name == name), None)
+
+
+def add_com_frame(model: pin.Model, name: str) -> None:
+    """Add ``<frame>_com``, at the centre of mass of the body ``<frame>`` moves with, when
+    ``name`` is such a name and not yet a frame (what :func:`default_frame` may choose)."""
+    base = _frame_index(model, name.removesuffix("_com"))
+    if model.existFrame(name) or not name.endswith("_com") or base is None:
+        return
+    joint = model.frames[base].parentJoint
+    model.addFrame(pin.Frame(name, joint, base, pin.SE3(np.eye(3), model.inertias[joint].lever),
+                             pin.FrameType.OP_FRAME))
+
+
+def default_frame(model: pin.Model) -> str:
     """The tip: of the frames on the last joint of the longest chain, the farthest from it.
 
-    Joints in ``skip`` (locked ones and mimic groups, which are locked) do not count: the
-    tip of an arm with a gripper is on the wrist, not on a finger. When every such frame
-    sits on the joint itself (a URDF without a tool frame, whose last joint would then not
-    move it), a frame ``<body>_com`` at the last body's centre of mass is added and chosen.
+    Give it the model with locked joints and mimic groups already held: the tip of an arm
+    with a gripper is then on the wrist, not on a finger. When every such frame sits on the
+    joint itself (a URDF without a tool frame, whose last joint would then not move it), a
+    frame ``<body>_com`` at the last body's centre of mass is added and chosen if it moves
+    in more directions.
     """
-    moving = [j for j in range(1, model.njoints) if model.names[j] not in skip]
-    depth = {j: sum(model.names[k] not in skip for k in model.supports[j]) for j in moving}
-    deepest = max(moving, key=lambda j: (depth[j], j))
+    deepest = max(range(1, model.njoints), key=lambda j: (len(model.supports[j]), j))
     data = model.createData()
     pin.framesForwardKinematics(model, data, pin.neutral(model))
     origin = data.oMi[deepest].translation
@@ -481,13 +502,10 @@ def default_frame(model: pin.Model, skip: set[str] | frozenset[str] = frozenset(
         d = float(np.linalg.norm(data.oMf[i].translation - origin))
         if d >= far - 1e-12:
             best, far = f.name, max(d, far)
-    com = model.inertias[deepest].lever
-    if far < 1e-3 and np.linalg.norm(com) > 1e-3:
+    if far < 1e-3 and np.linalg.norm(model.inertias[deepest].lever) > 1e-3:
         body = next(i for i, f in enumerate(model.frames) if f.parentJoint == deepest)
         name = f"{model.frames[body].name}_com"
-        if not model.existFrame(name):
-            model.addFrame(pin.Frame(name, deepest, body, pin.SE3(np.eye(3), com),
-                                     pin.FrameType.OP_FRAME))
+        add_com_frame(model, name)
         if _position_rank(model, name) > _position_rank(model, best):
             return name
     return best
