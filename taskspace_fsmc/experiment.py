@@ -246,9 +246,11 @@ def build_gains(spec: ExperimentSpec, estimate: TaskSpaceModel, q0: np.ndarray,
 
 
 def push_N(spec: ExperimentSpec) -> float:
-    """The constant push on every position axis the run applies (N)."""
-    return abs(spec.disturbance_N) if spec.disturbance == "constant" else 5.0 * (
-        spec.disturbance == "challenging")
+    """The steady push on every position axis the run applies (N): the constant one, the
+    challenging profile's base, or none."""
+    if spec.disturbance == "constant":
+        return abs(spec.disturbance_N)
+    return ChallengingDisturbance.base if spec.disturbance == "challenging" else 0.0
 
 
 def resolve_start(spec: ExperimentSpec, robot: Robot, plant: TaskSpaceModel) -> StartChoice:
