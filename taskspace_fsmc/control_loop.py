@@ -133,10 +133,10 @@ class ControlLoop:
                         ("torque_limit", "torque_rate_limit", "max_gap_periods")
                         if k in overrides}
         spec = replace(experiment.ExperimentSpec(robot=robot), **overrides)
-        spec, _, _, estimate, start, reference, gains, _ = experiment.prepare(spec)
-        controller = controller_class(spec.controller)(estimate, gains)
-        loop = cls(controller, reference, dt=spec.dt_s, **loop_options)
-        loop.q0 = start.q
+        setup = experiment.prepare(spec)
+        controller = controller_class(spec.controller)(setup.estimate, setup.gains)
+        loop = cls(controller, setup.reference, dt=setup.spec.dt_s, **loop_options)
+        loop.q0 = setup.start.q
         return loop
 
     def reset(self) -> None:

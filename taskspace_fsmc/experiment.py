@@ -21,7 +21,7 @@ from taskspace_fsmc.controllers import (
     SlidingGains,
     controller_class,
 )
-from taskspace_fsmc.controllers.defaults import sliding_scales
+from taskspace_fsmc.controllers.defaults import effort_notes
 from taskspace_fsmc.disturbances import ChallengingDisturbance, ConstantDisturbance, NoDisturbance
 from taskspace_fsmc.errors import InvalidParameterError
 from taskspace_fsmc.io import atomic_write_json
@@ -274,6 +274,34 @@ def _better(a: StartChoice, b: StartChoice) -> bool:
     return (a.push_error_m or 0.0) < (b.push_error_m or 0.0)
 
 
+@dataclass(frozen=True)
+class Setup:
+    """Everything a run needs, built before it starts (:func:`prepare`).
+
+    Attributes:
+        spec: the spec as run (its radius may be smaller than asked: ``fit_radius``).
+        robot, plant, estimate: the arm, the true task model, the controller's model.
+        start: the start configuration and how it was found.
+        reference, gains: the trajectory from the start, and the gains.
+        notes: what the limits do not allow, to say before the run.
+    """
+
+    spec: ExperimentSpec
+    robot: Robot
+    plant: TaskSpaceModel
+    estimate: TaskSpaceModel
+    start: StartChoice
+    reference: Reference
+    gains: object
+    notes: tuple[str, ...]
+
+
+def prepare(spec: ExperimentSpec) -> Setup:
+    """Everything before the run: the models, the start, the reference, the gains."""
+    if spec.tuned_scenario is not None:
+        return _prepare_tuned(spec)
+
+
 def with_tuned_scenario(spec: ExperimentSpec, scenario: dict) -> ExperimentSpec:
     """``spec`` set to rerun a tuning run's scenario: its arm, task, start, estimate, reference
     and, unless ``spec.disturbance`` names another, its disturbance; duration, control period
@@ -304,14 +332,7 @@ def _prepare_tuned(spec: ExperimentSpec):
     start = StartChoice(q0, "tuning scenario", "the tuned scenario's start (best_gains.json)")
     reference = reference_from(doc["reference"], plant.n_axes)
     gains = build_gains(spec, estimate, start.q)
-    return spec, robot, plant, estimate, start, reference, gains, ()
-
-
-def prepare(spec: ExperimentSpec):
-    """(spec, robot, plant, estimate, start, reference, gains, notes): everything before the
-    run; the spec returned has the radius the run uses."""
-    if spec.tuned_scenario is not None:
-        return _prepare_tuned(spec)
+    return Setup(spec, robot, plant, estimate, start, reference, gains, ())
     robot, plant, estimate = build_models(spec)
     start = resolve_start(spec, robot, plant)
     notes = []
@@ -338,22 +359,23 @@ def prepare(spec: ExperimentSpec):
         else None
     path = path[1::3] if path else None  # ten configurations along the motion
     gains = build_gains(spec, estimate, q0, path, robot.effort_limits)
-    if spec.gains is None:  # what the effort limits did not allow the defaults
-        notes += sliding_scales(estimate, q0, spec.dt_s, path, robot.effort_limits).notes
+    notes += effort_notes(plant, [q0, *(path or [])], robot.effort_limits, push_N(spec))
     if start.path_ok is False:
         notes.append(f"start configuration: {start.detail}")
-    return spec, robot, plant, estimate, start, reference, gains, tuple(notes)
+    return Setup(spec, robot, plant, estimate, start, reference, gains, tuple(notes))
 
 
 def run_experiment(spec: ExperimentSpec, progress: bool = False,
                    notify=None) -> ExperimentOutcome:
     """Run ``spec``; ``notify(text)`` hears, before the run, what the limits do not allow."""
-    spec, robot, plant, estimate, start, reference, gains, notes = prepare(spec)
-    for note in notes:
+    setup = prepare(spec)
+    spec, robot, plant, start, gains = (setup.spec, setup.robot, setup.plant, setup.start,
+                                        setup.gains)
+    for note in setup.notes:
         if notify is not None:
             notify(note)
-    q0 = start.q
-    controller = controller_class(spec.controller)(estimate, gains,
+    q0, reference = start.q, setup.reference
+    controller = controller_class(spec.controller)(setup.estimate, gains,
                                                    **controller_limits(spec, robot))
     settings = simulation_settings(spec)
     disturbance = build_disturbance(spec, plant)
@@ -369,7 +391,8 @@ def run_experiment(spec: ExperimentSpec, progress: bool = False,
         stability = stability_margins(stability_trace(result, plant, gains.lam, stride=10), gains)
     metrics = compute_metrics(result, settling_window=spec.settling_window_s, stability=stability)
     return ExperimentOutcome(spec, robot, plant, result, metrics,
-                             integrator.mapped if integrator is not None else None, start, notes)
+                             integrator.mapped if integrator is not None else None, start,
+                             setup.notes)
 
 
 def simulation_settings(spec: ExperimentSpec) -> SimulationSettings:
@@ -396,9 +419,9 @@ def tuning_setup(spec: ExperimentSpec, plant_samples: int = 0, aggregate: str = 
     """
     from taskspace_fsmc.tuning import RolloutSpec
 
-    spec, robot, plant, _, choice, reference, start, _ = prepare(
-        replace(spec, controller=FuzzySlidingModeController.name, gains=None))
-    q0 = choice.q
+    setup = prepare(replace(spec, controller=FuzzySlidingModeController.name, gains=None))
+    spec, robot, plant, reference = setup.spec, setup.robot, setup.plant, setup.reference
+    q0, start = setup.start.q, setup.gains
     rollout = RolloutSpec(
         robot=spec.robot, frame=robot.frame, axes=plant.axes, estimate=spec.perturbation,
         locked_joints=tuple(sorted(spec.locked_joints.items())),

@@ -14,9 +14,6 @@ import pinocchio as pin
 
 from taskspace_fsmc.errors import InvalidParameterError, ShapeError
 
-#: Pinocchio joint types that move the whole robot: the toolkit needs a fixed base
-FREE_BASE_JOINTS = ("JointModelFreeFlyer", "JointModelPlanar", "JointModelSpherical",
-                    "JointModelSphericalZYX", "JointModelTranslation")
 _CONTINUOUS = ("JointModelRUBX", "JointModelRUBY", "JointModelRUBZ",
                "JointModelRevoluteUnboundedUnaligned")
 
@@ -65,3 +62,20 @@ def angle_limits(model: pin.Model) -> tuple[np.ndarray, np.ndarray]:
     unset = (lower == 0) & (upper == 0)
     lower[unset], upper[unset] = -np.inf, np.inf
     return lower, upper
+
+
+def sampling_box(model: pin.Model, margin: float) -> tuple[np.ndarray, np.ndarray]:
+    """(lower, upper) per moving joint to sample configurations in: the limits moved
+    ``margin`` of each range inwards; (-pi, pi) for unlimited revolute and continuous joints,
+    +-0.5 m for unlimited prismatic ones."""
+    lower, upper = angle_limits(model)
+    prismatic = np.zeros(model.nv, dtype=bool)
+    for j in range(1, model.njoints):
+        if model.joints[j].nv and model.joints[j].shortname().startswith(
+                ("JointModelP", "JointModelPrismatic")):
+            prismatic[model.joints[j].idx_v] = True
+    span = np.where(prismatic, 0.5, np.pi)
+    lower = np.where(np.isfinite(lower), lower, -span)
+    upper = np.where(np.isfinite(upper), upper, span)
+    pad = margin * (upper - lower)
+    return lower + pad, upper - pad

@@ -41,9 +41,9 @@ from taskspace_fsmc.errors import (
 )
 from taskspace_fsmc.inputs import MAX_URDF_BYTES, read_bounded
 from taskspace_fsmc.joints import (
-    FREE_BASE_JOINTS,
     angle_limits,
     joint_names,
+    sampling_box,
     to_angles,
     to_configuration,
 )
@@ -244,10 +244,9 @@ def load_robot(
 class _Source:
     """A parsed arm before its frame, locks and axes are settled."""
 
-    robot: Robot  # frame/task_axes may be None-like placeholders for a URDF by path
+    robot: Robot  # frame "" and task_axes (): chosen from the arm (a URDF by path)
     mimics: dict[str, Mimic]
     locks: dict[str, float]
-    from_path: bool
 
 
 def _finish(source: _Source, frame: str | None, locks: dict[str, float]) -> Robot:
@@ -397,13 +396,6 @@ def _parser_message(text: str) -> str:
 
 
 def _check_model(model: pin.Model, urdf_path: Path) -> None:
-    for j in range(1, model.njoints):
-        kind = model.joints[j].shortname()
-        if kind in FREE_BASE_JOINTS:
-            raise UrdfError(
-                f"URDF {urdf_path}: joint {model.names[j]!r} is a {kind.removeprefix('JointModel')}"
-                " joint, which lets the robot move freely in space; the toolkit needs a fixed "
-                "base (an arm bolted to the world): make that joint fixed, or remove it")
     if model.nv == 0:
         raise UrdfError(f"URDF {urdf_path} has no joint that moves (only fixed joints); the "
                         "toolkit needs an arm with at least one revolute, continuous or "
@@ -415,7 +407,7 @@ def _check_model(model: pin.Model, urdf_path: Path) -> None:
                             "origin, mass or inertia; every number must be finite")
 
 
-#: the keys robot.json may hold (README: "Adding an arm")
+#: the keys robot.json may hold (README: "robot.json: an arm under robots/")
 ROBOT_JSON_KEYS = ("description", "urdf", "estimated_urdf", "frame", "task_axes", "gravity",
                    "home_q", "locked_joints")
 
@@ -447,7 +439,7 @@ def _load_local(spec_path: Path, estimated: bool, options: dict) -> _Source:
     robot = Robot(name=folder.name, model=model, urdf_path=urdf, frame=spec["frame"],
                   task_axes=axes, home_q=home, home_source="robot.json" if home is not None
                   else None)
-    return _Source(robot, mimics, locks, from_path=False)
+    return _Source(robot, mimics, locks)
 
 
 def _load_example_robot(name: str, options: dict) -> _Source:
@@ -463,7 +455,7 @@ def _load_example_robot(name: str, options: dict) -> _Source:
     robot = Robot(name=name, model=model, urdf_path=urdf, frame=entry.frame,
                   task_axes=("x", "y", "z"), home_q=to_configuration(model, full),
                   package_dirs=(str(share),), home_source="registry")
-    return _Source(robot, mimics, locks, from_path=False)
+    return _Source(robot, mimics, locks)
 
 
 def _frame_index(model: pin.Model, name: str | None) -> int | None:
@@ -523,24 +515,10 @@ def sample_configurations(model: pin.Model, count: int, seed: int = 0,
     """``count`` seeded configurations (Pinocchio's q) inside the joint limits, ``margin``
     of each range away from them; (-pi, pi) for unlimited revolute and continuous joints,
     +-0.5 m for unlimited prismatic ones."""
-    lower, upper = _sampling_box(model, margin)
+    lower, upper = sampling_box(model, margin)
     rng = np.random.default_rng(seed)
     angles = rng.uniform(lower, upper, size=(count, model.nv))
     return np.array([to_configuration(model, a) for a in angles])
-
-
-def _sampling_box(model: pin.Model, margin: float) -> tuple[np.ndarray, np.ndarray]:
-    lower, upper = angle_limits(model)
-    prismatic = np.zeros(model.nv, dtype=bool)
-    for j in range(1, model.njoints):
-        if model.joints[j].nv and model.joints[j].shortname().startswith(
-                ("JointModelP", "JointModelPrismatic")):
-            prismatic[model.joints[j].idx_v] = True
-    span = np.where(prismatic, 0.5, np.pi)
-    lower = np.where(np.isfinite(lower), lower, -span)
-    upper = np.where(np.isfinite(upper), upper, span)
-    pad = margin * (upper - lower)
-    return lower + pad, upper - pad
 
 
 def _subset_quality(Js: list[np.ndarray], rows: list[int]) -> float:
@@ -631,7 +609,7 @@ def _load_urdf_path(path: Path, options: dict) -> _Source:
     model, mimics = _parse(path, **options)
     robot = Robot(name=path.stem, model=model, urdf_path=path, frame="", task_axes=(),
                   home_q=None, package_dirs=_package_dirs(path))
-    return _Source(robot, mimics, {}, from_path=True)
+    return _Source(robot, mimics, {})
 
 
 def _package_dirs(path: Path) -> tuple[str, ...]:

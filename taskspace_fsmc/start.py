@@ -32,7 +32,7 @@ import numpy as np
 import pinocchio as pin
 
 from taskspace_fsmc.controllers.defaults import push_error, sliding_scales
-from taskspace_fsmc.joints import angle_limits, to_configuration
+from taskspace_fsmc.joints import angle_limits, sampling_box, to_configuration
 from taskspace_fsmc.model import TaskSpaceModel
 from taskspace_fsmc.references import Reference
 from taskspace_fsmc.workspace import follow_reference
@@ -132,15 +132,6 @@ def _arm_length(task: TaskSpaceModel) -> float:
     return max(float(np.sum(np.linalg.norm(np.diff(points, axis=0), axis=1))), 0.1)
 
 
-def _box(model: pin.Model) -> tuple[np.ndarray, np.ndarray]:
-    lower, upper = angle_limits(model)
-    span = np.pi
-    lower = np.where(np.isfinite(lower), lower, -span)
-    upper = np.where(np.isfinite(upper), upper, span)
-    pad = MARGIN * (upper - lower)
-    return lower + pad, upper - pad
-
-
 def choose_start(task: TaskSpaceModel, effort_limits: np.ndarray,
                  reference_for: Callable[[np.ndarray], Reference] | None = None,
                  duration_s: float = 6.0, push_N: float = 5.0,
@@ -158,7 +149,7 @@ def choose_start(task: TaskSpaceModel, effort_limits: np.ndarray,
         dt: the control period (s), which the default gains depend on.
     """
     model = task.model
-    lower, upper = _box(model)
+    lower, upper = sampling_box(model, MARGIN)
     score = _Scorer(task, np.asarray(effort_limits, dtype=float), push_N, dt)
     rng = np.random.default_rng(SEED)
     angles = np.vstack([0.5 * (lower + upper), rng.uniform(lower, upper, (CANDIDATES, model.nv))])

@@ -359,7 +359,7 @@ def test_the_chosen_start_is_deterministic_and_inside_the_limits():
     spec = ExperimentSpec(robot=str(FIXTURES / "three_joint_arm.urdf"), duration_s=2.5)
     from taskspace_fsmc.experiment import prepare
 
-    starts = [prepare(spec)[4] for _ in range(2)]
+    starts = [prepare(spec).start for _ in range(2)]
     assert np.array_equal(starts[0].q, starts[1].q)
     model = tf.load_robot(spec.robot).model
     lower, upper = angle_limits(model)
@@ -409,10 +409,11 @@ def test_compiled_kernel_computes_partial_orientation_tasks_as_python(robot, tas
 
     if not compiled.available():
         pytest.skip("the compiled kernel is not built")
-    spec, _, plant, estimate, start, reference, gains, _ = prepare(
-        ExperimentSpec(robot=robot, task=task, duration_s=1.0, settling_window_s=0.5))
-    runs = [tf.simulate(plant, controller_class("fsmc")(estimate, gains), reference,
-                        build_disturbance(spec, plant), q0=start.q,
+    setup = prepare(ExperimentSpec(robot=robot, task=task, duration_s=1.0,
+                                   settling_window_s=0.5))
+    plant = setup.plant
+    runs = [tf.simulate(plant, controller_class("fsmc")(setup.estimate, setup.gains),
+                        setup.reference, build_disturbance(setup.spec, plant), q0=setup.start.q,
                         settings=tf.SimulationSettings(duration_s=1.0), engine=engine)
             for engine in ("python", "compiled")]
     assert np.max(np.abs(runs[0].e - runs[1].e)) < 1e-9

@@ -35,8 +35,8 @@ push on a 0.07 kg task direction leaves ~1.3 mm.
 
 Effort limits (``effort_limits``, N m): the switching torque |J^T| K plus the gravity torque
 may use at most the limit at q0 and along the path; kappa is lowered to fit (never below
-what each axis needs). Where gravity and the push alone exceed a limit,
-:attr:`SlidingScales.notes` says so and the run prints it before it starts.
+what each axis needs). Where gravity and the push alone exceed a limit, :func:`effort_notes`
+says so and the run prints it before it starts.
 
 Each controller class builds its own defaults from these (``default_gains``).
 """
@@ -74,14 +74,12 @@ class SlidingScales:
         K: switching gain per axis (N or N m).
         A: damping matrix (N s/m).
         boundary: boundary-layer width (m/s): FSMC's gamma1 = gamma2 and BL-SMC's phi.
-        notes: what the effort limits did not allow (empty: nothing), for the run to say.
     """
 
     lam: np.ndarray
     K: np.ndarray
     A: np.ndarray
     boundary: float
-    notes: tuple[str, ...] = ()
 
 
 def push_error(scales: SlidingScales, push: np.ndarray) -> float:
@@ -110,45 +108,57 @@ def sliding_scales(model: TaskSpaceModel, q0: np.ndarray, dt: float = 1e-3,
         G = np.diag(G) if G.ndim == 1 else G
         return float(np.max(np.abs(np.linalg.eigvals(np.linalg.solve(Dq, G)))))
 
-    rotational = np.array([a.startswith("r") for a in model.axes])
     inertias = [D] + [model.evaluate(q, np.zeros(model.nv)).D_x for q in configurations[1:]]
     A = DAMPING_SHARE / dt / max(fastest(Dq, D) for Dq in inertias) * D
-    push = np.where(rotational, PUSH_ANGULAR, PUSH_LINEAR)
+    push = default_push(model)
     need = SWITCHING_ACCEL * d + GRAVITY_ERROR * np.abs(terms.H_x) + push
     kappa = float(np.max(need / d))
-    notes: list[str] = []
     if effort_limits is not None:
-        kappa, notes = _fit_effort(model, configurations, d, push, kappa,
-                                   np.asarray(effort_limits, dtype=float))
+        kappa = _fit_effort(model, configurations, d, kappa, _limits(effort_limits))
     K = np.maximum(kappa * d, need)
     boundary = max(BOUNDARY, 2.0 * dt / SWITCHING_SHARE
                    * max(fastest(Dq, K) for Dq in inertias))
     lam = LAMBDA_SHARE * LOOP_RATE / dt
-    return SlidingScales(lam=np.full(n, lam), K=K, A=A, boundary=boundary,
-                         notes=tuple(notes))
+    return SlidingScales(lam=np.full(n, lam), K=K, A=A, boundary=boundary)
 
 
-def _fit_effort(model: TaskSpaceModel, configurations, d, push, kappa, limits):
-    """The largest kappa <= ``kappa`` whose switching torque plus gravity fits the limits,
-    and a note where gravity plus the push alone exceed them (no gains can help there)."""
-    limits = np.where(np.isfinite(limits) & (limits > 0), limits, np.inf)
-    if np.all(np.isinf(limits)):
-        return kappa, []
-    worst_need, allowed = 0.0, kappa
+def default_push(model: TaskSpaceModel) -> np.ndarray:
+    """The push the defaults are sized for: 5 N per position row, 0.5 N m per rotation row."""
+    return np.array([PUSH_ANGULAR if a.startswith("r") else PUSH_LINEAR for a in model.axes])
+
+
+def _limits(effort_limits) -> np.ndarray:
+    limits = np.asarray(effort_limits, dtype=float)
+    return np.where(np.isfinite(limits) & (limits > 0), limits, np.inf)
+
+
+def _fit_effort(model: TaskSpaceModel, configurations, d, kappa, limits) -> float:
+    """The largest kappa <= ``kappa`` whose switching torque plus gravity fits the limits
+    (K = max(kappa d, need) keeps each axis' need whatever it gives)."""
     for q in configurations:
         J = model.jacobian(q)
-        g = np.abs(pin.computeGeneralizedGravity(model.model, model.data, q))
-        room = limits - g
+        room = limits - np.abs(pin.computeGeneralizedGravity(model.model, model.data, q))
         per_d = np.abs(J.T) @ d  # torque per unit kappa
         with np.errstate(divide="ignore", invalid="ignore"):
             cap = np.where(per_d > 0, room / per_d, np.inf)
-        allowed = min(allowed, float(np.min(cap)))
-        worst_need = max(worst_need, float(np.max((np.abs(J.T) @ push + g) / limits)))
-    notes = []
-    if worst_need > 1.0:
-        notes.append(
-            f"the effort limits are too low for this run: holding the arm against gravity and "
-            f"the default push ({PUSH_LINEAR:g} N per position axis) takes {worst_need:.0%} of "
-            "a joint's limit somewhere on the path; expect torques at the limits and a larger "
-            "error, or lower the disturbance (--disturbance none)")
-    return max(allowed, 0.0), notes  # K = max(kappa d, need) keeps each axis' need
+        kappa = min(kappa, float(np.min(cap)))
+    return max(kappa, 0.0)
+
+
+def effort_notes(model: TaskSpaceModel, configurations, effort_limits,
+                 push_N: float = PUSH_LINEAR) -> list[str]:
+    """What the effort limits do not allow at these configurations: holding the arm against
+    gravity and a push of ``push_N`` on every position axis (no gains can help there).
+    Empty when they allow it."""
+    limits = _limits(effort_limits)
+    push = np.array([0.0 if a.startswith("r") else push_N for a in model.axes])
+    worst = 0.0
+    for q in configurations:
+        g = np.abs(pin.computeGeneralizedGravity(model.model, model.data, q))
+        need = np.abs(model.jacobian(q).T) @ push + g
+        worst = max(worst, float(np.max(need / limits)))
+    if worst <= 1.0:
+        return []
+    return [f"the effort limits are too low for this run: holding the arm against gravity and "
+            f"the push ({push_N:g} N per position axis) takes {worst:.0%} of a joint's limit "
+            "somewhere on the path; expect torques at the limits and a larger error"]
