@@ -20,6 +20,7 @@ from taskspace_fsmc.controllers import (
     FuzzySlidingModeController,
     SlidingGains,
     controller_class,
+    default_gains,
 )
 from taskspace_fsmc.controllers.defaults import effort_notes
 from taskspace_fsmc.disturbances import ChallengingDisturbance, ConstantDisturbance, NoDisturbance
@@ -234,7 +235,8 @@ def build_gains(spec: ExperimentSpec, estimate: TaskSpaceModel, q0: np.ndarray,
     cls = controller_class(spec.controller)
     if spec.gains is None:
         try:
-            return cls.default_gains(estimate, q0, spec.dt_s, path, effort_limits)
+            return default_gains(spec.controller, estimate, q0, spec.dt_s, path,
+                                 effort_limits)
         except np.linalg.LinAlgError:  # one line, not a traceback (issue 16)
             raise InvalidParameterError(
                 f"default gains cannot be derived at q0 = {np.round(q0, 4).tolist()}: the "

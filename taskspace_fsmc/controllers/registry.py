@@ -52,5 +52,15 @@ def controller_class(name: str) -> type[TaskSpaceController]:
 
 
 def default_gains(name: str, model, q0, dt: float = 1e-3, path=None, effort_limits=None):
-    """The default gains of controller ``name`` for ``model`` around ``q0`` (see defaults.py)."""
-    return controller_class(name).default_gains(model, q0, dt, path, effort_limits)
+    """The default gains of controller ``name`` for ``model`` around ``q0`` (see defaults.py).
+
+    ``path`` and ``effort_limits`` go to the classes whose ``default_gains`` takes them; a
+    class written for ``default_gains(model, q0, dt)`` gets those three only.
+    """
+    import inspect
+
+    method = controller_class(name).default_gains
+    params = inspect.signature(method).parameters
+    context = {k: v for k, v in (("path", path), ("effort_limits", effort_limits))
+               if k in params or any(p.kind is p.VAR_KEYWORD for p in params.values())}
+    return method(model, q0, dt, **context)
