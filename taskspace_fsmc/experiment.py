@@ -57,7 +57,9 @@ class ExperimentSpec:
     Attributes:
         robot: robots/ name, URDF path or example-robot-data arm.
         frame: end-effector frame (default: the robot's).
-        task: "position", "pose", or axis names (e.g. "x,z,rz").
+        task: "position", "pose", or axis names (e.g. "x,z,ry", "x,y,z,rz"); default: the
+            axes the arm can move (robots.default_axes). A task the arm cannot do is refused
+            before the run (TaskAxesError).
         trajectory: "circle", "point-to-point", or a CSV file (columns t, then one per
             position axis of the task: x, y, z as the task selects them).
         controller: a name of taskspace_fsmc.controllers.CONTROLLERS.

@@ -64,7 +64,7 @@ def parse_axes(axes: str | Sequence[str]) -> tuple[str, ...]:
     """Normalise a task-axis selection.
 
     Accepts a task name (``"position"``, ``"pose"``), letters (``"xz"``), comma-separated
-    names (``"x,z,rz"``) or a sequence (``("x", "z")``). Returns names in x, y, z, rx, ry, rz
+    names (``"x,z,ry"``) or a sequence (``("x", "z")``). Returns names in x, y, z, rx, ry, rz
     order.
     """
     if isinstance(axes, str):
