@@ -300,12 +300,6 @@ class Setup:
     notes: tuple[str, ...]
 
 
-def prepare(spec: ExperimentSpec) -> Setup:
-    """Everything before the run: the models, the start, the reference, the gains."""
-    if spec.tuned_scenario is not None:
-        return _prepare_tuned(spec)
-
-
 def with_tuned_scenario(spec: ExperimentSpec, scenario: dict) -> ExperimentSpec:
     """``spec`` set to rerun a tuning run's scenario: its arm, task, start, estimate, reference
     and, unless ``spec.disturbance`` names another, its disturbance; duration, control period
@@ -337,6 +331,12 @@ def _prepare_tuned(spec: ExperimentSpec):
     reference = reference_from(doc["reference"], plant.n_axes)
     gains = build_gains(spec, estimate, start.q)
     return Setup(spec, robot, plant, estimate, start, reference, gains, ())
+
+
+def prepare(spec: ExperimentSpec) -> Setup:
+    """Everything before the run: the models, the start, the reference, the gains."""
+    if spec.tuned_scenario is not None:
+        return _prepare_tuned(spec)
     robot, plant, estimate = build_models(spec)
     start = resolve_start(spec, robot, plant)
     notes = []
