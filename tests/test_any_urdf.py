@@ -382,10 +382,12 @@ def test_limits_that_cannot_hold_the_push_are_said_up_front(tmp_path):
     weak = tmp_path / "weak.urdf"  # at q = 1.2 rad gravity alone needs 2.28 N m at the hinge
     weak.write_text((FIXTURES / "pendulum.urdf").read_text().replace('effort="30"',
                                                                        'effort="2.0"'))
-    heard = []
-    run_experiment(ExperimentSpec(robot=str(weak), q0=(1.2,), duration_s=1.5,
-                                  settling_window_s=0.5), notify=heard.append)
-    assert any("effort limits are too low" in h for h in heard), heard
+    from taskspace_fsmc.experiment import prepare
+
+    notes = prepare(ExperimentSpec(robot=str(weak), q0=(1.2,), duration_s=1.5,
+                                   settling_window_s=0.5)).notes  # before the run starts
+    # gravity 2.28 N m plus the 5 N push on a 0.5 m rod (2.33 N m) against 2 N m: 231 %
+    assert any("effort limits are too low" in n and "231%" in n for n in notes), notes
 
 
 @pytest.mark.slow
