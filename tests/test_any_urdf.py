@@ -359,7 +359,7 @@ def test_the_chosen_start_is_deterministic_and_inside_the_limits():
     spec = ExperimentSpec(robot=str(FIXTURES / "three_joint_arm.urdf"), duration_s=2.5)
     from taskspace_fsmc.experiment import prepare
 
-    starts = [prepare(spec)[4] for _ in range(2)]
+    starts = [prepare(spec).start for _ in range(2)]
     assert np.array_equal(starts[0].q, starts[1].q)
     model = tf.load_robot(spec.robot).model
     lower, upper = angle_limits(model)
@@ -382,10 +382,12 @@ def test_limits_that_cannot_hold_the_push_are_said_up_front(tmp_path):
     weak = tmp_path / "weak.urdf"  # at q = 1.2 rad gravity alone needs 2.28 N m at the hinge
     weak.write_text((FIXTURES / "pendulum.urdf").read_text().replace('effort="30"',
                                                                        'effort="2.0"'))
-    heard = []
-    run_experiment(ExperimentSpec(robot=str(weak), q0=(1.2,), duration_s=1.5,
-                                  settling_window_s=0.5), notify=heard.append)
-    assert any("effort limits are too low" in h for h in heard), heard
+    from taskspace_fsmc.experiment import prepare
+
+    notes = prepare(ExperimentSpec(robot=str(weak), q0=(1.2,), duration_s=1.5,
+                                   settling_window_s=0.5)).notes  # before the run starts
+    # gravity 2.28 N m plus the 5 N push on a 0.5 m rod (2.33 N m) against 2 N m: 231 %
+    assert any("effort limits are too low" in n and "231%" in n for n in notes), notes
 
 
 @pytest.mark.slow
@@ -396,3 +398,24 @@ def test_tune_runs_on_an_arm_by_path(path, tmp_path, capsys):
     out, err = capsys.readouterr()
     assert code == 0, err
     assert (tmp_path / "best_gains.json").is_file()
+
+
+@pytest.mark.parametrize("robot, task", [(str(FIXTURES / "three_joint_arm.urdf"), "x,z,ry"),
+                                         ("ur5", "x,y,z,rz")])
+def test_compiled_kernel_computes_partial_orientation_tasks_as_python(robot, task):
+    """Both engines take the same rows of log3(R R_d^T); the runs agree to 1e-9 m/rad (the
+    same double-precision operations in another order; measured ~1e-15)."""
+    from taskspace_fsmc.controllers import controller_class
+    from taskspace_fsmc.experiment import build_disturbance, prepare
+    from taskspace_fsmc.simulation import compiled
+
+    if not compiled.available():
+        pytest.skip("the compiled kernel is not built")
+    setup = prepare(ExperimentSpec(robot=robot, task=task, duration_s=1.0,
+                                   settling_window_s=0.5))
+    plant = setup.plant
+    runs = [tf.simulate(plant, controller_class("fsmc")(setup.estimate, setup.gains),
+                        setup.reference, build_disturbance(setup.spec, plant), q0=setup.start.q,
+                        settings=tf.SimulationSettings(duration_s=1.0), engine=engine)
+            for engine in ("python", "compiled")]
+    assert np.max(np.abs(runs[0].e - runs[1].e)) < 1e-9
