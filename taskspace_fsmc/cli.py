@@ -579,6 +579,10 @@ def _run_tune(args) -> int:
     _tune_settings(args)
     if args.budget < 1 or args.population < 4:
         raise UserError("--budget must be >= 1 and --population >= 4")
+    if args.resume is not None:  # a damaged checkpoint is found now, not after the set-up
+        from taskspace_fsmc.tuning.checkpoint import read_checkpoint
+
+        read_checkpoint(args.resume)
     weights = CostWeights(rms_torque=args.torque_weight, chattering=args.chattering_weight,
                           torque_violation=args.violation_weight)
     if args.robot == "two_link" and args.task is None and args.frame is None:

@@ -86,7 +86,11 @@ def floats(name: str, value: Any) -> np.ndarray:
     try:
         arr = np.array(value, dtype=float)
         raw = np.asarray(value)
-    except (TypeError, ValueError, OverflowError):
+    except OverflowError:  # an int of hundreds of digits
+        raise InvalidParameterError(
+            f"{name} must be a number or an array of numbers a float can hold (|x| < "
+            f"1.8e308), got {_short(value)}") from None
+    except (TypeError, ValueError):
         raise InvalidParameterError(
             f"{name} must be a number or an array of numbers, got {_short(value)}") from None
     if raw.dtype.kind in "bUSO" and raw.size:
