@@ -234,7 +234,7 @@ class DaskExecutor:
                                         dashboard_address="127.0.0.1:0", security=security)
             self.client = Client(self.cluster, security=security)
             # the local workers are this process's children: they end when it does
-            self.client.register_plugin(_WatchParent(), name="watch-parent")
+            self.client.register_plugin(_watch_parent_plugin(), name="watch-parent")
             self.description = f"local Dask cluster, {workers} workers on 127.0.0.1"
         else:
             if not address.startswith(("tcp://", "tls://", "inproc://")):
@@ -330,14 +330,19 @@ class DaskExecutor:
         self.close()
 
 
-class _WatchParent:
+def _watch_parent_plugin():
     """A Dask worker plugin: the worker process ends when the process that started it does
-    (a local cluster's nannies run in the tuning process, whose children the workers are)."""
+    (a local cluster's nannies run in the tuning process, whose children the workers are).
+    Built on demand: Dask is an optional dependency."""
+    from distributed import WorkerPlugin
 
-    def setup(self, worker) -> None:  # noqa: ARG002 - the plugin interface
-        from taskspace_fsmc import lifecycle
+    class WatchParent(WorkerPlugin):
+        def setup(self, worker) -> None:  # noqa: ARG002 - the plugin interface
+            from taskspace_fsmc import lifecycle
 
-        lifecycle.watch_parent(os.getppid())
+            lifecycle.watch_parent(os.getppid())
+
+    return WatchParent()
 
 
 def make_executor(workers: int = 1, dask_scheduler: str | None = None,
