@@ -34,6 +34,7 @@ turns a failing rollout into a penalised evaluation before it gets here).
 from __future__ import annotations
 
 import concurrent.futures as cf
+import contextlib
 import multiprocessing
 import os
 import signal
@@ -229,9 +230,13 @@ class DaskExecutor:
                 "(dask[distributed]) to use a Dask cluster") from exc
         self.cluster = None
         if address is None:
-            self.cluster = LocalCluster(n_workers=workers, threads_per_worker=1,
-                                        processes=True, host="127.0.0.1",
-                                        dashboard_address="127.0.0.1:0", security=security)
+            # the workers inherit an ignored SIGINT (kept through exec), so that Ctrl-C in a
+            # terminal, which reaches the whole process group, stops only the tuner
+            with _sigint_ignored():
+                self.cluster = LocalCluster(n_workers=workers, threads_per_worker=1,
+                                            processes=True, host="127.0.0.1",
+                                            dashboard_address="127.0.0.1:0",
+                                            security=security)
             self.client = Client(self.cluster, security=security)
             # the local workers are this process's children: they end when it does
             self.client.register_plugin(_watch_parent_plugin(), name="watch-parent")
@@ -330,6 +335,18 @@ class DaskExecutor:
         self.close()
 
 
+@contextlib.contextmanager
+def _sigint_ignored():
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    saved = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, saved)
+
+
 def _watch_parent_plugin():
     """A Dask worker plugin: the worker process ends when the process that started it does
     (a local cluster's nannies run in the tuning process, whose children the workers are).
@@ -340,6 +357,8 @@ def _watch_parent_plugin():
         def setup(self, worker) -> None:  # noqa: ARG002 - the plugin interface
             from taskspace_fsmc import lifecycle
 
+            with contextlib.suppress(ValueError):  # only the main thread may set handlers
+                signal.signal(signal.SIGINT, signal.SIG_IGN)
             lifecycle.watch_parent(os.getppid())
 
     return WatchParent()
