@@ -588,23 +588,54 @@ def test_workers_that_never_answer_end_in_a_named_error():
         executor.terminate()
 
 
-ORPHAN_SCRIPT = """
-import os, sys, time
+ORPHAN_SCRIPTS = {
+    "process pool": """
+import time
 from taskspace_fsmc.tuning.executors import ProcessExecutor
 ex = ProcessExecutor(2)
 ex.map(abs, [-1, -2, -3, -4])
 print(" ".join(str(p) for p in ex.pool._processes), flush=True)
 time.sleep(600)
-"""
+""",
+    "local dask": """
+import os, time
+from taskspace_fsmc.tuning.executors import DaskExecutor
+ex = DaskExecutor(None, 2)
+ex.map(abs, [-1, -2, -3, -4])
+print(" ".join(str(p) for p in ex.client.run(os.getpid).values()), flush=True)
+time.sleep(600)
+"""}
 
 
-def test_pool_workers_end_when_their_parent_is_killed():
-    proc = subprocess.Popen([sys.executable, "-c", ORPHAN_SCRIPT], stdout=subprocess.PIPE,
-                            text=True, env=ENV)
+@pytest.mark.parametrize("kind", list(ORPHAN_SCRIPTS))
+def test_workers_end_when_their_parent_is_killed(kind):
+    if kind == "local dask":
+        pytest.importorskip("distributed")
+    proc = subprocess.Popen([sys.executable, "-c", ORPHAN_SCRIPTS[kind]],
+                            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, env=ENV)
     workers = [int(p) for p in proc.stdout.readline().split()]
     assert len(workers) == 2 and alive(workers) == workers
     proc.kill()
     proc.wait(timeout=30)
+    assert wait_gone(workers) == [], f"{kind} workers outlived their killed parent"
+
+
+def test_ctrl_c_with_a_local_dask_cluster_prints_one_line(tmp_path):
+    pytest.importorskip("distributed")
+    out = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-c", SLOW_CLI, *TUNE, "--local-dask", "2",
+                             "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, env=ENV, start_new_session=True)
+    wait_for_checkpoint(proc, out, timeout_s=300)
+    workers = descendants(proc.pid)
+    os.killpg(proc.pid, signal.SIGINT)  # what Ctrl-C in a terminal does: the whole group
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    after = err[err.index("tuning with SAMBA"):].strip().splitlines()[1:]
+    saved = read_checkpoint(out)
+    assert after == [f"taskspace-fsmc: interrupted; {saved.nfev} evaluations are saved in "
+                     f"{checkpoint_path(out)}; continue with: taskspace-fsmc tune --resume "
+                     f"{out}"], err
     assert wait_gone(workers) == []
 
 
@@ -627,3 +658,22 @@ def test_memory_estimates_refuse_before_allocating():
     assert resources.simulation_bytes(10_000, 6, 6, 3) == 3 * 8 * 10_001 * 61
     assert issubclass(ResourceLimitError, MemoryError)
     assert issubclass(InputTooLargeError, ResourceLimitError)
+
+
+def test_a_run_whose_every_rollout_failed_writes_no_best_gains(tmp_path, monkeypatch, capfd):
+    # what --torque-weight 1e308 did before its range was checked: every cost overflowed
+    from taskspace_fsmc.tuning import run as tuning_run
+    from taskspace_fsmc.tuning.problem import penalise_invalid
+
+    def overflowing(objective, X, threads=None):
+        return [penalise_invalid(tf.tuning.Evaluation(float("inf"), None, None, None))
+                for _ in X]
+
+    monkeypatch.setattr(tuning_run, "safe_evaluations", overflowing)
+    out = tmp_path / "o"
+    assert main(["tune", "--budget", "8", "--population", "4", "--duration", "0.3",
+                 "--no-progress", "--out", str(out)]) == 2
+    last = capfd.readouterr().err.strip().splitlines()[-1]
+    assert "AllEvaluationsFailedError" in last and "all 8 rollouts failed" in last, last
+    assert "cost was inf" in last
+    assert not (out / "best_gains.json").exists()
