@@ -461,6 +461,10 @@ def wait_for_checkpoint(proc: subprocess.Popen, out: Path, timeout_s: float = 12
 
 
 def temporaries(folder: Path) -> list[str]:
+    """The .tmp files in ``folder`` (none if it is gone: a failed command removes the folder
+    it created when nothing else was written there)."""
+    if not folder.is_dir():
+        return []
     return sorted(p.name for p in folder.iterdir() if p.name.endswith(".tmp"))
 
 
