@@ -372,3 +372,5 @@ def test_fuzz_families_ran_their_examples():
     for family, seen in SEEN.items():
         if seen:  # the family ran in this session (not deselected)
             assert len(seen) >= EXAMPLES[family], (family, seen)
+            counts = {code: seen.count(code) for code in sorted(set(seen))}
+            print(f"fuzz family {family}: {len(seen)} cases, exit statuses {counts}")

@@ -658,8 +658,8 @@ def test_memory_estimates_refuse_before_allocating():
             resources.check_simulation(10.0, 1e-3, 6, 6, 3)
     finally:
         resources.set_memory_limit(None)
-    # 6 joints, 3 axes, 10,000 steps: 3 copies x 10,001 rows x 61 floats = 14.6 MB
-    assert resources.simulation_bytes(10_000, 6, 6, 3) == 3 * 8 * 10_001 * 61
+    # 6 joints, 3 axes, 10,000 steps: 3 copies x 10,001 rows x 67 floats = 16.1 MB
+    assert resources.simulation_bytes(10_000, 6, 6, 3) == 3 * 8 * 10_001 * 67
     assert issubclass(ResourceLimitError, MemoryError)
     assert issubclass(InputTooLargeError, ResourceLimitError)
 

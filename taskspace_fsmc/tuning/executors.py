@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import concurrent.futures as cf
 import contextlib
+import logging
 import multiprocessing
 import os
 import signal
@@ -236,7 +237,10 @@ class DaskExecutor:
                 self.cluster = LocalCluster(n_workers=workers, threads_per_worker=1,
                                             processes=True, host="127.0.0.1",
                                             dashboard_address="127.0.0.1:0",
-                                            security=security)
+                                            security=security,
+                                            # a closing cluster's workers warn about the
+                                            # tasks it cancels: not the user's business
+                                            silence_logs=logging.ERROR)
             self.client = Client(self.cluster, security=security)
             # the local workers are this process's children: they end when it does
             self.client.register_plugin(_watch_parent_plugin(), name="watch-parent")
@@ -319,8 +323,6 @@ class DaskExecutor:
             f"and logs. Allowed: up to max_retries={self.max_retries} resubmissions per batch")
 
     def close(self) -> None:
-        import logging
-
         # an interrupted run closes a cluster whose workers may be mid-task: their shutdown
         # chatter is not the user's business
         for name in ("distributed", "tornado"):
