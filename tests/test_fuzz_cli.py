@@ -375,5 +375,5 @@ def test_fuzz_families_ran_their_examples():
             counts = {code: seen.count(code) for code in sorted(set(seen))}
             print(f"fuzz family {family}: {len(seen)} cases, exit statuses {counts}")
     peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss  # KB on Linux
-    print(f"fuzz: largest resident set of any case {peak / 1024:.0f} MB "
+    print(f"fuzz: largest resident set of any child process so far {peak / 1024:.0f} MB "
           f"(limit {LIMIT_AS_BYTES >> 20} MB of address space)")
