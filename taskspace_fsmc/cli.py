@@ -10,13 +10,14 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from pathlib import Path
 
-import numpy as np
-
-from taskspace_fsmc.controllers import CONTROLLERS, FuzzySlidingModeController
 from taskspace_fsmc.errors import TaskspaceFsmcError
+
+# What --help needs is imported here; the commands import numpy, Pinocchio, SciPy and
+# matplotlib when they run, so that help answers at once.
 
 EXIT_USER_ERROR = 2
 #: Step 3's SAMBA budget in reproduce (rollouts per tuning run), with and without the
@@ -35,7 +36,9 @@ class OneLineParser(argparse.ArgumentParser):
         raise UserError(f"{self.prog}: {message} (see --help)")
 
 
-def _floats(text: str) -> np.ndarray:
+def _floats(text: str):
+    import numpy as np
+
     try:
         values = np.array([float(v) for v in text.split(",") if v.strip() != ""])
     except ValueError:
@@ -44,6 +47,49 @@ def _floats(text: str) -> np.ndarray:
     if values.size == 0 or not np.all(np.isfinite(values)):
         raise argparse.ArgumentTypeError(f"expected finite comma-separated numbers, got {text!r}")
     return values
+
+
+def _lock(text: str) -> tuple[str, float]:
+    name, sep, value = text.partition("=")
+    try:
+        number = float(value)
+    except ValueError:
+        number = float("nan")
+    if not sep or not name.strip() or not math.isfinite(number):
+        raise argparse.ArgumentTypeError(
+            f"expected NAME=VALUE with a finite value in rad or m, like finger_joint1=0.02, "
+            f"got {text!r}")
+    return name.strip(), number
+
+
+def _arm_options(parser: argparse.ArgumentParser, task_flag: str | None = "--task") -> None:
+    """The options that say which arm, task and start: the same on simulate, tune, inspect."""
+    if task_flag == "--task":
+        parser.add_argument("--task", default=None,
+                            help="position, pose, or axes like x,z,ry or x,y,z,rz (default: "
+                                 "the axes the arm can move: x,y,z for a spatial arm, its "
+                                 "plane's axes for a planar one)")
+    if task_flag is None:  # inspect: its --q is the configuration
+        parser.add_argument("--lock", type=_lock, action="append", default=None,
+                            metavar="NAME=VALUE", help="hold a joint fixed at VALUE (rad or m)")
+        parser.add_argument("--allow-nonphysical-inertia", action="store_true", default=None,
+                            help="load a URDF whose link inertias no rigid body has")
+        return
+    parser.add_argument("--q0", type=_floats, default=None,
+                        help="start configuration, one value per joint (rad, m for prismatic; "
+                             "one angle per continuous joint); default: robot.json's home_q, "
+                             "else one chosen for the arm (metrics.json says how)")
+    parser.add_argument("--lock", type=_lock, action="append", default=None,
+                        metavar="NAME=VALUE",
+                        help="hold a joint fixed at VALUE (rad or m), e.g. a gripper's "
+                             "finger_joint1=0.02; repeat for more joints")
+    parser.add_argument("--allow-nonphysical-inertia", action="store_true", default=None,
+                        help="load a URDF whose link inertias no rigid body has (refused "
+                             "otherwise, naming the link)")
+
+
+def _locks(args) -> dict[str, float]:
+    return dict(args.lock or [])
 
 
 def _count(low: int):
@@ -76,7 +122,7 @@ def _seconds(text: str) -> float:
         value = float(text)
     except ValueError:
         value = float("nan")
-    if not (np.isfinite(value) and value > 0):
+    if not (math.isfinite(value) and value > 0):
         raise argparse.ArgumentTypeError(f"expected a finite number of seconds > 0, got "
                                          f"{text!r}")
     return value
@@ -89,6 +135,10 @@ def _add_max_memory(parser: argparse.ArgumentParser) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    # the registry's names for --controller: numpy, but not Pinocchio (controllers/ imports
+    # the model for annotations only)
+    from taskspace_fsmc.controllers import CONTROLLERS, FuzzySlidingModeController
+
     parser = OneLineParser(
         prog="taskspace-fsmc",
         description="Robust task-space control of robot arms: SMC, fuzzy SMC, SAMBA tuning.")
@@ -122,13 +172,18 @@ def build_parser() -> argparse.ArgumentParser:
                     "on each position axis. Writes metrics.json and figures into --out.")
     sim.add_argument("--robot", default="two_link",
                      help="robots/ name, URDF path or example-robot-data arm (default two_link)")
-    sim.add_argument("--frame", default=None, help="end-effector frame (default: the robot's)")
-    sim.add_argument("--task", default=None,
-                     help="position, pose, or axes like x,z,rz (default: the robot's position "
-                          "axes)")
+    sim.add_argument("--frame", default=None, help="end-effector frame (default: the robot's; "
+                                                   "by path the tip of the longest chain)")
+    _arm_options(sim)
     sim.add_argument("--trajectory", default="circle",
                      help="circle, point-to-point, or a CSV file (t, then one column per "
                           "position axis)")
+    sim.add_argument("--plant", default="pinocchio", choices=("pinocchio", "mujoco"),
+                     help="what integrates the true arm: ours (pinocchio, default) or the same "
+                          "URDF compiled by MuJoCo (needs pip install 'taskspace-fsmc[mujoco]')")
+    sim.add_argument("--mujoco-ideal", action="store_true",
+                     help="with --plant mujoco: no joint ranges, damping or torque saturation "
+                          "(the ideal arm our plant integrates)")
     sim.add_argument("--controller", default=FuzzySlidingModeController.name,
                      choices=list(CONTROLLERS))
     sim.add_argument("--gains", type=Path, default=None,
@@ -139,10 +194,11 @@ def build_parser() -> argparse.ArgumentParser:
                           '...}}')
     sim.add_argument("--disturbance", default="constant", choices=["constant", "challenging",
                                                                    "none"])
-    sim.add_argument("--radius", type=float, default=0.1, help="circle radius (m), default 0.1")
+    sim.add_argument("--radius", type=float, default=None,
+                     help="circle radius (m), default 0.1 (halved when it does not fit the "
+                          "arm)")
     sim.add_argument("--duration", type=float, default=6.0, help="simulated seconds (default 6)")
     sim.add_argument("--dt", type=float, default=1e-3, help="control period (s), default 0.001")
-    sim.add_argument("--q0", type=_floats, default=None, help="start configuration (rad)")
     sim.add_argument("--out", required=True, type=Path, help="output folder (created)")
     sim.add_argument("--progress", action="store_true", help="show a progress bar")
     sim.add_argument("--no-reference-check", action="store_true",
@@ -166,7 +222,10 @@ def build_parser() -> argparse.ArgumentParser:
     # the ones given on its command line (TUNE_DEFAULTS fills in the rest)
     tun.add_argument("--robot", default=None, help="robot (default two_link)")
     tun.add_argument("--frame", default=None, help="end-effector frame")
-    tun.add_argument("--task", default=None, help="position, pose or axes (default position)")
+    _arm_options(tun)
+    tun.add_argument("--no-reference-check", action="store_true", default=None,
+                     help="skip the check, before the run, that the trajectory stays within "
+                          "the arm's reach and away from singularities")
     tun.add_argument("--budget", type=int, default=None, help="rollouts (default 200)")
     tun.add_argument("--population", type=_count(4), default=None, help="bats (default 20)")
     tun.add_argument("--seed", type=int, default=None, help="seed (default 0)")
@@ -218,8 +277,12 @@ def build_parser() -> argparse.ArgumentParser:
     ins.add_argument("--robot", required=True, help="robots/ name, URDF path or "
                                                      "example-robot-data arm (ur5, panda, ...)")
     ins.add_argument("--frame", default=None, help="end-effector frame (default: the robot's)")
-    ins.add_argument("--axes", default=None, help="task axes, e.g. xz or xyz (default: robot's)")
-    ins.add_argument("--q", required=True, type=_floats, help="joint positions, comma-separated")
+    ins.add_argument("--axes", "--task", dest="axes", default=None,
+                     help="task axes, e.g. xz, x,z,ry or x,y,z,rz (default: the robot's)")
+    ins.add_argument("--q", "--q0", dest="q", required=True, type=_floats,
+                     help="joint positions, one per joint (rad; one angle per continuous "
+                          "joint), comma-separated")
+    _arm_options(ins, task_flag=None)
     ins.add_argument("--qd", type=_floats, default=None, help="joint velocities (default 0)")
     ins.add_argument("--estimated", action="store_true", help="use the estimated model")
     ins.add_argument("--json", action="store_true", help="print JSON")
@@ -229,6 +292,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 def cmd_reproduce(args) -> int:
     from dataclasses import replace
+
+    import numpy as np
 
     from taskspace_fsmc.paper.reproduce import reproduce
     from taskspace_fsmc.paper.scenario import PaperScenario
@@ -272,10 +337,13 @@ def cmd_simulate(args) -> int:
     )
     from taskspace_fsmc.viz.figures import write_run_figures
 
-    gains = None
+    gains, scenario = None, None
+    given: set[str] = getattr(args, "given", set())
     if args.gains is not None:
-        controller, gains = load_gains_file(args.gains)
-        if controller is not None and controller != args.controller:
+        controller, gains, scenario = load_gains_file(args.gains)
+        if controller is not None and "controller" not in given:
+            args.controller = controller  # the file's controller, unless one is asked for
+        elif controller is not None and controller != args.controller:
             raise UserError(f"--gains file {args.gains} holds {controller} gains but "
                             f"--controller is {args.controller}")
     perturbation = plant_effects = None
@@ -284,18 +352,25 @@ def cmd_simulate(args) -> int:
     spec = ExperimentSpec(
         robot=args.robot, frame=args.frame, task=args.task, trajectory=args.trajectory,
         controller=args.controller, gains=gains, perturbation=perturbation,
-        plant_effects=plant_effects, radius_m=args.radius, duration_s=args.duration,
+        plant_effects=plant_effects, radius_m=0.1 if args.radius is None else args.radius,
+        fit_radius=args.radius is None, duration_s=args.duration,
         dt_s=args.dt, disturbance=args.disturbance,
         q0=tuple(args.q0) if args.q0 is not None else None,
         settling_window_s=min(1.0, args.duration / 2),
-        check_reference=not args.no_reference_check)
+        check_reference=not args.no_reference_check, plant=args.plant,
+        mujoco_limits=not args.mujoco_ideal, locked_joints=_locks(args),
+        allow_nonphysical_inertia=bool(args.allow_nonphysical_inertia))
+    if scenario is not None:
+        spec = _rerun_scenario(spec, scenario, given, args)
     from taskspace_fsmc.outdir import OutputFolder, prepare
 
     with OutputFolder(args.out):  # created, writable and ours before the run
         if args.html is not None:  # its folder and the meshes checked before the run too
             prepare(Path(args.html).parent, "--html's folder")
             _check_meshes(args.robot, args.frame)
-        outcome = run_experiment(spec, progress=args.progress)
+        outcome = run_experiment(spec, progress=args.progress,
+                                 notify=lambda text: print(f"taskspace-fsmc: note: {text}",
+                                                           file=sys.stderr))
         summary = write_metrics(outcome, args.out)
         write_run_figures(outcome.result, outcome.robot.name, args.out, spec.settling_window_s)
         if args.html is not None:
@@ -303,10 +378,42 @@ def cmd_simulate(args) -> int:
 
             write_animation(outcome.result, outcome.robot, args.html,
                             title=f"{outcome.robot.name}: {outcome.result.controller}")
-    print(f"{summary['robot']} {summary['controller']}: {_error_summary(summary)}; "
-          f"torques within limits: {summary['effort']['within_limits']}; "
+    start = summary["start"]
+    print(f"{summary['robot']} {summary['controller']} ({summary['frame']}, "
+          f"{','.join(summary['axes'])}): {_error_summary(summary)}; "
+          f"torques within limits: {summary['effort']['within_limits']}; start: "
+          f"{start['how']} q0 = {[round(v, 3) for v in start['q_rad']]} rad; "
           f"wrote {args.out / 'metrics.json'}")
     return 0
+
+
+#: simulate's options that describe another scenario than a gains file's tuned one
+_SCENARIO_OPTIONS = ("robot", "frame", "task", "trajectory", "radius", "q0", "lock",
+                     "uncertainty", "allow_nonphysical_inertia")
+#: ... and those that change only part of it
+_SCENARIO_OVERRIDES = {"duration": "duration_s", "dt": "dt_s", "disturbance": "disturbance"}
+
+
+def _rerun_scenario(spec, scenario: dict, given: set[str], args):
+    """The spec that reruns a gains file's tuned scenario, with the options given on top."""
+    from dataclasses import replace
+
+    from taskspace_fsmc.experiment import with_tuned_scenario
+
+    replaced = [o for o in _SCENARIO_OPTIONS if o in given]
+    if replaced:
+        print(f"taskspace-fsmc: note: {_option(replaced[0])} given: running the scenario of "
+              f"the options, not the one {args.gains} was tuned on", file=sys.stderr)
+        return spec
+    tuned = with_tuned_scenario(spec, scenario)
+    changes = {field: getattr(spec, field) for option, field in _SCENARIO_OVERRIDES.items()
+               if option in given}
+    if "duration_s" in changes:
+        changes["settling_window_s"] = spec.settling_window_s
+    differ = [f"{_option(o)} {getattr(args, o)}" for o in _SCENARIO_OVERRIDES if o in given]
+    print(f"taskspace-fsmc: note: rerunning the scenario {args.gains} was tuned on"
+          + (f", except {', '.join(differ)}" if differ else ""), file=sys.stderr)
+    return replace(tuned, **changes)
 
 
 def _check_meshes(robot_name: str, frame: str | None) -> None:
@@ -345,7 +452,9 @@ def _error_summary(metrics: dict) -> str:
 
 #: tune's settings that its result depends on, with their defaults
 TUNE_DEFAULTS = {
-    "robot": "two_link", "frame": None, "task": None, "budget": 200, "population": 20,
+    "robot": "two_link", "frame": None, "task": None, "q0": None, "lock": None,
+    "allow_nonphysical_inertia": False, "no_reference_check": False,
+    "budget": 200, "population": 20,
     "seed": 0, "duration": None, "disturbance": None, "full_A": False, "torque_weight": 0.0,
     "chattering_weight": 0.0, "violation_weight": 0.0, "samples": 0, "aggregate": "mean",
     "margin": 1.2,
@@ -452,6 +561,14 @@ _SETTING_RULES = {
     "samples": (lambda v: _is_int(v) and v >= 0, "a whole number >= 0"),
     "aggregate": (lambda v: v in ("mean", "worst"), "mean or worst"),
     "margin": (lambda v: _is_real(v) and v > 0, "a finite number > 0"),
+    "q0": (lambda v: v is None or (not isinstance(v, str | bytes | dict)
+                                   and hasattr(v, "__len__") and len(v) > 0
+                                   and all(_is_real(x) for x in list(v))), "a list of numbers"),
+    "lock": (lambda v: v is None or (isinstance(v, list | tuple) and all(
+        isinstance(p, list | tuple) and len(p) == 2 and isinstance(p[0], str)
+        and _is_real(p[1]) for p in v)), "a list of [joint name, value] pairs"),
+    "allow_nonphysical_inertia": (lambda v: isinstance(v, bool), "true or false"),
+    "no_reference_check": (lambda v: isinstance(v, bool), "true or false"),
 }
 _EXECUTOR_RULES = {
     "workers": (lambda v: v is None or (_is_int(v) and v >= 1), "a whole number >= 1"),
@@ -569,6 +686,7 @@ def _run_tune(args) -> int:
     from taskspace_fsmc.tuning import (
         CostWeights,
         FSMCParameterization,
+        GainBounds,
         TuningObjective,
         stability_bounds,
         tune,
@@ -585,7 +703,9 @@ def _run_tune(args) -> int:
         read_checkpoint(args.resume)
     weights = CostWeights(rms_torque=args.torque_weight, chattering=args.chattering_weight,
                           torque_violation=args.violation_weight)
-    if args.robot == "two_link" and args.task is None and args.frame is None:
+    paper_scenario = (args.robot == "two_link" and args.task is None and args.frame is None
+                      and args.q0 is None and not args.lock)
+    if paper_scenario:
         from taskspace_fsmc.paper import arm as paper
         from taskspace_fsmc.paper.scenario import PaperScenario, paper_rollout_spec, table_gains
 
@@ -597,18 +717,28 @@ def _run_tune(args) -> int:
         from taskspace_fsmc.experiment import ExperimentSpec, tuning_setup
 
         spec = ExperimentSpec(robot=args.robot, frame=args.frame, task=args.task,
-                              disturbance=args.disturbance or "constant")
+                              disturbance=args.disturbance or "constant",
+                              q0=tuple(args.q0) if args.q0 is not None else None,
+                              locked_joints=dict(args.lock or []),
+                              allow_nonphysical_inertia=bool(args.allow_nonphysical_inertia),
+                              check_reference=not getattr(args, "no_reference_check", False))
         if args.duration is not None:
             spec = replace(spec, duration_s=args.duration,
-                           settling_window_s=min(1.0, args.duration / 2),
-                           check_reference=not getattr(args, "no_reference_check", False))
+                           settling_window_s=min(1.0, args.duration / 2))
         rollout, start, limits = tuning_setup(spec, args.samples, args.aggregate)
-    parameterization = FSMCParameterization(len(start.lam), full_A=args.full_A)
+    import numpy as np
+
+    # the default gains' A couples the axes as the task inertia does: dropping its
+    # off-diagonal terms can destabilise the start, so it is searched in full (Cholesky)
+    coupled = not np.allclose(start.A, np.diag(np.diag(start.A)), rtol=0, atol=1e-12)
+    parameterization = FSMCParameterization(len(start.lam), full_A=args.full_A or coupled)
     resources.check_tuning(args.population, len(parameterization.names()), args.samples,
                            rollout.settings.n_steps, len(rollout.axes or "xyz"))
     objective = TuningObjective(rollout, parameterization, weights, torque_limits=limits)
     print("evaluating the stability bounds along the motion ...", file=sys.stderr)
-    bounds = stability_bounds(objective, start, margin=args.margin)
+    # the paper's arm keeps the paper's box; any other arm is searched at its own scale
+    user_box = None if paper_scenario else GainBounds.around(start)
+    bounds = stability_bounds(objective, start, user=user_box, margin=args.margin)
     security = None
     if args.tls_ca or args.tls_cert:
         from distributed.security import Security
@@ -700,17 +830,23 @@ def load_robot_limits(name: str):
 
 
 def cmd_inspect(args) -> int:
-    from taskspace_fsmc.robots import load_robot
+    import numpy as np
 
-    robot = load_robot(args.robot, frame=args.frame, estimated=args.estimated)
+    from taskspace_fsmc.robots import check_task, load_robot
+
+    robot = load_robot(args.robot, frame=args.frame, estimated=args.estimated,
+                       locked_joints=_locks(args),
+                       allow_nonphysical_inertia=bool(args.allow_nonphysical_inertia))
     task = robot.task_model(axes=args.axes)
-    q = args.q
+    check_task(robot.model, robot.frame, task.axes)
+    q = robot.configuration(args.q, "--q")
     qd = np.zeros(task.nv) if args.qd is None else args.qd
     task.check_state(q, qd)
     terms = task.evaluate(q, qd)
     out = {
         "robot": robot.name, "frame": task.frame, "axes": list(task.axes), "reference_frame":
-        "world (LOCAL_WORLD_ALIGNED)", "q": q.tolist(), "qd": qd.tolist(),
+        "world (LOCAL_WORLD_ALIGNED)", "q": robot.angles(q).tolist(), "qd": qd.tolist(),
+        "joints": robot.joint_names, "locked_joints": robot.locked_joints,
         "x": terms.x.tolist(), "xdot": terms.xdot.tolist(), "J": terms.J.tolist(),
         "Jdot_qd": terms.Jdot_qd.tolist(), "M": terms.M.tolist(), "h": terms.h.tolist(),
         "D_x": terms.D_x.tolist(), "H_x": terms.H_x.tolist(),
@@ -728,6 +864,23 @@ COMMANDS = {"reproduce": cmd_reproduce, "simulate": cmd_simulate, "tune": cmd_tu
             "inspect": cmd_inspect}
 
 
+def _given_options(parser: argparse.ArgumentParser, argv: list[str]) -> set[str]:
+    """The destinations of the options written on the command line (not their defaults)."""
+    given: set[str] = set()
+    words = {w.split("=", 1)[0] for w in argv if w.startswith("-")}
+    for action in parser._actions:  # the subcommands' options are one level down
+        choices = getattr(action, "choices", None)
+        if not isinstance(choices, dict):
+            continue
+        for subparser in choices.values():
+            if not isinstance(subparser, argparse.ArgumentParser):
+                continue
+            for a in subparser._actions:
+                if any(o in words for o in a.option_strings):
+                    given.add(a.dest)
+    return given
+
+
 def main(argv: list[str] | None = None) -> int:
     from taskspace_fsmc import resources
     from taskspace_fsmc.lifecycle import Terminated, exit_status, termination_as_interrupt
@@ -736,6 +889,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         with termination_as_interrupt():
             args = parser.parse_args(argv)
+            args.given = _given_options(parser, argv if argv is not None else sys.argv[1:])
             resources.set_memory_limit(getattr(args, "max_memory", None))
             try:
                 return COMMANDS[args.command](args)

@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import math
 from abc import ABC, abstractmethod
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -59,7 +61,8 @@ class Circle(Reference):
         center: circle centre in task coordinates (m).
         radius: radius (m), > 0.
         period: time for one lap (s), > 0.
-        plane: the two task-axis indices (u, v) that span the circle.
+        plane: the two task-axis indices (u, v) that span the circle; a 1-axis task takes
+            one index (u,): the circle seen edge-on, x_d = c + r cos(w t + p).
         phase: starting angle (rad).
         ramp: time (s) over which the angular speed rises from 0 to 2 pi / period with a
             minimum-jerk profile, so an arm at rest on the start point starts without a jump
@@ -77,9 +80,14 @@ class Circle(Reference):
             raise InvalidParameterError(
                 f"radius and period must be finite and > 0, got radius={radius}, "
                 f"period={period}")
-        if len(plane) != 2 or len(set(plane)) != 2 or not all(0 <= i < self.dim for i in plane):
+        plane = tuple(plane)
+        if len(plane) == 1 and self.dim == 1 and plane[0] == 0:
+            pass  # the edge-on circle of a 1-axis task
+        elif len(plane) != 2 or len(set(plane)) != 2 or not all(0 <= i < self.dim
+                                                                for i in plane):
             raise InvalidParameterError(
-                f"plane must be two distinct axis indices in [0, {self.dim}), got {plane}")
+                f"plane must be two distinct axis indices in [0, {self.dim}) (or (0,) for a "
+                f"1-axis centre), got {plane}")
         if not (finite("ramp", ramp) >= 0 and np.isfinite(ramp)):
             raise InvalidParameterError(f"ramp must be >= 0 s, got {ramp}")
         self.radius, self.period, self.plane, self.phase = float(radius), float(period), tuple(
@@ -106,19 +114,45 @@ class Circle(Reference):
         n = len(a)
         x = np.tile(self.center, (n, 1))
         v, acc = np.zeros((n, self.dim)), np.zeros((n, self.dim))
-        i, j = self.plane
+        i = self.plane[0]
         r = self.radius
         c, s = np.cos(a), np.sin(a)
         x[:, i] += r * c
-        x[:, j] += r * s
-        v[:, i], v[:, j] = -r * ad * s, r * ad * c
+        v[:, i] = -r * ad * s
         acc[:, i] = -r * add * s - r * ad**2 * c
-        acc[:, j] = r * add * c - r * ad**2 * s
+        if len(self.plane) == 2:
+            j = self.plane[1]
+            x[:, j] += r * s
+            v[:, j] = r * ad * c
+            acc[:, j] = r * add * c - r * ad**2 * s
         return x, v, acc
 
     def sample(self, t: float) -> ReferenceSample:
-        x, v, acc = self.sample_grid(np.array([t]))
-        return ReferenceSample(x[0], v[0], acc[0])
+        # one time, in Python floats: the same formulas as _angle and sample_grid (a per-tick
+        # loop calls this, where numpy's per-call overhead would dominate)
+        t = float(t)
+        w, T = 2 * math.pi / self.period, self.ramp
+        if T <= 0:
+            a, ad, add = self.phase + w * t, w, 0.0
+        elif t < T:
+            tau = max(t, 0.0) / T
+            a = self.phase + w * (T * (2.5 * tau**4 - 3 * tau**5 + tau**6))
+            ad = w * (10 * tau**3 - 15 * tau**4 + 6 * tau**5)
+            add = w * ((30 * tau**2 - 60 * tau**3 + 30 * tau**4) / T)
+        else:
+            a, ad, add = self.phase + w * (t - 0.5 * T), w, 0.0
+        c, s, r = math.cos(a), math.sin(a), self.radius
+        i = self.plane[0]
+        x, v, acc = self.center.copy(), np.zeros(self.dim), np.zeros(self.dim)
+        x[i] += r * c
+        v[i] = -r * ad * s
+        acc[i] = -r * add * s - r * ad**2 * c
+        if len(self.plane) == 2:
+            j = self.plane[1]
+            x[j] += r * s
+            v[j] = r * ad * c
+            acc[j] = r * add * c - r * ad**2 * s
+        return ReferenceSample(x, v, acc)
 
     def describe(self) -> dict:
         return {"type": "circle", "center_m": self.center.tolist(), "radius_m": self.radius,
@@ -164,7 +198,7 @@ class CallableReference(Reference):
     O(h^2) times the third (fourth) derivative of x_d.
     """
 
-    def __init__(self, fn: Callable[[float], object], h: float = 1e-4):
+    def __init__(self, fn: Callable[[float], Any], h: float = 1e-4):
         if not callable(fn):
             raise InvalidParameterError(f"fn must be callable, got {type(fn).__name__}")
         h = finite("h", h)
@@ -192,7 +226,8 @@ class PoseReference(Reference):
     """A position reference plus a desired orientation, for tasks with orientation rows.
 
     Args:
-        position: a 3-D position reference (world x, y, z).
+        position: the position reference: one row per position axis of the task (e.g. x, z
+            for a task x, z, ry), or all three (x, y, z; the task's rows are picked).
         rotation: the desired orientation R_d (3x3 rotation matrix, held constant).
         axes: the task's axes (as TaskSpaceModel.axes), to pick the rows this reference gives.
     """
@@ -200,8 +235,11 @@ class PoseReference(Reference):
     def __init__(self, position: Reference, rotation, axes: tuple[str, ...]):
         from taskspace_fsmc.model import AXIS_INDEX, parse_axes
 
-        if position.dim != 3:
-            raise ShapeError(f"position reference must be 3-D (x, y, z), got {position.dim}")
+        lin = [AXIS_INDEX[a] for a in parse_axes(axes) if AXIS_INDEX[a] < 3]
+        if position.dim not in (3, len(lin)):
+            raise ShapeError(f"position reference must give the task's {len(lin)} position "
+                             f"rows (or all 3: x, y, z), got {position.dim}")
+        self.lin_index = np.array(lin if position.dim == 3 else range(len(lin)), dtype=int)
         R = np.asarray(rotation, dtype=float)
         if R.shape != (3, 3) or not np.allclose(R @ R.T, np.eye(3), atol=1e-9) or not np.isclose(
                 np.linalg.det(R), 1.0, atol=1e-9):
@@ -215,9 +253,11 @@ class PoseReference(Reference):
         import pinocchio as pin
 
         p = self.position_ref.sample(t)
-        x = np.concatenate([p.x, pin.log3(self.R)])[self.rows]
-        v = np.concatenate([p.xdot, np.zeros(3)])[self.rows]
-        a = np.concatenate([p.xddot, np.zeros(3)])[self.rows]
+        rot = self.rows[self.rows >= 3] - 3
+        k = len(rot)
+        x = np.concatenate([p.x[self.lin_index], pin.log3(self.R)[rot]])
+        v = np.concatenate([p.xdot[self.lin_index], np.zeros(k)])
+        a = np.concatenate([p.xddot[self.lin_index], np.zeros(k)])
         return ReferenceSample(x, v, a, rotation=self.R)
 
     def describe(self) -> dict:
@@ -243,6 +283,7 @@ class TabulatedReference(Reference):
             raise InvalidParameterError("trajectory times must be finite and strictly increasing"
                                         " and positions finite")
         self.t0, self.t1 = float(t[0]), float(t[-1])
+        self.samples = (t.copy(), x.copy())  # for describe(): the run can be rebuilt
         self.spline = CubicSpline(t, x, bc_type="clamped")
         self.dim = x.shape[1]
 
@@ -278,17 +319,9 @@ class TabulatedReference(Reference):
         return ReferenceSample(np.asarray(x), np.asarray(v), np.asarray(a))
 
     def describe(self) -> dict:
-        return {"type": "tabulated", "t_start_s": self.t0, "t_end_s": self.t1}
-
-
-def _header_rows(path) -> int:
-    with open(path) as fh:
-        first = fh.readline()
-    try:
-        [float(v) for v in first.split(",")]
-        return 0
-    except ValueError:
-        return 1
+        t, x = self.samples
+        return {"type": "tabulated", "t_start_s": self.t0, "t_end_s": self.t1,
+                "t_s": t.tolist(), "x_m": x.tolist()}
 
 
 def _header_rows(path) -> int:

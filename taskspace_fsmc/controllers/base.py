@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
-from typing import Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 
@@ -15,8 +15,10 @@ from taskspace_fsmc.errors import (
     NonFiniteResultError,
     ShapeError,
 )
-from taskspace_fsmc.model import TaskMeasurement, TaskSpaceModel, TaskSpaceTerms
-from taskspace_fsmc.references import ReferenceSample
+
+if TYPE_CHECKING:  # annotations only: importing the controllers needs no Pinocchio
+    from taskspace_fsmc.model import TaskMeasurement, TaskSpaceModel, TaskSpaceTerms
+    from taskspace_fsmc.references import ReferenceSample
 
 
 @dataclass(frozen=True)
@@ -69,8 +71,12 @@ class TaskSpaceController(ABC):
     kernel_law: ClassVar[str | None] = None
 
     @classmethod
-    def default_gains(cls, model: TaskSpaceModel, q0: np.ndarray, dt: float = 1e-3) -> Any:
+    def default_gains(cls, model: TaskSpaceModel, q0: np.ndarray, dt: float = 1e-3,
+                      path=None, effort_limits=None) -> Any:
         """Gains that work on ``model`` around ``q0`` for a control period ``dt`` (s).
+
+        ``path`` (configurations along the reference) and ``effort_limits`` (N m) let the
+        defaults fit the whole motion and the arm's torque limits.
 
         See :mod:`taskspace_fsmc.controllers.defaults` for the scaling rules. A registered
         controller defines it (the command line builds its defaults); others may not.

@@ -5,14 +5,18 @@
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from taskspace_fsmc.controllers.base import TaskSpaceController
 from taskspace_fsmc.controllers.defaults import KD, KP
 from taskspace_fsmc.controllers.gains import PDGains
 from taskspace_fsmc.controllers.registry import register_controller
-from taskspace_fsmc.model import TaskSpaceTerms
-from taskspace_fsmc.references import ReferenceSample
+
+if TYPE_CHECKING:  # annotations only: importing the controllers needs no Pinocchio
+    from taskspace_fsmc.model import TaskSpaceTerms
+    from taskspace_fsmc.references import ReferenceSample
 
 
 @register_controller
@@ -28,8 +32,8 @@ class ComputedTorquePD(TaskSpaceController):
         super().__init__(model, gains, **limits)
 
     @classmethod
-    def default_gains(cls, model, q0, dt=1e-3) -> PDGains:
-        del q0, dt  # acceleration-level gains: the same on every arm
+    def default_gains(cls, model, q0, dt=1e-3, path=None, effort_limits=None) -> PDGains:
+        del q0, dt, path, effort_limits  # acceleration-level gains: the same on every arm
         return PDGains(kp=np.full(model.n_axes, KP), kd=np.full(model.n_axes, KD))
 
     @classmethod

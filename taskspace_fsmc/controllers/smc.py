@@ -2,14 +2,18 @@
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from taskspace_fsmc.controllers.base import TaskSpaceController
 from taskspace_fsmc.controllers.defaults import sliding_scales
 from taskspace_fsmc.controllers.gains import BoundaryLayerGains, SlidingGains
 from taskspace_fsmc.controllers.registry import register_controller
-from taskspace_fsmc.model import TaskSpaceTerms
-from taskspace_fsmc.references import ReferenceSample
+
+if TYPE_CHECKING:  # annotations only: importing the controllers needs no Pinocchio
+    from taskspace_fsmc.model import TaskSpaceTerms
+    from taskspace_fsmc.references import ReferenceSample
 
 
 @register_controller
@@ -29,8 +33,8 @@ class SlidingModeController(TaskSpaceController):
         super().__init__(model, gains, **limits)
 
     @classmethod
-    def default_gains(cls, model, q0, dt=1e-3) -> SlidingGains:
-        s = sliding_scales(model, q0, dt)
+    def default_gains(cls, model, q0, dt=1e-3, path=None, effort_limits=None) -> SlidingGains:
+        s = sliding_scales(model, q0, dt, path, effort_limits)
         return SlidingGains(lam=s.lam, K=s.K, A=s.A)
 
     @classmethod
@@ -62,8 +66,9 @@ class BoundaryLayerSMC(SlidingModeController):
         super().__init__(model, gains, **limits)
 
     @classmethod
-    def default_gains(cls, model, q0, dt=1e-3) -> BoundaryLayerGains:
-        s = sliding_scales(model, q0, dt)
+    def default_gains(cls, model, q0, dt=1e-3, path=None,
+                      effort_limits=None) -> BoundaryLayerGains:
+        s = sliding_scales(model, q0, dt, path, effort_limits)
         return BoundaryLayerGains(lam=s.lam, K=s.K, A=s.A, phi=s.boundary)
 
     @classmethod

@@ -9,6 +9,7 @@ The task-space disturbance reaches the plant through the true Jacobian: M qdd + 
 from __future__ import annotations
 
 import time
+from typing import Any
 
 import numpy as np
 import pinocchio as pin
@@ -74,18 +75,23 @@ def simulate_python(
     settings: SimulationSettings,
     plant_effects: PlantEffects | None,
     progress: bool = False,
+    plant: Any = None,
 ) -> SimulationResult:
-    """The loop of :func:`taskspace_fsmc.simulation.simulate` (inputs already checked)."""
+    """The loop of :func:`taskspace_fsmc.simulation.simulate` (inputs already checked).
+
+    ``plant``: anything with :meth:`Plant.step`'s signature that integrates the arm (e.g. a
+    :class:`~taskspace_fsmc.simulation.mujoco_plant.MujocoPlant`); None: our :class:`Plant`.
+    """
     n_axes = plant_model.n_axes
     disturbance = disturbance or NoDisturbance(n_axes)
     q = np.array(q0, dtype=float)
     qd = np.zeros(plant_model.nv) if qd0 is None else np.array(qd0, dtype=float)
-    plant = Plant(plant_model, disturbance, plant_effects)
+    plant = plant if plant is not None else Plant(plant_model, disturbance, plant_effects)
     sensor = plant_effects.sensor() if plant_effects is not None else None
     controller.reset()
     N = settings.n_steps
     h = settings.dt_s / settings.substeps
-    rec = {k: np.empty((N + 1, n_axes)) for k in (
+    rec: dict[str, Any] = {k: np.empty((N + 1, n_axes)) for k in (
         "x", "xdot", "x_d", "xdot_d", "xddot_d", "e", "s", "F", "F_hat", "disturbance")}
     rec_q = np.empty((N + 1, plant_model.nq))
     rec_qd = np.empty((N + 1, plant_model.nv))

@@ -352,8 +352,10 @@ def _sigint_ignored():
 def _watch_parent_plugin():
     """A Dask worker plugin: the worker process ends when the process that started it does
     (a local cluster's nannies run in the tuning process, whose children the workers are).
-    Built on demand: Dask is an optional dependency."""
-    from distributed import WorkerPlugin
+
+    Built on first use: Dask is an optional dependency, and Dask accepts only subclasses of
+    its plugin classes."""
+    from distributed.diagnostics.plugin import WorkerPlugin
 
     class WatchParent(WorkerPlugin):
         def setup(self, worker) -> None:  # noqa: ARG002 - the plugin interface

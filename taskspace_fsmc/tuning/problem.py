@@ -148,6 +148,24 @@ class GainBounds:
     A_offdiag: tuple[float, float] = (-5.0, 5.0)
     gamma: tuple[float, float] = (0.02, 1.0)
 
+    @classmethod
+    def around(cls, start: FSMCGains, factor: float = 4.0) -> GainBounds:
+        """A box scaled to the arm: from ``start / factor`` to ``start * factor`` (over the
+        axes' smallest and largest values), so that a 1 kg arm and a 30 kg one are searched
+        at their own scale. The paper's arm keeps the absolute default box."""
+        def span(values) -> tuple[float, float]:
+            v = np.abs(np.asarray(values, dtype=float)).ravel()
+            v = v[v > 0]
+            return float(v.min()) / factor, float(v.max()) * factor
+
+        A = np.asarray(start.A, dtype=float)
+        diag = np.abs(np.diag(A)) if A.ndim == 2 else np.abs(A)
+        off = float(np.max(np.abs(A - np.diag(np.diag(A))))) if A.ndim == 2 else 0.0
+        off_bound = max(off * factor, float(np.sqrt(diag.max())) / factor)
+        return cls(lam=span(start.lam), K=span(start.K), A=span(diag),
+                   A_offdiag=(-off_bound, off_bound),
+                   gamma=span([start.gamma1, start.gamma2]))
+
     def __post_init__(self):
         for name in ("lam", "K", "A", "gamma", "A_offdiag"):
             pair = getattr(self, name)
@@ -193,6 +211,8 @@ class RolloutSpec:
         plant_samples: number of perturbed plants the cost is taken over (0: the nominal).
         plant_spread: how the sampled plants differ from the nominal (seeded by sample index).
         aggregate: "mean" or "worst" over the samples.
+        locked_joints: (joint name, value) pairs held fixed (rad or m), as load_robot takes.
+        allow_nonphysical_inertia: as load_robot takes.
     """
 
     robot: str
@@ -209,18 +229,72 @@ class RolloutSpec:
     plant_spread: ModelPerturbation = field(
         default_factory=lambda: ModelPerturbation(mass_jitter=0.1))
     aggregate: str = "mean"
+    locked_joints: tuple[tuple[str, float], ...] = ()
+    allow_nonphysical_inertia: bool = False
 
     def __post_init__(self):
         choice("aggregate", self.aggregate, ("mean", "worst"))
         integer("plant_samples", self.plant_samples, 0)
 
+    def to_document(self) -> dict[str, Any]:
+        """This scenario as JSON (best_gains.json's "scenario"): enough to rerun it exactly.
+
+        The robot is recorded with the SHA-256 of its URDF, so a rerun on a changed file is
+        noticed. A callable reference or disturbance is described but cannot be rebuilt.
+        """
+        return {
+            "robot": self.robot, "robot_urdf_sha256": robot_fingerprint(self.robot),
+            "frame": self.frame, "axes": list(self.axes) if self.axes is not None else None,
+            "reference": self.reference.describe(), "disturbance": self.disturbance.describe(),
+            "q0_rad": list(self.q0), "qd0_rad_s": None if self.qd0 is None else list(self.qd0),
+            "estimate": None if self.estimate is None else self.estimate.to_dict(),
+            "settings": asdict(self.settings), "settling_window_s": self.settling_window_s,
+            "plant_samples": self.plant_samples, "plant_spread": self.plant_spread.to_dict(),
+            "aggregate": self.aggregate,
+            "locked_joints": {name: value for name, value in self.locked_joints},
+            "allow_nonphysical_inertia": self.allow_nonphysical_inertia,
+        }
+
+    @classmethod
+    def from_document(cls, doc: Any) -> RolloutSpec:
+        """The scenario :meth:`to_document` wrote, rebuilt (InvalidParameterError if not)."""
+        from taskspace_fsmc.descriptions import described_dim, disturbance_from, reference_from
+
+        if not isinstance(doc, dict):
+            raise InvalidParameterError(f"a tuning scenario must be a JSON object, got {doc!r}")
+        try:
+            axes = tuple(doc["axes"]) if doc["axes"] is not None else None
+            n_axes = len(axes) if axes is not None else described_dim(doc["reference"])
+            return cls(
+                robot=doc["robot"], frame=doc["frame"], axes=axes,
+                reference=reference_from(doc["reference"], n_axes),
+                disturbance=disturbance_from(doc["disturbance"], n_axes),
+                q0=tuple(doc["q0_rad"]),
+                qd0=None if doc["qd0_rad_s"] is None else tuple(doc["qd0_rad_s"]),
+                estimate=(None if doc["estimate"] is None
+                          else ModelPerturbation.from_dict(doc["estimate"])),
+                settings=SimulationSettings(**doc["settings"]),
+                settling_window_s=doc["settling_window_s"], plant_samples=doc["plant_samples"],
+                plant_spread=ModelPerturbation.from_dict(doc["plant_spread"]),
+                aggregate=doc["aggregate"],
+                locked_joints=tuple(sorted(doc.get("locked_joints", {}).items())),
+                allow_nonphysical_inertia=doc.get("allow_nonphysical_inertia", False))
+        except (KeyError, TypeError, AttributeError) as exc:
+            raise InvalidParameterError(
+                f"the tuning scenario is incomplete or malformed ({type(exc).__name__}: "
+                f"{exc}); it is the 'scenario' that 'taskspace-fsmc tune' writes into "
+                "best_gains.json") from None
+
     def build(self) -> tuple[list[TaskSpaceModel], TaskSpaceModel]:
         """(plants, estimate): the nominal plant or its seeded samples, and the estimate."""
-        robot = load_robot(self.robot, frame=self.frame)
+        options: dict[str, Any] = {
+            "frame": self.frame, "locked_joints": dict(self.locked_joints),
+            "allow_nonphysical_inertia": self.allow_nonphysical_inertia}
+        robot = load_robot(self.robot, **options)
         nominal = robot.task_model(axes=self.axes)
         if self.estimate is None:
             try:
-                est_model = load_robot(self.robot, frame=self.frame, estimated=True).model
+                est_model = load_robot(self.robot, estimated=True, **options).model
             except InvalidParameterError:
                 est_model = ModelPerturbation(mass_scale=1.1).estimated_model(robot.model)
         else:
@@ -232,6 +306,17 @@ class RolloutSpec:
                                          .estimated_model(robot.model))
                       for k in range(self.plant_samples)]
         return plants, nominal.with_model(est_model)
+
+
+def robot_fingerprint(robot: str) -> str | None:
+    """SHA-256 of the robot's URDF (None when it cannot be read)."""
+    import hashlib
+
+    try:
+        path = load_robot(robot).urdf_path  # the file as given: locking changes no bytes
+        return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+    except (OSError, InvalidParameterError, LookupError):
+        return None
 
 
 # Built models and sampled plans, per objective and per process (an objective pickled to a
@@ -465,8 +550,12 @@ def stability_bounds(objective: TuningObjective, start: FSMCGains,
     user = user or GainBounds()
     if not margin >= 1:
         raise InvalidParameterError(f"margin must be >= 1, got {margin}")
-    plants, estimate = objective.models()
     p = objective.parameterization
+    if not isinstance(p, FSMCParameterization):
+        raise InvalidParameterError(
+            f"stability_bounds derives the box of the FSMC's gains (eqs 32-33); got a "
+            f"{type(p).__name__}: give that parameterisation's own bounds")
+    plants, estimate = objective.models()
     n = p.n_axes
     max_df, max_dd = np.zeros(n), np.zeros(n)
     for plant in plants:
@@ -482,8 +571,8 @@ def stability_bounds(objective: TuningObjective, start: FSMCGains,
             f"the stability conditions need K >= {K_low.round(3).tolist()} N and A_ii >= "
             f"{A_low.round(3).tolist()}, above the upper bounds K <= {user.K[1]}, A <= "
             f"{user.A[1]}; raise the upper bounds")
-    low = [np.full(n, user.lam[0]), K_low]
-    high = [np.full(n, user.lam[1]), np.full(n, user.K[1])]
+    low: list[Any] = [np.full(n, user.lam[0]), K_low]
+    high: list[Any] = [np.full(n, user.lam[1]), np.full(n, user.K[1])]
     if p.full_A:
         for i in range(n):
             for j in range(i + 1):

@@ -91,10 +91,15 @@ class TuningResult:
     seed: int | None = None
     failed_evaluations: list[FailureRecord] = field(default_factory=list)
     replayed_evaluations: int = 0
+    #: the tuned scenario (RolloutSpec.to_document()) and the cost's weights
+    scenario: dict = field(default_factory=dict)
+    cost_weights: dict = field(default_factory=dict)
 
     def best_gains_json(self) -> dict:
-        """The best_gains.json document (loadable by ``simulate --gains``)."""
+        """The best_gains.json document (loadable by ``simulate --gains``): the gains, what
+        they cost, the search box, and the scenario they were tuned on."""
         return {"controller": self.controller, "gains": self.gains.to_dict(), "cost": self.cost,
+                "scenario": self.scenario, "cost_weights": self.cost_weights,
                 "mrse_m": self.evaluation.mrse_m, "rms_torque_Nm": self.evaluation.rms_torque_Nm,
                 "chattering_Nm": self.evaluation.chattering_Nm, "nfev": self.nfev,
                 "search_box": {"names": self.parameter_names, "low": self.bounds.low.tolist(),
@@ -162,18 +167,20 @@ def tune(
     journal = read_checkpoint(resume_from) if resume_from is not None else None
     if seed is None:
         seed = (journal.settings.get("seed") if journal is not None
-                else int(np.random.SeedSequence().entropy))
+                else int(np.random.SeedSequence().entropy))  # type: ignore[arg-type]
     if log_dir is None:
         log_dir = resume_from
     if (log_dir is not None or journal is not None) and not isinstance(seed, int):
         raise InvalidParameterError(
             f"a run with a checkpoint needs an int seed (or None for a fresh one), got "
             f"{type(seed).__name__}")
-    settings = run_settings(objective, bounds, budget=budget, population=population, seed=seed,
+    settings = run_settings(objective, bounds, budget=budget, population=population,
+                            seed=seed,  # type: ignore[arg-type]  # an int from here on
                             x0=x0, optimizer=optimizer, optimizer_options=optimizer_options)
-    if journal is not None:
+    replay = None
+    if journal is not None and resume_from is not None:
         check_settings(journal, settings, resume_from)
-    replay = JournalReplay(journal, resume_from) if journal is not None else None
+        replay = JournalReplay(journal, resume_from)
     state = Checkpoint(settings=journal.settings if journal is not None else settings)
     started = time.perf_counter() - (journal.elapsed_s if journal is not None else 0.0)
     records: list[IterationRecord] = []
@@ -249,7 +256,8 @@ def tune(
                   else getattr(executor, "description", type(executor).__name__)),
         seed=seed, failed_evaluations=failed,
         replayed_evaluations=journal.nfev if journal is not None else 0,
-        controller=objective.controller_name)
+        controller=objective.controller_name, scenario=objective.spec.to_document(),
+        cost_weights=asdict(objective.weights))
 
 
 def _check_memory(objective: Any, bounds: StabilityBounds, population: int) -> None:
