@@ -39,6 +39,8 @@ from hypothesis import strategies as st
 
 from taskspace_fsmc.robots import ROBOTS_DIR
 
+#: runs in CI (make test runs everything); -m 'not slow' leaves it out locally
+pytestmark = pytest.mark.slow
 #: per case: the address space (pinocchio, numpy and the kernel's threads map about 1.5 GB)
 LIMIT_AS_BYTES = 6 << 30
 #: per case: the wall-clock limit (s); generous for a loaded 2-core machine, never asserted
