@@ -887,7 +887,8 @@ def main(argv: list[str] | None = None) -> int:
 
     parser = build_parser()
     try:
-        with termination_as_interrupt():
+        # run as the program (argv None), a signal after the command has finished is ignored
+        with termination_as_interrupt(ignore_after=argv is None):
             args = parser.parse_args(argv)
             args.given = _given_options(parser, argv if argv is not None else sys.argv[1:])
             resources.set_memory_limit(getattr(args, "max_memory", None))

@@ -49,17 +49,24 @@ def _raise_terminated(signum, _frame):
 
 
 @contextlib.contextmanager
-def termination_as_interrupt() -> Iterator[None]:
-    """Inside the block, SIGTERM and SIGHUP raise :class:`Terminated` (main thread only)."""
+def termination_as_interrupt(ignore_after: bool = False) -> Iterator[None]:
+    """Inside the block, SIGTERM and SIGHUP raise :class:`Terminated` (main thread only).
+
+    ``ignore_after``: when the block ends, ignore SIGINT, SIGTERM and SIGHUP instead of
+    restoring the handlers. For a process whose command has finished (its outputs written,
+    its exit status known): a late signal during interpreter shutdown would otherwise print
+    a KeyboardInterrupt traceback or end the process silently with -SIGTERM.
+    """
     if threading.current_thread() is not threading.main_thread():
         yield
         return
     saved = {s: signal.signal(s, _raise_terminated) for s in TERMINATING}
+    saved[signal.SIGINT] = signal.getsignal(signal.SIGINT)
     try:
         yield
     finally:
         for s, handler in saved.items():
-            signal.signal(s, handler)
+            signal.signal(s, signal.SIG_IGN if ignore_after else handler)
 
 
 def watch_parent(parent_pid: int, kernel_signal: bool = False) -> None:
