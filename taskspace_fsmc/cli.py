@@ -831,6 +831,10 @@ def _run_tune(args) -> int:
     _tune_settings(args)
     if args.budget < 1 or args.population < 4:
         raise UserError("--budget must be >= 1 and --population >= 4")
+    if args.resume is not None:  # a damaged checkpoint is found now, not after the set-up
+        from taskspace_fsmc.tuning.checkpoint import read_checkpoint
+
+        read_checkpoint(args.resume)
     weights = CostWeights(rms_torque=args.torque_weight, chattering=args.chattering_weight,
                           torque_violation=args.violation_weight)
     paper_scenario = (args.robot == "two_link" and args.task is None and args.frame is None
@@ -1017,7 +1021,8 @@ def main(argv: list[str] | None = None) -> int:
 
     parser = build_parser()
     try:
-        with termination_as_interrupt():
+        # run as the program (argv None), a signal after the command has finished is ignored
+        with termination_as_interrupt(ignore_after=argv is None):
             args = parser.parse_args(argv)
             args.given = _given_options(parser, argv if argv is not None else sys.argv[1:])
             resources.set_memory_limit(getattr(args, "max_memory", None))

@@ -34,6 +34,8 @@ turns a failing rollout into a penalised evaluation before it gets here).
 from __future__ import annotations
 
 import concurrent.futures as cf
+import contextlib
+import logging
 import multiprocessing
 import os
 import signal
@@ -229,9 +231,16 @@ class DaskExecutor:
                 "(dask[distributed]) to use a Dask cluster") from exc
         self.cluster = None
         if address is None:
-            self.cluster = LocalCluster(n_workers=workers, threads_per_worker=1,
-                                        processes=True, host="127.0.0.1",
-                                        dashboard_address="127.0.0.1:0", security=security)
+            # the workers inherit an ignored SIGINT (kept through exec), so that Ctrl-C in a
+            # terminal, which reaches the whole process group, stops only the tuner
+            with _sigint_ignored():
+                self.cluster = LocalCluster(n_workers=workers, threads_per_worker=1,
+                                            processes=True, host="127.0.0.1",
+                                            dashboard_address="127.0.0.1:0",
+                                            security=security,
+                                            # a closing cluster's workers warn about the
+                                            # tasks it cancels: not the user's business
+                                            silence_logs=logging.ERROR)
             self.client = Client(self.cluster, security=security)
             # the local workers are this process's children: they end when it does
             self.client.register_plugin(_watch_parent_plugin(), name="watch-parent")
@@ -314,8 +323,6 @@ class DaskExecutor:
             f"and logs. Allowed: up to max_retries={self.max_retries} resubmissions per batch")
 
     def close(self) -> None:
-        import logging
-
         # an interrupted run closes a cluster whose workers may be mid-task: their shutdown
         # chatter is not the user's business
         for name in ("distributed", "tornado"):
@@ -330,6 +337,18 @@ class DaskExecutor:
         self.close()
 
 
+@contextlib.contextmanager
+def _sigint_ignored():
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    saved = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, saved)
+
+
 def _watch_parent_plugin():
     """A Dask worker plugin: the worker process ends when the process that started it does
     (a local cluster's nannies run in the tuning process, whose children the workers are).
@@ -342,6 +361,8 @@ def _watch_parent_plugin():
         def setup(self, worker) -> None:  # noqa: ARG002 - the plugin interface
             from taskspace_fsmc import lifecycle
 
+            with contextlib.suppress(ValueError):  # only the main thread may set handlers
+                signal.signal(signal.SIGINT, signal.SIG_IGN)
             lifecycle.watch_parent(os.getppid())
 
     return WatchParent()
