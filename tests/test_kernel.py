@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 import pytest
+from moderate import moderate_gains
 
 import taskspace_fsmc as tf
 from taskspace_fsmc.controllers import default_gains
@@ -284,7 +285,7 @@ def test_limits_active_match_python_to_1e10():
     beyond[3] = -3.0  # the elbow's posture 0.9 rad past its limit: it hits its stop
     posture = tf.PostureGains(posture=beyond, kp=100.0, limit_gain=0.0)
     controller = tf.FuzzySlidingModeController(
-        estimate, default_gains("fsmc", estimate, IIWA_Q0), posture=posture,
+        estimate, moderate_gains(estimate, IIWA_Q0), posture=posture,
         torque_rate_limit=1000.0)
     settings = tf.SimulationSettings(duration_s=1.5)
     expected, got = assert_same_run(plant, controller, reference, tf.ConstantDisturbance([5, 5, 5]),
@@ -312,7 +313,7 @@ def test_ideal_plant_matches_python_and_enforces_nothing():
     beyond = IIWA_Q0.copy()
     beyond[1] = 2.8  # the shoulder's posture 0.7 rad past its limit
     controller = tf.FuzzySlidingModeController(
-        estimate, default_gains("fsmc", estimate, IIWA_Q0),
+        estimate, moderate_gains(estimate, IIWA_Q0),
         posture=tf.PostureGains(posture=beyond, kp=100.0, limit_gain=0.0))
     x0 = plant.position(IIWA_Q0)
     reference = tf.PointToPoint(x0, x0, 1.0)  # hold the end-effector; the posture pushes

@@ -354,6 +354,15 @@ class TuningObjective:
         self.key = uuid.uuid4().int
         _hold(self)
 
+    def command_limit(self, plant: TaskSpaceModel) -> np.ndarray | None:
+        """The controller's torque clip, as simulate sets it (experiment.controller_limits):
+        the URDF's effort limits when the plant enforces them, none on an ideal plant."""
+        if self.spec.settings.ideal_plant:
+            return None
+        effort = np.asarray(plant.model.effortLimit, dtype=float)
+        effort = np.where(effort > 0, effort, np.inf)
+        return effort if np.any(np.isfinite(effort)) else None
+
     @property
     def controller_name(self) -> str:
         """The registry name of the controller being tuned."""
@@ -384,7 +393,8 @@ class TuningObjective:
         ``plant`` and ``estimate`` come from :meth:`models`, which has checked the reference.
         """
         spec = self.spec
-        controller = self.parameterization.controller(estimate, gains)
+        controller = self.parameterization.controller(estimate, gains,
+                                                      torque_limit=self.command_limit(plant))
         qd0 = None if spec.qd0 is None else np.asarray(spec.qd0)
         return simulate(plant, controller, spec.reference, spec.disturbance,
                         q0=np.asarray(spec.q0), qd0=qd0,
@@ -408,7 +418,8 @@ class TuningObjective:
             _PLAN_CACHE[self.key] = [
                 RolloutPlan(plant, estimate, self.parameterization.controller, spec.reference,
                             spec.disturbance, np.asarray(spec.q0), qd0, spec.settings,
-                            settling_window=spec.settling_window_s)
+                            settling_window=spec.settling_window_s,
+                            torque_limit=self.command_limit(plant))
                 for plant in plants]
         return _PLAN_CACHE[self.key]
 
