@@ -315,7 +315,9 @@ def test_a_run_interrupted_in_samba_polish_resumes_to_the_same_result(spec, boun
     # 150 evaluations: the swarm gets 120, SAMBA's L-BFGS-B polish the last 30 (8 parameters:
     # batches of 9 points); the interruption falls in the polish, whose line search must be
     # replayed exactly for the points to match the journal
-    kw = {"budget": 150, "population": POPULATION, "seed": SEED, "start": START}
+    # the paper's variant: one swarm round then the polish, the layout this test interrupts
+    kw = {"budget": 150, "population": POPULATION, "seed": SEED, "start": START,
+          "variant": "paper"}
     reference = tune(TuningObjective(spec, FSMCParameterization(2)), bounds, **kw)
     swarm = 120
     assert "swarm 120, L-BFGS-B polish 27 evaluations" in reference.message
