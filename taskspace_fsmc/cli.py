@@ -282,7 +282,7 @@ def build_parser() -> argparse.ArgumentParser:
                           "enforces them")
     sim.add_argument("--torque-rate-limit", type=float, default=None, metavar="NM_PER_S",
                      help="limit the rate of change of every joint's torque command (N m/s), "
-                          "as real drives do (Franka: 1000)")
+                          "as real drives do (Franka: 1000) (default: no limit)")
     sim.add_argument("--html", type=Path, default=None, metavar="PATH",
                      help="also write the run as a self-contained HTML animation (opens from "
                           "file://, no server; play/pause, scrubber, time and error readout) "

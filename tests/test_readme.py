@@ -83,6 +83,10 @@ def test_every_readme_shell_command_runs(tmp_path, monkeypatch, capsys):
     repository's examples/; only SHORT's options are appended (shorter runs and budgets)
     and SKIPPED's lines are left out."""
     (tmp_path / "examples").symlink_to(REPO / "examples")
+    # the README's placeholder for the user's own URDF: a hand-written arm we do not register
+    (tmp_path / "path" / "to").mkdir(parents=True)
+    (tmp_path / "path" / "to" / "my_arm.urdf").symlink_to(
+        REPO / "tests" / "fixtures" / "three_joint_arm.urdf")
     monkeypatch.chdir(tmp_path)
     ran = []
     for command in readme_shell_commands():
@@ -100,7 +104,7 @@ def test_every_readme_shell_command_runs(tmp_path, monkeypatch, capsys):
         ran.append(argv[0])
         if argv[0] == "inspect":
             assert json_of(out)["q"] == [-0.3, 1.2]
-    assert ran.count("simulate") == 4 and ran.count("tune") == 2 and "reproduce" in ran
+    assert ran.count("simulate") == 5 and ran.count("tune") == 2 and "reproduce" in ran
     assert os.path.isfile("out/ur5/animation.html")
     assert os.path.isfile("out/reproduce/report.html")
     assert os.path.isfile("out/tuned/metrics.json")

@@ -148,9 +148,13 @@ class _Swarm:
         the "spread" walk and, across coordinates, the swarm's own correlations: the walk
         follows a rotated or ill-conditioned valley instead of the coordinate axes.
         """
-        C = np.cov(self.X, rowvar=False, bias=True).reshape(self.dim, self.dim)
+        # In box units, so a box 1e265 wide does not overflow the covariance to inf.
+        scale = np.where(self.width > 0.0, self.width, 1.0)
+        C = np.cov(self.X / scale, rowvar=False, bias=True).reshape(self.dim, self.dim)
+        if not np.all(np.isfinite(C)):  # a degenerate swarm: fall back to the box's axes
+            return np.diag(self.width)
         lam, V = np.linalg.eigh(C)
-        return V * np.sqrt(np.maximum(lam, 0.0))
+        return scale[:, None] * (V * np.sqrt(np.maximum(lam, 0.0)))
 
     def bat_move(self, alpha: np.ndarray) -> None:
         """Eqs. (43)-(46) for every bat: one batch of N evaluations."""

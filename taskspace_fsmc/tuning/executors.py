@@ -156,7 +156,13 @@ class ProcessExecutor:
                 process.kill()
             except (OSError, AttributeError):
                 pass
+        manager = getattr(self.pool, "_executor_manager_thread", None)
         self.pool.shutdown(wait=False, cancel_futures=True)
+        # Let the pool's manager thread see the dead workers and close its wake-up pipe:
+        # if the interpreter exits first, concurrent.futures' exit hook writes to that pipe
+        # as it closes and prints "OSError: Bad file descriptor" (CPython 3.11).
+        if manager is not None and manager is not threading.current_thread():
+            manager.join(timeout=10.0)
 
     def map(self, fn: Callable, items: Iterable) -> list:
         items = list(items)
