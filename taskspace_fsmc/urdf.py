@@ -230,7 +230,8 @@ class _Checker:
         ixx, ixy, ixz, iyy, iyz, izz = values
         moments = np.linalg.eigvalsh(np.array([[ixx, ixy, ixz], [ixy, iyy, iyz],
                                                [ixz, iyz, izz]]))
-        slack = INERTIA_RTOL * max(float(np.sum(np.abs(moments))), 1e-300)
+        # the largest moment, not their sum: a sum of moments near 1e308 overflows
+        slack = INERTIA_RTOL * max(float(np.max(np.abs(moments))), 1e-300)
         problem = None
         if moments[0] < -slack:
             problem = "is not positive semi-definite"

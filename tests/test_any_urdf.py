@@ -348,6 +348,16 @@ def test_impossible_inertias_are_named_with_an_opt_in(inertia, problem, tmp_path
     assert tf.load_robot(str(path), allow_nonphysical_inertia=True).model.nv == 1
 
 
+@pytest.mark.filterwarnings("error")
+def test_an_inertia_near_the_float_range_is_named_without_overflow(tmp_path):
+    """Found by the URDF fuzz family: moments of 1e308 overflowed the check's tolerance."""
+    path = tmp_path / "huge_inertia.urdf"
+    path.write_text((FIXTURES / "pendulum.urdf").read_text().replace(
+        'ixx="0.021" ixy="0" ixz="0"', 'ixx="0.021" ixy="0" ixz="-1e308"'))
+    with pytest.raises(tf.NonPhysicalInertiaError, match="positive semi-definite"):
+        tf.load_robot(str(path))
+
+
 def test_a_point_mass_is_a_possible_inertia():
     """The paper's arm: point masses, zero inertia (positive semi-definite, the limit case)."""
     assert tf.load_robot(str(TABLE["two_link_by_path"])).model.nv == 2

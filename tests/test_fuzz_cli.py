@@ -237,9 +237,6 @@ def urdf_mutations(draw):
 
 @settings(FUZZ, max_examples=EXAMPLES["urdf"])
 @given(mutation=urdf_mutations())
-@pytest.mark.xfail(reason="open (issue 16): after the merge with issue 12's URDF checks, a "
-                          "mutated URDF with a non-finite number prints more than one stderr "
-                          "line from inspect", strict=False)
 def test_fuzz_urdf_mutations(mutation, tmp_path_factory):
     _, data = mutation
     root = _case_folder(tmp_path_factory, "urdf")
