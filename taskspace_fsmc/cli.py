@@ -500,7 +500,8 @@ def _limits_summary(metrics: dict) -> str:
              + ("" if lim["enforced"] else " (ideal plant: limits not enforced)")]
     margin, j = worst(lim["min_margin"], min)
     if margin is not None:
-        parts.append(f"smallest position margin {margin:.3g} ({names[j]})")
+        unit = lim.get("position_units", ["rad"] * len(names))[j]
+        parts.append(f"smallest position margin {margin:.3g} {unit} ({names[j]})")
     ratio, j = worst(lim["peak_torque_over_limit"])
     if ratio is not None:
         parts.append(f"peak torque {100 * ratio:.3g} % of its limit ({names[j]})")

@@ -480,7 +480,9 @@ def what_ran(outcome: ExperimentOutcome) -> dict:
     start = (outcome.start.detail if outcome.start is not None
              else "the robot's home configuration" if spec.q0 is None
              else "given (--q0 / ExperimentSpec.q0)")
-    plant = {"pinocchio": "taskspace_fsmc's Pinocchio integrator (ideal joints)",
+    plant = {"pinocchio": "taskspace_fsmc's Pinocchio integrator" + (
+                 ", ideal (no limits)" if spec.ideal_plant else
+                 " with the URDF's limits (stops, effort saturation)"),
              "mujoco": "MuJoCo compiling the same URDF" + (
                  " with its joint ranges, damping and effort saturation"
                  if spec.mujoco_limits else ", ideal (no limits)")}[spec.plant]

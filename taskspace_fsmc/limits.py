@@ -50,6 +50,7 @@ class JointLimits:
         lower, upper: position limits (rad, m for prismatic joints); NaN where none.
         effort: effort limit (N m, N for prismatic joints); inf where none.
         velocity: velocity limit (rad/s, m/s); inf where none.
+        position_units: "m" for a prismatic joint's velocity index, "rad" for the others.
     """
 
     names: tuple[str, ...]
@@ -58,11 +59,13 @@ class JointLimits:
     upper: np.ndarray
     effort: np.ndarray
     velocity: np.ndarray
+    position_units: tuple[str, ...] = ()
 
     @classmethod
     def from_model(cls, model: pin.Model) -> JointLimits:
         nv = model.nv
         names: list[str] = []
+        units: list[str] = []
         q_index = np.full(nv, -1, dtype=int)
         lower, upper = np.full(nv, np.nan), np.full(nv, np.nan)
         for j in range(1, model.njoints):
@@ -71,6 +74,7 @@ class JointLimits:
                 continue
             for k in range(joint.nv):
                 names.append(model.names[j] if joint.nv == 1 else f"{model.names[j]}[{k}]")
+                units.append("m" if "Prismatic" in joint.shortname() else "rad")
             if joint.nq == 1 and joint.nv == 1:
                 lo = float(model.lowerPositionLimit[joint.idx_q])
                 hi = float(model.upperPositionLimit[joint.idx_q])
@@ -82,7 +86,7 @@ class JointLimits:
         effort[~((effort > 0) & (effort < _UNBOUNDED))] = np.inf
         velocity = np.asarray(model.velocityLimit, dtype=float).copy()
         velocity[~((velocity > 0) & (velocity < _UNBOUNDED))] = np.inf
-        return cls(tuple(names), q_index, lower, upper, effort, velocity)
+        return cls(tuple(names), q_index, lower, upper, effort, velocity, tuple(units))
 
     @property
     def nv(self) -> int:

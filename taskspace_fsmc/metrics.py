@@ -29,6 +29,8 @@ class LimitMetrics:
     Attributes:
         enforced: the plant enforced the limits (SimulationSettings.ideal_plant False).
         joint_names: one per joint (velocity index).
+        position_units: the unit of each joint's positions and margins: "rad", or "m" for a
+            prismatic joint.
         position_lower, position_upper: the URDF's position limits.
         min_margin_lower, min_margin_upper: the smallest q - lower and upper - q over the
             run; 0 on a stop, negative beyond it (only an ideal plant goes beyond).
@@ -49,6 +51,7 @@ class LimitMetrics:
 
     enforced: bool
     joint_names: list[str]
+    position_units: list[str]
     position_lower: list[float | None]
     position_upper: list[float | None]
     min_margin_lower: list[float | None]
@@ -92,13 +95,14 @@ def limit_metrics(limits: JointLimits, enforced: bool, torque_rate_limit, N: int
     rate_limit = (None if torque_rate_limit is None
                   else np.broadcast_to(np.asarray(torque_rate_limit, dtype=float),
                                        (limits.nv,)))
+    units = list(limits.position_units) or ["rad"] * limits.nv
     violations: list[str] = []
     for v, name in enumerate(limits.names):
         if has[v] and (time_stop[v] > 0 or both[v] <= 0):
             side = "lower" if lo[v] <= hi[v] else "upper"
             violations.append(
                 f"joint {name}: on its {side} position limit for {time_stop[v]:.4g} s "
-                f"(smallest margin {both[v]:.4g})")
+                f"(smallest margin {both[v]:.4g} {units[v]})")
         if fraction[v] > 0:
             violations.append(f"joint {name}: at its effort limit {limits.effort[v]:.4g} on "
                               f"{100 * fraction[v]:.3g} % of the ticks")
@@ -111,7 +115,7 @@ def limit_metrics(limits: JointLimits, enforced: bool, torque_rate_limit, N: int
     with np.errstate(divide="ignore", invalid="ignore"):
         over = peak_tau / limits.effort
     return LimitMetrics(
-        enforced=bool(enforced), joint_names=list(limits.names),
+        enforced=bool(enforced), joint_names=list(limits.names), position_units=units,
         position_lower=_opt(limits.lower), position_upper=_opt(limits.upper),
         min_margin_lower=_opt(lo), min_margin_upper=_opt(hi), min_margin=_opt(both),
         time_at_position_limit_s=time_stop.tolist(), effort_limit_Nm=_opt(limits.effort),
