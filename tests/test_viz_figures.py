@@ -162,3 +162,24 @@ def test_axis_names_are_the_same_everywhere():
     assert [F.axis_label(a) for a in ("x", "y", "z", "rx", "ry", "rz")] == [
         "world x", "world y", "world z", "rot x", "rot y", "rot z"]
     assert tf.__name__ == "taskspace_fsmc"
+
+
+def test_every_gain_line_of_the_stability_figure_is_inside_its_panel():
+    """Two runs on one panel: the second run's larger K and A must not be cut off by the
+    first run's limits (the top of a log panel used to stay at the first run's)."""
+    from types import SimpleNamespace
+
+    t = np.linspace(0.0, 1.0, 50)
+    trace = SimpleNamespace(t=t, delta_f=np.full((50, 2), 5.0),
+                            dDx_dt=np.tile(np.diag([0.4, 0.6]), (50, 1, 1)))
+    gains = {"low": {"K": [10.0, 20.0], "A": np.diag([5.0, 5.0])},
+             "high": {"K": [400.0, 360.0], "A": np.diag([170.0, 230.0])}}
+    fig = F.stability_figure({"low": trace, "high": trace}, gains, ["world x", "world z"])
+    _drawn(fig)
+    panels = fig.axes[:4]
+    for ax in panels:
+        low, high = ax.get_ylim()
+        lines = [ln for ln in ax.get_lines() if str(ln.get_label()).startswith(("K ", "A "))]
+        assert len(lines) == 2
+        for ln in lines:
+            assert low < ln.get_ydata()[0] < high, (ax.get_ylabel(), ln.get_label(), low, high)

@@ -446,10 +446,14 @@ def _log_floor(ax, data: np.ndarray, line: float) -> None:
     positive = data[data > 0]
     low = float(np.percentile(positive, 2)) if positive.size else line
     bottom = max(min(low, line) / 10, line * 1e-4) if line > 0 else low / 10
-    previous = getattr(ax, "_taskspace_floor", None)  # several runs share the panel
-    bottom = bottom if previous is None else min(previous, bottom)
-    ax._taskspace_floor = bottom  # type: ignore[attr-defined]
-    ax.set_ylim(bottom=bottom)
+    # the top too: setting the bottom alone freezes the top at the first run's, which would
+    # push a later run's larger gain line off the panel
+    top = 2.0 * max(float(np.max(positive)) if positive.size else line, line, bottom)
+    previous = getattr(ax, "_taskspace_range", None)  # several runs share the panel
+    if previous is not None:
+        bottom, top = min(previous[0], bottom), max(previous[1], top)
+    ax._taskspace_range = (bottom, top)  # type: ignore[attr-defined]
+    ax.set_ylim(bottom, top)
 
 
 def run_stability_trace(result: SimulationResult, model, stride: int = 10):
