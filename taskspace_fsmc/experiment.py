@@ -28,6 +28,7 @@ from taskspace_fsmc.errors import InvalidParameterError
 from taskspace_fsmc.io import atomic_write_json
 from taskspace_fsmc.metrics import Metrics, compute_metrics
 from taskspace_fsmc.model import TaskSpaceModel, parse_axes
+from taskspace_fsmc.preview import preview_configurations
 from taskspace_fsmc.references import (
     Circle,
     PointToPoint,
@@ -362,6 +363,8 @@ def prepare(spec: ExperimentSpec) -> Setup:
     path = follow_reference(plant, reference, q0, spec.duration_s) if spec.gains is None \
         else None
     path = path[1::3] if path else None  # ten configurations along the motion
+    if path is not None:  # and, on a redundant arm, where its self-motion takes it
+        path += preview_configurations(estimate, reference, q0, spec.duration_s)
     gains = build_gains(spec, estimate, q0, path, robot.effort_limits)
     notes += effort_notes(plant, [q0, *(path or [])], robot.effort_limits, push_N(spec))
     if start.path_ok is False:

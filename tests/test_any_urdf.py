@@ -378,9 +378,7 @@ def test_a_given_q0_is_used_as_given():
     assert outcome.result.q[0] == pytest.approx(to_configuration(outcome.robot.model, [1.2]))
 
 
-@pytest.mark.xfail(reason="open (issues 12/13): with the plant's effort limits the 2 N m "
-                          "pendulum now falls to the singularity check", strict=False)
-def test_limits_that_cannot_hold_the_push_are_said_up_front(tmp_path):
+def test_limits_that_cannot_hold_the_push_are_said_up_front(tmp_path, capsys):
     weak = tmp_path / "weak.urdf"  # at q = 1.2 rad gravity alone needs 2.28 N m at the hinge
     weak.write_text((FIXTURES / "pendulum.urdf").read_text().replace('effort="30"',
                                                                        'effort="2.0"'))
@@ -390,6 +388,15 @@ def test_limits_that_cannot_hold_the_push_are_said_up_front(tmp_path):
                                    settling_window_s=0.5)).notes  # before the run starts
     # gravity 2.28 N m plus the 5 N push on a 0.5 m rod (2.33 N m) against 2 N m: 231 %
     assert any("effort limits are too low" in n and "231%" in n for n in notes), notes
+    # the run: the saturated plant lets the pendulum fall, which the run reports in one line
+    # after the note, not in a traceback
+    code = main(["simulate", "--robot", str(weak), "--q0", "1.2", "--duration", "1.5",
+                 "--out", str(tmp_path / "run")])
+    err = capsys.readouterr().err
+    assert code != 0 and "Traceback" not in err
+    lines = err.strip().splitlines()
+    assert "effort limits are too low" in lines[0] and "231%" in lines[0], lines
+    assert len(lines) == 2 and "Error: " in lines[1], lines
 
 
 @pytest.mark.slow

@@ -27,11 +27,6 @@ IIWA_Q0 = (0.0, 0.6, 0.0, -1.4, 0.0, 0.9, 0.0)
 #: the arms of the issue's acceptance list, with their start (None: the robot's home)
 ARMS = {"iiwa14": (IIWA, IIWA_Q0), "panda": ("panda", None), "ur5": ("ur5", None),
         "xarm7": ("xarm7", None), "two_link": ("two_link", None)}
-#: The control period of the sub-millimetre check. At 1 kHz the default gains leave the
-#: iiwa14 at 1.5 mm and the xArm7 at 1.0 mm on the axis that carries the 5 N push alone: the
-#: default FSMC boundary layer is bounded below by 4 dt lambda_max(D^-1 K)
-#: (controllers/defaults.py), so |e| ~ gamma / (2 lam) (5 N / K); at 2 kHz gamma halves.
-ACCEPTANCE_DT = {"iiwa14": 5e-4, "xarm7": 5e-4}
 
 
 def test_limits_are_read_from_the_urdf():
@@ -267,16 +262,12 @@ def acceptance(name: str, **spec):
     return outcome, outcome.metrics
 
 
-XARM7_OPEN = pytest.mark.xfail(
-    reason="open (issues 12/13): the stiffened default gains drive the xArm7 past its "
-           "velocity limits with the plant's limits on", strict=False)
-
-
-@pytest.mark.parametrize("name", [pytest.param(n, marks=XARM7_OPEN) if n == "xarm7" else n
-                                  for n in ARMS])
+@pytest.mark.parametrize("name", list(ARMS))
 def test_default_experiment_keeps_every_limit_and_tracks(name):
-    """The issue's acceptance: limits enforced, no joint beyond its limit, error < 1 mm."""
-    outcome, m = acceptance(name, dt_s=ACCEPTANCE_DT.get(name, 1e-3))
+    """The issue's acceptance at the default 1 kHz: limits enforced, no joint beyond its limit,
+    error < 1 mm (the xArm7 diverged here while the default gains were sized on the IK path
+    alone: controllers/defaults.py, preview.py)."""
+    outcome, m = acceptance(name)
     lim = m.limits
     assert lim.enforced and lim.within_limits, lim.violations
     assert min(v for v in lim.min_margin if v is not None) > 0
@@ -286,15 +277,6 @@ def test_default_experiment_keeps_every_limit_and_tracks(name):
     x = limits.positions(outcome.result.q)[:, limits.has_position_limit]
     assert np.all(x > limits.lower[limits.has_position_limit])
     assert np.all(x < limits.upper[limits.has_position_limit])
-
-
-@pytest.mark.parametrize("name", [pytest.param(n, marks=XARM7_OPEN) if n == "xarm7" else n
-                                  for n in sorted(ACCEPTANCE_DT)])
-def test_default_experiment_at_1khz_keeps_every_limit(name):
-    """At the default 1 kHz: every limit kept; the error is the default gains' (see above)."""
-    _, m = acceptance(name)
-    assert m.limits.within_limits, m.limits.violations
-    assert max(m.max_abs_error_after_settling_m) < 2e-3
 
 
 def test_simulate_writes_the_timeseries_and_reports_limits(tmp_path, capsys):

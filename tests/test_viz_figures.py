@@ -116,14 +116,16 @@ def test_every_run_figure_names_axes_and_units(ur5, tmp_path):
     assert all(F.CAPTIONS[key] in text for key in paths)
 
 
-@pytest.mark.xfail(reason="open (issues 13/17): the torque plot draws tau (after the "
-                          "saturation), the test scales u", strict=False)
 def test_limits_are_drawn_when_the_run_comes_near_them(two_link_smc):
     result, model = two_link_smc.result, two_link_smc.plant
     limit = float(model.model.effortLimit[0])  # 2000 N m in the paper arm's URDF
-    near = replace(result, u=result.u / np.abs(result.u).max() * 0.8 * limit)
+    # the plot draws the torque that reached the joints (tau), not the command u
+    near = replace(result, tau=result.tau / np.abs(result.tau).max() * 0.8 * limit)
     fig = F.torque_figure(near, "near the limit", model)
     _drawn(fig)
+    peak = max(np.abs(line.get_ydata()).max() for ax in fig.axes for line in ax.get_lines()
+               if line.get_linestyle() != "--")
+    assert peak == pytest.approx(0.8 * limit)
     for ax in fig.axes:
         dashed = [line for line in ax.get_lines() if line.get_linestyle() == "--"]
         assert sorted(line.get_ydata()[0] for line in dashed) == [-limit, limit]

@@ -1,0 +1,54 @@
+"""The configurations a redundant arm goes through under the controllers, before the run.
+
+A redundant arm's joints are not fixed by the task: the controllers realise the task's
+motion through the dynamically consistent inverse (the motion of least kinetic energy, which
+swings light wrist joints far) and hold the rest with the null-space posture, so the arm
+drifts along its self-motion. Inverse kinematics (workspace.follow_reference) takes the
+Euclidean least-norm path instead and misses that drift: on the xArm7's 10 cm circle the
+wrist roll leaves the IK path by 1.5 rad, where the task inertia is five times lighter in
+one direction, and gains sized on the IK path made the sliding loop's discrete rate
+dt lambda_max(D_x^-1 G) reach 2 (a sign-alternating divergence).
+
+The preview runs the reference on the controller's own model with the computed-torque PD
+and the default posture (controllers.baselines, controllers.base): its task error stays
+below a millimetre, so its null-space motion is that of any task-space controller tracking
+the same reference with the same posture. Measured on the xArm7: within 6 mrad of the
+FSMC run's joints over 4 s.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from taskspace_fsmc.controllers.baselines import ComputedTorquePD
+from taskspace_fsmc.errors import TaskspaceFsmcError
+from taskspace_fsmc.model import TaskSpaceModel
+from taskspace_fsmc.references import Reference
+from taskspace_fsmc.simulation import SimulationSettings, simulate
+
+#: the preview's control period (s): its PD (40 1/s) is slow next to it; 2 ms halves the cost
+PREVIEW_DT_S = 2e-3
+#: configurations kept along the preview
+PREVIEW_SAMPLES = 40
+
+
+def preview_configurations(model: TaskSpaceModel, reference: Reference, q0: np.ndarray,
+                           duration_s: float) -> list[np.ndarray]:
+    """``PREVIEW_SAMPLES`` configurations, evenly spaced in time, of ``model`` following
+    ``reference`` from ``q0`` for ``duration_s`` under the computed-torque PD with the
+    default posture (no disturbance, no limits). Empty for an arm that is not redundant (its
+    joints follow from the task: the IK path has them) and where the preview cannot follow
+    the reference (it stops at a singularity, or diverges)."""
+    if not model.is_redundant:
+        return []
+    q0 = np.asarray(q0, dtype=float)
+    controller = ComputedTorquePD(model, ComputedTorquePD.default_gains(model, q0))
+    dt = min(PREVIEW_DT_S, duration_s)
+    settings = SimulationSettings(duration_s=duration_s, dt_s=dt, ideal_plant=True,
+                                  check_reference=False)
+    try:
+        result = simulate(model, controller, reference, q0=q0, settings=settings)
+    except TaskspaceFsmcError:  # the run's own checks will say what is wrong
+        return []
+    picks = np.linspace(0, len(result.t) - 1, PREVIEW_SAMPLES + 1).round().astype(int)[1:]
+    return [np.array(result.q[k]) for k in picks]
