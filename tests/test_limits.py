@@ -279,6 +279,36 @@ def test_default_experiment_keeps_every_limit_and_tracks(name):
     assert np.all(x < limits.upper[limits.has_position_limit])
 
 
+def sliding_loop_rate(model, gains, configurations, dt=1e-3) -> float:
+    """max over ``configurations`` of dt lambda_max(D_x^-1 (A + 2 K / gamma)): the discrete
+    sliding loop's fastest eigenvalue per tick (it diverges, sign alternating, near 2)."""
+    G = np.asarray(gains.A) + np.diag(2.0 * np.asarray(gains.K) / gains.gamma1)
+    return max(dt * float(np.max(np.abs(np.linalg.eigvals(np.linalg.solve(
+        model.evaluate(q, np.zeros(model.nv)).D_x, G))))) for q in configurations)
+
+
+def test_default_gains_keep_the_sliding_loop_rate_where_the_xarm7_goes():
+    """The xArm7's wrist drifts along its self-motion ~1.5 rad off the inverse-kinematics path,
+    to a task inertia five times lighter in one direction. The defaults bound the loop rate
+    at 0.6 on the estimate over the IK path and the preview (taskspace_fsmc.preview); on the
+    plant (10 % lighter) along the run it stays below 0.7. Sized on the IK path alone, the
+    same run's configurations take it past 1.5 (it diverged at 2)."""
+    from taskspace_fsmc.controllers.defaults import sliding_scales
+    from taskspace_fsmc.experiment import prepare
+    from taskspace_fsmc.workspace import follow_reference
+
+    outcome, m = acceptance("xarm7")
+    setup = prepare(outcome.spec)
+    visited = outcome.result.q[::20]
+    assert sliding_loop_rate(outcome.plant, setup.gains, visited) < 0.7
+    ik_path = follow_reference(setup.plant, setup.reference, setup.start.q, 4.0)[1::3]
+    ik_only = sliding_scales(setup.estimate, setup.start.q, 1e-3, ik_path,
+                             outcome.robot.effort_limits)
+    ik_gains = tf.FSMCGains(lam=ik_only.lam, K=ik_only.K, A=ik_only.A,
+                            gamma1=ik_only.boundary, gamma2=ik_only.boundary)
+    assert sliding_loop_rate(outcome.plant, ik_gains, visited) > 1.5
+
+
 def test_simulate_writes_the_timeseries_and_reports_limits(tmp_path, capsys):
     from taskspace_fsmc.cli import main
 

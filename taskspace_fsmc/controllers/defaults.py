@@ -2,7 +2,11 @@
 
 With D = D_x(q0) (diagonal entries d_i, in kg for position rows and kg m^2 for orientation
 rows), D_k = D_x(q_k) at the configurations along the run's reference (``path``, when
-given) and the control period dt, the defaults put every axis on the same time scales
+given: experiment.prepare passes the inverse-kinematics path and, on a redundant arm, the
+configurations its self-motion takes under the controllers, taskspace_fsmc.preview; the
+xArm7's wrist drifts 1.5 rad off the IK path there, to a task inertia five times lighter,
+and gains sized on the IK path alone diverged) and the control period dt, the defaults put
+every axis on the same time scales
 whatever the arm's size, from a 0.6 kg hobby arm to a 30 kg industrial one. Inside the
 boundary layer the sliding loop is D sdot = -(A + 2 K / gamma) s + Delta f, which the
 control period makes a discrete loop: its fastest eigenvalue (D_k^-1 times the gain) must
