@@ -6,8 +6,8 @@ given: experiment.prepare passes the inverse-kinematics path and, on a redundant
 configurations its self-motion takes under the controllers, taskspace_fsmc.preview; the
 xArm7's wrist drifts 1.5 rad off the IK path there, to a task inertia five times lighter,
 and gains sized on the IK path alone diverged) and the control period dt, the defaults put
-every axis on the same time scales
-whatever the arm's size, from a 0.6 kg hobby arm to a 30 kg industrial one. Inside the
+every axis on the same time scales whatever the arm's size, from a 0.6 kg hobby arm to a
+30 kg industrial one. Inside the
 boundary layer the sliding loop is D sdot = -(A + 2 K / gamma) s + Delta f, which the
 control period makes a discrete loop: its fastest eigenvalue (D_k^-1 times the gain) must
 stay below about 1 / dt. The defaults give it 0.6 / dt on every direction of the task,
