@@ -309,6 +309,26 @@ def test_default_gains_keep_the_sliding_loop_rate_where_the_xarm7_goes():
     assert sliding_loop_rate(outcome.plant, ik_gains, visited) > 1.5
 
 
+def test_the_preview_follows_the_reference_on_redundant_arms_only():
+    from taskspace_fsmc.experiment import prepare
+    from taskspace_fsmc.preview import PREVIEW_SAMPLES, preview_configurations
+
+    setup = prepare(ExperimentSpec(robot="xarm7", duration_s=4.0))
+    configurations = preview_configurations(setup.estimate, setup.reference, setup.start.q,
+                                            4.0)
+    assert len(configurations) == PREVIEW_SAMPLES
+    times = np.linspace(0.0, 4.0, PREVIEW_SAMPLES + 1)[1:]
+    rest = np.zeros(setup.estimate.nv)
+    for t, q in zip(times, configurations, strict=True):  # tracked to < 1 mm (PD 20 rad/s)
+        e, _ = setup.estimate.error(setup.estimate.measure(q, rest), setup.reference.sample(t))
+        assert np.linalg.norm(e) < 1e-3, (t, e)
+    drift = max(np.max(np.abs(q - setup.start.q)) for q in configurations)
+    assert drift > 0.5  # the self-motion that the inverse-kinematics path does not show
+    planar = prepare(ExperimentSpec(robot="two_link", duration_s=2.0))  # 2 joints, 2 axes
+    assert preview_configurations(planar.estimate, planar.reference, planar.start.q,
+                                  2.0) == []
+
+
 def test_simulate_writes_the_timeseries_and_reports_limits(tmp_path, capsys):
     from taskspace_fsmc.cli import main
 
