@@ -27,11 +27,6 @@ IIWA_Q0 = (0.0, 0.6, 0.0, -1.4, 0.0, 0.9, 0.0)
 #: the arms of the issue's acceptance list, with their start (None: the robot's home)
 ARMS = {"iiwa14": (IIWA, IIWA_Q0), "panda": ("panda", None), "ur5": ("ur5", None),
         "xarm7": ("xarm7", None), "two_link": ("two_link", None)}
-#: The control period of the sub-millimetre check. At 1 kHz the default gains leave the
-#: iiwa14 at 1.5 mm and the xArm7 at 1.0 mm on the axis that carries the 5 N push alone: the
-#: default FSMC boundary layer is bounded below by 4 dt lambda_max(D^-1 K)
-#: (controllers/defaults.py), so |e| ~ gamma / (2 lam) (5 N / K); at 2 kHz gamma halves.
-ACCEPTANCE_DT = {"iiwa14": 5e-4, "xarm7": 5e-4}
 
 
 def test_limits_are_read_from_the_urdf():
@@ -267,16 +262,12 @@ def acceptance(name: str, **spec):
     return outcome, outcome.metrics
 
 
-XARM7_OPEN = pytest.mark.xfail(
-    reason="open (issues 12/13): the stiffened default gains drive the xArm7 past its "
-           "velocity limits with the plant's limits on", strict=False)
-
-
-@pytest.mark.parametrize("name", [pytest.param(n, marks=XARM7_OPEN) if n == "xarm7" else n
-                                  for n in ARMS])
+@pytest.mark.parametrize("name", list(ARMS))
 def test_default_experiment_keeps_every_limit_and_tracks(name):
-    """The issue's acceptance: limits enforced, no joint beyond its limit, error < 1 mm."""
-    outcome, m = acceptance(name, dt_s=ACCEPTANCE_DT.get(name, 1e-3))
+    """The issue's acceptance at the default 1 kHz: limits enforced, no joint beyond its limit,
+    error < 1 mm (the xArm7 diverged here while the default gains were sized on the IK path
+    alone: controllers/defaults.py, preview.py)."""
+    outcome, m = acceptance(name)
     lim = m.limits
     assert lim.enforced and lim.within_limits, lim.violations
     assert min(v for v in lim.min_margin if v is not None) > 0
@@ -288,13 +279,54 @@ def test_default_experiment_keeps_every_limit_and_tracks(name):
     assert np.all(x < limits.upper[limits.has_position_limit])
 
 
-@pytest.mark.parametrize("name", [pytest.param(n, marks=XARM7_OPEN) if n == "xarm7" else n
-                                  for n in sorted(ACCEPTANCE_DT)])
-def test_default_experiment_at_1khz_keeps_every_limit(name):
-    """At the default 1 kHz: every limit kept; the error is the default gains' (see above)."""
-    _, m = acceptance(name)
-    assert m.limits.within_limits, m.limits.violations
-    assert max(m.max_abs_error_after_settling_m) < 2e-3
+def sliding_loop_rate(model, gains, configurations, dt=1e-3) -> float:
+    """max over ``configurations`` of dt lambda_max(D_x^-1 (A + 2 K / gamma)): the discrete
+    sliding loop's fastest eigenvalue per tick (it diverges, sign alternating, near 2)."""
+    G = np.asarray(gains.A) + np.diag(2.0 * np.asarray(gains.K) / gains.gamma1)
+    return max(dt * float(np.max(np.abs(np.linalg.eigvals(np.linalg.solve(
+        model.evaluate(q, np.zeros(model.nv)).D_x, G))))) for q in configurations)
+
+
+def test_default_gains_keep_the_sliding_loop_rate_where_the_xarm7_goes():
+    """The xArm7's wrist drifts along its self-motion ~1.5 rad off the inverse-kinematics path,
+    to a task inertia five times lighter in one direction. The defaults bound the loop rate
+    at 0.6 on the estimate over the IK path and the preview (taskspace_fsmc.preview); on the
+    plant (10 % lighter) along the run it stays below 0.7. Sized on the IK path alone, the
+    same run's configurations take it past 1.5 (it diverged at 2)."""
+    from taskspace_fsmc.controllers.defaults import sliding_scales
+    from taskspace_fsmc.experiment import prepare
+    from taskspace_fsmc.workspace import follow_reference
+
+    outcome, m = acceptance("xarm7")
+    setup = prepare(outcome.spec)
+    visited = outcome.result.q[::20]
+    assert sliding_loop_rate(outcome.plant, setup.gains, visited) < 0.7
+    ik_path = follow_reference(setup.plant, setup.reference, setup.start.q, 4.0)[1::3]
+    ik_only = sliding_scales(setup.estimate, setup.start.q, 1e-3, ik_path,
+                             outcome.robot.effort_limits)
+    ik_gains = tf.FSMCGains(lam=ik_only.lam, K=ik_only.K, A=ik_only.A,
+                            gamma1=ik_only.boundary, gamma2=ik_only.boundary)
+    assert sliding_loop_rate(outcome.plant, ik_gains, visited) > 1.5
+
+
+def test_the_preview_follows_the_reference_on_redundant_arms_only():
+    from taskspace_fsmc.experiment import prepare
+    from taskspace_fsmc.preview import PREVIEW_SAMPLES, preview_configurations
+
+    setup = prepare(ExperimentSpec(robot="xarm7", duration_s=4.0))
+    configurations = preview_configurations(setup.estimate, setup.reference, setup.start.q,
+                                            4.0)
+    assert len(configurations) == PREVIEW_SAMPLES
+    times = np.linspace(0.0, 4.0, PREVIEW_SAMPLES + 1)[1:]
+    rest = np.zeros(setup.estimate.nv)
+    for t, q in zip(times, configurations, strict=True):  # tracked to < 1 mm (PD 20 rad/s)
+        e, _ = setup.estimate.error(setup.estimate.measure(q, rest), setup.reference.sample(t))
+        assert np.linalg.norm(e) < 1e-3, (t, e)
+    drift = max(np.max(np.abs(q - setup.start.q)) for q in configurations)
+    assert drift > 0.5  # the self-motion that the inverse-kinematics path does not show
+    planar = prepare(ExperimentSpec(robot="two_link", duration_s=2.0))  # 2 joints, 2 axes
+    assert preview_configurations(planar.estimate, planar.reference, planar.start.q,
+                                  2.0) == []
 
 
 def test_simulate_writes_the_timeseries_and_reports_limits(tmp_path, capsys):
