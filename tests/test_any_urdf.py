@@ -438,3 +438,33 @@ def test_compiled_kernel_computes_partial_orientation_tasks_as_python(robot, tas
                         settings=tf.SimulationSettings(duration_s=1.0), engine=engine)
             for engine in ("python", "compiled")]
     assert np.max(np.abs(runs[0].e - runs[1].e)) < 1e-9
+
+
+@pytest.mark.xfail(strict=True, reason="the kernel's posture still subtracts coordinates "
+                   "(cpp/kernel.cpp); fixed with the next kernel build")
+def test_the_python_engine_holds_the_posture_of_continuous_joints():
+    """kinova: three continuous joints (nq 9, nv 6) on a redundant arm. The posture error is
+    the configuration difference (an angle per continuous joint), so the Python engine runs
+    and agrees with the compiled one."""
+    from taskspace_fsmc.controllers.registry import controller_class
+    from taskspace_fsmc.experiment import (
+        build_disturbance,
+        controller_limits,
+        prepare,
+        simulation_settings,
+    )
+
+    spec = ExperimentSpec(robot=str(TABLE["kinova"]), duration_s=0.3, settling_window_s=0.1)
+    setup = prepare(spec)
+    assert setup.plant.nq == 9 and setup.plant.nv == 6
+    runs = {}
+    for engine in ("python", "compiled"):
+        controller = controller_class(spec.controller)(
+            setup.estimate, setup.gains, **controller_limits(setup.spec, setup.robot))
+        runs[engine] = tf.simulate(setup.plant, controller, setup.reference,
+                                   build_disturbance(setup.spec, setup.plant),
+                                   q0=setup.start.q, settings=simulation_settings(setup.spec),
+                                   engine=engine)
+    scale = np.max(np.abs(runs["compiled"].tau))
+    np.testing.assert_allclose(runs["python"].tau, runs["compiled"].tau, rtol=0,
+                               atol=1e-9 * scale)

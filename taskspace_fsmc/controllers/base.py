@@ -226,7 +226,7 @@ class TaskSpaceController(ABC):
         if self._q_posture is None:
             self._q_posture = np.array(q, dtype=float)
         p = self.posture
-        acc = -p.kp * (q - self._q_posture) - p.kd * qd
+        acc = -p.kp * self.posture_error(q) - p.kd * qd
         if p.limit_gain > 0:
             acc = acc + self.limit_acceleration(q, qd)
         tau0 = terms.M @ acc
@@ -234,6 +234,15 @@ class TaskSpaceController(ABC):
             tau0 = tau0 + terms.h
         Jbar_T = terms.D_x @ terms.Minv_JT.T  # = D_x J M^-1
         return tau0 - terms.J.T @ (Jbar_T @ tau0)
+
+    def posture_error(self, q: np.ndarray) -> np.ndarray:
+        """q - q_posture as a velocity-sized vector: Pinocchio's configuration difference,
+        so a continuous joint's (cos, sin) pair gives its angle difference (nq > nv)."""
+        if self.model.nq == self.model.nv:
+            return q - self._q_posture
+        import pinocchio as pin
+
+        return pin.difference(self.model.model, self._q_posture, q)
 
     def limit_acceleration(self, q: np.ndarray, qd: np.ndarray | None = None) -> np.ndarray:
         """a_limits of :class:`PostureGains`: away from every limit nearer than its zone.
