@@ -15,7 +15,10 @@ Conventions, the same in every figure:
 - torque plots draw the URDF's effort limits and joint plots its position limits (from the
   Pinocchio model's ``effortLimit``, ``lowerPositionLimit`` and ``upperPositionLimit``); a
   limit far outside the data is written in the panel instead of squashing the curve;
-- :data:`CAPTIONS` says, per figure, what to look at.
+- :data:`CAPTIONS` says, per figure, what to look at;
+- curves against time (and the spectrum against frequency) are drawn through their min/max
+  envelope per pixel column (:mod:`taskspace_fsmc.viz.decimate`): the same picture as every
+  sample, so a 60 s run draws about as fast as a 6 s one.
 """
 
 from __future__ import annotations
@@ -31,6 +34,7 @@ from matplotlib.ticker import MaxNLocator, ScalarFormatter
 
 from taskspace_fsmc.io import atomic_write_bytes, atomic_write_text
 from taskspace_fsmc.simulation import SimulationResult
+from taskspace_fsmc.viz.decimate import decimated, pixel_columns
 
 STYLE: dict[str, Any] = {
     "figure.figsize": (7.0, 4.2),
@@ -165,15 +169,17 @@ def per_axis_figure(t, values, labels, ylabel, title, zoom_after: float | None =
         cols = 2 if zoom_after is not None else 1
         fig, axes = new_figure(n, cols, sharex="col", squeeze=False,
                                figsize=(9.0 if cols == 2 else 7.0, 1.9 * n + 0.9))
+        columns = pixel_columns(fig)
         for r in range(n):
             unit_r = ylabel[r] if isinstance(ylabel, list) else ylabel
-            axes[r, 0].plot(t, values[:, r], color=f"C{r % 10}")
+            axes[r, 0].plot(*decimated(t, values[:, r], columns), color=f"C{r % 10}")
             axes[r, 0].set_ylabel(f"{labels[r]}\n{unit_r}")
             if limits is not None:
                 _draw_limits(axes[r, 0], values[:, r], *limits[r], limit_unit, limit_name)
             if zoom_after is not None:
                 mask = t >= zoom_after
-                axes[r, 1].plot(t[mask], values[mask, r], color=f"C{r % 10}")
+                axes[r, 1].plot(*decimated(t[mask], values[mask, r], columns),
+                                color=f"C{r % 10}")
                 axes[r, 1].set_ylabel(unit_r)
                 if r == 0:
                     axes[r, 1].set_title(f"after the settling window, t >= {zoom_after:g} s",
@@ -251,14 +257,15 @@ def error_norm_figure(result: SimulationResult, title: str, settle: float | None
     floor = 1e-6
     with styled():
         fig, ax = new_figure(figsize=(7.0, 3.6))
+        columns = pixel_columns(fig)
         if pos:
             norm = np.linalg.norm(result.e[:, pos], axis=1) * 1e3
             names = ", ".join(axis_label(result.axes[k]) for k in pos)
-            ax.semilogy(result.t, np.maximum(norm, floor), color="C0",
+            ax.semilogy(*decimated(result.t, np.maximum(norm, floor), columns), color="C0",
                         label=f"|e| position ({names}) (mm)")
         if rot:
             norm_r = np.linalg.norm(result.e[:, rot], axis=1) * 1e3
-            ax.semilogy(result.t, np.maximum(norm_r, floor), color="C1",
+            ax.semilogy(*decimated(result.t, np.maximum(norm_r, floor), columns), color="C1",
                         label="|e| orientation (mrad)")
         if tolerance_m is not None:
             ax.axhline(tolerance_m * 1e3, color="0.4", ls=":", lw=1.0,
@@ -327,7 +334,9 @@ def torque_spectrum_figure(result: SimulationResult, title: str, settle: float =
                 x = (u[:, j] - u[:, j].mean()) * window
                 amp = 2 * np.abs(np.fft.rfft(x)) / window.sum()
                 ax = axes[j, 0]
-                ax.semilogy(freqs[1:], np.maximum(amp[1:], 1e-12), color=f"C{j % 10}", lw=0.8)
+                ax.semilogy(*decimated(freqs[1:], np.maximum(amp[1:], 1e-12),
+                                       pixel_columns(fig), log=True),
+                            color=f"C{j % 10}", lw=0.8)
                 ax.set_ylabel(f"|τ {names[j]}|\n(N m)")
                 high = freqs > 10.0  # above the references' frequencies: where chattering is
                 if np.any(high[1:]):
@@ -402,19 +411,21 @@ def stability_figure(traces: dict, gains: dict, axes_names: list[str] | tuple[st
     with styled():
         fig, axes = new_figure(n, 2, sharex=True, squeeze=False,
                                figsize=(10.0, 2.1 * n + 1.4))
+        columns = pixel_columns(fig)
         for c, (label, tr) in enumerate(traces.items()):
             K = np.asarray(gains[label]["K"], dtype=float)
             A = np.asarray(gains[label]["A"], dtype=float)
             half_dd = 0.5 * np.abs(np.diagonal(tr.dDx_dt, axis1=1, axis2=2))
             for i in range(n):
                 lin = not str(names[i]).startswith("rot")
-                axes[i, 0].semilogy(tr.t, np.maximum(np.abs(tr.delta_f[:, i]), 1e-9),
-                                    color=f"C{c}", lw=0.9,
+                axes[i, 0].semilogy(*decimated(tr.t, np.maximum(np.abs(tr.delta_f[:, i]), 1e-9),
+                                               columns), color=f"C{c}", lw=0.9,
                                     label=f"|Δf| {label}" if i == 0 else None)
                 axes[i, 0].axhline(K[i], color=f"C{c}", lw=1.3, dashes=dashes[c % 4],
                                    label=f"K {label} = {K[i]:.3g}")
-                axes[i, 1].semilogy(tr.t, np.maximum(half_dd[:, i], 1e-9), color=f"C{c}",
-                                    lw=0.9, label=f"|dD/dt|/2 {label}" if i == 0 else None)
+                axes[i, 1].semilogy(*decimated(tr.t, np.maximum(half_dd[:, i], 1e-9), columns),
+                                    color=f"C{c}", lw=0.9,
+                                    label=f"|dD/dt|/2 {label}" if i == 0 else None)
                 axes[i, 1].axhline(A[i, i], color=f"C{c}", lw=1.3, dashes=dashes[c % 4],
                                    label=f"A {label} = {A[i, i]:.3g}")
                 axes[i, 0].set_ylabel(f"{names[i]}\n{'(N)' if lin else '(N m)'}")
