@@ -466,7 +466,7 @@ def cmd_simulate(args) -> int:
         summary = write_metrics(outcome, args.out)
         write_timeseries(outcome, args.out)
         write_run_figures(outcome.result, outcome.robot.name, args.out, spec.settling_window_s,
-                          model=outcome.plant)
+                          model=outcome.plant, trace=outcome.stability_trace)
         if args.html is not None:
             from taskspace_fsmc.viz.animation import write_animation
 

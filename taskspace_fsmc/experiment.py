@@ -37,7 +37,7 @@ from taskspace_fsmc.references import (
 )
 from taskspace_fsmc.robots import Robot, check_task, load_robot
 from taskspace_fsmc.simulation import SimulationResult, SimulationSettings, simulate
-from taskspace_fsmc.stability import stability_margins, stability_trace
+from taskspace_fsmc.stability import StabilityTrace, stability_margins, stability_trace
 from taskspace_fsmc.start import StartChoice, choose_start
 from taskspace_fsmc.uncertainty import ModelPerturbation, PlantEffects
 from taskspace_fsmc.validation import choice, finite, flag, number, positive
@@ -157,6 +157,8 @@ class ExperimentOutcome:
     plant_mapping: dict | None = None
     start: StartChoice | None = None
     notes: tuple[str, ...] = ()
+    #: the stability trace of a sliding-mode run (every 10th tick) its margins come from
+    stability_trace: StabilityTrace | None = None
 
 
 def _load(spec: ExperimentSpec, estimated: bool = False) -> Robot:
@@ -390,13 +392,14 @@ def run_experiment(spec: ExperimentSpec, progress: bool = False,
         integrator = MujocoPlant(robot.urdf_path, plant, disturbance, limits=spec.mujoco_limits)
     result = simulate(plant, controller, reference, disturbance, q0=q0, settings=settings,
                       plant_effects=spec.plant_effects, progress=progress, plant=integrator)
-    stability = None
+    stability = trace = None
     if isinstance(gains, SlidingGains):
-        stability = stability_margins(stability_trace(result, plant, gains.lam, stride=10), gains)
+        trace = stability_trace(result, plant, gains.lam, stride=10)
+        stability = stability_margins(trace, gains)
     metrics = compute_metrics(result, settling_window=spec.settling_window_s, stability=stability)
     return ExperimentOutcome(spec, robot, plant, result, metrics,
                              integrator.mapped if integrator is not None else None, start,
-                             setup.notes)
+                             setup.notes, trace)
 
 
 def simulation_settings(spec: ExperimentSpec) -> SimulationSettings:

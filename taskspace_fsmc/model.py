@@ -31,6 +31,7 @@ no jump when the threshold is crossed and D_x stays bounded (by 1 / (2 mu)).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -43,6 +44,7 @@ from taskspace_fsmc.errors import (
     NonFiniteResultError,
     ShapeError,
 )
+from taskspace_fsmc.validation import all_finite
 
 AXIS_INDEX = {"x": 0, "y": 1, "z": 2, "rx": 3, "ry": 4, "rz": 5}
 TASK_AXES = {"position": ("x", "y", "z"), "pose": ("x", "y", "z", "rx", "ry", "rz")}
@@ -129,7 +131,12 @@ class TaskSpaceTerms:
     @property
     def Lambda_inv_condition(self) -> float:
         """Condition number of J M^-1 J^T."""
-        return float(np.linalg.cond(self.J @ self.Minv_JT))
+        # np.linalg.cond's own ratio of singular values, without its wrapper's checks
+        sv = np.linalg.svd(self.J @ self.Minv_JT, compute_uv=False)
+        low = float(sv[-1])
+        if low > 0:
+            return float(sv[0]) / low
+        return math.nan if math.isnan(low) else math.inf  # as np.linalg.cond: singular is inf
 
 
 class TaskSpaceModel:
@@ -163,6 +170,7 @@ class TaskSpaceModel:
             )
         self.model = model
         self.data = model.createData()
+        self._strictly_lower = np.tril_indices(model.nv, -1)
         self.frame = frame
         self.frame_id = model.getFrameId(frame)
         if model.frames[self.frame_id].parentJoint == 0:  # issue 16: J would be zero
@@ -288,8 +296,10 @@ class TaskSpaceModel:
 
     # -- dynamics ---------------------------------------------------------------------------
     def mass_matrix(self, q: np.ndarray) -> np.ndarray:
-        M = pin.crba(self.model, self.data, q)
-        return np.triu(M) + np.triu(M, 1).T  # crba fills the upper triangle only
+        M = pin.crba(self.model, self.data, q).copy()
+        below = self._strictly_lower
+        M[below] = M.T[below]  # crba fills the upper triangle only: mirror it
+        return M
 
     def task_inertia(self, J: np.ndarray, Minv_JT: np.ndarray) -> tuple[np.ndarray, float, float]:
         """(D_x, mu^2, sigma_min(J)): the exact inverse of J M^-1 J^T, damped near singularity."""
@@ -369,6 +379,8 @@ class TaskSpaceModel:
 
 def _check_finite_terms(q: np.ndarray, qd: np.ndarray, **terms: np.ndarray) -> None:
     """Issue 16: finite inputs that overflow (|qd| ~ 1e200) give a named error, not NaN."""
+    if all_finite(*terms.values()):
+        return
     bad = [name for name, value in terms.items() if not np.all(np.isfinite(value))]
     if bad:
         raise NonFiniteResultError(

@@ -23,8 +23,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from taskspace_fsmc.controllers.gains import SlidingGains
+from taskspace_fsmc.errors import InvalidParameterError
 from taskspace_fsmc.model import TaskSpaceModel
 from taskspace_fsmc.simulation import SimulationResult
+from taskspace_fsmc.simulation.settings import ENGINES
 
 
 @dataclass(frozen=True)
@@ -37,10 +39,45 @@ class StabilityTrace:
 
 
 def stability_trace(
-    result: SimulationResult, plant_model: TaskSpaceModel, lam: np.ndarray, stride: int = 1
+    result: SimulationResult, plant_model: TaskSpaceModel, lam: np.ndarray, stride: int = 1,
+    engine: str = "auto",
 ) -> StabilityTrace:
-    """Evaluate Delta f and dD_x/dt along ``result`` with the true model."""
+    """Evaluate Delta f and dD_x/dt along ``result`` with the true model.
+
+    ``engine``: "python" evaluates the terms sample by sample with
+    :meth:`TaskSpaceModel.evaluate` and :meth:`TaskSpaceModel.task_inertia_time_derivative`
+    (the reference); "compiled" has the kernel evaluate the same terms for all samples in one
+    call (``Problem.stability_terms``, equal to round-off: tests/test_stability.py);
+    "auto" (default) is "compiled" when the kernel is built.
+    """
+    from taskspace_fsmc.simulation import compiled
+
+    if engine not in ENGINES:
+        raise InvalidParameterError(f"engine {engine!r} is not known; choose one of {ENGINES}")
+    if engine == "compiled" and not compiled.has_stability_terms():
+        raise InvalidParameterError(
+            f"engine='compiled' needs a compiled kernel with stability_terms "
+            f"({compiled.IMPORT_ERROR or 'this build is older: rebuild the package'})")
     idx = np.arange(0, len(result.t), max(int(stride), 1))
+    if engine == "python" or not compiled.has_stability_terms():
+        return _trace_python(result, plant_model, lam, idx)
+    n = plant_model.n_axes
+    D_x, dD = np.empty((len(idx), n, n)), np.empty((len(idx), n, n))
+    H_x, F_true = np.empty((len(idx), n)), np.empty((len(idx), n))
+    compiled.stability_problem(plant_model).stability_terms(
+        np.ascontiguousarray(result.q[idx]), np.ascontiguousarray(result.qd[idx]),
+        np.ascontiguousarray(result.u[idx]), float(plant_model.damping_threshold),
+        float(plant_model.damping), D_x, H_x, F_true, dD)
+    edot = result.xdot[idx] - result.xdot_d[idx]
+    xddot_r = result.xddot_d[idx] - lam * edot
+    delta_f = (result.F_hat[idx] - np.einsum("kij,kj->ki", D_x, xddot_r) - H_x
+               - result.disturbance[idx]) + (F_true - result.F[idx])
+    return StabilityTrace(result.t[idx], delta_f, dD)
+
+
+def _trace_python(result: SimulationResult, plant_model: TaskSpaceModel, lam: np.ndarray,
+                  idx: np.ndarray) -> StabilityTrace:
+    """The reference: the true model's terms sample by sample."""
     n = plant_model.n_axes
     delta_f = np.empty((len(idx), n))
     dD = np.empty((len(idx), n, n))

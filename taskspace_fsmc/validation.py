@@ -223,3 +223,19 @@ def check_real(
             f"{name} must be a real number in {lb}{low}, {high}{hb}, got {value!r}"
         )
     return v
+
+
+def all_finite(*values: Any) -> bool:
+    """True when every element of every array in ``values`` is finite (None is skipped).
+
+    The hot loops call this every tick, so it sums instead of testing element by element: a
+    sum of finite numbers is finite unless it overflows, and a NaN or infinity makes it NaN
+    or infinite; only then are the elements themselves tested.
+    """
+    total = 0.0
+    for value in values:
+        if value is not None:
+            total += float(np.asarray(value).sum())
+    if math.isfinite(total):
+        return True
+    return all(value is None or bool(np.isfinite(value).all()) for value in values)

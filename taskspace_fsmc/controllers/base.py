@@ -15,7 +15,7 @@ from taskspace_fsmc.errors import (
     NonFiniteResultError,
     ShapeError,
 )
-from taskspace_fsmc.validation import flag
+from taskspace_fsmc.validation import all_finite, flag
 
 if TYPE_CHECKING:  # annotations only: importing the controllers needs no Pinocchio
     from taskspace_fsmc.model import TaskMeasurement, TaskSpaceModel, TaskSpaceTerms
@@ -201,7 +201,7 @@ class TaskSpaceController(ABC):
         command = u
         if self.torque_limit is not None:
             u = np.clip(u, -self.torque_limit, self.torque_limit)
-        if not (np.all(np.isfinite(u)) and np.all(np.isfinite(F))):
+        if not all_finite(u, F):
             raise NonFiniteResultError(
                 f"{type(self).__name__} computed a non-finite command (u = {u}, F = {F}) from "
                 f"finite inputs: the gains or the errors are too large for floating point")
@@ -272,6 +272,8 @@ def _check_finite_inputs(q, qd, measurement: TaskMeasurement, ref: ReferenceSamp
               "measurement.rotation": measurement.rotation,
               "measurement.velocity": measurement.velocity, "reference x": ref.x,
               "reference xdot": ref.xdot, "reference xddot": ref.xddot}
+    if all_finite(*values.values()):
+        return
     for name, value in values.items():
         if value is not None and not np.all(np.isfinite(value)):
             raise NonFiniteError(f"compute(): {name} must be finite, got "

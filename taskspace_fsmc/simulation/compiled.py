@@ -170,6 +170,16 @@ def _problem(plant_model: TaskSpaceModel, estimated_model: TaskSpaceModel):
         float(estimated_model.damping))
 
 
+def has_stability_terms() -> bool:
+    """True when the built kernel has ``Problem.stability_terms`` (an older build has not)."""
+    return _kernel is not None and hasattr(_kernel.Problem, "stability_terms")
+
+
+def stability_problem(plant_model: TaskSpaceModel):
+    """A kernel Problem of the plant alone, for ``Problem.stability_terms`` (true model)."""
+    return _problem(plant_model, plant_model)
+
+
 def _gains_object(cls: type[TaskSpaceController], gains):
     gains_class: Any = cls.gains_class
     if isinstance(gains, dict):

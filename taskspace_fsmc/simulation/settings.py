@@ -17,7 +17,7 @@ from taskspace_fsmc.errors import (
     SingularConfigurationError,
 )
 from taskspace_fsmc.limits import JointLimits
-from taskspace_fsmc.validation import choice, flag, integer, positive
+from taskspace_fsmc.validation import all_finite, choice, flag, integer, positive
 
 INTEGRATORS = ("rk4", "semi-implicit-euler")
 ENGINES = ("auto", "python", "compiled")
@@ -162,7 +162,8 @@ def check_start_within_limits(limits: JointLimits, q0: np.ndarray) -> None:
 
 
 def check_step(t, q, qd, u, e, settings: SimulationSettings) -> None:
-    for name, value in (("q", q), ("qd", qd), ("torque u", u), ("error e", e)):
+    for name, value in (() if all_finite(q, qd, u, e) else
+                        (("q", q), ("qd", qd), ("torque u", u), ("error e", e))):
         if not np.all(np.isfinite(value)):
             raise SimulationDivergedError(
                 f"simulation diverged at t = {t:.4f} s: {name} is not finite ({value})", time=t)
