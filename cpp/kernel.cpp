@@ -921,6 +921,86 @@ std::vector<double> aba_plant(const Problem & p, In1 q, In1 qd, In1 tau) {
   return std::vector<double>(a.data(), a.data() + a.size());
 }
 
+// The true model's terms of the stability conditions (eqs 32-33) at recorded states: what
+// taskspace_fsmc/stability.py's stability_trace evaluates per sample with TaskSpaceModel's
+// evaluate() and task_inertia_time_derivative(), the same calls in the same order, for all
+// samples in one call. Per sample k (rows of q, qd, u): D_x (n x n, damped below
+// `threshold` on sigma_min(J) with `damping` as TaskSpaceModel.task_inertia does), H_x,
+// F_true = D_x (M^-1 J^T)^T u and dD_x/dt = -D_x d(J M^-1 J^T)/dt D_x, symmetrised.
+void stability_terms(const Problem & p, In2 q, In2 qd, In2 u, double threshold, double damping,
+                     Out3 Dx, Out2 Hx, Out2 Ftrue, Out3 dDx) {
+  const size_t N = q.shape(0);
+  const int n = p.n, nv = p.nv, nq = p.nq;
+  if (q.shape(1) != static_cast<size_t>(nq) || qd.shape(0) != N || u.shape(0) != N ||
+      qd.shape(1) != static_cast<size_t>(nv) || u.shape(1) != static_cast<size_t>(nv) ||
+      Dx.shape(0) != N || Hx.shape(0) != N || Ftrue.shape(0) != N || dDx.shape(0) != N ||
+      Dx.shape(1) != static_cast<size_t>(n) || Dx.shape(2) != static_cast<size_t>(n) ||
+      dDx.shape(1) != static_cast<size_t>(n) || dDx.shape(2) != static_cast<size_t>(n) ||
+      Hx.shape(1) != static_cast<size_t>(n) || Ftrue.shape(1) != static_cast<size_t>(n))
+    throw std::invalid_argument("stability_terms: array shapes do not match the problem");
+  Data d(p.plant);
+  Matrix6x J6 = Matrix6x::Zero(6, nv), dJ6 = Matrix6x::Zero(6, nv);
+  MatrixXd J(n, nv), Jdot(n, nv), M(nv, nv), X(nv, n), lam(n, n), D(n, n), L2(n, n),
+      gram(n, n), Mdot(nv, nv), lam_dot(n, n), dD(n, n);
+  const MatrixXd eye = MatrixXd::Identity(n, n);
+  VectorXd qk(nq), vk(nv), uk(nv), h(nv), jdqd(n), zero = VectorXd::Zero(nv);
+  Eigen::SelfAdjointEigenSolver<MatrixXd> eig(n);
+  Eigen::LLT<MatrixXd> llM;
+  Eigen::PartialPivLU<MatrixXd> luL;
+  nb::gil_scoped_release release;
+  for (size_t k = 0; k < N; ++k) {
+    qk = Map<const VectorXd>(q.data() + k * nq, nq);
+    vk = Map<const VectorXd>(qd.data() + k * nv, nv);
+    uk = Map<const VectorXd>(u.data() + k * nv, nv);
+    // evaluate(): kinematics with qdd = 0 (Jdot qd), the Jacobian, M, h
+    pinocchio::forwardKinematics(p.plant, d, CRef(qk), CRef(vk), CRef(zero));
+    pinocchio::updateFramePlacement(p.plant, d, p.fid_plant);
+    const auto acc =
+        pinocchio::getFrameClassicalAcceleration(p.plant, d, p.fid_plant, kWorld).toVector();
+    for (int i = 0; i < n; ++i) jdqd[i] = acc[p.rows[i]];
+    pinocchio::computeJointJacobians(p.plant, d);
+    J6.setZero();
+    pinocchio::getFrameJacobian(p.plant, d, p.fid_plant, kWorld, J6);
+    for (int i = 0; i < n; ++i) J.row(i) = J6.row(p.rows[i]);
+    pinocchio::crba(p.plant, d, CRef(qk));
+    M = d.M;
+    M.triangularView<Eigen::StrictlyLower>() = M.transpose();
+    h = pinocchio::nonLinearEffects(p.plant, d, CRef(qk), CRef(vk));
+    llM.compute(M);
+    X = J.transpose();
+    llM.solveInPlace(X);  // M^-1 J^T
+    lam.noalias() = J * X;
+    lam = 0.5 * (lam + lam.transpose()).eval();
+    if (sigma_min(eig, gram, J) >= threshold) {
+      luL.compute(lam);
+      D = luL.solve(eye);
+    } else {
+      const double ratio = sigma_min(eig, gram, J) / threshold;
+      const double scale = lam.trace() / n;
+      L2.noalias() = lam * lam;
+      L2.diagonal().array() += damping * (1.0 - ratio * ratio) * scale * scale;
+      luL.compute(L2);
+      D = luL.solve(lam);
+      D = 0.5 * (D + D.transpose()).eval();
+    }
+    Map<RowMat>(Dx.data() + k * n * n, n, n) = D;
+    Map<VectorXd>(Hx.data() + k * n, n) = D * (X.transpose() * h - jdqd);
+    Map<VectorXd>(Ftrue.data() + k * n, n) = D * (X.transpose() * uk);
+    // task_inertia_time_derivative(): Jdot from the Jacobians' time variation, Mdot = C + C^T
+    pinocchio::computeJointJacobiansTimeVariation(p.plant, d, CRef(qk), CRef(vk));
+    dJ6.setZero();
+    pinocchio::getFrameJacobianTimeVariation(p.plant, d, p.fid_plant, kWorld, dJ6);
+    for (int i = 0; i < n; ++i) Jdot.row(i) = dJ6.row(p.rows[i]);
+    Mdot = pinocchio::computeCoriolisMatrix(p.plant, d, CRef(qk), CRef(vk));
+    Mdot = (Mdot + Mdot.transpose()).eval();
+    lam_dot.noalias() = Jdot * X;
+    lam_dot.noalias() += X.transpose() * Jdot.transpose();
+    lam_dot.noalias() -= X.transpose() * Mdot * X;
+    dD.noalias() = -D * lam_dot * D;
+    Map<RowMat>(dDx.data() + k * n * n, n, n) = 0.5 * (dD + dD.transpose());
+  }
+}
+
 nb::list names(const char * const * table, int count) {
   nb::list out;
   for (int i = 0; i < count; ++i) out.append(nb::str(table[i]));
@@ -960,5 +1040,6 @@ NB_MODULE(_kernel, m) {
       .def("run", &run)
       .def("floor_us", &floor_us)
       .def("floor_full_us", &floor_full_us)
-      .def("aba", &aba_plant);
+      .def("aba", &aba_plant)
+      .def("stability_terms", &stability_terms);
 }
