@@ -162,3 +162,16 @@ def test_axis_names_are_the_same_everywhere():
     assert [F.axis_label(a) for a in ("x", "y", "z", "rx", "ry", "rz")] == [
         "world x", "world y", "world z", "rot x", "rot y", "rot z"]
     assert tf.__name__ == "taskspace_fsmc"
+
+
+def test_figures_drawn_in_two_processes_are_those_drawn_in_one(two_link_smc, tmp_path):
+    """write_run_figures' forked half writes the very PNGs this process would."""
+    result, model = two_link_smc.result, two_link_smc.plant
+    one = F.write_run_figures(result, "two_link", tmp_path / "one", 0.5, model=model,
+                              parallel=False)
+    two = F.write_run_figures(result, "two_link", tmp_path / "two", 0.5, model=model)
+    assert set(one) == set(two) and len(one) == 10
+    for key in one:
+        assert one[key].read_bytes() == two[key].read_bytes(), key
+    assert (tmp_path / "one" / "figures.md").read_text() == \
+        (tmp_path / "two" / "figures.md").read_text()

@@ -473,6 +473,31 @@ def run_stability_trace(result: SimulationResult, model, stride: int = 10):
     return stability_trace(result, model, np.asarray(gains["lam"], dtype=float), stride=stride)
 
 
+def figure_builders(result: SimulationResult, name: str, settle: float, model=None,
+                    trace=None, tolerance_m: float | None = None) -> dict[str, Any]:
+    """{key: a function drawing that figure of the run}, for :func:`run_figures`."""
+    builders: dict[str, Any] = {
+        "trajectory": lambda: trajectory_figure(result, f"{name}: desired and actual"),
+        "errors": lambda: error_figure(result, f"{name}: tracking error", settle),
+        "error_norm": lambda: error_norm_figure(result, f"{name}: tracking error norm", settle,
+                                                tolerance_m),
+        "torques": lambda: torque_figure(result, f"{name}: joint torques", model),
+        "joints": lambda: joint_figure(result, f"{name}: joint positions", model),
+        "torque_spectrum": lambda: torque_spectrum_figure(
+            result, f"{name}: torque spectrum after {settle:g} s", settle, model),
+        "disturbance": lambda: disturbance_figure(result, f"{name}: disturbance"),
+        "phase": lambda: phase_figure(result, f"{name}: phase portrait"),
+    }
+    if np.any(result.s):  # controllers without a sliding variable record zeros
+        builders["sliding"] = lambda: sliding_figure(result, f"{name}: sliding variable", settle)
+    if trace is None:
+        trace = run_stability_trace(result, model)
+    if trace is not None:
+        builders["stability"] = lambda: stability_figure(
+            {name: trace}, {name: result.gains}, [axis_label(a) for a in result.axes])
+    return builders
+
+
 def run_figures(result: SimulationResult, name: str, settle: float, model=None,
                 trace=None, tolerance_m: float | None = None) -> dict[str, Figure]:
     """The figures of one run, {key: Figure}; keys as in :data:`CAPTIONS`.
@@ -480,39 +505,63 @@ def run_figures(result: SimulationResult, name: str, settle: float, model=None,
     ``model`` (the plant's TaskSpaceModel) names the joints, draws their limits and gives
     the stability trace when ``trace`` is None.
     """
-    figures = {
-        "trajectory": trajectory_figure(result, f"{name}: desired and actual"),
-        "errors": error_figure(result, f"{name}: tracking error", settle),
-        "error_norm": error_norm_figure(result, f"{name}: tracking error norm", settle,
-                                        tolerance_m),
-        "torques": torque_figure(result, f"{name}: joint torques", model),
-        "joints": joint_figure(result, f"{name}: joint positions", model),
-        "torque_spectrum": torque_spectrum_figure(
-            result, f"{name}: torque spectrum after {settle:g} s", settle, model),
-        "disturbance": disturbance_figure(result, f"{name}: disturbance"),
-        "phase": phase_figure(result, f"{name}: phase portrait"),
-    }
-    if np.any(result.s):  # controllers without a sliding variable record zeros
-        figures["sliding"] = sliding_figure(result, f"{name}: sliding variable", settle)
-    if trace is None:
-        trace = run_stability_trace(result, model)
-    if trace is not None:
-        figures["stability"] = stability_figure({name: trace}, {name: result.gains},
-                                                [axis_label(a) for a in result.axes])
-    return figures
+    builders = figure_builders(result, name, settle, model, trace, tolerance_m)
+    return {key: build() for key, build in builders.items()}
+
+
+#: relative time to draw and save each figure (a 60 s run; matplotlib's ticks, text and
+#: layout dominate), to share them between two processes
+_DRAW_COST = {"stability": 3.0, "torque_spectrum": 1.3, "errors": 1.0, "sliding": 1.0,
+              "error_norm": 0.9, "torques": 0.7, "joints": 0.7, "trajectory": 0.6,
+              "phase": 0.5, "disturbance": 0.45}
+
+
+def _share(keys: list[str]) -> tuple[list[str], list[str]]:
+    """Two lists of keys of about equal drawing cost (largest first, to the lighter one)."""
+    groups: tuple[list[str], list[str]] = ([], [])
+    load = [0.0, 0.0]
+    for key in sorted(keys, key=lambda k: -_DRAW_COST.get(k, 1.0)):
+        i = int(load[1] < load[0])
+        groups[i].append(key)
+        load[i] += _DRAW_COST.get(key, 1.0)
+    return groups
+
+
+def _draw_and_save(builders: dict[str, Any], keys: list[str], out: Path) -> None:
+    for key in keys:
+        save(builders[key](), out / f"{key}.png")
 
 
 def write_run_figures(result: SimulationResult, name: str, out_dir: str | Path,
-                      settle: float, model=None, trace=None) -> dict[str, Path]:
+                      settle: float, model=None, trace=None,
+                      parallel: bool = True) -> dict[str, Path]:
     """Write the figures of one run as PNGs, and figures.md: each with its caption.
 
-    Returns {key: path}. See :func:`run_figures` for ``model`` and ``trace``.
+    Returns {key: path}. See :func:`run_figures` for ``model`` and ``trace``. With
+    ``parallel`` (default) and two or more cores, a forked process draws about half of the
+    figures while this one draws the rest (matplotlib holds the GIL, so threads would not
+    help); where fork is not available, or the child fails, this process draws them all.
     """
+    import multiprocessing as mp
+    import os
+
     out = Path(out_dir)
-    figures = run_figures(result, name, settle, model, trace)
-    paths = {key: save(fig, out / f"{key}.png") for key, fig in figures.items()}
+    builders = figure_builders(result, name, settle, model, trace)
+    mine, theirs = list(builders), []
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else 1
+    child = None
+    if parallel and cores > 1 and len(mine) > 1 and "fork" in mp.get_all_start_methods():
+        mine, theirs = _share(mine)
+        child = mp.get_context("fork").Process(target=_draw_and_save,
+                                               args=(builders, theirs, out), daemon=True)
+        child.start()
+    _draw_and_save(builders, mine, out)
+    if child is not None:
+        child.join()
+        if child.exitcode != 0:  # draw them here: a real error is then raised here
+            _draw_and_save(builders, theirs, out)
     lines = [f"# Figures of {name}", ""]
-    for key in figures:
+    for key in builders:
         lines += [f"![{key}]({key}.png)", "", f"*{key}.png*: {CAPTIONS[key]}", ""]
     atomic_write_text(out / "figures.md", "\n".join(lines))
-    return paths
+    return {key: out / f"{key}.png" for key in builders}
