@@ -109,7 +109,8 @@ def stability_margins(trace: StabilityTrace, gains: SlidingGains) -> dict:
     k_margin = np.asarray(gains.K) - max_df
     a_margin = np.diag(A) - diag / 2
     min_eig_a = float(np.linalg.eigvalsh(A_sym).min())
-    min_eig_full = float(min(np.linalg.eigvalsh(A_sym - 0.5 * D).min() for D in trace.dDx_dt))
+    # one batched call over the samples (eigvalsh of each A - dD_x/dt / 2)
+    min_eig_full = float(np.linalg.eigvalsh(A_sym[None] - 0.5 * trace.dDx_dt).min())
     return {
         "max_abs_delta_f_N": max_df.tolist(),
         "K_margin_N": k_margin.tolist(),
