@@ -23,6 +23,10 @@ class Disturbance(ABC):
     def __call__(self, t: float) -> np.ndarray:
         """T_dx(t) (N)."""
 
+    def sample_grid(self, times: np.ndarray) -> np.ndarray:
+        """T_dx at each of ``times``, (len(times), dim); a subclass may vectorise it."""
+        return np.array([self(t) for t in np.asarray(times, dtype=float).tolist()])
+
     def describe(self) -> dict:
         return {"type": type(self).__name__}
 
@@ -95,6 +99,21 @@ class ChallengingDisturbance(Disturbance):
         if 0.0 <= tau <= 1.0:
             window = 0.5 * (1 - np.cos(2 * np.pi * tau))
             d += self.burst_amp * window * np.sin(2 * np.pi * self.burst_freq * t)
+        return d
+
+    def sample_grid(self, times: np.ndarray) -> np.ndarray:
+        """:meth:`__call__` at every time at once, the same operations elementwise."""
+        t = np.asarray(times, dtype=float)[:, None]
+        i = np.arange(self.dim)[None, :]
+        d = np.full((t.shape[0], self.dim), self.base)
+        d += np.where(t >= self.t_step_up, self.step_up, 0.0)
+        d -= np.where(t >= self.t_step_down, self.step_down, 0.0)
+        d += self.sin_amp * np.sin(2 * np.pi * self.sin_freq * t + i * self.phase_step)
+        tau = (t - self.t_burst) / self.burst_len
+        burst = (tau >= 0.0) & (tau <= 1.0)
+        window = 0.5 * (1 - np.cos(2 * np.pi * tau))
+        d += np.where(burst, self.burst_amp * window * np.sin(2 * np.pi * self.burst_freq * t),
+                      0.0)
         return d
 
     def describe(self) -> dict:

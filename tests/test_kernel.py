@@ -324,3 +324,19 @@ def test_ideal_plant_matches_python_and_enforces_nothing():
     lim = tf.compute_metrics(expected, settling_window=0.5).limits
     assert not lim.enforced and not lim.within_limits
     assert min(m for m in lim.min_margin if m is not None) < 0  # beyond a limit: no stop
+
+
+def test_vectorised_disturbance_samples_equal_the_calls():
+    """ChallengingDisturbance.sample_grid: the kernel's stage-time samples, as the Python
+    engine's per-call values (the same operations elementwise; 1e-12 N allows a libm that
+    rounds a vector sin differently)."""
+    from taskspace_fsmc.disturbances import ChallengingDisturbance
+    from taskspace_fsmc.simulation.compiled import _stage_times, sample_disturbance
+
+    d = ChallengingDisturbance(dim=3)
+    settings = tf.SimulationSettings(duration_s=8.0)
+    times = _stage_times(settings).reshape(-1)
+    expected = np.array([d(t) for t in times.tolist()])
+    np.testing.assert_allclose(sample_disturbance(d, settings, 3), expected, rtol=0,
+                               atol=1e-12)
+    assert np.ptp(expected[(times > 7.0) & (times < 7.6)]) > 40  # the burst is in the grid

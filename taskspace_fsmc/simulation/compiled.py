@@ -237,9 +237,9 @@ def sample_disturbance(disturbance: Disturbance, settings: SimulationSettings,
         value = np.asarray(disturbance(0.0), dtype=float)
         _check_dim(value, n_axes)
         return np.broadcast_to(value, (len(times), n_axes)).copy()
-    out = np.empty((len(times), n_axes))
-    for i, t in enumerate(times.tolist()):
-        out[i] = disturbance(t)
+    out = np.asarray(disturbance.sample_grid(times), dtype=float)  # vectorised where it can
+    if out.shape != (len(times), n_axes):
+        raise ShapeError(f"disturbance gives shape {out.shape[1:]}, the task has {n_axes} axes")
     return out
 
 
