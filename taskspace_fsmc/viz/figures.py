@@ -547,7 +547,7 @@ def write_run_figures(result: SimulationResult, name: str, out_dir: str | Path,
 
     out = Path(out_dir)
     builders = figure_builders(result, name, settle, model, trace)
-    mine, theirs = list(builders), []
+    mine, theirs = list(builders), list[str]()
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else 1
     child = None
     if parallel and cores > 1 and len(mine) > 1 and "fork" in mp.get_all_start_methods():
