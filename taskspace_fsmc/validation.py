@@ -228,14 +228,15 @@ def check_real(
 def all_finite(*values: Any) -> bool:
     """True when every element of every array in ``values`` is finite (None is skipped).
 
-    The hot loops call this every tick, so it sums instead of testing element by element: a
-    sum of finite numbers is finite unless it overflows, and a NaN or infinity makes it NaN
-    or infinite; only then are the elements themselves tested.
+    The hot loops call this every tick, so it sums all elements in one call instead of
+    testing array by array: a sum of finite numbers is finite unless it overflows, and a NaN
+    or infinity makes it NaN or infinite; only then are the elements themselves tested.
     """
-    total = 0.0
-    for value in values:
-        if value is not None:
-            total += float(np.asarray(value).sum())
-    if math.isfinite(total):
-        return True
+    present = [value.ravel() if isinstance(value, np.ndarray) else np.ravel(value)
+               for value in values if value is not None]
+    try:  # Python's sum, not numpy's: no RuntimeWarning on overflow or inf - inf
+        if not present or math.isfinite(math.fsum(np.concatenate(present).tolist())):
+            return True
+    except (OverflowError, ValueError):  # fsum's words for an overflow and for inf - inf
+        pass
     return all(value is None or bool(np.isfinite(value).all()) for value in values)
