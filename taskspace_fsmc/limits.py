@@ -29,6 +29,7 @@ upper have stops; continuous joints and joints without ``<limit>`` have none.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -93,9 +94,12 @@ class JointLimits:
         """(nv,) bool: the joint has a position stop."""
         return self.q_index >= 0
 
-    @property
+    @functools.cached_property
     def stops(self) -> list[tuple[int, int, float, float]]:
-        """(velocity index, configuration index, lower, upper) of every joint with a stop."""
+        """(velocity index, configuration index, lower, upper) of every joint with a stop.
+
+        Built once (the loops read it every tick); the arrays it comes from are not changed.
+        """
         return [(int(v), int(self.q_index[v]), float(self.lower[v]), float(self.upper[v]))
                 for v in np.nonzero(self.has_position_limit)[0]]
 

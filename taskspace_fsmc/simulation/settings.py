@@ -167,13 +167,14 @@ def check_step(t, q, qd, u, e, settings: SimulationSettings) -> None:
         if not np.all(np.isfinite(value)):
             raise SimulationDivergedError(
                 f"simulation diverged at t = {t:.4f} s: {name} is not finite ({value})", time=t)
-    if np.max(np.abs(qd)) > settings.max_joint_velocity:
+    fastest, worst = float(np.abs(qd).max()), float(np.abs(e).max())
+    if fastest > settings.max_joint_velocity:
         raise SimulationDivergedError(
-            f"simulation diverged at t = {t:.4f} s: |qd| = {np.max(np.abs(qd)):.3g} rad/s "
+            f"simulation diverged at t = {t:.4f} s: |qd| = {fastest:.3g} rad/s "
             f"exceeds max_joint_velocity = {settings.max_joint_velocity:g}", time=t)
-    if np.max(np.abs(e)) > settings.max_error:
+    if worst > settings.max_error:
         raise SimulationDivergedError(
-            f"simulation diverged at t = {t:.4f} s: tracking error {np.abs(e).max():.3g} m "
+            f"simulation diverged at t = {t:.4f} s: tracking error {worst:.3g} m "
             f"exceeds max_error = {settings.max_error:g} m", time=t)
 
 
