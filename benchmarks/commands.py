@@ -94,9 +94,10 @@ def idiomatic_experiment(arm: str, duration: float) -> float:
                                        setup.start.q, duration))
 
 
-def simulate_rows(duration: float, work: Path) -> list[Row]:
+def simulate_rows(duration: float, work: Path, arms: list[str]) -> list[Row]:
     rows = []
-    for arm, target in SIMULATE_TARGETS.items():
+    for arm in arms:
+        target = SIMULATE_TARGETS[arm]
         wall = run_cli(["simulate", "--robot", arm, "--duration", f"{duration:g}",
                         "--out", str(work / f"simulate-{arm}")])
         base = idiomatic_experiment(arm, duration)
@@ -190,6 +191,8 @@ def main(argv: list[str] | None = None) -> int:
                         help="tune's rollouts (default 1000, quick 60)")
     parser.add_argument("--only", default="simulate,engine,tune,help",
                         help="comma-separated groups to run (default all)")
+    parser.add_argument("--arms", default=",".join(SIMULATE_TARGETS),
+                        help="arms of the simulate rows (default two_link,ur5,panda)")
     args = parser.parse_args(argv)
     if not kernel.available():
         raise SystemExit(f"the compiled kernel is not built: {kernel.IMPORT_ERROR}")
@@ -201,7 +204,7 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory(prefix="bench-commands-") as tmp:
         work = Path(tmp)
         if "simulate" in groups:
-            rows += simulate_rows(duration, work)
+            rows += simulate_rows(duration, work, args.arms.split(","))
         if "engine" in groups:
             rows += python_engine_rows(engine_duration)
         if "tune" in groups:
