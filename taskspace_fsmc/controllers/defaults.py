@@ -48,7 +48,6 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
-import pinocchio as pin
 
 if TYPE_CHECKING:  # annotations only: importing the controllers needs no Pinocchio
     from taskspace_fsmc.model import TaskSpaceModel
@@ -132,12 +131,20 @@ def _limits(effort_limits) -> np.ndarray:
     return np.where(np.isfinite(limits) & (limits > 0), limits, np.inf)
 
 
+def _gravity(model: TaskSpaceModel, q: np.ndarray) -> np.ndarray:
+    """g(q) (N m). Pinocchio is imported here, not with the module: the command line's
+    --help lists the controllers without loading it."""
+    import pinocchio as pin
+
+    return pin.computeGeneralizedGravity(model.model, model.data, q)
+
+
 def _fit_effort(model: TaskSpaceModel, configurations, d, kappa, limits) -> float:
     """The largest kappa <= ``kappa`` whose switching torque plus gravity fits the limits
     (K = max(kappa d, need) keeps each axis' need whatever it gives)."""
     for q in configurations:
         J = model.jacobian(q)
-        room = limits - np.abs(pin.computeGeneralizedGravity(model.model, model.data, q))
+        room = limits - np.abs(_gravity(model, q))
         per_d = np.abs(J.T) @ d  # torque per unit kappa
         with np.errstate(divide="ignore", invalid="ignore"):
             cap = np.where(per_d > 0, room / per_d, np.inf)
@@ -154,7 +161,7 @@ def effort_notes(model: TaskSpaceModel, configurations, effort_limits,
     push = np.array([0.0 if a.startswith("r") else push_N for a in model.axes])
     worst = 0.0
     for q in configurations:
-        g = np.abs(pin.computeGeneralizedGravity(model.model, model.data, q))
+        g = np.abs(_gravity(model, q))
         need = np.abs(model.jacobian(q).T) @ push + g
         worst = max(worst, float(np.max(need / limits)))
     if worst <= 1.0:
