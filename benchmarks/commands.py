@@ -124,8 +124,9 @@ def python_engine_rows(duration: float) -> list[Row]:
     return rows
 
 
-def batch_floor_per_rollout() -> float:
-    """Seconds per rollout of one population of tune's own compiled plan on 2 threads.
+def batch_floor_per_rollout() -> tuple[float, float]:
+    """Seconds per rollout of one population of tune's own compiled plan on 2 threads, and
+    on 1 thread (their ratio says whether both cores were free).
 
     The plan is the one ``tune`` runs on the paper's arm (Step 3's scenario, the effort
     clip), its gains Table III's with K spread over +-20 %.
@@ -136,7 +137,9 @@ def batch_floor_per_rollout() -> float:
     gains = FSMCGains(**paper.TABLE_III)
     batch = [replace(gains, K=np.asarray(gains.K) * f)
              for f in np.linspace(0.8, 1.2, POPULATION)]
-    return min(timed(lambda: plan.run(batch, threads=2)) for _ in range(2)) / POPULATION
+    two = min(timed(lambda: plan.run(batch, threads=2)) for _ in range(2)) / POPULATION
+    one = timed(lambda: plan.run(batch[:4], threads=1)) / 4
+    return two, one
 
 
 def tune_rows(budget: int, work: Path) -> list[Row]:
@@ -145,7 +148,8 @@ def tune_rows(budget: int, work: Path) -> list[Row]:
     loop = json.loads((out / "tuning.json").read_text())["wall_time_s"]
     nfev = json.loads((out / "tuning.json").read_text())["nfev"]
     rollout_s = PaperScenario().duration_s
-    floor = budget * batch_floor_per_rollout()
+    per_rollout, per_rollout_1 = batch_floor_per_rollout()
+    floor = budget * per_rollout
     return [
         Row(f"tune --budget {budget} (paper arm, {rollout_s:g} s): <= 1.3x the batch floor",
             f"{wall:.2f} s", f"{floor:.2f} s", wall / floor, wall / floor <= 1.3),
@@ -153,6 +157,9 @@ def tune_rows(budget: int, work: Path) -> list[Row]:
             loop / floor, True),
         Row("  and the rest (imports, stability bounds, outputs)", f"{wall - loop:.2f} s", "-",
             (wall - loop) / floor, True),
+        Row("  floor per rollout, 1 thread / 2 threads (2: both cores free)",
+            f"{per_rollout_1 * 1e3:.0f} ms", f"{per_rollout * 1e3:.0f} ms",
+            per_rollout_1 / per_rollout, True),
     ]
 
 
