@@ -464,9 +464,10 @@ def cmd_simulate(args) -> int:
                                  notify=lambda text: print(f"taskspace-fsmc: note: {text}",
                                                            file=sys.stderr))
         summary = write_metrics(outcome, args.out)
-        write_timeseries(outcome, args.out)
+        # the time series is compressed while a forked process draws half of the figures
         write_run_figures(outcome.result, outcome.robot.name, args.out, spec.settling_window_s,
-                          model=outcome.plant, trace=outcome.stability_trace)
+                          model=outcome.plant, trace=outcome.stability_trace,
+                          alongside=lambda: write_timeseries(outcome, args.out))
         if args.html is not None:
             from taskspace_fsmc.viz.animation import write_animation
 

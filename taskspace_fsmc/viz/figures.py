@@ -534,13 +534,15 @@ def _draw_and_save(builders: dict[str, Any], keys: list[str], out: Path) -> None
 
 def write_run_figures(result: SimulationResult, name: str, out_dir: str | Path,
                       settle: float, model=None, trace=None,
-                      parallel: bool = True) -> dict[str, Path]:
+                      parallel: bool = True, alongside=None) -> dict[str, Path]:
     """Write the figures of one run as PNGs, and figures.md: each with its caption.
 
     Returns {key: path}. See :func:`run_figures` for ``model`` and ``trace``. With
     ``parallel`` (default) and two or more cores, a forked process draws about half of the
     figures while this one draws the rest (matplotlib holds the GIL, so threads would not
     help); where fork is not available, or the child fails, this process draws them all.
+    ``alongside``: a function of no arguments (other output of the command, e.g. writing
+    the time series) run in this process while the forked one draws, else before drawing.
     """
     import multiprocessing as mp
     import os
@@ -551,15 +553,19 @@ def write_run_figures(result: SimulationResult, name: str, out_dir: str | Path,
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else 1
     child = None
     if parallel and cores > 1 and len(mine) > 1 and "fork" in mp.get_all_start_methods():
-        mine, theirs = _share(mine)
+        theirs, mine = _share(mine)  # the child takes the heavier half: this one has more
         child = mp.get_context("fork").Process(target=_draw_and_save,
                                                args=(builders, theirs, out), daemon=True)
         child.start()
-    _draw_and_save(builders, mine, out)
-    if child is not None:
-        child.join()
-        if child.exitcode != 0:  # draw them here: a real error is then raised here
-            _draw_and_save(builders, theirs, out)
+    try:
+        if alongside is not None:
+            alongside()
+        _draw_and_save(builders, mine, out)
+    finally:
+        if child is not None:
+            child.join()
+    if child is not None and child.exitcode != 0:  # drawn here: a real error is raised here
+        _draw_and_save(builders, theirs, out)
     lines = [f"# Figures of {name}", ""]
     for key in builders:
         lines += [f"![{key}]({key}.png)", "", f"*{key}.png*: {CAPTIONS[key]}", ""]
