@@ -170,6 +170,16 @@ def _problem(plant_model: TaskSpaceModel, estimated_model: TaskSpaceModel):
         float(estimated_model.damping))
 
 
+def has_stability_terms() -> bool:
+    """True when the built kernel has ``Problem.stability_terms`` (an older build has not)."""
+    return _kernel is not None and hasattr(_kernel.Problem, "stability_terms")
+
+
+def stability_problem(plant_model: TaskSpaceModel):
+    """A kernel Problem of the plant alone, for ``Problem.stability_terms`` (true model)."""
+    return _problem(plant_model, plant_model)
+
+
 def _gains_object(cls: type[TaskSpaceController], gains):
     gains_class: Any = cls.gains_class
     if isinstance(gains, dict):
@@ -227,9 +237,9 @@ def sample_disturbance(disturbance: Disturbance, settings: SimulationSettings,
         value = np.asarray(disturbance(0.0), dtype=float)
         _check_dim(value, n_axes)
         return np.broadcast_to(value, (len(times), n_axes)).copy()
-    out = np.empty((len(times), n_axes))
-    for i, t in enumerate(times.tolist()):
-        out[i] = disturbance(t)
+    out = np.asarray(disturbance.sample_grid(times), dtype=float)  # vectorised where it can
+    if out.shape != (len(times), n_axes):
+        raise ShapeError(f"disturbance gives shape {out.shape[1:]}, the task has {n_axes} axes")
     return out
 
 

@@ -15,7 +15,10 @@ Conventions, the same in every figure:
 - torque plots draw the URDF's effort limits and joint plots its position limits (from the
   Pinocchio model's ``effortLimit``, ``lowerPositionLimit`` and ``upperPositionLimit``); a
   limit far outside the data is written in the panel instead of squashing the curve;
-- :data:`CAPTIONS` says, per figure, what to look at.
+- :data:`CAPTIONS` says, per figure, what to look at;
+- curves against time (and the spectrum against frequency) are drawn through their min/max
+  envelope per pixel column (:mod:`taskspace_fsmc.viz.decimate`): the same picture as every
+  sample, so a 60 s run draws about as fast as a 6 s one.
 """
 
 from __future__ import annotations
@@ -31,6 +34,7 @@ from matplotlib.ticker import MaxNLocator, ScalarFormatter
 
 from taskspace_fsmc.io import atomic_write_bytes, atomic_write_text
 from taskspace_fsmc.simulation import SimulationResult
+from taskspace_fsmc.viz.decimate import decimated, pixel_columns
 
 STYLE: dict[str, Any] = {
     "figure.figsize": (7.0, 4.2),
@@ -165,15 +169,17 @@ def per_axis_figure(t, values, labels, ylabel, title, zoom_after: float | None =
         cols = 2 if zoom_after is not None else 1
         fig, axes = new_figure(n, cols, sharex="col", squeeze=False,
                                figsize=(9.0 if cols == 2 else 7.0, 1.9 * n + 0.9))
+        columns = pixel_columns(fig)
         for r in range(n):
             unit_r = ylabel[r] if isinstance(ylabel, list) else ylabel
-            axes[r, 0].plot(t, values[:, r], color=f"C{r % 10}")
+            axes[r, 0].plot(*decimated(t, values[:, r], columns), color=f"C{r % 10}")
             axes[r, 0].set_ylabel(f"{labels[r]}\n{unit_r}")
             if limits is not None:
                 _draw_limits(axes[r, 0], values[:, r], *limits[r], limit_unit, limit_name)
             if zoom_after is not None:
                 mask = t >= zoom_after
-                axes[r, 1].plot(t[mask], values[mask, r], color=f"C{r % 10}")
+                axes[r, 1].plot(*decimated(t[mask], values[mask, r], columns),
+                                color=f"C{r % 10}")
                 axes[r, 1].set_ylabel(unit_r)
                 if r == 0:
                     axes[r, 1].set_title(f"after the settling window, t >= {zoom_after:g} s",
@@ -251,14 +257,15 @@ def error_norm_figure(result: SimulationResult, title: str, settle: float | None
     floor = 1e-6
     with styled():
         fig, ax = new_figure(figsize=(7.0, 3.6))
+        columns = pixel_columns(fig)
         if pos:
             norm = np.linalg.norm(result.e[:, pos], axis=1) * 1e3
             names = ", ".join(axis_label(result.axes[k]) for k in pos)
-            ax.semilogy(result.t, np.maximum(norm, floor), color="C0",
+            ax.semilogy(*decimated(result.t, np.maximum(norm, floor), columns), color="C0",
                         label=f"|e| position ({names}) (mm)")
         if rot:
             norm_r = np.linalg.norm(result.e[:, rot], axis=1) * 1e3
-            ax.semilogy(result.t, np.maximum(norm_r, floor), color="C1",
+            ax.semilogy(*decimated(result.t, np.maximum(norm_r, floor), columns), color="C1",
                         label="|e| orientation (mrad)")
         if tolerance_m is not None:
             ax.axhline(tolerance_m * 1e3, color="0.4", ls=":", lw=1.0,
@@ -327,7 +334,9 @@ def torque_spectrum_figure(result: SimulationResult, title: str, settle: float =
                 x = (u[:, j] - u[:, j].mean()) * window
                 amp = 2 * np.abs(np.fft.rfft(x)) / window.sum()
                 ax = axes[j, 0]
-                ax.semilogy(freqs[1:], np.maximum(amp[1:], 1e-12), color=f"C{j % 10}", lw=0.8)
+                ax.semilogy(*decimated(freqs[1:], np.maximum(amp[1:], 1e-12),
+                                       pixel_columns(fig), log=True),
+                            color=f"C{j % 10}", lw=0.8)
                 ax.set_ylabel(f"|τ {names[j]}|\n(N m)")
                 high = freqs > 10.0  # above the references' frequencies: where chattering is
                 if np.any(high[1:]):
@@ -402,19 +411,21 @@ def stability_figure(traces: dict, gains: dict, axes_names: list[str] | tuple[st
     with styled():
         fig, axes = new_figure(n, 2, sharex=True, squeeze=False,
                                figsize=(10.0, 2.1 * n + 1.4))
+        columns = pixel_columns(fig)
         for c, (label, tr) in enumerate(traces.items()):
             K = np.asarray(gains[label]["K"], dtype=float)
             A = np.asarray(gains[label]["A"], dtype=float)
             half_dd = 0.5 * np.abs(np.diagonal(tr.dDx_dt, axis1=1, axis2=2))
             for i in range(n):
                 lin = not str(names[i]).startswith("rot")
-                axes[i, 0].semilogy(tr.t, np.maximum(np.abs(tr.delta_f[:, i]), 1e-9),
-                                    color=f"C{c}", lw=0.9,
+                axes[i, 0].semilogy(*decimated(tr.t, np.maximum(np.abs(tr.delta_f[:, i]), 1e-9),
+                                               columns), color=f"C{c}", lw=0.9,
                                     label=f"|Δf| {label}" if i == 0 else None)
                 axes[i, 0].axhline(K[i], color=f"C{c}", lw=1.3, dashes=dashes[c % 4],
                                    label=f"K {label} = {K[i]:.3g}")
-                axes[i, 1].semilogy(tr.t, np.maximum(half_dd[:, i], 1e-9), color=f"C{c}",
-                                    lw=0.9, label=f"|dD/dt|/2 {label}" if i == 0 else None)
+                axes[i, 1].semilogy(*decimated(tr.t, np.maximum(half_dd[:, i], 1e-9), columns),
+                                    color=f"C{c}", lw=0.9,
+                                    label=f"|dD/dt|/2 {label}" if i == 0 else None)
                 axes[i, 1].axhline(A[i, i], color=f"C{c}", lw=1.3, dashes=dashes[c % 4],
                                    label=f"A {label} = {A[i, i]:.3g}")
                 axes[i, 0].set_ylabel(f"{names[i]}\n{'(N)' if lin else '(N m)'}")
@@ -466,6 +477,31 @@ def run_stability_trace(result: SimulationResult, model, stride: int = 10):
     return stability_trace(result, model, np.asarray(gains["lam"], dtype=float), stride=stride)
 
 
+def figure_builders(result: SimulationResult, name: str, settle: float, model=None,
+                    trace=None, tolerance_m: float | None = None) -> dict[str, Any]:
+    """{key: a function drawing that figure of the run}, for :func:`run_figures`."""
+    builders: dict[str, Any] = {
+        "trajectory": lambda: trajectory_figure(result, f"{name}: desired and actual"),
+        "errors": lambda: error_figure(result, f"{name}: tracking error", settle),
+        "error_norm": lambda: error_norm_figure(result, f"{name}: tracking error norm", settle,
+                                                tolerance_m),
+        "torques": lambda: torque_figure(result, f"{name}: joint torques", model),
+        "joints": lambda: joint_figure(result, f"{name}: joint positions", model),
+        "torque_spectrum": lambda: torque_spectrum_figure(
+            result, f"{name}: torque spectrum after {settle:g} s", settle, model),
+        "disturbance": lambda: disturbance_figure(result, f"{name}: disturbance"),
+        "phase": lambda: phase_figure(result, f"{name}: phase portrait"),
+    }
+    if np.any(result.s):  # controllers without a sliding variable record zeros
+        builders["sliding"] = lambda: sliding_figure(result, f"{name}: sliding variable", settle)
+    if trace is None:
+        trace = run_stability_trace(result, model)
+    if trace is not None:
+        builders["stability"] = lambda: stability_figure(
+            {name: trace}, {name: result.gains}, [axis_label(a) for a in result.axes])
+    return builders
+
+
 def run_figures(result: SimulationResult, name: str, settle: float, model=None,
                 trace=None, tolerance_m: float | None = None) -> dict[str, Figure]:
     """The figures of one run, {key: Figure}; keys as in :data:`CAPTIONS`.
@@ -473,39 +509,69 @@ def run_figures(result: SimulationResult, name: str, settle: float, model=None,
     ``model`` (the plant's TaskSpaceModel) names the joints, draws their limits and gives
     the stability trace when ``trace`` is None.
     """
-    figures = {
-        "trajectory": trajectory_figure(result, f"{name}: desired and actual"),
-        "errors": error_figure(result, f"{name}: tracking error", settle),
-        "error_norm": error_norm_figure(result, f"{name}: tracking error norm", settle,
-                                        tolerance_m),
-        "torques": torque_figure(result, f"{name}: joint torques", model),
-        "joints": joint_figure(result, f"{name}: joint positions", model),
-        "torque_spectrum": torque_spectrum_figure(
-            result, f"{name}: torque spectrum after {settle:g} s", settle, model),
-        "disturbance": disturbance_figure(result, f"{name}: disturbance"),
-        "phase": phase_figure(result, f"{name}: phase portrait"),
-    }
-    if np.any(result.s):  # controllers without a sliding variable record zeros
-        figures["sliding"] = sliding_figure(result, f"{name}: sliding variable", settle)
-    if trace is None:
-        trace = run_stability_trace(result, model)
-    if trace is not None:
-        figures["stability"] = stability_figure({name: trace}, {name: result.gains},
-                                                [axis_label(a) for a in result.axes])
-    return figures
+    builders = figure_builders(result, name, settle, model, trace, tolerance_m)
+    return {key: build() for key, build in builders.items()}
+
+
+#: relative time to draw and save each figure (a 60 s run; matplotlib's ticks, text and
+#: layout dominate), to share them between two processes
+_DRAW_COST = {"stability": 3.0, "torque_spectrum": 1.3, "errors": 1.0, "sliding": 1.0,
+              "error_norm": 0.9, "torques": 0.7, "joints": 0.7, "trajectory": 0.6,
+              "phase": 0.5, "disturbance": 0.45}
+
+
+def _share(keys: list[str]) -> tuple[list[str], list[str]]:
+    """Two lists of keys of about equal drawing cost (largest first, to the lighter one)."""
+    groups: tuple[list[str], list[str]] = ([], [])
+    load = [0.0, 0.0]
+    for key in sorted(keys, key=lambda k: -_DRAW_COST.get(k, 1.0)):
+        i = int(load[1] < load[0])
+        groups[i].append(key)
+        load[i] += _DRAW_COST.get(key, 1.0)
+    return groups
+
+
+def _draw_and_save(builders: dict[str, Any], keys: list[str], out: Path) -> None:
+    for key in keys:
+        save(builders[key](), out / f"{key}.png")
 
 
 def write_run_figures(result: SimulationResult, name: str, out_dir: str | Path,
-                      settle: float, model=None, trace=None) -> dict[str, Path]:
+                      settle: float, model=None, trace=None,
+                      parallel: bool = True, alongside=None) -> dict[str, Path]:
     """Write the figures of one run as PNGs, and figures.md: each with its caption.
 
-    Returns {key: path}. See :func:`run_figures` for ``model`` and ``trace``.
+    Returns {key: path}. See :func:`run_figures` for ``model`` and ``trace``. With
+    ``parallel`` (default) and two or more cores, a forked process draws about half of the
+    figures while this one draws the rest (matplotlib holds the GIL, so threads would not
+    help); where fork is not available, or the child fails, this process draws them all.
+    ``alongside``: a function of no arguments (other output of the command, e.g. writing
+    the time series) run in this process while the forked one draws, else before drawing.
     """
+    import multiprocessing as mp
+    import os
+
     out = Path(out_dir)
-    figures = run_figures(result, name, settle, model, trace)
-    paths = {key: save(fig, out / f"{key}.png") for key, fig in figures.items()}
+    builders = figure_builders(result, name, settle, model, trace)
+    mine, theirs = list(builders), list[str]()
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else 1
+    child = None
+    if parallel and cores > 1 and len(mine) > 1 and "fork" in mp.get_all_start_methods():
+        theirs, mine = _share(mine)  # the child takes the heavier half: this one has more
+        child = mp.get_context("fork").Process(target=_draw_and_save,
+                                               args=(builders, theirs, out), daemon=True)
+        child.start()
+    try:
+        if alongside is not None:
+            alongside()
+        _draw_and_save(builders, mine, out)
+    finally:
+        if child is not None:
+            child.join()
+    if child is not None and child.exitcode != 0:  # drawn here: a real error is raised here
+        _draw_and_save(builders, theirs, out)
     lines = [f"# Figures of {name}", ""]
-    for key in figures:
+    for key in builders:
         lines += [f"![{key}]({key}.png)", "", f"*{key}.png*: {CAPTIONS[key]}", ""]
     atomic_write_text(out / "figures.md", "\n".join(lines))
-    return paths
+    return {key: out / f"{key}.png" for key in builders}
