@@ -626,7 +626,12 @@ void run_one(const Problem & p, const Inputs & in, int b) {
     w.tau_null.setZero();
     if (redundant) {
       const double kp = S[S_posture_kp], kd = S[S_posture_kd];
-      for (int i = 0; i < nv; ++i) w.acc0[i] = -kp * (w.q[i] - q_posture[i]) - kd * w.qd[i];
+      if (nq == nv) {  // bit for bit the Python q - q_posture
+        for (int i = 0; i < nv; ++i) w.acc0[i] = -kp * (w.q[i] - q_posture[i]) - kd * w.qd[i];
+      } else {  // continuous joints: an angle per (cos, sin) pair (posture_error in Python)
+        pinocchio::difference(p.est, q_posture, w.q, w.acc0);
+        w.acc0 = -kp * w.acc0 - kd * w.qd;
+      }
       const double gain = S[S_limit_gain];
       if (gain > 0) {  // TaskSpaceController.limit_acceleration
         w.la.setZero();

@@ -440,8 +440,6 @@ def test_compiled_kernel_computes_partial_orientation_tasks_as_python(robot, tas
     assert np.max(np.abs(runs[0].e - runs[1].e)) < 1e-9
 
 
-@pytest.mark.xfail(strict=True, reason="the kernel's posture still subtracts coordinates "
-                   "(cpp/kernel.cpp); fixed with the next kernel build")
 def test_the_python_engine_holds_the_posture_of_continuous_joints():
     """kinova: three continuous joints (nq 9, nv 6) on a redundant arm. The posture error is
     the configuration difference (an angle per continuous joint), so the Python engine runs

@@ -248,7 +248,8 @@ def metrics_agree(got: dict, expected: dict, tol: float) -> None:
             continue
         if key == "limits":
             for k, v in value.items():
-                if isinstance(v, (bool, str)) or v is None or k in ("joint_names", "violations"):
+                if isinstance(v, (bool, str)) or v is None or k in ("joint_names", "violations",
+                                                                      "position_units"):
                     assert got[key][k] == v, k
                     continue
                 g = [np.nan if x is None else x for x in got[key][k]]
