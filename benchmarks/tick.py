@@ -2,19 +2,23 @@
 
 Rows, per arm (Panda: 7-DOF redundant, UR5: 6-DOF), FSMC with the default gains and posture:
 
-- ``ControlLoop`` tick: ``loop(q, qd, t)``, everything included (checks, reference, model
-  terms, control law, limits).
+- ``Python tick``: ``loop(q, qd, t)`` with ``engine="python"``, everything included (checks,
+  reference, model terms, control law, limits).
+- ``compiled tick``: the same call with ``engine="compiled"`` (one C++ call: the same checks,
+  the reference sampled in C++, the rollout kernel's law), held to at most twice
+  ``computeAllTerms``.
 - ``idiomatic step``: the control part of the loop a user writes first
   (benchmarks/rollout.py's ``baseline_loop``: forward kinematics of the plant, the
   estimate's terms, the FSMC law), the baseline the Python tick is held to.
 - ``Circle.sample``: the reference at one time.
-- ``computeAllTerms``: one Python-bound ``pinocchio.computeAllTerms``, the floor a compiled
-  tick is held to (at most twice it).
+- ``computeAllTerms``: one Python-bound ``pinocchio.computeAllTerms`` on the same model, the
+  floor the compiled tick is held to (at most twice it).
 
-Each is timed per call over ``--ticks`` calls (default 100,000 for the tick, fewer for the
-cheap rows) and reported as p50 / p99 / p99.9 / max in microseconds, plus the ratios the
-targets are stated in. The states visited are those of a closed-loop run (the arm moving on
-its default circle), so branches (damping, fuzzy regions) are exercised as in use.
+Each is timed per call over ``--ticks`` calls (default 100,000; a quarter of that for the
+idiomatic step and ``Circle.sample``) and reported as p50 / p99 / p99.9 / max in
+microseconds, plus the ratios the targets are stated in. The states visited are those of a
+closed-loop run (the arm moving on its default circle), so branches (damping, fuzzy regions)
+are exercised as in use.
 
 Usage::
 
@@ -32,12 +36,13 @@ import pinocchio as pin
 
 import taskspace_fsmc as tf
 from taskspace_fsmc import experiment
+from taskspace_fsmc.simulation import compiled
 from taskspace_fsmc.simulation.python_loop import Plant
 
 
 def visited_states(arm: str, n: int) -> tuple[tf.ControlLoop, np.ndarray, np.ndarray]:
-    """The loop and n states of its own closed-loop run (repeated if n exceeds the run)."""
-    loop = tf.ControlLoop.from_defaults(arm, duration_s=4.0)
+    """The Python loop and n states of its own closed-loop run (repeated if n exceeds it)."""
+    loop = tf.ControlLoop.from_defaults(arm, duration_s=4.0, engine="python")
     spec = experiment.ExperimentSpec(robot=arm, duration_s=4.0)
     robot, plant_model, _ = experiment.build_models(spec)
     plant = Plant(plant_model, experiment.build_disturbance(spec, plant_model))
@@ -94,17 +99,21 @@ def idiomatic_step(loop: tf.ControlLoop):
     return step
 
 
-def measure(loop: tf.ControlLoop, step, qs: np.ndarray, qds: np.ndarray, data,
-            ticks: int) -> dict[str, np.ndarray]:
-    """The four rows of the table for one arm."""
+def measure(loop: tf.ControlLoop, fast: tf.ControlLoop | None, step, qs: np.ndarray,
+            qds: np.ndarray, data, ticks: int) -> dict[str, np.ndarray]:
+    """The rows of the table for one arm (``fast``: the compiled loop, None if not built)."""
     model = loop.controller.model.model
-    return {
-        "ControlLoop tick": timed(lambda k: loop(qs[k], qds[k], (k + 1) * loop.dt), ticks),
-        "idiomatic step": timed(lambda k: step(qs[k], qds[k], k * loop.dt), ticks),
+    rows = {
+        "Python tick": timed(lambda k: loop(qs[k], qds[k], (k + 1) * loop.dt), ticks),
+        "idiomatic step": timed(lambda k: step(qs[k], qds[k], k * loop.dt), ticks // 4),
         "Circle.sample": timed(lambda k: loop.reference.sample(k * loop.dt), ticks // 4),
         "computeAllTerms": timed(lambda k: pin.computeAllTerms(model, data, qs[k], qds[k]),
-                                 ticks // 4),
+                                 ticks),
     }
+    if fast is not None:
+        fast.reset()
+        rows["compiled tick"] = timed(lambda k: fast(qs[k], qds[k], (k + 1) * fast.dt), ticks)
+    return rows
 
 
 def stats(us: np.ndarray) -> str:
@@ -124,15 +133,22 @@ def main(argv: list[str] | None = None) -> int:
         data = loop.controller.model.model.createData()
         step = idiomatic_step(loop)
         loop.reset()
-        rows = measure(loop, step, qs, qds, data, args.ticks)
+        fast = None
+        if compiled.available():
+            fast = tf.ControlLoop.from_defaults(arm, duration_s=4.0, engine="compiled")
+        rows = measure(loop, fast, step, qs, qds, data, args.ticks)
         for name, us in rows.items():
             print(f"{arm:6s} {name:18s} {stats(us)}")
-        tick, base = np.median(rows["ControlLoop tick"]), np.median(rows["idiomatic step"])
+        tick, base = np.median(rows["Python tick"]), np.median(rows["idiomatic step"])
         floor = np.median(rows["computeAllTerms"])
         print(f"{arm:6s} Python tick / idiomatic step = {tick / base:.2f} (target <= 1); "
-              f"Circle.sample p50 {np.median(rows['Circle.sample']):.1f} us (target < 5); "
-              f"tick / computeAllTerms = {tick / floor:.1f} (compiled target <= 2: the "
-              f"compiled tick is not built yet)")
+              f"Circle.sample p50 {np.median(rows['Circle.sample']):.1f} us (target < 5)")
+        if fast is None:
+            print(f"{arm:6s} compiled tick: the kernel is not built ({compiled.IMPORT_ERROR})")
+        else:
+            ratio = np.median(rows["compiled tick"]) / floor
+            print(f"{arm:6s} compiled tick / computeAllTerms = {ratio:.2f} (target <= 2, "
+                  f"medians; the Python tick's is {tick / floor:.1f})")
     return 0
 
 

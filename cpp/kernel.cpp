@@ -31,6 +31,7 @@
 #include <cmath>
 #include <cstdint>
 #include <limits>
+#include <sstream>
 #include <stdexcept>
 #include <string>
 #include <thread>
@@ -316,6 +317,8 @@ struct Work {
   Eigen::JacobiSVD<MatrixXd> svd_l;
   Eigen::SelfAdjointEigenSolver<MatrixXd> eig;
   MatrixXd gram;
+  VectorXd u_loop;  // Tick: the command after the loop's own limits
+  double mu2 = 0.0, sigma_est = 0.0;  // of the last control_step
   VectorXd a1, a2, a3, a4, v2, v3, v4, q2, q3, q4, qn, qdn, dq;
   Eigen::LLT<MatrixXd> llM;  // M is SPD; numpy's LU and this differ by round-off only
   Eigen::PartialPivLU<MatrixXd> luL;
@@ -423,16 +426,208 @@ void apply_stops(const Problem & p, Work & w, const Inputs & in) {
   }
 }
 
-void run_one(const Problem & p, const Inputs & in, int b) {
-  Work w(p);
-  const double * g = in.gains + static_cast<size_t>(b) * in.P;
-  const int n = p.n, nq = p.nq, nv = p.nv;
-  const GainLayout & gl = in.gl;
+// The controller of one run, read only: its law, one gain set (kGainFields), the settings
+// vector (kSettingNames: dt, the posture task, anti-windup), the optional limits (null: none)
+// and the joint limits of its own model (kJointLimitFields, the avoidance zones).
+struct LawParams {
+  int law;
+  const double * gains;
+  const double * settings;
+  const double * torque_limit;       // nv
+  const double * force_limit;        // n
+  const double * torque_rate_limit;  // nv, N m/s
+  const double * limits;             // (nv, LW)
+  GainLayout gl;
+  JointLimitLayout jl;
+};
+
+// What the controller carries from one tick to the next besides Work's z, e_prev and u_last
+// (TaskSpaceController's _clipped, the first tick, the posture it holds).
+struct LawState {
+  bool first = true;
+  bool clipped_prev = false;
+  VectorXd q_posture;
+};
+
+// One tick of a task-space controller (TaskSpaceController.compute with the measurement and
+// the reference sample given): the model terms of the estimated model at (w.q, w.qd), the
+// error, the law, the force limit, the null-space posture with the joint-limit avoidance, the
+// torque limit and the torque-rate limit. The one implementation of the laws: the rollout
+// (run_one) and the per-tick controller (Tick) both call it. `meas` null: the measurement is
+// the estimated model's own (TaskSpaceModel.measure), read from its kinematics pass.
+// Writes w.u (the command), w.u_cmd (before the torque limits), w.F, w.s, w.Fhat, w.tau_null,
+// w.e, w.edot, w.z, w.lam_raw, w.mu2 and w.sigma_est; st carries what the next tick needs.
+void control_step(const Problem & p, Work & w, const LawParams & c, LawState & st,
+                  const Measurement * measured, const double * xr, const double * xdr,
+                  const double * xddr, const double * Rr) {
+  const int n = p.n, nv = p.nv;
+  const double * S = c.settings;
+  const double dt = S[S_dt];
+  const bool redundant = nv > n;
+  const bool anti_windup = S[S_anti_windup] != 0;
+  const GainLayout & gl = c.gl;
+  const double * g = c.gains;
   Map<const VectorXd> lam(g + gl[G_lam], n), K(g + gl[G_K], n);
   Map<const VectorXd> kp(g + gl[G_kp], n), kd(g + gl[G_kd], n);
   Map<const VectorXd> windup_decay(g + gl[G_windup_decay], n);
   w.A = Map<const RowMat>(g + gl[G_A], n, n);  // row-major
   const double gamma1 = g[gl[G_gamma1]], gamma2 = g[gl[G_gamma2]], phi = g[gl[G_phi]];
+  auto ctrl_limit = [&](int v, int field) {
+    return c.limits[static_cast<size_t>(v) * c.jl.width() + c.jl[field]];
+  };
+  // controller terms on the estimated model (TaskSpaceModel.evaluate)
+  pinocchio::forwardKinematics(p.est, w.de, CRef(w.q), CRef(w.qd), CRef(w.zero));
+  const pinocchio::SE3 & oMf_est = pinocchio::updateFramePlacement(p.est, w.de, p.fid_est);
+  Measurement own;
+  if (!measured) {  // TaskSpaceModel.measure: the velocities of this pass are its own
+    own.pos = oMf_est.translation();
+    own.R = oMf_est.rotation();
+    own.vel = pinocchio::getFrameVelocity(p.est, w.de, p.fid_est, kWorld).toVector();
+  }
+  const Measurement & meas = measured ? *measured : own;
+  const Eigen::Matrix<double, 6, 1> acc =
+      pinocchio::getFrameClassicalAcceleration(p.est, w.de, p.fid_est, kWorld).toVector();
+  for (int i = 0; i < n; ++i) w.jdqd[i] = acc[p.rows[i]];
+  pinocchio::computeJointJacobians(p.est, w.de);  // oMi of the pass above
+  w.J6.setZero();
+  pinocchio::getFrameJacobian(p.est, w.de, p.fid_est, kWorld, w.J6);
+  for (int i = 0; i < n; ++i) w.J.row(i) = w.J6.row(p.rows[i]);
+  pinocchio::crba(p.est, w.de, CRef(w.q));
+  w.M = w.de.M;
+  w.M.triangularView<Eigen::StrictlyLower>() = w.M.transpose();
+  w.h = pinocchio::nonLinearEffects(p.est, w.de, CRef(w.q), CRef(w.qd));
+  w.llM.compute(w.M);
+  w.MinvJT = w.J.transpose();
+  w.llM.solveInPlace(w.MinvJT);
+  // task_inertia: exact inverse, damped below the threshold on sigma_min(J)
+  w.lam_raw.noalias() = w.J * w.MinvJT;
+  w.lam = 0.5 * (w.lam_raw + w.lam_raw.transpose());
+  const double sigma_est = w.sigma_est = sigma_min(w.eig, w.gram, w.J);
+  double & mu2 = w.mu2;
+  mu2 = 0.0;
+  if (sigma_est >= p.damping_threshold) {
+    w.luL.compute(w.lam);
+    w.D = w.luL.solve(w.eye);
+  } else {
+    const double ratio = sigma_est / p.damping_threshold;
+    const double scale = w.lam.trace() / n;
+    mu2 = p.damping * (1.0 - ratio * ratio) * scale * scale;
+    w.L2.noalias() = w.lam * w.lam;
+    w.L2.diagonal().array() += mu2;
+    w.luL.compute(w.L2);
+    w.Dd = w.luL.solve(w.lam);
+    w.D = 0.5 * (w.Dd + w.Dd.transpose());
+  }
+  // H_x = D_x (J M^-1 h - Jdot qd)
+  w.rhs.noalias() = w.MinvJT.transpose() * w.h;
+  w.rhs -= w.jdqd;
+  w.Hx.noalias() = w.D * w.rhs;
+  const VectorXd & Hx = w.Hx;
+
+  // error from the measurement (TaskSpaceModel.error)
+    for (int i : p.lin) w.e[i] = meas.pos[p.rows[i]] - xr[i];
+  if (!p.rot.empty()) {
+    const Eigen::Matrix3d Rd = Map<const Eigen::Matrix<double, 3, 3, Eigen::RowMajor>>(Rr);
+    const Eigen::Matrix3d RRdT = meas.R * Rd.transpose();
+    const Eigen::Vector3d er = pinocchio::log3(RRdT);
+    for (int i : p.rot) w.e[i] = er[p.rows[i] - 3];
+  }
+  for (int i = 0; i < n; ++i) w.edot[i] = meas.vel[p.rows[i]] - xdr[i];
+  // saturation-aware switching (TaskSpaceController.compute): the error offset z
+  if (anti_windup) {
+    if (st.clipped_prev && !st.first) {
+      for (int i = 0; i < n; ++i) w.z[i] = w.z[i] + (w.e[i] - w.e_prev[i]);
+    } else {
+      for (int i = 0; i < n; ++i) w.z[i] = w.z[i] * windup_decay[i];
+    }
+  }
+  w.e_prev = w.e;
+  for (int i = 0; i < n; ++i) w.ec[i] = w.e[i] - w.z[i];
+
+  // task force
+  VectorXd & Fhat = w.Fhat;
+  if (c.law == LAW_computed_torque_pd) {
+    for (int i = 0; i < n; ++i) w.tmp[i] = xddr[i] - kd[i] * w.edot[i] - kp[i] * w.ec[i];
+    w.F.noalias() = w.D * w.tmp;
+    w.F += Hx;
+    Fhat = w.F;
+    w.s.setZero();
+  } else {
+    for (int i = 0; i < n; ++i) {
+      w.s[i] = w.edot[i] + lam[i] * w.ec[i];
+      w.tmp[i] = xddr[i] - lam[i] * w.edot[i];
+    }
+    Fhat.noalias() = w.D * w.tmp;
+    Fhat += Hx;
+    VectorXd & sw = w.sw;
+    for (int i = 0; i < n; ++i) {
+      if (c.law == LAW_sliding_sign) sw[i] = sgn(w.s[i]);
+      else if (c.law == LAW_sliding_fuzzy) sw[i] = fuzzy_switch(w.s[i], gamma1, gamma2);
+      else sw[i] = std::clamp(w.s[i] / phi, -1.0, 1.0);
+    }
+    w.y.noalias() = w.A * w.s;
+    for (int i = 0; i < n; ++i) w.F[i] = (Fhat[i] - K[i] * sw[i]) - w.y[i];
+  }
+  if (c.force_limit)
+    for (int i = 0; i < n; ++i)
+      w.F[i] = std::clamp(w.F[i], -c.force_limit[i], c.force_limit[i]);
+  w.u.noalias() = w.J.transpose() * w.F;
+  w.tau_null.setZero();
+  if (redundant) {
+    const double kp = S[S_posture_kp], kd = S[S_posture_kd];
+    for (int i = 0; i < nv; ++i) w.acc0[i] = -kp * (w.q[i] - st.q_posture[i]) - kd * w.qd[i];
+    const double gain = S[S_limit_gain];
+    if (gain > 0) {  // TaskSpaceController.limit_acceleration
+      w.la.setZero();
+      for (int v = 0; v < nv; ++v) {
+        const int iq = static_cast<int>(ctrl_limit(v, L_q_index));
+        if (iq < 0) continue;
+        const double rho = ctrl_limit(v, L_zone);
+        const double qdv = w.qd[v];
+        double d = w.q[iq] - ctrl_limit(v, L_lower);
+        if (d < rho) {
+          const double dd = std::max(d, 0.05 * rho);
+          w.la[v] += gain * rho * (1.0 / dd - 1.0 / rho);
+          if (qdv < 0) w.la[v] += qdv * qdv / (2.0 * dd);
+        }
+        d = ctrl_limit(v, L_upper) - w.q[iq];
+        if (d < rho) {
+          const double dd = std::max(d, 0.05 * rho);
+          w.la[v] -= gain * rho * (1.0 / dd - 1.0 / rho);
+          if (qdv > 0) w.la[v] -= qdv * qdv / (2.0 * dd);
+        }
+      }
+      for (int i = 0; i < nv; ++i) w.acc0[i] = w.acc0[i] + w.la[i];
+    }
+    w.tau0.noalias() = w.M * w.acc0;
+    if (S[S_posture_compensate] != 0) w.tau0 += w.h;
+    w.JbarT.noalias() = w.D * w.MinvJT.transpose();
+    w.y.noalias() = w.JbarT * w.tau0;
+    w.tau_null = w.tau0;
+    w.tau_null.noalias() -= w.J.transpose() * w.y;
+    w.u += w.tau_null;
+  }
+  w.u_cmd = w.u;
+  if (c.torque_limit)
+    for (int i = 0; i < nv; ++i)
+      w.u[i] = std::clamp(w.u[i], -c.torque_limit[i], c.torque_limit[i]);
+  if (c.torque_rate_limit && !st.first)
+    for (int i = 0; i < nv; ++i) {
+      const double step = c.torque_rate_limit[i] * dt;
+      w.u[i] = std::clamp(w.u[i], w.u_last[i] - step, w.u_last[i] + step);
+    }
+  st.clipped_prev = false;
+  for (int i = 0; i < nv; ++i) st.clipped_prev = st.clipped_prev || (w.u[i] != w.u_cmd[i]);
+  w.u_last = w.u;
+  st.first = false;
+}
+
+void run_one(const Problem & p, const Inputs & in, int b) {
+  Work w(p);
+  const int n = p.n, nq = p.nq, nv = p.nv;
+  const LawParams law{in.law, in.gains + static_cast<size_t>(b) * in.P, in.settings,
+                      in.torque_limit, in.force_limit, in.torque_rate_limit, in.ctrl_limits,
+                      in.gl, in.jl};
   const double * S = in.settings;
   const double dt = S[S_dt];
   const int substeps = static_cast<int>(S[S_substeps]);
@@ -442,21 +637,16 @@ void run_one(const Problem & p, const Inputs & in, int b) {
   const double min_sigma = S[S_min_sigma];  // <= 0: no stop
   const double hstep = dt / substeps;
   const int delay = static_cast<int>(S[S_delay]);
-  const bool redundant = nv > n;
   const bool ideal = S[S_ideal_plant] != 0;
-  const bool anti_windup = S[S_anti_windup] != 0;
   const JointLimitLayout & jl = in.jl;
   auto plant_limit = [&](int v, int field) {
     return in.plant_limits[static_cast<size_t>(v) * jl.width() + jl[field]];
   };
-  auto ctrl_limit = [&](int v, int field) {
-    return in.ctrl_limits[static_cast<size_t>(v) * jl.width() + jl[field]];
-  };
-  bool clipped_prev = false;
 
   w.q = Map<const VectorXd>(in.q0, nq);
   w.qd = Map<const VectorXd>(in.qd0, nv);
-  VectorXd q_posture = in.posture ? VectorXd(Map<const VectorXd>(in.posture, nq)) : w.q;
+  LawState state;
+  state.q_posture = in.posture ? VectorXd(Map<const VectorXd>(in.posture, nq)) : w.q;
 
   // running metrics
   const MetricLayout & ml = in.ml;
@@ -531,145 +721,11 @@ void run_one(const Problem & p, const Inputs & in, int b) {
       meas = ring[(k < delay ? 0 : k - delay) % (delay + 1)];
     }
 
-    // controller terms on the estimated model (TaskSpaceModel.evaluate)
-    pinocchio::forwardKinematics(p.est, w.de, CRef(w.q), CRef(w.qd), CRef(w.zero));
-    pinocchio::updateFramePlacement(p.est, w.de, p.fid_est);
-    const Eigen::Matrix<double, 6, 1> acc =
-        pinocchio::getFrameClassicalAcceleration(p.est, w.de, p.fid_est, kWorld).toVector();
-    for (int i = 0; i < n; ++i) w.jdqd[i] = acc[p.rows[i]];
-    pinocchio::computeJointJacobians(p.est, w.de);  // oMi of the pass above
-    w.J6.setZero();
-    pinocchio::getFrameJacobian(p.est, w.de, p.fid_est, kWorld, w.J6);
-    for (int i = 0; i < n; ++i) w.J.row(i) = w.J6.row(p.rows[i]);
-    pinocchio::crba(p.est, w.de, CRef(w.q));
-    w.M = w.de.M;
-    w.M.triangularView<Eigen::StrictlyLower>() = w.M.transpose();
-    w.h = pinocchio::nonLinearEffects(p.est, w.de, CRef(w.q), CRef(w.qd));
-    w.llM.compute(w.M);
-    w.MinvJT = w.J.transpose();
-    w.llM.solveInPlace(w.MinvJT);
-    // task_inertia: exact inverse, damped below the threshold on sigma_min(J)
-    w.lam_raw.noalias() = w.J * w.MinvJT;
-    w.lam = 0.5 * (w.lam_raw + w.lam_raw.transpose());
-    const double sigma_est = sigma_min(w.eig, w.gram, w.J);
-    double mu2 = 0.0;
-    if (sigma_est >= p.damping_threshold) {
-      w.luL.compute(w.lam);
-      w.D = w.luL.solve(w.eye);
-    } else {
-      const double ratio = sigma_est / p.damping_threshold;
-      const double scale = w.lam.trace() / n;
-      mu2 = p.damping * (1.0 - ratio * ratio) * scale * scale;
-      w.L2.noalias() = w.lam * w.lam;
-      w.L2.diagonal().array() += mu2;
-      w.luL.compute(w.L2);
-      w.Dd = w.luL.solve(w.lam);
-      w.D = 0.5 * (w.Dd + w.Dd.transpose());
-    }
-    // H_x = D_x (J M^-1 h - Jdot qd)
-    w.rhs.noalias() = w.MinvJT.transpose() * w.h;
-    w.rhs -= w.jdqd;
-    w.Hx.noalias() = w.D * w.rhs;
-    const VectorXd & Hx = w.Hx;
-
-    // error from the measurement (TaskSpaceModel.error)
-    const double * xr = in.xr + static_cast<size_t>(k) * n;
-    const double * xdr = in.xdr + static_cast<size_t>(k) * n;
-    const double * xddr = in.xddr + static_cast<size_t>(k) * n;
-    for (int i : p.lin) w.e[i] = meas.pos[p.rows[i]] - xr[i];
-    if (!p.rot.empty()) {
-      const Eigen::Matrix3d Rd = Map<const Eigen::Matrix<double, 3, 3, Eigen::RowMajor>>(in.Rr + 9 * k);
-      const Eigen::Matrix3d RRdT = meas.R * Rd.transpose();
-      const Eigen::Vector3d er = pinocchio::log3(RRdT);
-      for (int i : p.rot) w.e[i] = er[p.rows[i] - 3];
-    }
-    for (int i = 0; i < n; ++i) w.edot[i] = meas.vel[p.rows[i]] - xdr[i];
-    // saturation-aware switching (TaskSpaceController.compute): the error offset z
-    if (anti_windup) {
-      if (clipped_prev && k > 0) {
-        for (int i = 0; i < n; ++i) w.z[i] = w.z[i] + (w.e[i] - w.e_prev[i]);
-      } else {
-        for (int i = 0; i < n; ++i) w.z[i] = w.z[i] * windup_decay[i];
-      }
-    }
-    w.e_prev = w.e;
-    for (int i = 0; i < n; ++i) w.ec[i] = w.e[i] - w.z[i];
-
-    // task force
-    VectorXd & Fhat = w.Fhat;
-    if (in.law == LAW_computed_torque_pd) {
-      for (int i = 0; i < n; ++i) w.tmp[i] = xddr[i] - kd[i] * w.edot[i] - kp[i] * w.ec[i];
-      w.F.noalias() = w.D * w.tmp;
-      w.F += Hx;
-      Fhat = w.F;
-      w.s.setZero();
-    } else {
-      for (int i = 0; i < n; ++i) {
-        w.s[i] = w.edot[i] + lam[i] * w.ec[i];
-        w.tmp[i] = xddr[i] - lam[i] * w.edot[i];
-      }
-      Fhat.noalias() = w.D * w.tmp;
-      Fhat += Hx;
-      VectorXd & sw = w.sw;
-      for (int i = 0; i < n; ++i) {
-        if (in.law == LAW_sliding_sign) sw[i] = sgn(w.s[i]);
-        else if (in.law == LAW_sliding_fuzzy) sw[i] = fuzzy_switch(w.s[i], gamma1, gamma2);
-        else sw[i] = std::clamp(w.s[i] / phi, -1.0, 1.0);
-      }
-      w.y.noalias() = w.A * w.s;
-      for (int i = 0; i < n; ++i) w.F[i] = (Fhat[i] - K[i] * sw[i]) - w.y[i];
-    }
-    if (in.force_limit)
-      for (int i = 0; i < n; ++i)
-        w.F[i] = std::clamp(w.F[i], -in.force_limit[i], in.force_limit[i]);
-    w.u.noalias() = w.J.transpose() * w.F;
-    w.tau_null.setZero();
-    if (redundant) {
-      const double kp = S[S_posture_kp], kd = S[S_posture_kd];
-      for (int i = 0; i < nv; ++i) w.acc0[i] = -kp * (w.q[i] - q_posture[i]) - kd * w.qd[i];
-      const double gain = S[S_limit_gain];
-      if (gain > 0) {  // TaskSpaceController.limit_acceleration
-        w.la.setZero();
-        for (int v = 0; v < nv; ++v) {
-          const int iq = static_cast<int>(ctrl_limit(v, L_q_index));
-          if (iq < 0) continue;
-          const double rho = ctrl_limit(v, L_zone);
-          const double qdv = w.qd[v];
-          double d = w.q[iq] - ctrl_limit(v, L_lower);
-          if (d < rho) {
-            const double dd = std::max(d, 0.05 * rho);
-            w.la[v] += gain * rho * (1.0 / dd - 1.0 / rho);
-            if (qdv < 0) w.la[v] += qdv * qdv / (2.0 * dd);
-          }
-          d = ctrl_limit(v, L_upper) - w.q[iq];
-          if (d < rho) {
-            const double dd = std::max(d, 0.05 * rho);
-            w.la[v] -= gain * rho * (1.0 / dd - 1.0 / rho);
-            if (qdv > 0) w.la[v] -= qdv * qdv / (2.0 * dd);
-          }
-        }
-        for (int i = 0; i < nv; ++i) w.acc0[i] = w.acc0[i] + w.la[i];
-      }
-      w.tau0.noalias() = w.M * w.acc0;
-      if (S[S_posture_compensate] != 0) w.tau0 += w.h;
-      w.JbarT.noalias() = w.D * w.MinvJT.transpose();
-      w.y.noalias() = w.JbarT * w.tau0;
-      w.tau_null = w.tau0;
-      w.tau_null.noalias() -= w.J.transpose() * w.y;
-      w.u += w.tau_null;
-    }
-    w.u_cmd = w.u;
-    if (in.torque_limit)
-      for (int i = 0; i < nv; ++i)
-        w.u[i] = std::clamp(w.u[i], -in.torque_limit[i], in.torque_limit[i]);
-    if (in.torque_rate_limit && k > 0)
-      for (int i = 0; i < nv; ++i) {
-        const double step = in.torque_rate_limit[i] * dt;
-        w.u[i] = std::clamp(w.u[i], w.u_last[i] - step, w.u_last[i] + step);
-      }
-    clipped_prev = false;
-    for (int i = 0; i < nv; ++i) clipped_prev = clipped_prev || (w.u[i] != w.u_cmd[i]);
-    w.u_last = w.u;
+    control_step(p, w, law, state, &meas, in.xr + static_cast<size_t>(k) * n,
+                 in.xdr + static_cast<size_t>(k) * n, in.xddr + static_cast<size_t>(k) * n,
+                 p.rot.empty() ? nullptr : in.Rr + 9 * k);
+    const double mu2 = w.mu2;
+    const VectorXd & Fhat = w.Fhat;
     // the plant's actuators (Plant.actuate): the torque that reaches the joints
     w.ta = w.u;
     if (!ideal)
@@ -861,6 +917,363 @@ void run(const Problem & p, int law, In2 gains, In1 settings, In1 q0, In1 qd0, I
     if (!e.empty()) throw std::runtime_error("kernel rollout failed: " + e);
 }
 
+// -- the per-tick controller -------------------------------------------------------------------
+
+// The built-in references of references.py, sampled here with the formulas and the order of
+// operations of their Python sample(): a Circle or a PointToPoint, optionally inside a
+// PoseReference (constant rotation). Any other reference is sampled in Python and handed in.
+#define TF_REFERENCES(X) X(sampled) X(circle) X(point_to_point)
+enum ReferenceKind {
+#define TF_ENUM(name) REF_##name,
+  TF_REFERENCES(TF_ENUM)
+#undef TF_ENUM
+  REF_COUNT
+};
+const char * const kReferenceNames[] = {
+#define TF_NAME(name) #name,
+    TF_REFERENCES(TF_NAME)
+#undef TF_NAME
+};
+
+struct BuiltinReference {
+  int kind = REF_sampled;
+  std::vector<double> a, b;  // circle: its centre; point to point: start, goal
+  double radius = 0, period = 1, phase = 0, ramp = 0, duration = 1, t0 = 0;
+  int plane_i = 0, plane_j = -1;
+  std::vector<int> lin_index;  // the task's position rows, taken from the position sample
+  std::vector<double> rot_x;   // PoseReference: the entries of log3(R_d) of the rotation rows
+  std::vector<double> R;       // PoseReference: R_d, row-major (empty: none)
+  std::vector<double> px, pv, pa;  // the position sample
+
+  // x_d, xdot_d, xddot_d of the task at t (n entries each)
+  void sample(double t, double * x, double * xd, double * xdd) {
+    const size_t dim = a.size();
+    px.assign(dim, 0.0);
+    pv.assign(dim, 0.0);
+    pa.assign(dim, 0.0);
+    if (kind == REF_circle) {
+      const double w = 2 * M_PI / period, T = ramp;
+      double an, ad, add;
+      if (T <= 0) {
+        an = phase + w * t; ad = w; add = 0.0;
+      } else if (t < T) {
+        const double tau = std::max(t, 0.0) / T;
+        an = phase + w * (T * (2.5 * std::pow(tau, 4.0) - 3 * std::pow(tau, 5.0) +
+                               std::pow(tau, 6.0)));
+        ad = w * (10 * std::pow(tau, 3.0) - 15 * std::pow(tau, 4.0) + 6 * std::pow(tau, 5.0));
+        add = w * ((30 * std::pow(tau, 2.0) - 60 * std::pow(tau, 3.0) +
+                    30 * std::pow(tau, 4.0)) / T);
+      } else {
+        an = phase + w * (t - 0.5 * T); ad = w; add = 0.0;
+      }
+      const double c = std::cos(an), s = std::sin(an), r = radius;
+      px = a;
+      px[plane_i] += r * c;
+      pv[plane_i] = -r * ad * s;
+      pa[plane_i] = -r * add * s - r * std::pow(ad, 2.0) * c;
+      if (plane_j >= 0) {
+        px[plane_j] += r * s;
+        pv[plane_j] = r * ad * c;
+        pa[plane_j] = r * add * c - r * std::pow(ad, 2.0) * s;
+      }
+    } else {  // point to point
+      const double T = duration;
+      const double tau = std::min(std::max((t - t0) / T, 0.0), 1.0);
+      const double pp = 10 * std::pow(tau, 3.0) - 15 * std::pow(tau, 4.0) +
+                        6 * std::pow(tau, 5.0);
+      const double dp = (30 * std::pow(tau, 2.0) - 60 * std::pow(tau, 3.0) +
+                         30 * std::pow(tau, 4.0)) / T;
+      const double ddp = (60 * tau - 180 * std::pow(tau, 2.0) + 120 * std::pow(tau, 3.0)) /
+                         std::pow(T, 2.0);
+      for (size_t i = 0; i < dim; ++i) {
+        const double d = b[i] - a[i];
+        px[i] = a[i] + pp * d;
+        pv[i] = dp * d;
+        pa[i] = ddp * d;
+      }
+    }
+    size_t k = 0;
+    for (int i : lin_index) { x[k] = px[i]; xd[k] = pv[i]; xdd[k] = pa[i]; ++k; }
+    for (double v : rot_x) { x[k] = v; xd[k] = 0.0; xdd[k] = 0.0; ++k; }
+  }
+};
+
+std::string repr(const double * v, int count) {
+  std::ostringstream out;
+  out.precision(17);
+  out << "[";
+  for (int i = 0; i < count; ++i) out << (i ? ", " : "") << v[i];
+  out << "]";
+  return out.str();
+}
+
+[[noreturn]] void raise_error(const nb::object & type, const std::string & message) {
+  PyErr_SetString(type.ptr(), message.c_str());
+  throw nb::python_error();
+}
+
+using Vec = std::vector<double>;
+using OutArray = nb::ndarray<nb::numpy, double, nb::ndim<1>>;
+
+OutArray to_numpy(const double * v, size_t count) {
+  double * data = new double[count];
+  std::copy(v, v + count, data);
+  nb::capsule owner(data, [](void * d) noexcept { delete[] static_cast<double *>(d); });
+  return OutArray(data, {count}, owner);
+}
+
+// ControlLoop's compiled engine (control_loop.py): one call per tick does the checks of the
+// Python loop (shapes, finiteness, the tick timing), samples a built-in reference, runs
+// control_step (the rollout's law) and applies the loop's torque-rate limit and clamp. It
+// owns its copy of the model, the gains and the limits; reset() starts a new run.
+class Tick {
+ public:
+  Tick(const Problem & problem, int law, In1 gains, In1 settings, In1 torque_limit,
+       In1 force_limit, In1 torque_rate_limit, In1 posture, In2 limits, In1 loop_torque_limit,
+       In1 loop_rate_limit, double dt, double max_gap_periods, nb::object input_error,
+       nb::object timing_error, nb::object result_error)
+      : p_(problem), w_(p_), gl_(kGainFields, p_.nq, p_.nv, p_.n),
+        jl_(kJointLimitFields, p_.nq, p_.nv, p_.n), law_(law), dt_(dt),
+        max_gap_(max_gap_periods), input_error_(std::move(input_error)),
+        timing_error_(std::move(timing_error)), result_error_(std::move(result_error)) {
+    auto copy = [](const In1 & a) { return Vec(a.data(), a.data() + a.shape(0)); };
+    auto need = [](bool ok, const char * what) {
+      if (!ok) throw std::invalid_argument(std::string("Tick input has the wrong shape: ") + what);
+    };
+    const size_t nq = p_.nq, nv = p_.nv, n = p_.n;
+    need(law >= 0 && law < LAW_COUNT, "law");
+    need(gains.shape(0) == static_cast<size_t>(gl_.width()), "gains");
+    need(settings.shape(0) == S_COUNT, "settings");
+    need(torque_limit.shape(0) == 0 || torque_limit.shape(0) == nv, "torque_limit");
+    need(force_limit.shape(0) == 0 || force_limit.shape(0) == n, "force_limit");
+    need(torque_rate_limit.shape(0) == 0 || torque_rate_limit.shape(0) == nv, "torque_rate_limit");
+    need(posture.shape(0) == 0 || posture.shape(0) == nq, "posture");
+    need(limits.shape(0) == nv && limits.shape(1) == static_cast<size_t>(jl_.width()), "limits");
+    need(loop_torque_limit.shape(0) == 0 || loop_torque_limit.shape(0) == nv, "loop torque limit");
+    need(loop_rate_limit.shape(0) == 0 || loop_rate_limit.shape(0) == nv, "loop rate limit");
+    gains_ = copy(gains);
+    settings_ = copy(settings);
+    torque_limit_ = copy(torque_limit);
+    force_limit_ = copy(force_limit);
+    torque_rate_limit_ = copy(torque_rate_limit);
+    posture_ = copy(posture);
+    limits_ = Vec(limits.data(), limits.data() + limits.shape(0) * limits.shape(1));
+    loop_torque_limit_ = copy(loop_torque_limit);
+    loop_rate_limit_ = copy(loop_rate_limit);
+    x_.assign(n, 0.0); xd_.assign(n, 0.0); xdd_.assign(n, 0.0);
+    reset();
+  }
+
+  void reset() {
+    state_ = LawState();
+    if (!posture_.empty()) state_.q_posture = Map<const VectorXd>(posture_.data(), p_.nq);
+    w_.z.setZero();
+    w_.e_prev.setZero();
+    w_.u_last.setZero();
+    has_last_ = false;
+    t_last_ = 0.0;
+    measured_ = false;
+    sampled_ = false;
+  }
+
+  void set_circle(In1 center, double radius, double period, double phase, double ramp,
+                  std::vector<int> plane) {
+    ref_ = BuiltinReference();
+    ref_.kind = REF_circle;
+    ref_.a.assign(center.data(), center.data() + center.shape(0));
+    ref_.radius = radius; ref_.period = period; ref_.phase = phase; ref_.ramp = ramp;
+    ref_.plane_i = plane.at(0);
+    ref_.plane_j = plane.size() > 1 ? plane[1] : -1;
+    identity_rows();
+  }
+
+  void set_point_to_point(In1 start, In1 goal, double duration, double t0) {
+    ref_ = BuiltinReference();
+    ref_.kind = REF_point_to_point;
+    ref_.a.assign(start.data(), start.data() + start.shape(0));
+    ref_.b.assign(goal.data(), goal.data() + goal.shape(0));
+    need_same(ref_.a.size() == ref_.b.size(), "start and goal differ in length");
+    ref_.duration = duration; ref_.t0 = t0;
+    identity_rows();
+  }
+
+  // PoseReference around the position reference set last: the task's position rows from
+  // it, then the constant rotation rows.
+  void set_pose(std::vector<int> lin_index, std::vector<double> rot_x, In1 rotation) {
+    need_same(ref_.kind != REF_sampled, "set a position reference before the pose");
+    need_same(rotation.shape(0) == 9, "the rotation has 9 entries (row-major)");
+    for (int i : lin_index)
+      need_same(i >= 0 && static_cast<size_t>(i) < ref_.a.size(), "row out of range");
+    ref_.lin_index = std::move(lin_index);
+    ref_.rot_x = std::move(rot_x);
+    ref_.R.assign(rotation.data(), rotation.data() + 9);
+    check_reference_size();
+  }
+
+  // The reference of the next step, sampled by the caller (references without a built-in).
+  void set_sample(In1 x, In1 xd, In1 xdd, In1 rotation) {
+    const size_t n = p_.n;
+    need_same(x.shape(0) == n && xd.shape(0) == n && xdd.shape(0) == n, "sample size");
+    need_same(rotation.shape(0) == 0 || rotation.shape(0) == 9, "rotation size");
+    std::copy(x.data(), x.data() + n, x_.begin());
+    std::copy(xd.data(), xd.data() + n, xd_.begin());
+    std::copy(xdd.data(), xdd.data() + n, xdd_.begin());
+    sample_R_.assign(rotation.data(), rotation.data() + rotation.shape(0));
+    sampled_ = true;
+  }
+
+  // The sensed end-effector of the next step (else the model's own, from q and qd).
+  void set_measurement(In1 position, In1 rotation, In1 velocity) {
+    need_same(position.shape(0) == 3 && rotation.shape(0) == 9 && velocity.shape(0) == 6,
+              "measurement sizes 3, 9 (row-major), 6");
+    meas_.pos = Map<const Eigen::Vector3d>(position.data());
+    meas_.R = Map<const Eigen::Matrix<double, 3, 3, Eigen::RowMajor>>(rotation.data());
+    meas_.vel = Map<const Eigen::Matrix<double, 6, 1>>(velocity.data());
+    measured_ = true;
+  }
+
+  // One tick: the joint torque for (q, qd) at time t, after every limit.
+  OutArray step(nb::ndarray<const double, nb::ndim<1>, nb::device::cpu> q,
+                nb::ndarray<const double, nb::ndim<1>, nb::device::cpu> qd, double t) {
+    const int nq = p_.nq, nv = p_.nv, n = p_.n;
+    const bool measured = measured_, sampled = sampled_;
+    measured_ = sampled_ = false;  // both hold for this step only, even one that raises
+    check_vector("q", q, nq, w_.q);
+    check_vector("qd", qd, nv, w_.qd);
+    check_time(t);
+    const double * Rr = nullptr;
+    if (sampled) {
+      Rr = sample_R_.empty() ? nullptr : sample_R_.data();
+    } else if (ref_.kind != REF_sampled) {
+      ref_.sample(t, x_.data(), xd_.data(), xdd_.data());
+      Rr = ref_.R.empty() ? nullptr : ref_.R.data();
+    } else {
+      throw std::logic_error("Tick.step: no reference (set one, or set_sample each step)");
+    }
+    if (!p_.rot.empty() && !Rr)
+      raise_error(input_error_, "task axes include orientation, so the reference must give a "
+                          "rotation (use PoseReference)");
+    if (!has_last_ && posture_.empty()) state_.q_posture = w_.q;  // captured at the first tick
+    const LawParams c{law_, gains_.data(), settings_.data(), ptr(torque_limit_),
+                      ptr(force_limit_), ptr(torque_rate_limit_), limits_.data(), gl_, jl_};
+    control_step(p_, w_, c, state_, measured ? &meas_ : nullptr, x_.data(), xd_.data(),
+                 xdd_.data(), Rr);
+    if (!w_.u.allFinite() || !w_.F.allFinite())
+      raise_error(result_error_, "the compiled controller computed a non-finite command (u = " +
+                               repr(w_.u.data(), nv) + ", F = " + repr(w_.F.data(), n) +
+                               ") from finite inputs: the gains or the errors are too large "
+                               "for floating point");
+    VectorXd & u = w_.u_loop;
+    u = w_.u;
+    if (!loop_rate_limit_.empty() && has_last_) {
+      const double elapsed = t - t_last_;
+      for (int i = 0; i < nv; ++i) {
+        const double s = loop_rate_limit_[i] * elapsed;
+        u[i] = std::clamp(u[i], u_loop_last_[i] - s, u_loop_last_[i] + s);
+      }
+    }
+    if (!loop_torque_limit_.empty())
+      for (int i = 0; i < nv; ++i)
+        u[i] = std::clamp(u[i], -loop_torque_limit_[i], loop_torque_limit_[i]);
+    if (!u.allFinite())
+      raise_error(input_error_, "the controller returned a non-finite torque " + repr(u.data(), nv) +
+                              "; the state is outside what its model can handle");
+    t_last_ = t;
+    has_last_ = true;
+    u_loop_last_ = u;
+    return to_numpy(u.data(), nv);
+  }
+
+  // The last tick's ControlCommand fields (u after the loop's limits).
+  nb::dict command() const {
+    nb::dict d;
+    const int n = p_.n, nv = p_.nv;
+    d["u"] = to_numpy(w_.u_loop.data(), nv);
+    d["F"] = to_numpy(w_.F.data(), n);
+    d["s"] = to_numpy(w_.s.data(), n);
+    d["e"] = to_numpy(w_.e.data(), n);
+    d["edot"] = to_numpy(w_.edot.data(), n);
+    d["F_hat"] = to_numpy(w_.Fhat.data(), n);
+    d["tau_null"] = to_numpy(w_.tau_null.data(), nv);
+    d["windup_offset"] = to_numpy(w_.z.data(), n);
+    d["sigma_min"] = w_.sigma_est;
+    d["damping"] = w_.mu2;
+    d["clipped"] = state_.clipped_prev;
+    return d;
+  }
+
+  int reference_kind() const { return ref_.kind; }
+
+ private:
+  static const double * ptr(const Vec & v) { return v.empty() ? nullptr : v.data(); }
+
+  static void need_same(bool ok, const char * what) {
+    if (!ok) throw std::invalid_argument(std::string("Tick: ") + what);
+  }
+
+  void identity_rows() {
+    ref_.lin_index.resize(ref_.a.size());
+    for (size_t i = 0; i < ref_.a.size(); ++i) ref_.lin_index[i] = static_cast<int>(i);
+    check_reference_size();
+  }
+
+  void check_reference_size() {
+    need_same(ref_.lin_index.size() + ref_.rot_x.size() == static_cast<size_t>(p_.n),
+              "the reference's size differs from the task's");
+  }
+
+  template <typename Array>
+  void check_vector(const char * name, const Array & a, int size, VectorXd & out) {
+    if (a.shape(0) != static_cast<size_t>(size))
+      raise_error(input_error_, std::string(name) + " must have shape (" + std::to_string(size) +
+                              ",), got (" + std::to_string(a.shape(0)) + ",)");
+    const int64_t stride = a.stride(0);
+    for (int i = 0; i < size; ++i) out[i] = a.data()[i * stride];
+    if (!out.allFinite())
+      raise_error(input_error_, std::string(name) + " must be finite, got " + repr(out.data(), size));
+  }
+
+  void check_time(double t) {
+    if (std::isfinite(t) && (!has_last_ || (t > t_last_ && t - t_last_ <= max_gap_ * dt_)))
+      return;  // the usual tick: no message to build
+    std::ostringstream m;
+    m.precision(17);
+    if (!std::isfinite(t)) {
+      m << "t must be finite, got " << t;
+      raise_error(input_error_, m.str());
+    }
+    if (t < t_last_) {
+      m << "t went backwards: " << t << " s after " << t_last_
+        << " s; call reset() to start a new run";
+      raise_error(timing_error_, m.str());
+    }
+    if (t == t_last_) {
+      m << "t = " << t << " s repeats the previous tick: a stale state";
+      raise_error(timing_error_, m.str());
+    }
+    m << "t jumped by " << t - t_last_ << " s, more than max_gap_periods = " << max_gap_
+      << " periods of " << dt_ << " s; call reset() to start a new run";
+    raise_error(timing_error_, m.str());
+  }
+
+  Problem p_;
+  Work w_;
+  GainLayout gl_;
+  JointLimitLayout jl_;
+  int law_;
+  double dt_, max_gap_;
+  nb::object input_error_, timing_error_, result_error_;
+  Vec gains_, settings_, torque_limit_, force_limit_, torque_rate_limit_, posture_, limits_,
+      loop_torque_limit_, loop_rate_limit_;
+  LawState state_;
+  BuiltinReference ref_;
+  Vec x_, xd_, xdd_, sample_R_;
+  Measurement meas_;
+  bool measured_ = false, sampled_ = false, has_last_ = false;
+  double t_last_ = 0.0;
+  VectorXd u_loop_last_;
+};
+
 // The floor: the Pinocchio calls one closed-loop step needs, alone, in a C++ loop.
 // 4 ABA of the plant (RK4 stages), then the estimated model's kinematics with Jdot qd,
 // joint Jacobians, CRBA and nonlinear effects. With `full`, also what this formulation needs
@@ -948,6 +1361,24 @@ NB_MODULE(_kernel, m) {
   m.attr("METRIC_FIELDS") = fields(kMetricFields, M_COUNT);
   m.attr("SNAPSHOT_FIELDS") = fields(kSnapshotFields, P_COUNT);
   m.attr("JOINT_LIMIT_FIELDS") = fields(kJointLimitFields, L_COUNT);
+  m.attr("REFERENCES") = names(kReferenceNames, REF_COUNT);
+  nb::class_<Tick>(m, "Tick")
+      .def(nb::init<const Problem &, int, In1, In1, In1, In1, In1, In1, In2, In1, In1, double,
+                    double, nb::object, nb::object, nb::object>(),
+           nb::arg("problem"), nb::arg("law"), nb::arg("gains"), nb::arg("settings"),
+           nb::arg("torque_limit"), nb::arg("force_limit"), nb::arg("torque_rate_limit"),
+           nb::arg("posture"), nb::arg("limits"), nb::arg("loop_torque_limit"),
+           nb::arg("loop_rate_limit"), nb::arg("dt"), nb::arg("max_gap_periods"),
+           nb::arg("input_error"), nb::arg("timing_error"), nb::arg("result_error"))
+      .def("reset", &Tick::reset)
+      .def("set_circle", &Tick::set_circle)
+      .def("set_point_to_point", &Tick::set_point_to_point)
+      .def("set_pose", &Tick::set_pose)
+      .def("set_sample", &Tick::set_sample)
+      .def("set_measurement", &Tick::set_measurement)
+      .def("step", &Tick::step, nb::arg("q"), nb::arg("qd"), nb::arg("t"))
+      .def("command", &Tick::command)
+      .def_prop_ro("reference_kind", &Tick::reference_kind);
   nb::class_<Problem>(m, "Problem")
       .def(nb::init<const std::string &, const std::string &, int, int, std::vector<int>, double,
                     double>(),

@@ -27,6 +27,7 @@ _EXPORTS: dict[str, str] = {
     "ConstantDisturbance": "taskspace_fsmc.disturbances",
     "CONTROLLERS": "taskspace_fsmc.controllers",
     "ControlLoop": "taskspace_fsmc.control_loop",
+    "EngineUnavailableError": "taskspace_fsmc.errors",
     "ControlLoopInputError": "taskspace_fsmc.errors",
     "FrameNotFoundError": "taskspace_fsmc.errors",
     "FSMCGains": "taskspace_fsmc.controllers",
@@ -121,6 +122,7 @@ if TYPE_CHECKING:  # what the names are, for type checkers and editors
     )
     from taskspace_fsmc.errors import (  # noqa: F401
         ControlLoopInputError,
+        EngineUnavailableError,
         FrameNotFoundError,
         InvalidParameterError,
         NonPhysicalInertiaError,

@@ -15,6 +15,13 @@ control law, applies the torque clamp and the optional torque-rate limit, and ch
 everything it read and everything it returns is finite. A tick whose time goes backwards,
 repeats, or jumps by more than ``max_gap_periods`` control periods is refused: on a real
 robot a stale or repeated state is a fault, not a command.
+
+Two engines compute the same tick (to 1e-12 relative): ``"python"`` calls the controller's
+:meth:`~taskspace_fsmc.controllers.TaskSpaceController.compute`; ``"compiled"`` makes one C++
+call per tick (``taskspace_fsmc._kernel.Tick``: the checks, the built-in references, the model
+terms, the control law shared with the compiled rollouts, the posture and the limits).
+``engine="auto"`` (default) takes the compiled one when the kernel is built and the
+controller's class names a compiled law (``kernel_law``).
 """
 
 from __future__ import annotations
@@ -25,7 +32,13 @@ from typing import Any
 import numpy as np
 
 from taskspace_fsmc.controllers.base import ControlCommand, TaskSpaceController
-from taskspace_fsmc.errors import ControlLoopInputError, TickTimingError
+from taskspace_fsmc.errors import (
+    ControlLoopInputError,
+    EngineUnavailableError,
+    InvalidParameterError,
+    NonFiniteError,
+    TickTimingError,
+)
 from taskspace_fsmc.model import TaskMeasurement
 from taskspace_fsmc.references import Reference
 from taskspace_fsmc.validation import positive
@@ -88,16 +101,21 @@ class ControlLoop:
         torque_rate_limit: |d tau / dt| bound per joint (N m/s), applied between consecutive
             ticks (real drives have one: Franka's is 1,000 N m/s); None: none.
         max_gap_periods: a tick more than this many periods after the previous one raises.
+        engine: "auto" (default: compiled when available), "python" or "compiled" (raises
+            EngineUnavailableError when the kernel is not built or the controller has no
+            compiled law). The compiled engine copies the controller's gains, limits and
+            posture settings when the loop is built.
 
     Attributes:
         joint_names: the order of q, qd and the returned torque.
         command: the last tick's full :class:`ControlCommand` (u after every limit).
+        engine: the engine that runs the ticks, "python" or "compiled".
         q0: a start configuration when built by :meth:`from_defaults`, else None.
     """
 
     def __init__(self, controller: TaskSpaceController, reference: Reference, *,
                  dt: float = 1e-3, torque_limit=None, torque_rate_limit=None,
-                 max_gap_periods: float = 10.0):
+                 max_gap_periods: float = 10.0, engine: str = "auto"):
         model = controller.model
         if reference.dim != model.n_axes:
             raise ControlLoopInputError(
@@ -111,9 +129,26 @@ class ControlLoop:
         self.torque_rate_limit = _per_joint("torque_rate_limit", torque_rate_limit, model.nv)
         self.joint_names = tuple(model.joint_names)
         self.q0: np.ndarray | None = None
-        self.command: ControlCommand | None = None
+        self._command: ControlCommand | None = None
         self._t_last: float | None = None
         self._u_last: np.ndarray | None = None
+        self.engine = _choose_engine(engine, controller)
+        self._tick: Any = None
+        self._tick_samples_reference = False
+        self._ticked = False
+        if self.engine == "compiled":
+            from taskspace_fsmc.simulation import compiled
+
+            self._tick, self._tick_samples_reference = compiled.control_tick(
+                controller, reference, dt=self.dt, max_gap_periods=self.max_gap_periods,
+                torque_limit=self.torque_limit, torque_rate_limit=self.torque_rate_limit)
+
+    @property
+    def command(self) -> ControlCommand | None:
+        """The last tick's full :class:`ControlCommand` (None before the first tick)."""
+        if self._command is None and self._ticked:
+            self._command = ControlCommand(**self._tick.command())
+        return self._command
 
     @classmethod
     def from_defaults(cls, robot: str, **overrides: Any) -> ControlLoop:
@@ -122,15 +157,16 @@ class ControlLoop:
         ``overrides`` are fields of :class:`taskspace_fsmc.experiment.ExperimentSpec`
         (``task``, ``controller``, ``gains``, ``perturbation``, ``q0``, ``radius_m``,
         ``period_s``, ``dt_s``, ``frame``, ``trajectory``, ...), plus the loop's own
-        ``torque_limit``, ``torque_rate_limit`` and ``max_gap_periods``. The loop's ``q0`` is
-        the start configuration simulate would use, ``reference`` its trajectory, ``dt`` its
-        control period; the controller's model is the estimate simulate gives the controller.
+        ``torque_limit``, ``torque_rate_limit``, ``max_gap_periods`` and ``engine``. The
+        loop's ``q0`` is the start configuration simulate would use, ``reference`` its
+        trajectory, ``dt`` its control period; the controller's model is the estimate
+        simulate gives the controller.
         """
         from taskspace_fsmc import experiment
         from taskspace_fsmc.controllers import controller_class
 
         loop_options = {k: overrides.pop(k) for k in
-                        ("torque_limit", "torque_rate_limit", "max_gap_periods")
+                        ("torque_limit", "torque_rate_limit", "max_gap_periods", "engine")
                         if k in overrides}
         spec = replace(experiment.ExperimentSpec(robot=robot), **overrides)
         setup = experiment.prepare(spec)
@@ -142,9 +178,12 @@ class ControlLoop:
     def reset(self) -> None:
         """Start a new run: forget the controller's captured posture and the last tick."""
         self.controller.reset()
-        self.command = None
+        self._command = None
         self._t_last = None
         self._u_last = None
+        self._ticked = False
+        if self._tick is not None:
+            self._tick.reset()
 
     def __call__(self, q, qd, t: float, measurement: TaskMeasurement | None = None) -> np.ndarray:
         """Joint torques (N m, order :attr:`joint_names`) for the state at time ``t`` (s).
@@ -159,6 +198,8 @@ class ControlLoop:
             TickTimingError: t went backwards, repeated, or jumped by more than
                 ``max_gap_periods`` periods since the previous tick.
         """
+        if self._tick is not None:
+            return self._compiled_tick(q, qd, t, measurement)
         model = self.controller.model
         q = _finite_array("q", q, (model.nq,))
         qd = _finite_array("qd", qd, (model.nv,))
@@ -167,7 +208,9 @@ class ControlLoop:
             measurement = model.measure(q, qd)
         else:
             _check_measurement(measurement)
-        cmd = self.controller.compute(q, qd, measurement, self.reference.sample(t))
+        # dt: the controller's own torque-rate limit and anti-windup decay act per period,
+        # as in simulate
+        cmd = self.controller.compute(q, qd, measurement, self.reference.sample(t), dt=self.dt)
         u = cmd.u
         if self.torque_rate_limit is not None and self._u_last is not None:
             step = self.torque_rate_limit * (t - self._t_last)  # type: ignore[operator]
@@ -179,17 +222,47 @@ class ControlLoop:
                 f"the controller returned a non-finite torque {u.tolist()} at t = {t} s from "
                 f"q = {q.tolist()}, qd = {qd.tolist()}; the state is outside what its model "
                 "can handle")
-        self.command = replace(cmd, u=u) if u is not cmd.u else cmd
+        self._command = replace(cmd, u=u) if u is not cmd.u else cmd
         self._t_last, self._u_last = t, u
         return u.copy()
 
+    def _compiled_tick(self, q, qd, t, measurement) -> np.ndarray:
+        """One C++ call; the arguments are converted here only when they are not already
+        float arrays and a float (the checks themselves run in C++)."""
+        tick = self._tick
+        if type(q) is not np.ndarray or q.ndim != 1:
+            q = _finite_array("q", q, (self.controller.model.nq,))
+        if type(qd) is not np.ndarray or qd.ndim != 1:
+            qd = _finite_array("qd", qd, (self.controller.model.nv,))
+        if type(t) is not float:
+            t = _time_value(t)
+        if measurement is not None:
+            _check_measurement(measurement)
+            tick.set_measurement(
+                np.ascontiguousarray(measurement.position, dtype=float),
+                np.ascontiguousarray(measurement.rotation, dtype=float).reshape(-1),
+                np.ascontiguousarray(measurement.velocity, dtype=float))
+        if not self._tick_samples_reference:
+            self._sample_for_tick(t)
+        self._command = None
+        u = tick.step(q, qd, t)
+        self._ticked = True
+        return u
+
+    def _sample_for_tick(self, t: float) -> None:
+        ref = self.reference.sample(t)
+        for name, value in (("x", ref.x), ("xdot", ref.xdot), ("xddot", ref.xddot),
+                            ("rotation", ref.rotation)):
+            if value is not None and not np.all(np.isfinite(value)):
+                raise NonFiniteError(f"compute(): reference {name} must be finite, got "
+                                     f"{np.asarray(value).tolist()}")
+        rotation = (np.empty(0) if ref.rotation is None
+                    else np.ascontiguousarray(ref.rotation, dtype=float).reshape(-1))
+        self._tick.set_sample(*(np.ascontiguousarray(v, dtype=float)
+                                for v in (ref.x, ref.xdot, ref.xddot)), rotation)
+
     def _check_time(self, t: Any) -> float:
-        if isinstance(t, (bool, np.bool_)):
-            raise ControlLoopInputError(f"t must be a number of seconds, got {t!r}")
-        try:
-            t = float(t)
-        except (TypeError, ValueError):
-            raise ControlLoopInputError(f"t must be a number of seconds, got {t!r}") from None
+        t = _time_value(t)
         if not np.isfinite(t):
             raise ControlLoopInputError(f"t must be finite, got {t}")
         last = self._t_last
@@ -205,6 +278,33 @@ class ControlLoop:
                     f"{self.max_gap_periods:g} periods of {self.dt:g} s; call reset() to "
                     "start a new run")
         return t
+
+
+def _time_value(t: Any) -> float:
+    """t as a float, refusing what is not a number of seconds (finiteness is checked next)."""
+    if isinstance(t, (bool, np.bool_)):
+        raise ControlLoopInputError(f"t must be a number of seconds, got {t!r}")
+    try:
+        return float(t)
+    except (TypeError, ValueError):
+        raise ControlLoopInputError(f"t must be a number of seconds, got {t!r}") from None
+
+
+def _choose_engine(engine: str, controller: TaskSpaceController) -> str:
+    """"python" or "compiled" for the loop's engine option (as simulate's engine=)."""
+    from taskspace_fsmc.simulation import compiled
+    from taskspace_fsmc.simulation.settings import ENGINES
+
+    if engine not in ENGINES:
+        raise InvalidParameterError(f"engine {engine!r} is not known; choose one of {ENGINES}")
+    if engine == "python":
+        return "python"
+    reason = compiled.unsupported_reason(controller.model, controller)
+    if reason is None:
+        return "compiled"
+    if engine == "compiled":
+        raise EngineUnavailableError(f"engine='compiled' cannot run this loop: {reason}")
+    return "python"
 
 
 def _check_measurement(m: Any) -> None:

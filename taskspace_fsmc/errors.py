@@ -119,6 +119,11 @@ class TickTimingError(TaskspaceFsmcError, ValueError):
     """A control tick's time went backwards, repeated, or jumped past the allowed gap."""
 
 
+class EngineUnavailableError(InvalidParameterError):
+    """engine="compiled" was asked for but the compiled kernel is not built or has no law for
+    this controller (engine="auto" then runs Python)."""
+
+
 class NonFiniteError(InvalidParameterError):
     """An input holds NaN or infinity where a finite number is needed."""
 

@@ -1,8 +1,9 @@
 """ControlLoop: the controller per tick, as a user drives it from their own loop.
 
 Checked: it computes what simulate's controller computes (bit for bit on the same states), it
-builds what `simulate --robot R` builds, every safety case raises its named error, and it
-drives a plant that is not ours (MuJoCo) to sub-millimetre tracking.
+builds what `simulate --robot R` builds, every safety case raises its named error on both
+engines (Python and compiled), and it drives a plant that is not ours (MuJoCo) to
+sub-millimetre tracking. The two engines' agreement: tests/test_tick_compiled.py.
 """
 
 from __future__ import annotations
@@ -12,11 +13,21 @@ import pytest
 
 import taskspace_fsmc as tf
 from taskspace_fsmc import experiment
+from taskspace_fsmc.errors import NonFiniteResultError
+from taskspace_fsmc.simulation import compiled
 from taskspace_fsmc.simulation.python_loop import Plant
 
 
 def two_link_loop(**options):
     return tf.ControlLoop.from_defaults("two_link", **options)
+
+
+@pytest.fixture(params=["python", "compiled"])
+def engine(request):
+    """Each safety case runs on both engines: the same named error from each."""
+    if request.param == "compiled" and not compiled.available():
+        pytest.skip("compiled kernel not built")
+    return request.param
 
 
 def test_the_loop_computes_what_simulate_computes():
@@ -57,8 +68,8 @@ def test_from_defaults_builds_what_simulate_builds():
     {"measurement": tf.TaskMeasurement(np.array([0.9, 0.0, np.nan]), np.eye(3), np.zeros(6))},
     {"measurement": "here"},
 ])
-def test_non_finite_or_misshapen_input_raises(bad):
-    loop = two_link_loop()
+def test_non_finite_or_misshapen_input_raises(bad, engine):
+    loop = two_link_loop(engine=engine)
     loop.reset()
     args = {"q": loop.q0, "qd": np.zeros(2), "t": 0.0, **bad}
     with pytest.raises(tf.ControlLoopInputError):
@@ -77,8 +88,8 @@ def test_task_measurement_checks_its_parts():
 
 @pytest.mark.parametrize("times, match", [
     ((0.0, -0.001), "backwards"), ((0.0, 0.0), "repeats"), ((0.0, 0.5), "jumped")])
-def test_stale_repeated_or_late_ticks_raise(times, match):
-    loop = two_link_loop()
+def test_stale_repeated_or_late_ticks_raise(times, match, engine):
+    loop = two_link_loop(engine=engine)
     loop.reset()
     loop(loop.q0, np.zeros(2), times[0])
     with pytest.raises(tf.TickTimingError, match=match):
@@ -87,7 +98,7 @@ def test_stale_repeated_or_late_ticks_raise(times, match):
     loop(loop.q0, np.zeros(2), times[1])
 
 
-def test_torque_clamp_and_rate_limit_hold():
+def test_torque_clamp_and_rate_limit_hold(engine):
     """The state jumps between two configurations every tick, so the law asks for torque
     jumps of hundreds of N m per tick; the limited loop moves by at most rate * dt."""
     rate, clamp = 50.0, 20.0  # N m/s, N m
@@ -97,25 +108,25 @@ def test_torque_clamp_and_rate_limit_hold():
         loop.reset()
         return np.array([loop(states[k % 2], np.zeros(2), k * loop.dt) for k in range(40)])
 
-    free = torques(two_link_loop())
+    free = torques(two_link_loop(engine=engine))
     assert np.abs(np.diff(free, axis=0)).max() > 100 * rate * 1e-3  # what the law asks
-    limited = torques(two_link_loop(torque_rate_limit=rate))
+    limited = torques(two_link_loop(torque_rate_limit=rate, engine=engine))
     # the step is exact up to the round-off of subtracting torques of this size
     slack = 4 * np.finfo(float).eps * np.abs(limited).max()
     assert np.abs(np.diff(limited, axis=0)).max() <= rate * 1e-3 + slack
-    clamped = torques(two_link_loop(torque_limit=clamp))
+    clamped = torques(two_link_loop(torque_limit=clamp, engine=engine))
     assert np.abs(clamped).max() <= clamp and np.abs(free).max() > clamp
 
 
-def test_reset_forgets_the_posture_of_the_previous_run():
-    loop = tf.ControlLoop.from_defaults("panda", duration_s=2.0)
+def test_reset_forgets_the_posture_of_the_previous_run(engine):
+    loop = tf.ControlLoop.from_defaults("panda", duration_s=2.0, engine=engine)
     qa = loop.q0
     qb = qa + 0.1
     loop.reset()
     loop(qa, np.zeros(7), 0.0)
     loop.reset()
     after_reset = loop(qb, np.zeros(7), 0.0).copy()
-    fresh = tf.ControlLoop.from_defaults("panda", duration_s=2.0)
+    fresh = tf.ControlLoop.from_defaults("panda", duration_s=2.0, engine=engine)
     fresh.reset()
     np.testing.assert_allclose(after_reset, fresh(qb, np.zeros(7), 0.0), rtol=1e-12)
     loop(qa, np.zeros(7), 0.001)  # no reset: the posture captured at qb pulls qa back
@@ -145,6 +156,33 @@ def test_drives_mujoco_on_panda_to_sub_millimetre_tracking():
     lower, upper = robot.model.lowerPositionLimit, robot.model.upperPositionLimit
     assert max(errors[1000:]) < 1e-3  # m, after the 1 s settling window
     assert np.all(q >= lower - 1e-6) and np.all(q <= upper + 1e-6)
+
+
+def test_an_overflowing_command_raises(engine):
+    """Gains so large that the task force overflows: a named error, never a NaN torque."""
+    from dataclasses import replace
+
+    base = two_link_loop()
+    gains = replace(base.controller.gains, K=np.full(2, 1e308), lam=np.full(2, 1e308))
+    ctrl = type(base.controller)(base.controller.model, gains)
+    loop = tf.ControlLoop(ctrl, base.reference, engine=engine)
+    loop.reset()
+    with pytest.raises(NonFiniteResultError):
+        loop(base.q0 + 0.1, np.ones(2), 0.0)
+
+
+def test_the_loop_is_called_with_the_time_after_a_raise(engine):
+    """A refused tick changes nothing: the next good tick is computed as if it never came."""
+    loop, clean = two_link_loop(engine=engine), two_link_loop(engine=engine)
+    sensed = tf.task_measurement([0.9, 0.1, 0.0])
+    loop.reset()
+    clean.reset()
+    loop(loop.q0, np.zeros(2), 0.0)
+    clean(loop.q0, np.zeros(2), 0.0)
+    with pytest.raises(tf.TickTimingError):
+        loop(loop.q0, np.zeros(2), 0.0, measurement=sensed)
+    np.testing.assert_array_equal(loop(loop.q0, np.zeros(2), 0.001),
+                                  clean(loop.q0, np.zeros(2), 0.001))
 
 
 @pytest.mark.parametrize("script", ["your_robot_loop.py", "mujoco_loop.py"])

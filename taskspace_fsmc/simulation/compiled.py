@@ -621,3 +621,72 @@ def simulate_compiled(
     if isinstance(entry, SimulationError):
         raise entry
     return entry
+
+
+# -- the per-tick controller (ControlLoop's compiled engine) ---------------------------------
+def _tick_settings(dt: float, posture: PostureGains, anti_windup: bool) -> np.ndarray:
+    """The settings vector of a tick: the entries the control law reads, the plant's zero."""
+    values = dict.fromkeys(_kernel.SETTINGS, 0.0)
+    values.update(dt=dt, posture_kp=posture.kp, posture_kd=posture.kd,
+                  posture_compensate=float(posture.compensate), limit_gain=posture.limit_gain,
+                  anti_windup=float(anti_windup))
+    return np.array([float(values[k]) for k in _kernel.SETTINGS])
+
+
+def _set_builtin_reference(tick, reference: Reference) -> bool:
+    """Hand a built-in reference to the tick, which then samples it itself (False: the
+    reference is not one of them and the caller samples it every tick).
+
+    The exact classes only (a subclass may change sample()): Circle, PointToPoint, and a
+    PoseReference around one of them.
+    """
+    from taskspace_fsmc.references import Circle, PointToPoint, PoseReference
+
+    position = reference.position_ref if type(reference) is PoseReference else reference
+    if type(position) is Circle:
+        tick.set_circle(position.center, position.radius, position.period, position.phase,
+                        position.ramp, [int(i) for i in position.plane])
+    elif type(position) is PointToPoint:
+        tick.set_point_to_point(position.start, position.goal, position.duration, position.t0)
+    else:
+        return False
+    if type(reference) is PoseReference:
+        rot = reference.rows[reference.rows >= 3] - 3
+        tick.set_pose([int(i) for i in reference.lin_index],
+                      [float(v) for v in pinocchio.log3(reference.R)[rot]],
+                      np.ascontiguousarray(reference.R, dtype=float).reshape(-1))
+    return True
+
+
+def control_tick(controller: TaskSpaceController, reference: Reference, *, dt: float,
+                 max_gap_periods: float, torque_limit: np.ndarray | None,
+                 torque_rate_limit: np.ndarray | None):
+    """The compiled per-tick controller of a ControlLoop: ``(tick, samples_reference)``.
+
+    ``tick.step(q, qd, t)`` is one tick of the loop (checks, reference, model terms, law,
+    posture, limits) in one C++ call; the law is the rollout kernel's own. The gains, limits
+    and posture are copied now. ``samples_reference`` is False when the reference is not a
+    built-in one: then ``tick.set_sample(x, xdot, xddot, rotation)`` must precede each step.
+    """
+    from taskspace_fsmc.errors import ControlLoopInputError, NonFiniteResultError, TickTimingError
+
+    reason = unsupported_reason(controller.model, controller)
+    if reason is not None:
+        raise RuntimeError(f"the compiled tick cannot run this controller: {reason}")
+    cls, model = type(controller), controller.model
+    layouts = _layouts(model.nq, model.nv, model.n_axes)
+    gains = _pack_gains(cls, [controller.gains], layouts["gain"], dt, model.n_axes)[0]
+    limits = controller.limits
+    table = joint_limit_table(limits, layouts["joint_limit"],
+                              limits.zone(controller.posture.limit_zone))
+    posture = controller.posture
+    tick = _kernel.Tick(
+        _problem(model, model), _law_code(cls), gains,
+        _tick_settings(dt, posture, controller.anti_windup),
+        _limit(controller.torque_limit, model.nv), _limit(controller.force_limit, model.n_axes),
+        _limit(controller.torque_rate_limit, model.nv),
+        np.empty(0) if posture.posture is None else np.asarray(posture.posture, dtype=float),
+        table, _limit(torque_limit, model.nv), _limit(torque_rate_limit, model.nv),
+        float(dt), float(max_gap_periods), ControlLoopInputError, TickTimingError,
+        NonFiniteResultError)
+    return tick, _set_builtin_reference(tick, reference)
