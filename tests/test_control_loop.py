@@ -167,7 +167,7 @@ def test_an_overflowing_command_raises(engine):
     ctrl = type(base.controller)(base.controller.model, gains)
     loop = tf.ControlLoop(ctrl, base.reference, engine=engine)
     loop.reset()
-    with pytest.raises(NonFiniteResultError):
+    with pytest.raises(NonFiniteResultError), np.errstate(over="ignore", invalid="ignore"):
         loop(base.q0 + 0.1, np.ones(2), 0.0)
 
 

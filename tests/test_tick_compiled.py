@@ -77,26 +77,44 @@ def test_compiled_tick_equals_python_tick(robot, controller):
     """300 ticks with every limit active: the torque clamp and the controller's rate limit
     clip (so the anti-windup offset grows and bleeds back), the loop's own rate limit acts,
     and on the Panda one joint runs into its joint-limit zone."""
-    py, cc, q0 = twin_loops(robot, controller, torque_limit=15.0, force_limit=60.0,
-                            torque_rate_limit=4000.0)
-    assert (py.engine, cc.engine) == ("python", "compiled")
+    free, _, q0 = twin_loops(robot, controller)
     toward = None
     if robot == "panda":
-        upper = py.controller.model.model.upperPositionLimit
-        toward = (3, upper[3] - 0.02)  # the elbow, 2 cm of rad from its stop
+        upper = free.controller.model.model.upperPositionLimit
+        toward = (3, upper[3] - 0.02)  # the elbow, 0.02 rad from its stop
     qs, qds = wandering_states(q0, 300, toward)
+
+    # limits that bind on part of the run only, so both anti-windup branches run: the force
+    # limit from the free run, then the clamp on about a third of the ticks and the rate
+    # limit on a few, from the run with the force limit
+    forces = []
+    free.reset()
+    for k, (q, qd) in enumerate(zip(qs, qds, strict=True)):
+        free(q, qd, k * free.dt)
+        forces.append(np.abs(free.command.F).max())
+    force_limit = np.percentile(forces, 30)
+    bounded, _, _ = twin_loops(robot, controller, force_limit=force_limit)
+    bounded.reset()
+    u = np.array([bounded(q, qd, k * bounded.dt)
+                  for k, (q, qd) in enumerate(zip(qs, qds, strict=True))])
+    rate = np.percentile(np.abs(np.diff(u, axis=0)).max(axis=1), 95) / free.dt
+    clamp = np.percentile(np.abs(u).max(axis=1), 70)
+    py, cc, _ = twin_loops(robot, controller, torque_limit=clamp, force_limit=force_limit,
+                           torque_rate_limit=rate)
+    assert (py.engine, cc.engine) == ("python", "compiled")
     py.reset()
     cc.reset()
-    clipped = limit_push = 0
+    clipped = forced = limit_push = 0
     for k, (q, qd) in enumerate(zip(qs, qds, strict=True)):
         t = k * py.dt
         np.testing.assert_allclose(cc(q, qd, t), py(q, qd, t), rtol=RTOL,
                                    atol=RTOL * np.abs(py.command.u).max())
         assert_same_command(py, cc)
         clipped += py.command.clipped
+        forced += bool(np.any(np.abs(py.command.F) == force_limit))
         if robot == "panda":
             limit_push += np.abs(py.controller.limit_acceleration(q, qd)).max() > 0
-    assert 0 < clipped < 300  # the limits acted, and not on every tick
+    assert 0 < clipped < 300 and forced > 0  # the limits acted, and not on every tick
     assert robot == "two_link" or limit_push > 0
 
 
