@@ -198,8 +198,22 @@ class ControlLoop:
             TickTimingError: t went backwards, repeated, or jumped by more than
                 ``max_gap_periods`` periods since the previous tick.
         """
-        if self._tick is not None:
-            return self._compiled_tick(q, qd, t, measurement)
+        tick = self._tick
+        if tick is not None:  # the compiled engine, inline: a Python call costs ~0.1 us
+            if type(q) is not np.ndarray or q.ndim != 1:
+                q = _finite_array("q", q, (self.controller.model.nq,))
+            if type(qd) is not np.ndarray or qd.ndim != 1:
+                qd = _finite_array("qd", qd, (self.controller.model.nv,))
+            if type(t) is not float:
+                t = _time_value(t)
+            if measurement is not None:
+                self._hand_over_measurement(measurement)
+            if not self._tick_samples_reference:
+                self._sample_for_tick(t)
+            self._command = None
+            u = tick.step(q, qd, t)  # the checks of the Python path, in C++
+            self._ticked = True
+            return u
         model = self.controller.model
         q = _finite_array("q", q, (model.nq,))
         qd = _finite_array("qd", qd, (model.nv,))
@@ -226,28 +240,12 @@ class ControlLoop:
         self._t_last, self._u_last = t, u
         return u.copy()
 
-    def _compiled_tick(self, q, qd, t, measurement) -> np.ndarray:
-        """One C++ call; the arguments are converted here only when they are not already
-        float arrays and a float (the checks themselves run in C++)."""
-        tick = self._tick
-        if type(q) is not np.ndarray or q.ndim != 1:
-            q = _finite_array("q", q, (self.controller.model.nq,))
-        if type(qd) is not np.ndarray or qd.ndim != 1:
-            qd = _finite_array("qd", qd, (self.controller.model.nv,))
-        if type(t) is not float:
-            t = _time_value(t)
-        if measurement is not None:
-            _check_measurement(measurement)
-            tick.set_measurement(
-                np.ascontiguousarray(measurement.position, dtype=float),
-                np.ascontiguousarray(measurement.rotation, dtype=float).reshape(-1),
-                np.ascontiguousarray(measurement.velocity, dtype=float))
-        if not self._tick_samples_reference:
-            self._sample_for_tick(t)
-        self._command = None
-        u = tick.step(q, qd, t)
-        self._ticked = True
-        return u
+    def _hand_over_measurement(self, measurement: TaskMeasurement) -> None:
+        _check_measurement(measurement)
+        self._tick.set_measurement(
+            np.ascontiguousarray(measurement.position, dtype=float),
+            np.ascontiguousarray(measurement.rotation, dtype=float).reshape(-1),
+            np.ascontiguousarray(measurement.velocity, dtype=float))
 
     def _sample_for_tick(self, t: float) -> None:
         ref = self.reference.sample(t)
