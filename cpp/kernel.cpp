@@ -1022,6 +1022,37 @@ OutArray to_numpy(const double * v, size_t count) {
   return OutArray(data, {count}, owner);
 }
 
+// A 1-D float64 buffer (a numpy array) read in place: nanobind's ndarray import costs about
+// 0.6 us per argument, a third of what the tick adds to the model terms. Anything else raises
+// TypeError before the tick changes any state; ControlLoop then converts and calls again.
+class Buffer {
+ public:
+  Buffer(nb::handle h, bool writable) {
+    const int flags = PyBUF_STRIDES | PyBUF_FORMAT | (writable ? PyBUF_WRITABLE : 0);
+    if (PyObject_GetBuffer(h.ptr(), &view_, flags) != 0) {
+      PyErr_Clear();
+      throw nb::type_error("expected a 1-D float64 array");
+    }
+    if (view_.ndim != 1 || view_.itemsize != 8 || !view_.format ||
+        std::string(view_.format) != "d" || (writable && view_.strides[0] != 8)) {
+      PyBuffer_Release(&view_);
+      throw nb::type_error("expected a 1-D float64 array");
+    }
+  }
+  ~Buffer() { PyBuffer_Release(&view_); }
+  Buffer(const Buffer &) = delete;
+  Buffer & operator=(const Buffer &) = delete;
+  size_t size() const { return static_cast<size_t>(view_.shape[0]); }
+  double operator[](size_t i) const {
+    return *reinterpret_cast<const double *>(static_cast<const char *>(view_.buf) +
+                                             static_cast<Py_ssize_t>(i) * view_.strides[0]);
+  }
+  double * data() { return static_cast<double *>(view_.buf); }
+
+ private:
+  Py_buffer view_{};
+};
+
 // ControlLoop's compiled engine (control_loop.py): one call per tick does the checks of the
 // Python loop (shapes, finiteness, the tick timing), samples a built-in reference, runs
 // control_step (the rollout's law) and applies the loop's torque-rate limit and clamp. It
@@ -1061,6 +1092,8 @@ class Tick {
     loop_torque_limit_ = copy(loop_torque_limit);
     loop_rate_limit_ = copy(loop_rate_limit);
     x_.assign(n, 0.0); xd_.assign(n, 0.0); xdd_.assign(n, 0.0);
+    w_.u_loop.setZero(nv);
+    u_loop_last_.setZero(nv);
     reset();
   }
 
@@ -1132,10 +1165,14 @@ class Tick {
     measured_ = true;
   }
 
-  // One tick: the joint torque for (q, qd) at time t, after every limit.
-  OutArray step(nb::ndarray<const double, nb::ndim<1>, nb::device::cpu> q,
-                nb::ndarray<const double, nb::ndim<1>, nb::device::cpu> qd, double t) {
+  // One tick: the joint torque for (q, qd) at time t, after every limit, written to `out`
+  // (nv float64, contiguous).
+  void step(nb::handle q_in, nb::handle qd_in, double t, nb::handle out_in) {
     const int nq = p_.nq, nv = p_.nv, n = p_.n;
+    const Buffer q(q_in, false), qd(qd_in, false);
+    Buffer out(out_in, true);
+    if (out.size() != static_cast<size_t>(nv))
+      throw std::invalid_argument("Tick.step: out must have nv entries");
     const bool measured = measured_, sampled = sampled_;
     measured_ = sampled_ = false;  // both hold for this step only, even one that raises
     check_vector("q", q, nq, w_.q);
@@ -1181,11 +1218,12 @@ class Tick {
     t_last_ = t;
     has_last_ = true;
     u_loop_last_ = u;
-    return to_numpy(u.data(), nv);
+    std::copy(u.data(), u.data() + nv, out.data());
   }
 
   // The last tick's ControlCommand fields (u after the loop's limits).
   nb::dict command() const {
+    if (!has_last_) throw std::logic_error("Tick.command: no tick since the last reset");
     nb::dict d;
     const int n = p_.n, nv = p_.nv;
     d["u"] = to_numpy(w_.u_loop.data(), nv);
@@ -1222,13 +1260,11 @@ class Tick {
               "the reference's size differs from the task's");
   }
 
-  template <typename Array>
-  void check_vector(const char * name, const Array & a, int size, VectorXd & out) {
-    if (a.shape(0) != static_cast<size_t>(size))
+  void check_vector(const char * name, const Buffer & a, int size, VectorXd & out) {
+    if (a.size() != static_cast<size_t>(size))
       raise_error(input_error_, std::string(name) + " must have shape (" + std::to_string(size) +
-                              ",), got (" + std::to_string(a.shape(0)) + ",)");
-    const int64_t stride = a.stride(0);
-    for (int i = 0; i < size; ++i) out[i] = a.data()[i * stride];
+                              ",), got (" + std::to_string(a.size()) + ",)");
+    for (int i = 0; i < size; ++i) out[i] = a[i];
     if (!out.allFinite())
       raise_error(input_error_, std::string(name) + " must be finite, got " + repr(out.data(), size));
   }
@@ -1376,7 +1412,7 @@ NB_MODULE(_kernel, m) {
       .def("set_pose", &Tick::set_pose)
       .def("set_sample", &Tick::set_sample)
       .def("set_measurement", &Tick::set_measurement)
-      .def("step", &Tick::step, nb::arg("q"), nb::arg("qd"), nb::arg("t"))
+      .def("step", &Tick::step, nb::arg("q"), nb::arg("qd"), nb::arg("t"), nb::arg("out"))
       .def("command", &Tick::command)
       .def_prop_ro("reference_kind", &Tick::reference_kind);
   nb::class_<Problem>(m, "Problem")

@@ -46,5 +46,5 @@ except (tf.ControlLoopInputError, tf.TickTimingError) as fault:
     print(f"stopping the robot: {fault}")   # a real loop commands zero torque or brakes here
     raise
 p50, p99 = np.percentile(compute_us, [50, 99])
-print(f"{TICKS} ticks: compute p50 {p50:.0f} us, p99 {p99:.0f} us, max {max(compute_us):.0f} us;"
-      f" last error {np.linalg.norm(loop.command.e) * 1e3:.3f} mm")
+print(f"{TICKS} ticks ({loop.engine} engine): compute p50 {p50:.0f} us, p99 {p99:.0f} us, "
+      f"max {max(compute_us):.0f} us; last error {np.linalg.norm(loop.command.e) * 1e3:.3f} mm")

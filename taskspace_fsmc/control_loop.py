@@ -128,6 +128,7 @@ class ControlLoop:
         self.torque_limit = _per_joint("torque_limit", torque_limit, model.nv)
         self.torque_rate_limit = _per_joint("torque_rate_limit", torque_rate_limit, model.nv)
         self.joint_names = tuple(model.joint_names)
+        self._nv = model.nv
         self.q0: np.ndarray | None = None
         self._command: ControlCommand | None = None
         self._t_last: float | None = None
@@ -194,24 +195,34 @@ class ControlLoop:
 
         Raises:
             ControlLoopInputError: q, qd, t or the measurement is not finite or has the
-                wrong shape, or the command came out non-finite.
+                wrong shape.
             TickTimingError: t went backwards, repeated, or jumped by more than
                 ``max_gap_periods`` periods since the previous tick.
+            NonFiniteResultError: the control law's command overflowed (gains or errors
+                too large for floating point).
+
+        A tick refused for its input or its time changes nothing: the next one is computed
+        as if it had not come.
         """
         tick = self._tick
         if tick is not None:  # the compiled engine, inline: a Python call costs ~0.1 us
-            if type(q) is not np.ndarray or q.ndim != 1:
-                q = _finite_array("q", q, (self.controller.model.nq,))
-            if type(qd) is not np.ndarray or qd.ndim != 1:
-                qd = _finite_array("qd", qd, (self.controller.model.nv,))
             if type(t) is not float:
                 t = _time_value(t)
-            if measurement is not None:
-                self._hand_over_measurement(measurement)
-            if not self._tick_samples_reference:
-                self._sample_for_tick(t)
+            if measurement is not None or not self._tick_samples_reference:
+                # handed over before the step, so q and qd must not be refused after it
+                q = _finite_array("q", q, (self.controller.model.nq,))
+                qd = _finite_array("qd", qd, (self._nv,))
+                if measurement is not None:
+                    self._hand_over_measurement(measurement)
+                if not self._tick_samples_reference:
+                    self._sample_for_tick(t)
             self._command = None
-            u = tick.step(q, qd, t)  # the checks of the Python path, in C++
+            u = np.empty(self._nv)
+            try:  # the checks of the Python path, in C++; q, qd read in place
+                tick.step(q, qd, t, u)
+            except TypeError:  # not 1-D float64 arrays: convert (or refuse) and call again
+                tick.step(_finite_array("q", q, (self.controller.model.nq,)),
+                          _finite_array("qd", qd, (self._nv,)), t, u)
             self._ticked = True
             return u
         model = self.controller.model

@@ -173,3 +173,14 @@ def test_engine_choice():
         tf.ControlLoop(ctrl, base.reference, engine="compiled")
     with pytest.raises(tf.InvalidParameterError, match="not known"):
         tf.ControlLoop(ctrl, base.reference, engine="fast")
+
+
+def test_no_command_before_the_first_tick():
+    loop = tf.ControlLoop.from_defaults("two_link", engine="compiled")
+    assert loop.command is None
+    with pytest.raises(RuntimeError, match="no tick"):
+        loop._tick.command()  # the extension refuses too (it has no command to give)
+    loop(loop.q0, np.zeros(2), 0.0)
+    assert loop.command is not None and loop.command.u.shape == (2,)
+    loop.reset()
+    assert loop.command is None
