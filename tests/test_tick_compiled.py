@@ -184,3 +184,17 @@ def test_no_command_before_the_first_tick():
     assert loop.command is not None and loop.command.u.shape == (2,)
     loop.reset()
     assert loop.command is None
+
+
+def test_lists_integer_and_strided_states_give_the_same_torque():
+    """The compiled tick reads float64 arrays in place and converts anything else first."""
+    loop = tf.ControlLoop.from_defaults("panda", engine="compiled")
+    q = np.round(loop.q0, 1)
+    states = [(q, np.zeros(7)), (q.tolist(), [0] * 7), (q, np.zeros(7, dtype=int)),
+              (np.repeat(q, 2)[::2], np.zeros(14)[::2])]
+    torques = []
+    for qs, qds in states:
+        loop.reset()
+        torques.append(loop(qs, qds, 0.0))
+    for tau in torques[1:]:
+        np.testing.assert_array_equal(tau, torques[0])
