@@ -1140,7 +1140,7 @@ class Tick {
     ref_.lin_index = std::move(lin_index);
     ref_.rot_x = std::move(rot_x);
     ref_.R.assign(rotation.data(), rotation.data() + 9);
-    check_reference_size();
+    need_same(reference_fits(), "the pose reference's size differs from the task's");
   }
 
   // The reference of the next step, sampled by the caller (references without a built-in).
@@ -1182,6 +1182,8 @@ class Tick {
     if (sampled) {
       Rr = sample_R_.empty() ? nullptr : sample_R_.data();
     } else if (ref_.kind != REF_sampled) {
+      if (!reference_fits())
+        throw std::invalid_argument("Tick.step: the reference's size differs from the task's");
       ref_.sample(t, x_.data(), xd_.data(), xdd_.data());
       Rr = ref_.R.empty() ? nullptr : ref_.R.data();
     } else {
@@ -1249,15 +1251,15 @@ class Tick {
     if (!ok) throw std::invalid_argument(std::string("Tick: ") + what);
   }
 
+  // A position reference alone gives the task vector as it is (a PoseReference's set_pose
+  // then picks its rows): its size is checked when the step samples it.
   void identity_rows() {
     ref_.lin_index.resize(ref_.a.size());
     for (size_t i = 0; i < ref_.a.size(); ++i) ref_.lin_index[i] = static_cast<int>(i);
-    check_reference_size();
   }
 
-  void check_reference_size() {
-    need_same(ref_.lin_index.size() + ref_.rot_x.size() == static_cast<size_t>(p_.n),
-              "the reference's size differs from the task's");
+  bool reference_fits() const {
+    return ref_.lin_index.size() + ref_.rot_x.size() == static_cast<size_t>(p_.n);
   }
 
   void check_vector(const char * name, const Buffer & a, int size, VectorXd & out) {

@@ -198,3 +198,22 @@ def test_lists_integer_and_strided_states_give_the_same_torque():
         torques.append(loop(qs, qds, 0.0))
     for tau in torques[1:]:
         np.testing.assert_array_equal(tau, torques[0])
+
+
+@pytest.mark.parametrize("robot, options", [
+    ("ur5", {"task": "pose"}),                                    # PoseReference(Circle)
+    ("panda", {"trajectory": "point-to-point", "duration_s": 1.0,
+               "settling_window_s": 0.5}),                            # PointToPoint
+])
+def test_pose_and_point_to_point_references_are_sampled_in_cpp_alike(robot, options):
+    py = tf.ControlLoop.from_defaults(robot, engine="python", **options)
+    cc = tf.ControlLoop.from_defaults(robot, engine="compiled", **options)
+    assert cc._tick_samples_reference  # the C++ sampler, not Python's
+    qs, qds = wandering_states(py.q0, 400)
+    py.reset()
+    cc.reset()
+    for k, (q, qd) in enumerate(zip(qs, qds, strict=True)):
+        t = k * py.dt  # through t0 = 0.2 s of the point-to-point move
+        np.testing.assert_allclose(cc(q, qd, t), py(q, qd, t), rtol=RTOL,
+                                   atol=RTOL * np.abs(py.command.u).max())
+        assert_same_command(py, cc)
