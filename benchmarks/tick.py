@@ -12,7 +12,8 @@ Rows, per arm (Panda: 7-DOF redundant, UR5: 6-DOF), FSMC with the default gains 
   estimate's terms, the FSMC law), the baseline the Python tick is held to.
 - ``Circle.sample``: the reference at one time.
 - ``computeAllTerms``: one Python-bound ``pinocchio.computeAllTerms`` on the same model, the
-  floor the compiled tick is held to (at most twice it).
+  floor the compiled tick is held to (at most twice it); the two are timed in alternating
+  blocks of 1,000 calls, so their ratio is not skewed by the load of a shared machine.
 
 Each is timed per call over ``--ticks`` calls (default 100,000; a quarter of that for the
 idiomatic step and ``Circle.sample``) and reported as p50 / p99 / p99.9 / max in
@@ -69,6 +70,21 @@ def timed(fn, n: int) -> np.ndarray:
     return out * 1e6
 
 
+def timed_alternately(fns: dict, n: int, block: int = 1000) -> dict[str, np.ndarray]:
+    """Microseconds per call of each fn, timed in alternating blocks of ``block`` calls, so
+    that rows compared by a ratio see the same load of a shared machine."""
+    out = {name: np.empty(n) for name in fns}
+    clock = time.perf_counter
+    for start in range(0, n, block):
+        for name, fn in fns.items():
+            samples = out[name]
+            for k in range(start, min(start + block, n)):
+                t0 = clock()
+                fn(k)
+                samples[k] = clock() - t0
+    return {name: us * 1e6 for name, us in out.items()}
+
+
 def idiomatic_step(loop: tf.ControlLoop):
     """The control part of benchmarks/rollout.py's baseline loop, for one tick."""
     model = loop.controller.model
@@ -107,12 +123,12 @@ def measure(loop: tf.ControlLoop, fast: tf.ControlLoop | None, step, qs: np.ndar
         "Python tick": timed(lambda k: loop(qs[k], qds[k], (k + 1) * loop.dt), ticks),
         "idiomatic step": timed(lambda k: step(qs[k], qds[k], k * loop.dt), ticks // 4),
         "Circle.sample": timed(lambda k: loop.reference.sample(k * loop.dt), ticks // 4),
-        "computeAllTerms": timed(lambda k: pin.computeAllTerms(model, data, qs[k], qds[k]),
-                                 ticks),
     }
-    if fast is not None:
+    floor = {"computeAllTerms": lambda k: pin.computeAllTerms(model, data, qs[k], qds[k])}
+    if fast is not None:  # the compiled tick and its floor, alternately
         fast.reset()
-        rows["compiled tick"] = timed(lambda k: fast(qs[k], qds[k], (k + 1) * fast.dt), ticks)
+        floor["compiled tick"] = lambda k: fast(qs[k], qds[k], (k + 1) * fast.dt)
+    rows.update(timed_alternately(floor, ticks))
     return rows
 
 
