@@ -81,6 +81,14 @@ def test_an_interrupt_before_the_rename_leaves_the_old_file(tmp_path, monkeypatc
     assert [p.name for p in tmp_path.iterdir()] == ["report.html"]
 
 
+@pytest.fixture(autouse=True)
+def figures_in_this_process(monkeypatch):
+    """Draw every figure in this process, as on a one-core machine, where the recorders
+    below see each write; a forked drawing process (two or more cores) writes through the
+    same io functions, and tests/test_viz_figures.py holds its PNGs equal to these."""
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0}, raising=False)
+
+
 @pytest.fixture()
 def renames(monkeypatch):
     """Record every os.replace(src, dst) the package makes."""
