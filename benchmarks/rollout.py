@@ -38,13 +38,44 @@ from taskspace_fsmc.paper.scenario import PaperScenario, table_gains
 from taskspace_fsmc.simulation import compiled as kernel
 
 
+def textbook_control(est: pin.Model, frame: str, rows, gains, fuzzy: bool):
+    """The control step a user writes first: the estimate's task-space terms, then the
+    textbook SMC/FSMC law. Returns ``control(q, qd, ref, x=None, xdot=None) -> u``; without
+    x and xdot the end effector is read from the estimate itself (a tick with no plant)."""
+    de, fe = est.createData(), est.getFrameId(frame)
+    W = pin.LOCAL_WORLD_ALIGNED
+    lam, K, A = np.asarray(gains.lam), np.asarray(gains.K), np.asarray(gains.A)
+    zero = np.zeros(est.nv)
+
+    def control(q, qd, ref, x=None, xdot=None):
+        pin.forwardKinematics(est, de, q, qd, zero)
+        if x is None:
+            pin.updateFramePlacement(est, de, fe)
+            x = de.oMf[fe].translation[rows]
+            xdot = pin.getFrameVelocity(est, de, fe, W).linear[rows]
+        jdqd = pin.getFrameClassicalAcceleration(est, de, fe, W).linear[rows]
+        J = pin.computeFrameJacobian(est, de, q, fe, W)[rows]
+        M = pin.crba(est, de, q)
+        M = np.triu(M) + np.triu(M, 1).T
+        h = pin.nonLinearEffects(est, de, q, qd)
+        MinvJT = np.linalg.solve(M, J.T)
+        D = np.linalg.inv(J @ MinvJT)
+        H = D @ (MinvJT.T @ h - jdqd)
+        e, edot = x - ref.x, xdot - ref.xdot
+        s = edot + lam * e
+        sw = tf.fuzzy.switching_function(s, gains.gamma1, gains.gamma2) if fuzzy else np.sign(s)
+        F = D @ (ref.xddot - lam * edot) + H - K * sw - A @ s
+        return J.T @ F
+
+    return control
+
+
 def baseline_loop(plant: pin.Model, est: pin.Model, frame: str, rows, gains, fuzzy: bool,
                   reference, disturbance, q0, duration: float, dt: float = 1e-3) -> None:
     """What a user writes first: the textbook task-space SMC/FSMC and an RK4 plant."""
-    dp, de = plant.createData(), est.createData()
-    fp, fe = plant.getFrameId(frame), est.getFrameId(frame)
+    dp, fp = plant.createData(), plant.getFrameId(frame)
     W = pin.LOCAL_WORLD_ALIGNED
-    lam, K, A = np.asarray(gains.lam), np.asarray(gains.K), np.asarray(gains.A)
+    control = textbook_control(est, frame, rows, gains, fuzzy)
     q, qd = np.array(q0, dtype=float), np.zeros(plant.nv)
 
     def accel(q, qd, u, t):
@@ -57,21 +88,7 @@ def baseline_loop(plant: pin.Model, est: pin.Model, frame: str, rows, gains, fuz
         pin.updateFramePlacements(plant, dp)
         x = dp.oMf[fp].translation[rows]
         xdot = pin.getFrameVelocity(plant, dp, fp, W).linear[rows]
-        pin.forwardKinematics(est, de, q, qd, np.zeros(est.nv))
-        jdqd = pin.getFrameClassicalAcceleration(est, de, fe, W).linear[rows]
-        J = pin.computeFrameJacobian(est, de, q, fe, W)[rows]
-        M = pin.crba(est, de, q)
-        M = np.triu(M) + np.triu(M, 1).T
-        h = pin.nonLinearEffects(est, de, q, qd)
-        MinvJT = np.linalg.solve(M, J.T)
-        D = np.linalg.inv(J @ MinvJT)
-        H = D @ (MinvJT.T @ h - jdqd)
-        ref = reference.sample(t)
-        e, edot = x - ref.x, xdot - ref.xdot
-        s = edot + lam * e
-        sw = tf.fuzzy.switching_function(s, gains.gamma1, gains.gamma2) if fuzzy else np.sign(s)
-        F = D @ (ref.xddot - lam * edot) + H - K * sw - A @ s
-        u = J.T @ F
+        u = control(q, qd, reference.sample(t), x, xdot)
         a1 = accel(q, qd, u, t)
         v2 = qd + 0.5 * dt * a1
         a2 = accel(q + 0.5 * dt * qd, v2, u, t + 0.5 * dt)

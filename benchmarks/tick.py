@@ -36,6 +36,7 @@ import numpy as np
 import pinocchio as pin
 
 import taskspace_fsmc as tf
+from benchmarks.rollout import textbook_control
 from taskspace_fsmc import experiment
 from taskspace_fsmc.simulation import compiled
 from taskspace_fsmc.simulation.python_loop import Plant
@@ -86,33 +87,11 @@ def timed_alternately(fns: dict, n: int, block: int = 1000) -> dict[str, np.ndar
 
 
 def idiomatic_step(loop: tf.ControlLoop):
-    """The control part of benchmarks/rollout.py's baseline loop, for one tick."""
+    """The control part of benchmarks/rollout.py's baseline loop, for one tick (FSMC)."""
     model = loop.controller.model
-    est, de, fe = model.model, model.model.createData(), model.frame_id
-    rows, g = model.rows, loop.controller.gains
-    W = pin.LOCAL_WORLD_ALIGNED
-
-    def step(q, qd, t):
-        pin.forwardKinematics(est, de, q, qd, np.zeros(est.nv))
-        pin.updateFramePlacements(est, de)
-        x = de.oMf[fe].translation[rows]
-        xdot = pin.getFrameVelocity(est, de, fe, W).linear[rows]
-        jdqd = pin.getFrameClassicalAcceleration(est, de, fe, W).linear[rows]
-        J = pin.computeFrameJacobian(est, de, q, fe, W)[rows]
-        M = pin.crba(est, de, q)
-        M = np.triu(M) + np.triu(M, 1).T
-        h = pin.nonLinearEffects(est, de, q, qd)
-        MinvJT = np.linalg.solve(M, J.T)
-        D = np.linalg.inv(J @ MinvJT)
-        H = D @ (MinvJT.T @ h - jdqd)
-        ref = loop.reference.sample(t)
-        e, edot = x - ref.x, xdot - ref.xdot
-        s = edot + g.lam * e
-        sw = tf.fuzzy.switching_function(s, g.gamma1, g.gamma2)
-        F = D @ (ref.xddot - g.lam * edot) + H - g.K * sw - g.A @ s
-        return J.T @ F
-
-    return step
+    control = textbook_control(model.model, model.frame, model.rows, loop.controller.gains,
+                               fuzzy=True)
+    return lambda q, qd, t: control(q, qd, loop.reference.sample(t))
 
 
 def measure(loop: tf.ControlLoop, fast: tf.ControlLoop | None, step, qs: np.ndarray,

@@ -10,12 +10,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from drive import drive_our_plant
 
 import taskspace_fsmc as tf
 from taskspace_fsmc import experiment
 from taskspace_fsmc.errors import NonFiniteResultError
 from taskspace_fsmc.simulation import compiled
-from taskspace_fsmc.simulation.python_loop import Plant
 
 
 def two_link_loop(**options):
@@ -38,16 +38,8 @@ def test_the_loop_computes_what_simulate_computes():
     loop = two_link_loop(duration_s=1.0, settling_window_s=0.5)
     spec = experiment.ExperimentSpec(robot="two_link", duration_s=1.0, settling_window_s=0.5)
     outcome = experiment.run_experiment(spec)
-    plant_model = outcome.plant
-    plant = Plant(plant_model, experiment.build_disturbance(spec, plant_model))
-    q, qd = loop.q0.copy(), np.zeros(2)
-    loop.reset()
-    us = []
-    for k in range(outcome.result.t.size):
-        t = k * loop.dt
-        us.append(loop(q, qd, t, measurement=plant_model.measure(q, qd)))
-        q, qd = plant.step(t, q, qd, us[-1], loop.dt, "rk4")
-    np.testing.assert_allclose(np.array(us), outcome.result.u, rtol=1e-12, atol=1e-9)
+    us = drive_our_plant(loop, spec, outcome)
+    np.testing.assert_allclose(us, outcome.result.u, rtol=1e-12, atol=1e-9)
     assert loop.command is not None and np.array_equal(loop.command.u, us[-1])
 
 

@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from cli_checks import assert_refused_in_one_line
 
 import taskspace_fsmc as tf
 from taskspace_fsmc.cli import main
@@ -401,11 +402,7 @@ def test_cli_error(case, files, capfd):
     argv, fragments = CLI_CASES[case]
     code = main([a.replace("{d}", str(files)) for a in argv])
     out, err = capfd.readouterr()
-    assert code == 2, (out, err)
-    assert "Traceback" not in err
-    assert len(err.strip().splitlines()) == 1, err
-    for fragment in fragments:
-        assert fragment in err, f"{fragment!r} not in {err!r}"
+    assert_refused_in_one_line(code, out, err, fragments)
     assert not (files / "o" / "metrics.json").exists()
 
 

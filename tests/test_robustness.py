@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from cli_checks import assert_refused_in_one_line
 
 import taskspace_fsmc as tf
 from taskspace_fsmc.cli import main
@@ -200,11 +201,7 @@ def test_cli_refuses_in_one_line(case, files, capfd):
     argv, fragments = CLI_CASES[case]
     code = main([a.replace("{d}", str(files)) for a in argv])
     out, err = capfd.readouterr()
-    assert code == 2, (out, err)
-    assert "Traceback" not in err
-    assert len(err.strip().splitlines()) == 1, err
-    for fragment in fragments:
-        assert fragment in err, f"{fragment!r} not in {err!r}"
+    assert_refused_in_one_line(code, out, err, fragments)
     # refused before the work: no output folder was left behind, not even an empty one
     assert not (files / "o").exists(), sorted(p.name for p in (files / "o").iterdir())
 

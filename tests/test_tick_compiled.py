@@ -13,12 +13,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from drive import drive_our_plant
 
 import taskspace_fsmc as tf
 from taskspace_fsmc import experiment
 from taskspace_fsmc.controllers import CONTROLLERS, FuzzySlidingModeController
 from taskspace_fsmc.simulation import compiled
-from taskspace_fsmc.simulation.python_loop import Plant
 
 pytestmark = pytest.mark.skipif(not compiled.available(), reason="compiled kernel not built")
 
@@ -147,16 +147,7 @@ def test_a_run_through_the_compiled_tick_matches_simulate_compiled(robot, second
     assert outcome.result.engine == "compiled"
     loop = tf.ControlLoop.from_defaults(robot, duration_s=seconds, settling_window_s=0.2,
                                         engine="compiled")
-    plant_model = outcome.plant
-    plant = Plant(plant_model, experiment.build_disturbance(spec, plant_model))
-    q, qd = loop.q0.copy(), np.zeros(plant_model.nv)
-    loop.reset()
-    us = []
-    for k in range(outcome.result.t.size):
-        t = k * loop.dt
-        us.append(loop(q, qd, t, measurement=plant_model.measure(q, qd)))
-        q, qd = plant.step(t, q, qd, us[-1], loop.dt, "rk4")
-    u = np.array(us)
+    u = drive_our_plant(loop, spec, outcome)
     np.testing.assert_allclose(u, outcome.result.u, rtol=1e-9,
                                atol=1e-9 * np.abs(outcome.result.u).max())
 
