@@ -16,7 +16,8 @@ Rows, per arm (Panda: 7-DOF redundant, UR5: 6-DOF), FSMC with the default gains 
   blocks of 1,000 calls, so their ratio is not skewed by the load of a shared machine.
 
 Each is timed per call over ``--ticks`` calls (default 100,000; a quarter of that for the
-idiomatic step and ``Circle.sample``) and reported as p50 / p99 / p99.9 / max in
+Python tick, the idiomatic step and ``Circle.sample``; the Python tick and the idiomatic step
+are timed alternately too) and reported as p50 / p99 / p99.9 / max in
 microseconds, plus the ratios the targets are stated in. The states visited are those of a
 closed-loop run (the arm moving on its default circle), so branches (damping, fuzzy regions)
 are exercised as in use.
@@ -98,11 +99,12 @@ def measure(loop: tf.ControlLoop, fast: tf.ControlLoop | None, step, qs: np.ndar
             qds: np.ndarray, data, ticks: int) -> dict[str, np.ndarray]:
     """The rows of the table for one arm (``fast``: the compiled loop, None if not built)."""
     model = loop.controller.model.model
-    rows = {
-        "Python tick": timed(lambda k: loop(qs[k], qds[k], (k + 1) * loop.dt), ticks),
-        "idiomatic step": timed(lambda k: step(qs[k], qds[k], k * loop.dt), ticks // 4),
-        "Circle.sample": timed(lambda k: loop.reference.sample(k * loop.dt), ticks // 4),
-    }
+    # each ratio's two rows alternately, so that both see the same load of a shared machine
+    rows = timed_alternately({
+        "Python tick": lambda k: loop(qs[k], qds[k], (k + 1) * loop.dt),
+        "idiomatic step": lambda k: step(qs[k], qds[k], k * loop.dt),
+    }, ticks // 4)
+    rows["Circle.sample"] = timed(lambda k: loop.reference.sample(k * loop.dt), ticks // 4)
     floor = {"computeAllTerms": lambda k: pin.computeAllTerms(model, data, qs[k], qds[k])}
     if fast is not None:  # the compiled tick and its floor, alternately
         fast.reset()

@@ -26,6 +26,7 @@ controller's class names a compiled law (``kernel_law``).
 
 from __future__ import annotations
 
+import math
 from dataclasses import replace
 from typing import Any
 
@@ -81,7 +82,9 @@ def _finite_array(name: str, value: Any, shape: tuple[int, ...]) -> np.ndarray:
         raise ControlLoopInputError(f"{name} must be numbers, got {value!r}") from None
     if arr.shape != shape:
         raise ControlLoopInputError(f"{name} must have shape {shape}, got {arr.shape}")
-    if not np.all(np.isfinite(arr)):
+    # a finite sum means every element is finite (NaN and infinities do not cancel); only
+    # a sum that overflowed needs the element-wise test
+    if not math.isfinite(float(arr.sum())) and not np.isfinite(arr).all():
         raise ControlLoopInputError(f"{name} must be finite, got {arr.tolist()}")
     return arr
 
@@ -137,6 +140,7 @@ class ControlLoop:
         self._tick: Any = None
         self._tick_samples_reference = False
         self._ticked = False
+        self._law_command: tuple[ControlCommand, np.ndarray] | None = None
         if self.engine == "compiled":
             from taskspace_fsmc.simulation import compiled
 
@@ -148,7 +152,11 @@ class ControlLoop:
     def command(self) -> ControlCommand | None:
         """The last tick's full :class:`ControlCommand` (None before the first tick)."""
         if self._command is None and self._ticked:
-            self._command = ControlCommand(**self._tick.command())
+            if self._tick is not None:
+                self._command = ControlCommand(**self._tick.command())
+            elif self._law_command is not None:  # on demand: replace() costs as much as a law
+                cmd, u = self._law_command
+                self._command = replace(cmd, u=u) if u is not cmd.u else cmd
         return self._command
 
     @classmethod
@@ -229,9 +237,7 @@ class ControlLoop:
         q = _finite_array("q", q, (model.nq,))
         qd = _finite_array("qd", qd, (model.nv,))
         t = self._check_time(t)
-        if measurement is None:
-            measurement = model.measure(q, qd)
-        else:
+        if measurement is not None:  # None: the controller measures with its own model
             _check_measurement(measurement)
         # dt: the controller's own torque-rate limit and anti-windup decay act per period,
         # as in simulate
@@ -239,15 +245,15 @@ class ControlLoop:
         u = cmd.u
         if self.torque_rate_limit is not None and self._u_last is not None:
             step = self.torque_rate_limit * (t - self._t_last)  # type: ignore[operator]
-            u = np.clip(u, self._u_last - step, self._u_last + step)
+            u = u.clip(self._u_last - step, self._u_last + step)
         if self.torque_limit is not None:
-            u = np.clip(u, -self.torque_limit, self.torque_limit)
-        if not np.all(np.isfinite(u)):
+            u = u.clip(-self.torque_limit, self.torque_limit)
+        if not math.isfinite(float(u.sum())) and not np.isfinite(u).all():
             raise ControlLoopInputError(
                 f"the controller returned a non-finite torque {u.tolist()} at t = {t} s from "
                 f"q = {q.tolist()}, qd = {qd.tolist()}; the state is outside what its model "
                 "can handle")
-        self._command = replace(cmd, u=u) if u is not cmd.u else cmd
+        self._command, self._law_command, self._ticked = None, (cmd, u), True
         self._t_last, self._u_last = t, u
         return u.copy()
 
@@ -272,7 +278,7 @@ class ControlLoop:
 
     def _check_time(self, t: Any) -> float:
         t = _time_value(t)
-        if not np.isfinite(t):
+        if not math.isfinite(t):
             raise ControlLoopInputError(f"t must be finite, got {t}")
         last = self._t_last
         if last is not None:

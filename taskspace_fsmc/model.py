@@ -44,6 +44,7 @@ from taskspace_fsmc.errors import (
     NonFiniteResultError,
     ShapeError,
 )
+from taskspace_fsmc.small_linalg import inverse_spd, smallest_singular_value, solve_spd
 from taskspace_fsmc.validation import all_finite
 
 AXIS_INDEX = {"x": 0, "y": 1, "z": 2, "rx": 3, "ry": 4, "rz": 5}
@@ -127,6 +128,9 @@ class TaskSpaceTerms:
     rotation: np.ndarray
     sigma_min: float
     damping: float
+    #: the frame's pose and velocity in this model at (q, qd): what a sensor on an arm
+    #: equal to the model would report
+    measurement: TaskMeasurement
 
     @property
     def Lambda_inv_condition(self) -> float:
@@ -244,9 +248,9 @@ class TaskSpaceModel:
     # -- kinematics -------------------------------------------------------------------------
     def task_coordinates(self, position: np.ndarray, rotation: np.ndarray) -> np.ndarray:
         """Selected entries of [position, log3(rotation)]: the task's x, for records and plots."""
-        full = np.concatenate([position, pin.log3(rotation) if self.has_orientation
-                               else np.zeros(3)])
-        return full[self.rows]
+        if not self.has_orientation:
+            return position[self.rows]
+        return np.concatenate([position, pin.log3(rotation)])[self.rows]
 
     def position(self, q: np.ndarray) -> np.ndarray:
         """Task coordinates x(q) (m for position rows, rad rotation vector for rotation rows)."""
@@ -304,32 +308,45 @@ class TaskSpaceModel:
     def task_inertia(self, J: np.ndarray, Minv_JT: np.ndarray) -> tuple[np.ndarray, float, float]:
         """(D_x, mu^2, sigma_min(J)): the exact inverse of J M^-1 J^T, damped near singularity."""
         lam_inv = J @ Minv_JT
+        sigma = smallest_singular_value(J)
+        if sigma >= self.damping_threshold:  # Cholesky reads one triangle: no symmetrising
+            return inverse_spd(lam_inv), 0.0, sigma
         lam_inv = 0.5 * (lam_inv + lam_inv.T)
-        sigma = float(np.linalg.svd(J, compute_uv=False)[-1])
-        if sigma >= self.damping_threshold:
-            return np.linalg.inv(lam_inv), 0.0, sigma
         ratio = sigma / self.damping_threshold
         scale = np.trace(lam_inv) / len(lam_inv)
         mu2 = self.damping * (1.0 - ratio * ratio) * scale * scale
         D = np.linalg.solve(lam_inv @ lam_inv + mu2 * np.eye(len(lam_inv)), lam_inv)
         return 0.5 * (D + D.T), float(mu2), sigma
 
-    def evaluate(self, q: np.ndarray, qd: np.ndarray) -> TaskSpaceTerms:
-        """All task-space terms at (q, qd)."""
+    def evaluate(self, q: np.ndarray, qd: np.ndarray, check: bool = True) -> TaskSpaceTerms:
+        """All task-space terms at (q, qd).
+
+        ``check=False`` skips the finite check of the terms, for a caller that checks what it
+        computes from them (a controller checks its command, then names the culprit with
+        :meth:`check_terms`).
+
+        Raises:
+            NonFiniteResultError: a term is not finite (checked), or M or J M^-1 J^T is
+                singular.
+        """
         model, data, fid = self.model, self.data, self.frame_id
-        # One pass with qdd = 0 gives frame velocity and Jdot qd (the classical acceleration).
-        pin.forwardKinematics(model, data, q, qd, np.zeros(model.nv))
+        # One pass: M (upper triangle), h, the joint Jacobians, and the frame's velocity and
+        # classical acceleration with qdd = 0, whose value is Jdot qd.
+        pin.computeAllTerms(model, data, q, qd)
         placement = pin.updateFramePlacement(model, data, fid)
         rotation = placement.rotation.copy()
-        x = self.task_coordinates(placement.translation, rotation)
-        xdot = pin.getFrameVelocity(model, data, fid, _WORLD).vector[self.rows]
+        velocity = pin.getFrameVelocity(model, data, fid, _WORLD).vector.copy()
+        measurement = TaskMeasurement(placement.translation.copy(), rotation, velocity)
+        x = self.task_coordinates(measurement.position, rotation)
+        xdot = velocity[self.rows]
         Jdot_qd = pin.getFrameClassicalAcceleration(model, data, fid, _WORLD).vector[self.rows]
-        pin.computeJointJacobians(model, data, q)
-        J = np.reshape(pin.getFrameJacobian(model, data, fid, _WORLD), (6, model.nv))[self.rows]
-        M = self.mass_matrix(q)
-        h = pin.nonLinearEffects(model, data, q, qd).copy()
+        J = pin.getFrameJacobian(model, data, fid, _WORLD)[self.rows]
+        M = data.M.copy()
+        below = self._strictly_lower
+        M[below] = M.T[below]  # the upper triangle is M: mirror it
+        h = data.nle.copy()
         try:
-            Minv_JT = np.linalg.solve(M, J.T)
+            Minv_JT = solve_spd(M, J.T)
             D_x, mu2, sigma = self.task_inertia(J, Minv_JT)
         except np.linalg.LinAlgError as exc:
             raise NonFiniteResultError(
@@ -337,8 +354,17 @@ class TaskSpaceModel:
                 f"{exc} (the joint-space inertia M or J M^-1 J^T is singular or not "
                 f"finite)") from None
         H_x = D_x @ (Minv_JT.T @ h - Jdot_qd)
-        _check_finite_terms(q, qd, x=x, xdot=xdot, Jdot_qd=Jdot_qd, M=M, h=h, D_x=D_x, H_x=H_x)
-        return TaskSpaceTerms(x, xdot, J, Jdot_qd, M, h, D_x, H_x, Minv_JT, rotation, sigma, mu2)
+        terms = TaskSpaceTerms(x, xdot, J, Jdot_qd, M, h, D_x, H_x, Minv_JT, rotation, sigma,
+                               mu2, measurement)
+        if check:
+            self.check_terms(q, qd, terms)
+        return terms
+
+    @staticmethod
+    def check_terms(q: np.ndarray, qd: np.ndarray, terms: TaskSpaceTerms) -> None:
+        """NonFiniteResultError naming the first term of ``terms`` that is not finite."""
+        _check_finite_terms(q, qd, x=terms.x, xdot=terms.xdot, Jdot_qd=terms.Jdot_qd,
+                            M=terms.M, h=terms.h, D_x=terms.D_x, H_x=terms.H_x)
 
     def jacobian_time_derivative(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
         """Jdot = dJ/dt along qd (world-aligned, selected rows)."""

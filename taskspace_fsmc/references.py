@@ -143,7 +143,8 @@ class Circle(Reference):
             a, ad, add = self.phase + w * (t - 0.5 * T), w, 0.0
         c, s, r = math.cos(a), math.sin(a), self.radius
         i = self.plane[0]
-        x, v, acc = self.center.copy(), np.zeros(self.dim), np.zeros(self.dim)
+        # Python lists, made arrays once: three array allocations instead of nine writes
+        x, v, acc = self.center.tolist(), [0.0] * self.dim, [0.0] * self.dim
         x[i] += r * c
         v[i] = -r * ad * s
         acc[i] = -r * add * s - r * ad**2 * c
@@ -152,7 +153,7 @@ class Circle(Reference):
             x[j] += r * s
             v[j] = r * ad * c
             acc[j] = r * add * c - r * ad**2 * s
-        return ReferenceSample(x, v, acc)
+        return ReferenceSample(np.array(x), np.array(v), np.array(acc))
 
     def describe(self) -> dict:
         return {"type": "circle", "center_m": self.center.tolist(), "radius_m": self.radius,

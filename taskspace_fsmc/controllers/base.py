@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, ClassVar
@@ -138,6 +139,8 @@ class TaskSpaceController(ABC):
         self.limits = JointLimits.from_model(model.model)
         self._zone = self.limits.zone(self.posture.limit_zone)
         self._rate = np.broadcast_to(self.windup_rate(gains), (model.n_axes,)).astype(float)
+        self._decay_dt: float | None = None
+        self._decay = np.ones(model.n_axes)
         self.reset()
 
     def reset(self) -> None:
@@ -165,54 +168,72 @@ class TaskSpaceController(ABC):
         self,
         q: np.ndarray,
         qd: np.ndarray,
-        measurement: TaskMeasurement,
+        measurement: TaskMeasurement | None,
         ref: ReferenceSample,
         dt: float | None = None,
     ) -> ControlCommand:
         """Joint torque for the joint state (q, qd), the measured end-effector and a reference.
 
         The model terms come from the controller's own (estimated) model at q; the error from
-        the measurement, so kinematic errors of the model do not bias the tracking. ``dt`` is
-        the control period (s), which the torque-rate limit and the anti-windup decay need
-        (simulate passes it); without it neither acts.
+        the measurement, so kinematic errors of the model do not bias the tracking. None
+        measures the end effector with the controller's model (from the same kinematics pass
+        as its terms). ``dt`` is the control period (s), which the torque-rate limit and the
+        anti-windup decay need (simulate passes it); without it neither acts.
 
         Raises:
             NonFiniteError: q, qd, the measurement or the reference holds NaN or infinity.
             NonFiniteResultError: the torque came out non-finite (an overflow).
         """
-        _check_finite_inputs(q, qd, measurement, ref)  # issue 16: no NaN in, no NaN out
-        terms = self.model.evaluate(q, qd)
+        # Issue 16, no NaN in and no NaN out, checked on the command alone: every input and
+        # term reaches it, so a non-finite one makes it non-finite, and only then are they
+        # searched for the culprit to name (a tick pays one check, not three).
+        terms = self.model.evaluate(q, qd, check=False)
         self.last_terms = terms
+        if measurement is None:
+            measurement = terms.measurement
         e, edot = self.model.error(measurement, ref)
         if self.anti_windup:
             if self._clipped and self._e_prev is not None:
                 self._z = self._z + (e - self._e_prev)
             elif dt is not None:
-                self._z = self._z * (1.0 / (1.0 + self._rate * dt))
+                if dt != self._decay_dt:  # the per-period decay, computed once per period
+                    self._decay_dt, self._decay = dt, 1.0 / (1.0 + self._rate * dt)
+                self._z = self._z * self._decay
         self._e_prev = e
         F, s, F_hat = self.task_force(terms, e - self._z, edot, ref)
-        if self.force_limit is not None:
-            F = np.clip(F, -self.force_limit, self.force_limit)
+        if self.force_limit is not None:  # ndarray.clip: a third of np.clip's call cost
+            F = F.clip(-self.force_limit, self.force_limit)
         u = terms.J.T @ F
-        tau_null = np.zeros(self.model.nv)
         if self.model.is_redundant:
             tau_null = self.null_space_torque(terms, q, qd)
             u = u + tau_null
+        else:
+            tau_null = np.zeros(self.model.nv)
         command = u
         if self.torque_limit is not None:
-            u = np.clip(u, -self.torque_limit, self.torque_limit)
-        if not all_finite(u, F):
-            raise NonFiniteResultError(
-                f"{type(self).__name__} computed a non-finite command (u = {u}, F = {F}) from "
-                f"finite inputs: the gains or the errors are too large for floating point")
+            u = u.clip(-self.torque_limit, self.torque_limit)
+        if not math.isfinite(float(u @ u) + float(F @ F)):  # overflow of the squares: see below
+            self._diagnose(q, qd, measurement, ref, terms, u, F)
         if self.torque_rate_limit is not None and self._u_prev is not None and dt is not None:
             step = self.torque_rate_limit * dt
-            u = np.clip(u, self._u_prev - step, self._u_prev + step)
-        self._clipped = bool(np.any(u != command))
+            u = u.clip(self._u_prev - step, self._u_prev + step)
+        self._clipped = u is not command and bool((u != command).any())
         self._u_prev = u
         return ControlCommand(u=u, F=F, s=s, e=e, edot=edot, F_hat=F_hat, tau_null=tau_null,
                               sigma_min=terms.sigma_min, damping=terms.damping,
                               clipped=self._clipped, windup_offset=self._z.copy())
+
+    def _diagnose(self, q, qd, measurement: TaskMeasurement, ref: ReferenceSample,
+                  terms: TaskSpaceTerms, u: np.ndarray, F: np.ndarray) -> None:
+        """The named error for a command that failed compute()'s quick check: the input, then
+        the model term, that is not finite; else the command itself. Returns if all are
+        finite (the quick check's squares overflowed on a finite but huge command)."""
+        _check_finite_inputs(q, qd, measurement, ref)
+        self.model.check_terms(q, qd, terms)
+        if not all_finite(u, F):
+            raise NonFiniteResultError(
+                f"{type(self).__name__} computed a non-finite command (u = {u}, F = {F}) from "
+                f"finite inputs: the gains or the errors are too large for floating point")
 
     def null_space_torque(self, terms: TaskSpaceTerms, q: np.ndarray, qd: np.ndarray):
         """N^T tau_0 with the dynamically consistent projector N = I - Jbar J.
@@ -251,22 +272,25 @@ class TaskSpaceController(ABC):
         that would stop it there (d floored at rho / 20 like the repulsion).
         """
         g = self.posture.limit_gain
-        a = np.zeros(self.model.nv)
+        a = [0.0] * self.model.nv
+        # on Python floats: numpy's per-element indexing would cost more than the arithmetic
+        qs, zone = q.tolist(), self._zone.tolist()
+        qds = qd.tolist() if qd is not None else None
         for v, i, lo, hi in self.limits.stops:
-            rho = self._zone[v]
-            d = q[i] - lo
+            rho = zone[v]
+            d = qs[i] - lo
             if d < rho:
                 dd = max(d, 0.05 * rho)
                 a[v] += g * rho * (1.0 / dd - 1.0 / rho)
-                if qd is not None and qd[v] < 0:
-                    a[v] += qd[v] * qd[v] / (2.0 * dd)
-            d = hi - q[i]
+                if qds is not None and qds[v] < 0:
+                    a[v] += qds[v] * qds[v] / (2.0 * dd)
+            d = hi - qs[i]
             if d < rho:
                 dd = max(d, 0.05 * rho)
                 a[v] -= g * rho * (1.0 / dd - 1.0 / rho)
-                if qd is not None and qd[v] > 0:
-                    a[v] -= qd[v] * qd[v] / (2.0 * dd)
-        return a
+                if qds is not None and qds[v] > 0:
+                    a[v] -= qds[v] * qds[v] / (2.0 * dd)
+        return np.array(a)
 
     @abstractmethod
     def task_force(

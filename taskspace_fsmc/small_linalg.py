@@ -1,0 +1,75 @@
+"""The few dense factorisations of a control tick, at LAPACK's speed.
+
+A tick solves with the joint-space inertia M (nv x nv, nv <= 100) and inverts the task-space
+matrix J M^-1 J^T (at most 6 x 6). For matrices this small ``numpy.linalg`` spends most of
+its time around the factorisation (type dispatch, its error-state context): 10 to 20 us a
+call on this project's machines, against 2 to 7 us for the same LAPACK routine called
+through SciPy's wrappers. So the Python engine calls those (Cholesky for the symmetric
+positive-definite M and J M^-1 J^T, divide-and-conquer SVD for sigma_min) and falls back to
+numpy, and so to numpy's errors, whenever LAPACK reports a failure.
+
+SciPy is imported on first use: ``import taskspace_fsmc`` and the command line's ``--help``
+do not pay for it.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+_lapack: Any = None
+_LOWER: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+
+
+def _routines() -> Any:
+    global _lapack
+    if _lapack is None:
+        from scipy.linalg import lapack
+
+        _lapack = lapack
+    return _lapack
+
+
+def solve_spd(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """A^-1 B for a symmetric positive-definite A (only A's upper triangle is read).
+
+    Raises numpy.linalg.LinAlgError as ``numpy.linalg.solve`` does when A is singular.
+    """
+    _, X, info = _routines().dposv(A, B)
+    if info != 0:  # not positive definite (or a bad argument): numpy decides and explains
+        return np.linalg.solve(np.triu(A) + np.triu(A, 1).T, B)
+    return X
+
+
+def inverse_spd(A: np.ndarray) -> np.ndarray:
+    """A^-1 for a symmetric positive-definite A, exactly symmetric.
+
+    Raises numpy.linalg.LinAlgError as ``numpy.linalg.inv`` does when A is singular.
+    """
+    lapack = _routines()
+    factor, info = lapack.dpotrf(A)
+    if info == 0:
+        inverse, info = lapack.dpotri(factor)
+        if info == 0:  # dpotri fills the upper triangle: mirror it
+            below = _strictly_lower(len(inverse))
+            inverse[below] = inverse.T[below]
+            return inverse
+    return np.linalg.inv(A)
+
+
+def _strictly_lower(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Index arrays of the n x n strictly lower triangle (cached: np.tril_indices costs more
+    than the mirroring)."""
+    below = _LOWER.get(n)
+    if below is None:
+        below = _LOWER[n] = np.tril_indices(n, -1)
+    return below
+
+
+def smallest_singular_value(A: np.ndarray) -> float:
+    """sigma_min(A) of a wide or square matrix (the last of its min(m, n) singular values)."""
+    _, s, _, info = _routines().dgesdd(A, compute_uv=0)
+    if info != 0:
+        s = np.linalg.svd(A, compute_uv=False)
+    return float(s[-1])
