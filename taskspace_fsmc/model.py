@@ -44,7 +44,12 @@ from taskspace_fsmc.errors import (
     NonFiniteResultError,
     ShapeError,
 )
-from taskspace_fsmc.small_linalg import inverse_spd, smallest_singular_value, solve_spd
+from taskspace_fsmc.small_linalg import (
+    inverse_spd,
+    singular_values,
+    smallest_singular_value,
+    solve_spd,
+)
 from taskspace_fsmc.validation import all_finite
 
 AXIS_INDEX = {"x": 0, "y": 1, "z": 2, "rx": 3, "ry": 4, "rz": 5}
@@ -136,7 +141,7 @@ class TaskSpaceTerms:
     def Lambda_inv_condition(self) -> float:
         """Condition number of J M^-1 J^T."""
         # np.linalg.cond's own ratio of singular values, without its wrapper's checks
-        sv = np.linalg.svd(self.J @ self.Minv_JT, compute_uv=False)
+        sv = singular_values(self.J @ self.Minv_JT)
         low = float(sv[-1])
         if low > 0:
             return float(sv[0]) / low
@@ -400,7 +405,7 @@ class TaskSpaceModel:
 
     def smallest_singular_value(self, J: np.ndarray) -> float:
         """sigma_min(J), used to detect the approach to a singularity."""
-        return float(np.linalg.svd(J, compute_uv=False)[-1])
+        return smallest_singular_value(J)
 
 
 def _check_finite_terms(q: np.ndarray, qd: np.ndarray, **terms: np.ndarray) -> None:

@@ -67,9 +67,14 @@ def _strictly_lower(n: int) -> tuple[np.ndarray, np.ndarray]:
     return below
 
 
-def smallest_singular_value(A: np.ndarray) -> float:
-    """sigma_min(A) of a wide or square matrix (the last of its min(m, n) singular values)."""
+def singular_values(A: np.ndarray) -> np.ndarray:
+    """The singular values of A, largest first (as ``numpy.linalg.svd(A, compute_uv=False)``)."""
     _, s, _, info = _routines().dgesdd(A, compute_uv=0)
     if info != 0:
         s = np.linalg.svd(A, compute_uv=False)
-    return float(s[-1])
+    return s
+
+
+def smallest_singular_value(A: np.ndarray) -> float:
+    """sigma_min(A) of a wide or square matrix (the last of its min(m, n) singular values)."""
+    return float(singular_values(A)[-1])
