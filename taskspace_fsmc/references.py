@@ -102,10 +102,9 @@ class Circle(Reference):
         if T <= 0:
             return self.phase + w * t, np.full_like(t, w), np.zeros_like(t)
         tau = np.clip(t, 0.0, None) / T
-        tau2 = tau * tau  # the polynomials in Horner form, as sample() evaluates them
-        p = tau2 * tau * (10 + tau * (6 * tau - 15))  # speed profile 0 -> 1
-        integral = T * tau2 * tau2 * (2.5 + tau * (tau - 3))
-        dp = 30 * tau2 * (1 + tau * (tau - 2)) / T
+        p = 10 * tau**3 - 15 * tau**4 + 6 * tau**5  # speed profile 0 -> 1
+        integral = T * (2.5 * tau**4 - 3 * tau**5 + tau**6)
+        dp = (30 * tau**2 - 60 * tau**3 + 30 * tau**4) / T
         ramping = t < T
         return (np.where(ramping, self.phase + w * integral, self.phase + w * (t - 0.5 * T)),
                 np.where(ramping, w * p, w), np.where(ramping, w * dp, 0.0))
@@ -137,10 +136,9 @@ class Circle(Reference):
             a, ad, add = self.phase + w * t, w, 0.0
         elif t < T:
             tau = max(t, 0.0) / T
-            tau2 = tau * tau
-            a = self.phase + w * (T * tau2 * tau2 * (2.5 + tau * (tau - 3)))
-            ad = w * (tau2 * tau * (10 + tau * (6 * tau - 15)))
-            add = w * (30 * tau2 * (1 + tau * (tau - 2)) / T)
+            a = self.phase + w * (T * (2.5 * tau**4 - 3 * tau**5 + tau**6))
+            ad = w * (10 * tau**3 - 15 * tau**4 + 6 * tau**5)
+            add = w * ((30 * tau**2 - 60 * tau**3 + 30 * tau**4) / T)
         else:
             a, ad, add = self.phase + w * (t - 0.5 * T), w, 0.0
         c, s, r = math.cos(a), math.sin(a), self.radius
