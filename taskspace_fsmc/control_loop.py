@@ -42,7 +42,7 @@ from taskspace_fsmc.errors import (
 )
 from taskspace_fsmc.model import TaskMeasurement
 from taskspace_fsmc.references import Reference
-from taskspace_fsmc.validation import positive
+from taskspace_fsmc.validation import limit_vector, positive
 
 
 def task_measurement(position, rotation=None, twist=None) -> TaskMeasurement:
@@ -128,8 +128,8 @@ class ControlLoop:
         self.reference = reference
         self.dt = positive("dt", dt)
         self.max_gap_periods = positive("max_gap_periods", max_gap_periods)
-        self.torque_limit = _per_joint("torque_limit", torque_limit, model.nv)
-        self.torque_rate_limit = _per_joint("torque_rate_limit", torque_rate_limit, model.nv)
+        self.torque_limit = limit_vector("torque_limit", torque_limit, model.nv)
+        self.torque_rate_limit = limit_vector("torque_rate_limit", torque_rate_limit, model.nv)
         self.joint_names = tuple(model.joint_names)
         self._nv = model.nv
         self.q0: np.ndarray | None = None
@@ -331,14 +331,3 @@ def _check_measurement(m: Any) -> None:
     _finite_array("measurement rotation", m.rotation, (3, 3))
     _finite_array("measurement velocity", m.velocity, (6,))
 
-
-def _per_joint(name: str, value: Any, nv: int) -> np.ndarray | None:
-    if value is None:
-        return None
-    arr = np.asarray(value, dtype=float)
-    if arr.ndim == 0:
-        arr = np.full(nv, float(arr))
-    if arr.shape != (nv,) or not np.all(np.isfinite(arr)) or np.any(arr <= 0):
-        raise ControlLoopInputError(
-            f"{name} must be a number or {nv} numbers, finite and > 0, got {value!r}")
-    return arr

@@ -137,6 +137,26 @@ def positive_vector(name: str, value: Any, dim: int | None = None) -> np.ndarray
     return arr
 
 
+def limit_vector(name: str, value: Any, n: int) -> np.ndarray | None:
+    """A bound per joint (or per axis): None for none; one number for all n, or n numbers.
+
+    Each must be > 0; infinity means no bound on that one (as a URDF joint without an effort
+    limit gets), NaN is refused.
+    """
+    if value is None:
+        return None
+    arr = floats(name, value)
+    if arr.ndim == 0:
+        arr = np.full(n, float(arr))
+    if arr.shape != (n,):
+        raise ShapeError(f"{name} must be a number or have shape ({n},), got shape "
+                         f"{arr.shape}")
+    if not np.all(arr > 0):  # NaN fails too
+        raise InvalidParameterError(
+            f"{name} must be > 0 on every joint (inf: no bound), got {arr.tolist()}")
+    return arr
+
+
 def positive_definite(name: str, value: Any, dim: int) -> np.ndarray:
     """A read-only (dim, dim) matrix whose symmetric part is positive definite.
 

@@ -108,6 +108,25 @@ def test_torque_clamp_and_rate_limit_hold(engine):
     assert np.abs(np.diff(limited, axis=0)).max() <= rate * 1e-3 + slack
     clamped = torques(two_link_loop(torque_limit=clamp, engine=engine))
     assert np.abs(clamped).max() <= clamp and np.abs(free).max() > clamp
+    # infinity bounds nothing on its joint (a URDF joint without an effort limit)
+    one = torques(two_link_loop(torque_limit=[clamp, np.inf], engine=engine))
+    assert np.abs(one[:, 0]).max() <= clamp and np.abs(one[:, 1]).max() > clamp
+
+
+@pytest.mark.parametrize("value, match", [
+    (np.nan, "must be > 0 on every joint"), (0.0, "must be > 0 on every joint"),
+    ([1.0, -1.0], "must be > 0 on every joint"), ([1.0, 2.0, 3.0], "have shape"),
+    (True, "no booleans"), ("5", "no booleans"),
+])
+def test_limits_are_refused_by_name_with_what_is_allowed(value, match):
+    """The loop's and the controller's limits: one rule (validation.limit_vector)."""
+    loop = two_link_loop(engine="python")
+    law = type(loop.controller)
+    for option in ("torque_limit", "torque_rate_limit"):
+        with pytest.raises(tf.InvalidParameterError, match=f"{option}.*{match}"):
+            two_link_loop(**{option: value}, engine="python")
+        with pytest.raises(tf.InvalidParameterError, match=f"{option}.*{match}"):
+            law(loop.controller.model, loop.controller.gains, **{option: value})
 
 
 def test_reset_forgets_the_posture_of_the_previous_run(engine):

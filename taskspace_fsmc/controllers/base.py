@@ -11,12 +11,11 @@ import numpy as np
 
 from taskspace_fsmc.controllers.gains import PostureGains
 from taskspace_fsmc.errors import (
-    InvalidParameterError,
     NonFiniteError,
     NonFiniteResultError,
     ShapeError,
 )
-from taskspace_fsmc.validation import all_finite, flag
+from taskspace_fsmc.validation import all_finite, flag, limit_vector
 
 if TYPE_CHECKING:  # annotations only: importing the controllers needs no Pinocchio
     from taskspace_fsmc.model import TaskMeasurement, TaskSpaceModel, TaskSpaceTerms
@@ -126,13 +125,13 @@ class TaskSpaceController(ABC):
                 f"has {model.n_axes}")
         self.model = model
         self.gains = gains
-        self.torque_limit = self._limit("torque_limit", torque_limit, model.nv)
-        self.force_limit = self._limit("force_limit", force_limit, model.n_axes)
+        self.torque_limit = limit_vector("torque_limit", torque_limit, model.nv)
+        self.force_limit = limit_vector("force_limit", force_limit, model.n_axes)
         self.posture = posture if posture is not None else PostureGains()
         if self.posture.posture is not None and self.posture.posture.shape != (model.nq,):
             raise ShapeError(f"posture must have shape ({model.nq},), got "
                              f"{self.posture.posture.shape}")
-        self.torque_rate_limit = self._limit("torque_rate_limit", torque_rate_limit, model.nv)
+        self.torque_rate_limit = limit_vector("torque_rate_limit", torque_rate_limit, model.nv)
         self.anti_windup = flag("anti_windup", anti_windup)
         from taskspace_fsmc.limits import JointLimits  # Pinocchio: not at import (--help)
 
@@ -151,18 +150,6 @@ class TaskSpaceController(ABC):
         self._e_prev: np.ndarray | None = None
         self._clipped = False
         self._z = np.zeros(self.model.n_axes)
-
-    @staticmethod
-    def _limit(name: str, value, n: int) -> np.ndarray | None:
-        if value is None:
-            return None
-        arr = np.broadcast_to(np.asarray(value, dtype=float), (n,)).copy() if np.ndim(
-            value) == 0 else np.asarray(value, dtype=float)
-        if arr.shape != (n,):
-            raise ShapeError(f"{name} must be a scalar or have shape ({n},), got {arr.shape}")
-        if np.any(~(arr > 0)):
-            raise InvalidParameterError(f"{name} must be > 0 everywhere, got {arr}")
-        return arr
 
     def compute(
         self,
