@@ -192,6 +192,9 @@ class TaskSpaceModel:
         self.rows = np.array([AXIS_INDEX[a] for a in self.axes])
         self.rot_rows = np.array([i for i, r in enumerate(self.rows) if r >= 3], dtype=int)
         self.lin_rows = np.array([i for i, r in enumerate(self.rows) if r < 3], dtype=int)
+        #: the rows as a slice where they are evenly spaced (x,y,z; x,z; ...): a view, which
+        #: costs a tenth of fancy indexing in the per-tick code
+        self.row_take: slice | np.ndarray = _as_slice(self.rows)
         if len(self.rows) > model.nv:
             raise InvalidParameterError(
                 f"task has {len(self.rows)} axes {self.axes} but the arm has only "
@@ -254,7 +257,7 @@ class TaskSpaceModel:
     def task_coordinates(self, position: np.ndarray, rotation: np.ndarray) -> np.ndarray:
         """Selected entries of [position, log3(rotation)]: the task's x, for records and plots."""
         if not self.has_orientation:
-            return position[self.rows]
+            return position[self.row_take].copy()
         return np.concatenate([position, pin.log3(rotation)])[self.rows]
 
     def position(self, q: np.ndarray) -> np.ndarray:
@@ -281,6 +284,10 @@ class TaskSpaceModel:
         Position rows: x - x_d. Orientation rows: log3(R R_d^T), rate omega - omega_d; they
         need ``ref.rotation`` (a :class:`~taskspace_fsmc.references.PoseReference` gives it).
         """
+        take = self.row_take
+        if not self.has_orientation:
+            return (measurement.position[take] - ref.x,
+                    measurement.velocity[take] - ref.xdot)
         e = np.empty(self.n_axes)
         lin_idx = self.rows[self.lin_rows]
         e[self.lin_rows] = measurement.position[lin_idx] - ref.x[self.lin_rows]
@@ -291,7 +298,7 @@ class TaskSpaceModel:
                     "rotation (use PoseReference)")
             e[self.rot_rows] = orientation_error(measurement.rotation, ref.rotation,
                                                  self.rows[self.rot_rows] - 3)
-        edot = measurement.velocity[self.rows] - ref.xdot
+        edot = measurement.velocity[take] - ref.xdot
         return e, edot
 
     def jacobian(self, q: np.ndarray) -> np.ndarray:
@@ -343,9 +350,11 @@ class TaskSpaceModel:
         velocity = pin.getFrameVelocity(model, data, fid, _WORLD).vector.copy()
         measurement = TaskMeasurement(placement.translation.copy(), rotation, velocity)
         x = self.task_coordinates(measurement.position, rotation)
-        xdot = velocity[self.rows]
-        Jdot_qd = pin.getFrameClassicalAcceleration(model, data, fid, _WORLD).vector[self.rows]
-        J = pin.getFrameJacobian(model, data, fid, _WORLD)[self.rows]
+        take = self.row_take
+        xdot = velocity[take]  # views of arrays made for this call
+        Jdot_qd = pin.getFrameClassicalAcceleration(model, data, fid, _WORLD).vector[take].copy()
+        # reshaped: eigenpy returns a 6 x 1 Jacobian (a 1-DOF arm) as a vector
+        J = np.reshape(pin.getFrameJacobian(model, data, fid, _WORLD), (6, model.nv))[take]
         M = data.M.copy()
         below = self._strictly_lower
         M[below] = M.T[below]  # the upper triangle is M: mirror it
@@ -406,6 +415,16 @@ class TaskSpaceModel:
     def smallest_singular_value(self, J: np.ndarray) -> float:
         """sigma_min(J), used to detect the approach to a singularity."""
         return smallest_singular_value(J)
+
+
+def _as_slice(rows: np.ndarray) -> slice | np.ndarray:
+    """``rows`` as the slice that takes the same entries, if they are evenly spaced."""
+    if len(rows) == 1:
+        return slice(int(rows[0]), int(rows[0]) + 1)
+    step = int(rows[1] - rows[0])
+    if step > 0 and np.array_equal(rows, np.arange(rows[0], rows[-1] + 1, step)):
+        return slice(int(rows[0]), int(rows[-1]) + 1, step)
+    return rows
 
 
 def _check_finite_terms(q: np.ndarray, qd: np.ndarray, **terms: np.ndarray) -> None:
