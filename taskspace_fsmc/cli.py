@@ -193,6 +193,7 @@ def build_parser() -> argparse.ArgumentParser:
     # the registry's names for --controller: numpy, but not Pinocchio (controllers/ imports
     # the model for annotations only)
     from taskspace_fsmc.controllers import CONTROLLERS, FuzzySlidingModeController
+    from taskspace_fsmc.optimize import OPTIMIZERS
 
     parser = OneLineParser(
         prog="taskspace-fsmc",
@@ -290,8 +291,9 @@ def build_parser() -> argparse.ArgumentParser:
     _add_max_memory(sim)
 
     tun = sub.add_parser(
-        "tune", help="tune an FSMC with SAMBA",
-        description="Tune lambda, K, A, gamma1, gamma2 of an FSMC with SAMBA inside the box the "
+        "tune", help="tune a controller's gains (an FSMC with SAMBA by default)",
+        description="Tune lambda, K, A, gamma1, gamma2 of an FSMC (or the gains of another "
+                    "--controller) with SAMBA (or another --optimizer) inside the box the "
                     "stability conditions allow. two_link tunes on the paper's scenario (Step "
                     "3's disturbance); any other arm on simulate's default experiment. Writes "
                     "best_gains.json (for simulate --gains), iterations.jsonl, failures.jsonl, "
@@ -309,6 +311,13 @@ def build_parser() -> argparse.ArgumentParser:
     tun.add_argument("--budget", type=int, default=None, help="rollouts (default 200)")
     tun.add_argument("--population", type=_count(4), default=None, help="bats (default 20)")
     tun.add_argument("--seed", type=int, default=None, help="seed (default 0)")
+    tun.add_argument("--optimizer", default=None, choices=list(OPTIMIZERS),
+                     help="samba (the paper's), bat (Yang's), cmaes (CMA-ES with restarts), de "
+                          "(SciPy's differential evolution) or random (uniform search); each "
+                          "gets the same budget, executors and checkpoint (default samba)")
+    tun.add_argument("--controller", default=None, choices=list(CONTROLLERS),
+                     help="the controller to tune: fsmc, smc and bl-smc within the stability "
+                          "conditions' box, ct-pd around its default gains (default fsmc)")
     where = tun.add_mutually_exclusive_group()
     where.add_argument("--workers", type=_count(1), default=None,
                        help="local worker processes (default: one process running the compiled "
@@ -580,7 +589,7 @@ def _error_summary(metrics: dict) -> str:
 TUNE_DEFAULTS = {
     "robot": "two_link", "frame": None, "task": None, "q0": None, "lock": None,
     "allow_nonphysical_inertia": False, "no_reference_check": False,
-    "budget": 200, "population": 20,
+    "budget": 200, "population": 20, "optimizer": "samba", "controller": "fsmc",
     "seed": 0, "duration": None, "disturbance": None, "full_A": False, "torque_weight": 0.0,
     "chattering_weight": 0.0, "violation_weight": 0.0, "samples": 0, "aggregate": "mean",
     "margin": 1.2,
@@ -649,8 +658,9 @@ def _tune_settings(args) -> None:
                 f"{folder} holds no tuning run to resume ({missing} is missing); --resume "
                 f"takes the --out folder of an interrupted 'taskspace-fsmc tune' run")
         stored_settings, stored_executor = _read_tune_command(command)
-        conflicts = [f"{_option(k)} {v} (the run has {stored_settings.get(k)})"
-                     for k, v in given.items() if stored_settings.get(k) != v]
+        stored_or_default = {**TUNE_DEFAULTS, **stored_settings}
+        conflicts = [f"{_option(k)} {v} (the run has {stored_or_default.get(k)})"
+                     for k, v in given.items() if stored_or_default.get(k) != v]
         if conflicts:
             raise CheckpointMismatchError(
                 f"--resume {folder} keeps the run's settings, but {'; '.join(conflicts)}; "
@@ -684,6 +694,10 @@ _SETTING_RULES = {
     "task": (lambda v: v is None or isinstance(v, str), "position, pose or axes"),
     "budget": (lambda v: _is_int(v) and v >= 1, "a whole number >= 1"),
     "population": (lambda v: _is_int(v) and v >= 4, "a whole number >= 4"),
+    "optimizer": (lambda v: v in ("samba", "bat", "cmaes", "de", "random"),
+                  "samba, bat, cmaes, de or random"),
+    "controller": (lambda v: v in ("fsmc", "smc", "bl-smc", "ct-pd"),
+                   "fsmc, smc, bl-smc or ct-pd"),
     "seed": (lambda v: _is_int(v) and v >= 0, "a whole number >= 0"),
     # a number; its range is the simulation settings' to check (duration_s > 0)
     "duration": (lambda v: v is None or (isinstance(v, int | float) and not isinstance(v, bool)),
@@ -821,14 +835,17 @@ def _run_tune(args) -> int:
     from taskspace_fsmc.lifecycle import exit_status
     from taskspace_fsmc.tuning import (
         CostWeights,
-        FSMCParameterization,
         GainBounds,
         TuningObjective,
-        stability_bounds,
         tune,
         write_tuning_outputs,
     )
     from taskspace_fsmc.tuning.executors import WORKER_TIMEOUT_S, make_executor
+    from taskspace_fsmc.tuning.parameterizations import (
+        parameterization_for,
+        search_bounds,
+        start_gains,
+    )
 
     _tune_settings(args)
     if args.budget < 1 or args.population < 4:
@@ -867,14 +884,16 @@ def _run_tune(args) -> int:
     # the default gains' A couples the axes as the task inertia does: dropping its
     # off-diagonal terms can destabilise the start, so it is searched in full (Cholesky)
     coupled = not np.allclose(start.A, np.diag(np.diag(start.A)), rtol=0, atol=1e-12)
-    parameterization = FSMCParameterization(len(start.lam), full_A=args.full_A or coupled)
+    parameterization = parameterization_for(args.controller, len(start.lam),
+                                            full_A=args.full_A or coupled)
+    fsmc_start, start = start, start_gains(parameterization, start)
     resources.check_tuning(args.population, len(parameterization.names()), args.samples,
                            rollout.settings.n_steps, len(rollout.axes or "xyz"))
     objective = TuningObjective(rollout, parameterization, weights, torque_limits=limits)
     print("evaluating the stability bounds along the motion ...", file=sys.stderr)
     # the paper's arm keeps the paper's box; any other arm is searched at its own scale
-    user_box = None if paper_scenario else GainBounds.around(start)
-    bounds = stability_bounds(objective, start, user=user_box, margin=args.margin)
+    user_box = None if paper_scenario else GainBounds.around(fsmc_start)
+    bounds = search_bounds(objective, start, user=user_box, margin=args.margin)
     security = None
     if args.tls_ca or args.tls_cert:
         from distributed.security import Security
@@ -896,13 +915,14 @@ def _run_tune(args) -> int:
                              timeout_s=timeout)
     interrupted = False
     try:
-        print(f"{'resuming' if args.resume else 'tuning'} with SAMBA on "
+        print(f"{'resuming' if args.resume else 'tuning'} {args.controller} with "
+              f"{args.optimizer} on "
               f"{executor.description}: budget {args.budget}, population {args.population}, "
               f"seed {args.seed}", file=sys.stderr)
         result = tune(objective, bounds, budget=args.budget, population=args.population,
                       seed=args.seed, executor=executor, start=start,
                       progress=not args.no_progress, log_dir=args.out,
-                      resume_from=args.resume)
+                      resume_from=args.resume, optimizer=args.optimizer)
     except KeyboardInterrupt as exc:  # Ctrl-C, SIGTERM, SIGHUP: the checkpoint is saved
         interrupted = True
         executor.terminate()
@@ -921,9 +941,11 @@ def _run_tune(args) -> int:
     from taskspace_fsmc.viz.figures import save
     from taskspace_fsmc.viz.tuning_figures import convergence_figure
 
-    save(convergence_figure({"SAMBA": result.iterations}), Path(args.out) / "convergence.png")
+    save(convergence_figure({args.optimizer: result.iterations}),
+         Path(args.out) / "convergence.png")
     atomic_write_json(args.out / "tuning.json", {
-        "robot": args.robot, "budget": args.budget, "population": args.population,
+        "robot": args.robot, "controller": args.controller, "optimizer": args.optimizer,
+        "budget": args.budget, "population": args.population,
         "seed": args.seed, "executor": result.executor, "wall_time_s": result.wall_time_s,
         "nfev": result.nfev, "failed_rollouts": result.failures, "message": result.message,
         "replayed_evaluations": result.replayed_evaluations,

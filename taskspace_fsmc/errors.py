@@ -191,3 +191,8 @@ class JointLimitError(TrajectoryError):
         super().__init__(message, time=time, point=point)
         self.joint = joint
         self.limit = limit
+
+
+class BudgetWarning(UserWarning):
+    """The evaluation budget is too small for what the optimizer was asked to do (e.g. below
+    its population: the run ends before the first generation is complete)."""

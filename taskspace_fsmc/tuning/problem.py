@@ -41,7 +41,12 @@ from typing import Any
 
 import numpy as np
 
-from taskspace_fsmc.controllers import FSMCGains, FuzzySlidingModeController, TaskSpaceController
+from taskspace_fsmc.controllers import (
+    FSMCGains,
+    FuzzySlidingModeController,
+    SlidingGains,
+    TaskSpaceController,
+)
 from taskspace_fsmc.disturbances import Disturbance
 from taskspace_fsmc.errors import InvalidParameterError, SimulationError
 from taskspace_fsmc.metrics import compute_metrics
@@ -89,7 +94,12 @@ class Parameterization(ABC):
 
 @dataclass(frozen=True)
 class FSMCParameterization(Parameterization):
-    """Maps between FSMCGains and x = [lam, K, A (diagonal or Cholesky), gamma1, gamma2]."""
+    """Maps between FSMCGains and x = [lam, K, A (diagonal or Cholesky), gamma1, gamma2].
+
+    The sliding part [lam, K, A] is shared with the other sliding-mode controllers
+    (:mod:`taskspace_fsmc.tuning.parameterizations`), which change only the tail after A
+    (:meth:`tail_names`, :meth:`tail_bounds`), so :func:`stability_bounds` serves them all.
+    """
 
     n_axes: int
     full_A: bool = False
@@ -102,16 +112,25 @@ class FSMCParameterization(Parameterization):
 
     @property
     def size(self) -> int:
-        return 2 * self.n_axes + self.n_A + 2
+        return 2 * self.n_axes + self.n_A + len(self.tail_names())
+
+    def tail_names(self) -> list[str]:
+        """The coordinates after A: the membership widths."""
+        return ["gamma1", "gamma2"]
+
+    def tail_bounds(self, user: GainBounds) -> list[tuple[float, float]]:
+        """The box of the coordinates after A, from the user's bounds."""
+        return [user.gamma, user.gamma]
 
     def names(self) -> list[str]:
         n = self.n_axes
         a_names = ([f"L{i + 1}{j + 1}" for i in range(n) for j in range(i + 1)] if self.full_A
                    else [f"A{i + 1}{i + 1}" for i in range(n)])
         return ([f"lam{i + 1}" for i in range(n)] + [f"K{i + 1}" for i in range(n)] + a_names
-                + ["gamma1", "gamma2"])
+                + self.tail_names())
 
-    def decode(self, x: np.ndarray) -> FSMCGains:
+    def sliding_part(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(lam, K, A) of decision vector ``x`` (shape checked)."""
         n = self.n_axes
         x = np.asarray(x, dtype=float)
         if x.shape != (self.size,):
@@ -124,15 +143,23 @@ class FSMCParameterization(Parameterization):
             A = L @ L.T
         else:
             A = np.diag(a)
-        return FSMCGains(lam=lam, K=K, A=A, gamma1=x[-2], gamma2=x[-1])
+        return lam, K, A
 
-    def encode(self, gains: FSMCGains) -> np.ndarray:
+    def encode_sliding(self, gains: Any) -> np.ndarray:
+        """[lam, K, A (diagonal or Cholesky)] of sliding gains."""
         A = np.asarray(gains.A)
         if self.full_A:
             a = np.linalg.cholesky(0.5 * (A + A.T))[np.tril_indices(self.n_axes)]
         else:
             a = np.diag(A)
-        return np.concatenate([gains.lam, gains.K, a, [gains.gamma1, gains.gamma2]])
+        return np.concatenate([gains.lam, gains.K, a])
+
+    def decode(self, x: np.ndarray) -> FSMCGains:
+        lam, K, A = self.sliding_part(x)
+        return FSMCGains(lam=lam, K=K, A=A, gamma1=x[-2], gamma2=x[-1])
+
+    def encode(self, gains: FSMCGains) -> np.ndarray:
+        return np.concatenate([self.encode_sliding(gains), [gains.gamma1, gains.gamma2]])
 
 
 @dataclass(frozen=True)
@@ -387,7 +414,7 @@ class TuningObjective:
             _MODEL_CACHE[self.key] = (plants, estimate)
         return _MODEL_CACHE[self.key]
 
-    def rollout(self, gains: FSMCGains, plant: TaskSpaceModel, estimate: TaskSpaceModel):
+    def rollout(self, gains: Any, plant: TaskSpaceModel, estimate: TaskSpaceModel):
         """The full time series of one rollout (compiled when the kernel is built).
 
         ``plant`` and ``estimate`` come from :meth:`models`, which has checked the reference.
@@ -553,7 +580,7 @@ class StabilityBounds:
     high: np.ndarray
 
 
-def stability_bounds(objective: TuningObjective, start: FSMCGains,
+def stability_bounds(objective: TuningObjective, start: SlidingGains,
                      user: GainBounds | None = None, margin: float = 1.2) -> StabilityBounds:
     """The search box: the user's bounds raised to the stability conditions along the motion.
 
@@ -565,7 +592,7 @@ def stability_bounds(objective: TuningObjective, start: FSMCGains,
     p = objective.parameterization
     if not isinstance(p, FSMCParameterization):
         raise InvalidParameterError(
-            f"stability_bounds derives the box of the FSMC's gains (eqs 32-33); got a "
+            f"stability_bounds derives the box of sliding-mode gains (eqs 32-33); got a "
             f"{type(p).__name__}: give that parameterisation's own bounds")
     plants, estimate = objective.models()
     n = p.n_axes
@@ -593,8 +620,9 @@ def stability_bounds(objective: TuningObjective, start: FSMCGains,
     else:
         low.append(A_low)
         high.append(np.full(n, user.A[1]))
-    low.append([user.gamma[0]] * 2)
-    high.append([user.gamma[1]] * 2)
+    tail = p.tail_bounds(user)
+    low.append([lo for lo, _ in tail])
+    high.append([hi for _, hi in tail])
     return StabilityBounds(max_df.tolist(), max_dd.tolist(), margin,
                            np.concatenate([np.ravel(v) for v in low]),
                            np.concatenate([np.ravel(v) for v in high]))

@@ -23,9 +23,9 @@ from typing import Any
 
 import numpy as np
 
-from taskspace_fsmc.errors import InvalidParameterError
+from taskspace_fsmc.errors import CheckpointMismatchError, InvalidParameterError
 from taskspace_fsmc.io import atomic_write_json, atomic_write_text
-from taskspace_fsmc.optimize import samba
+from taskspace_fsmc.optimize import OPTIMIZERS, samba
 from taskspace_fsmc.tuning.checkpoint import (
     Checkpoint,
     Evaluation,
@@ -94,11 +94,14 @@ class TuningResult:
     #: the tuned scenario (RolloutSpec.to_document()) and the cost's weights
     scenario: dict = field(default_factory=dict)
     cost_weights: dict = field(default_factory=dict)
+    #: the optimizer's name in :data:`~taskspace_fsmc.optimize.OPTIMIZERS` (or its qualname)
+    optimizer: str = "samba"
 
     def best_gains_json(self) -> dict:
         """The best_gains.json document (loadable by ``simulate --gains``): the gains, what
         they cost, the search box, and the scenario they were tuned on."""
-        return {"controller": self.controller, "gains": self.gains.to_dict(), "cost": self.cost,
+        return {"controller": self.controller, "optimizer": self.optimizer,
+                "gains": self.gains.to_dict(), "cost": self.cost,
                 "scenario": self.scenario, "cost_weights": self.cost_weights,
                 "mrse_m": self.evaluation.mrse_m, "rms_torque_Nm": self.evaluation.rms_torque_Nm,
                 "chattering_Nm": self.evaluation.chattering_Nm, "nfev": self.nfev,
@@ -111,8 +114,36 @@ class TuningResult:
 
 #: an optimizer as tune() calls it: SciPy-style ``(fun, bounds, **options) -> result`` with
 #: ``max_evals``, ``population``, ``seed``, ``vectorized=True``, ``callback`` and ``x0``
-#: (:func:`taskspace_fsmc.optimize.samba` and :func:`~taskspace_fsmc.optimize.bat` are such)
+#: (every optimizer of :data:`taskspace_fsmc.optimize.OPTIMIZERS` is such)
 Optimizer = Callable[..., Any]
+
+
+def resolve_optimizer(optimizer: Optimizer | str) -> tuple[str, Optimizer]:
+    """(name, function) of an optimizer given by its name in OPTIMIZERS or as a function."""
+    if isinstance(optimizer, str):
+        if optimizer not in OPTIMIZERS:
+            raise InvalidParameterError(
+                f"optimizer {optimizer!r} is not known; choose one of {', '.join(OPTIMIZERS)}")
+        return optimizer, OPTIMIZERS[optimizer]  # type: ignore[return-value]
+    if not callable(optimizer):
+        raise InvalidParameterError(
+            f"optimizer must be a name ({', '.join(OPTIMIZERS)}) or a function, got "
+            f"{type(optimizer).__name__}")
+    for name, fn in OPTIMIZERS.items():
+        if fn is optimizer:
+            return name, fn
+    return f"{optimizer.__module__}.{optimizer.__qualname__}", optimizer
+
+
+def settings_optimizer(settings: dict) -> str:
+    """The name of the optimizer a checkpoint's settings were written by."""
+    if "samba_options" in settings:
+        return "samba"
+    qualname = settings.get("optimizer")
+    for name, fn in OPTIMIZERS.items():
+        if qualname == f"{fn.__module__}.{fn.__qualname__}":
+            return name
+    return str(qualname)
 
 
 def tune(
@@ -128,7 +159,7 @@ def tune(
     log_dir: str | Path | None = None,
     threads: int | None = None,
     resume_from: str | Path | None = None,
-    optimizer: Optimizer = samba,
+    optimizer: Optimizer | str = samba,
     **optimizer_options: Any,
 ) -> TuningResult:
     """Run ``optimizer`` (SAMBA by default) on ``objective`` inside ``bounds``.
@@ -149,16 +180,20 @@ def tune(
             atomically. Default: ``resume_from``.
         resume_from: the log_dir of an earlier run with the same settings (seed None: the
             checkpoint's) to continue; its journaled evaluations are replayed, not re-run.
-        optimizer: see :data:`Optimizer`; it must be deterministic given its seed and the
-            costs for resume to reproduce a run.
+        optimizer: a name of :data:`~taskspace_fsmc.optimize.OPTIMIZERS` ("samba", "bat",
+            "cmaes", "de", "random") or a function as :data:`Optimizer` says; it must be
+            deterministic given its seed and the costs for resume to reproduce a run. Every
+            one gets the same ``budget`` of evaluations, ``population`` and executor.
         optimizer_options: passed to ``optimizer``.
 
     Raises:
         CheckpointNotFoundError: ``resume_from`` holds no checkpoint.
-        CheckpointMismatchError: its checkpoint is of a run with other settings.
+        CheckpointMismatchError: its checkpoint is of a run with other settings (another
+            optimizer included).
         ResumeMismatchError: replaying it, the optimizer asked for other points than it
             journaled.
     """
+    optimizer_label, optimizer = resolve_optimizer(optimizer)
     executor = executor or SerialExecutor()
     _check_memory(objective, bounds, population)
     objective.models()  # a scenario error (e.g. an unreachable reference) stops here, once
@@ -179,6 +214,12 @@ def tune(
                             x0=x0, optimizer=optimizer, optimizer_options=optimizer_options)
     replay = None
     if journal is not None and resume_from is not None:
+        journaled = settings_optimizer(journal.settings)
+        if journaled != optimizer_label:
+            raise CheckpointMismatchError(
+                f"the checkpoint in {resume_from} is of a run with the optimizer {journaled}, "
+                f"not {optimizer_label}: a run resumes only with the optimizer it was started "
+                f"with (give optimizer={journaled!r}, or start a new run in another folder)")
         check_settings(journal, settings, resume_from)
         replay = JournalReplay(journal, resume_from)
     state = Checkpoint(settings=journal.settings if journal is not None else settings)
@@ -257,7 +298,7 @@ def tune(
         seed=seed, failed_evaluations=failed,
         replayed_evaluations=journal.nfev if journal is not None else 0,
         controller=objective.controller_name, scenario=objective.spec.to_document(),
-        cost_weights=asdict(objective.weights))
+        cost_weights=asdict(objective.weights), optimizer=optimizer_label)
 
 
 def _check_memory(objective: Any, bounds: StabilityBounds, population: int) -> None:
@@ -287,7 +328,8 @@ def _progress_bar(budget: int, journal: Checkpoint | None):
 
 def run_settings(objective: TuningObjective, bounds: StabilityBounds, *, budget: int,
                  population: int, seed: int, x0: np.ndarray | None,
-                 optimizer: Optimizer = samba, optimizer_options: dict | None = None) -> dict:
+                 optimizer: Optimizer | str = samba,
+                 optimizer_options: dict | None = None) -> dict:
     """What a run's result depends on, as the checkpoint records it (executors excluded).
 
     The default optimizer's options keep their historical key ``samba_options``, so the
@@ -296,6 +338,7 @@ def run_settings(objective: TuningObjective, bounds: StabilityBounds, *, budget:
     from taskspace_fsmc import __version__
 
     kind = f"{type(objective).__module__}.{type(objective).__qualname__}"
+    optimizer = resolve_optimizer(optimizer)[1]
     options = describe(optimizer_options or {})
     settings: dict[str, Any] = {
         "package_version": __version__,
