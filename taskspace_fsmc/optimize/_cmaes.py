@@ -58,7 +58,8 @@ def cmaes(
             for :func:`~taskspace_fsmc.optimize.samba` (a generation is an iteration).
         population: the first round's population (None: ``4 + floor(3 ln dim)``, >= 4);
             each restart doubles it.
-        x0: the first round's mean (None: the box's centre); later rounds start uniformly.
+        x0: the first round's mean and its first evaluated point (None: the box's centre);
+            later rounds start uniformly.
         sigma0: initial step in box units (fraction of each bound's width), in (0, 1].
         restarts: start a new round (IPOP) when one converges; False: stop there.
         tol: ``cma``'s ``tolfun`` (the round has converged when its costs spread less than
@@ -97,6 +98,8 @@ def cmaes(
             "randn": lambda lam, d: rng.standard_normal((lam, d)),
             "maxfevals": math.inf, "tolfun": 1e-11 if tol is None else tol}
         es = cma.CMAEvolutionStrategy(np.clip(mean, 0.0, 1.0), sigma0, options)
+        if rounds == 0 and x0 is not None:
+            es.inject([np.clip(mean, 0.0, 1.0)], force=True)  # x0 itself is evaluated first
         rounds += 1
         while ev.remaining > 0 and not gen.stopped:
             if max_iter is not None and gen.nit >= max_iter:

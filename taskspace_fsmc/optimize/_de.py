@@ -90,7 +90,10 @@ def de(
     gen = Generations(ev, callback)
 
     def batch(xT: np.ndarray) -> np.ndarray:
-        cost, _ = ev.evaluate(np.clip(np.atleast_2d(xT.T), low, high))
+        X = np.clip(np.atleast_2d(xT.T), low, high)
+        if not gen.best and X.shape == init.shape:
+            X = init  # SciPy's first call is ``init`` scaled to [0, 1] and back: round-off
+        cost, _ = ev.evaluate(X)
         return finite_costs(cost)
 
     def on_generation(intermediate_result: Any) -> None:
