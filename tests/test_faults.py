@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from interrupted import InterruptedAfter
 
 from taskspace_fsmc.errors import (
     CheckpointMismatchError,
@@ -292,23 +293,6 @@ def test_cli_resume_refuses_conflicting_settings_and_empty_folders(cli_reference
     assert "CheckpointNotFoundError" in capsys.readouterr().err
     assert main(["tune", "--budget", "8"]) == 2
     assert "--out DIR is required" in capsys.readouterr().err
-
-
-class InterruptedAfter(TuningObjective):
-    """Ctrl-C (KeyboardInterrupt) at the first batch that starts after ``after`` evaluations.
-
-    The trigger is class state, not fields, so the objective's settings (which the checkpoint
-    compares on resume) are those of a plain TuningObjective of the same class.
-    """
-
-    after = float("inf")
-    seen = 0
-
-    def evaluate_many(self, X, threads=1):
-        if InterruptedAfter.seen >= InterruptedAfter.after:
-            raise KeyboardInterrupt
-        InterruptedAfter.seen += len(X)
-        return super().evaluate_many(X, threads=threads)
 
 
 def test_a_run_interrupted_in_samba_polish_resumes_to_the_same_result(spec, bounds, tmp_path):

@@ -112,8 +112,8 @@ def test_cmaes_and_de_beat_random_search_on_a_smooth_bowl():
 
 
 def test_cmaes_restarts_doubling_its_population_and_a_tolerance_stops_it_early():
-    res = cmaes(sphere_rows, BOX, max_evals=20_000, population=8, seed=0, vectorized=True)
-    assert res.nfev == 20_000
+    res = cmaes(sphere_rows, BOX, max_evals=6_000, population=8, seed=0, vectorized=True)
+    assert res.nfev == 6_000
     rounds = int(re.search(r"(\d+) CMA-ES round", res.message).group(1))
     assert rounds >= 2  # each round converged (tolfun) well before the budget ended
     early = cmaes(sphere_rows, BOX, max_evals=20_000, population=8, seed=0, vectorized=True,
@@ -122,9 +122,9 @@ def test_cmaes_restarts_doubling_its_population_and_a_tolerance_stops_it_early()
 
 
 def test_de_tolerance_stops_early_and_bad_options_are_refused():
-    early = de(sphere_rows, BOX, max_evals=20_000, population=20, seed=0, vectorized=True,
+    early = de(sphere_rows, BOX, max_evals=6_000, population=20, seed=0, vectorized=True,
                tol=1e-3)
-    assert early.nfev < 20_000 and early.message.startswith("converged")
+    assert early.nfev < 6_000 and early.message.startswith("converged")
     with pytest.raises(InvalidParameterError, match="population >= 5"):
         de(sphere_rows, BOX, max_evals=100, population=4, seed=0, vectorized=True)
     with pytest.raises(InvalidParameterError, match="sigma0"):

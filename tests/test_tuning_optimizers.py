@@ -7,6 +7,7 @@ import json
 
 import numpy as np
 import pytest
+from interrupted import InterruptedAfter
 
 from taskspace_fsmc.errors import CheckpointMismatchError
 from taskspace_fsmc.paper import arm as paper
@@ -27,20 +28,6 @@ def spec():
 @pytest.fixture(scope="module")
 def bounds(spec):
     return stability_bounds(TuningObjective(spec, FSMCParameterization(2)), START)
-
-
-class InterruptedAfter(TuningObjective):
-    """Ctrl-C at the first batch that starts after ``after`` evaluations (class state, so the
-    checkpointed settings are a plain objective's of this class)."""
-
-    after = float("inf")
-    seen = 0
-
-    def evaluate_many(self, X, threads=1):
-        if InterruptedAfter.seen >= InterruptedAfter.after:
-            raise KeyboardInterrupt
-        InterruptedAfter.seen += len(X)
-        return super().evaluate_many(X, threads=threads)
 
 
 def history(result):
