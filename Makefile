@@ -23,7 +23,7 @@ reproduce: $(VENV)/.installed
 test: $(VENV)/.installed
 	$(PY) -m pytest -q
 
-## bench: the optimizer benchmark against its peers (niapy, cma: the bench extra)
+## bench: the optimizer benchmark against its peers (niapy: the bench extra; cma is a dependency)
 bench: $(VENV)/.installed
 	$(PY) -m benchmarks.optimizers
 

@@ -589,7 +589,7 @@ def _error_summary(metrics: dict) -> str:
 TUNE_DEFAULTS = {
     "robot": "two_link", "frame": None, "task": None, "q0": None, "lock": None,
     "allow_nonphysical_inertia": False, "no_reference_check": False,
-    "budget": 200, "population": 20, "optimizer": "samba", "controller": "fsmc",
+    "budget": 200, "population": 20, "optimizer": "samba", "controller": None,
     "seed": 0, "duration": None, "disturbance": None, "full_A": False, "torque_weight": 0.0,
     "chattering_weight": 0.0, "violation_weight": 0.0, "samples": 0, "aggregate": "mean",
     "margin": 1.2,
@@ -659,6 +659,7 @@ def _tune_settings(args) -> None:
                 f"takes the --out folder of an interrupted 'taskspace-fsmc tune' run")
         stored_settings, stored_executor = _read_tune_command(command)
         stored_or_default = {**TUNE_DEFAULTS, **stored_settings}
+        stored_or_default["controller"] = _tuned_controller(stored_or_default["controller"])
         conflicts = [f"{_option(k)} {v} (the run has {stored_or_default.get(k)})"
                      for k, v in given.items() if stored_or_default.get(k) != v]
         if conflicts:
@@ -696,8 +697,9 @@ _SETTING_RULES = {
     "population": (lambda v: _is_int(v) and v >= 4, "a whole number >= 4"),
     "optimizer": (lambda v: v in ("samba", "bat", "cmaes", "de", "random"),
                   "samba, bat, cmaes, de or random"),
-    "controller": (lambda v: v in ("fsmc", "smc", "bl-smc", "ct-pd"),
-                   "fsmc, smc, bl-smc or ct-pd"),
+    # None: the FSMC (the registry spells the names: controllers/registry.py)
+    "controller": (lambda v: v is None or v in _tunable_controllers(),
+                   "a controller the tuner knows (see tune --help)"),
     "seed": (lambda v: _is_int(v) and v >= 0, "a whole number >= 0"),
     # a number; its range is the simulation settings' to check (duration_s > 0)
     "duration": (lambda v: v is None or (isinstance(v, int | float) and not isinstance(v, bool)),
@@ -728,6 +730,19 @@ _EXECUTOR_RULES = {
     "tls_cert": (lambda v: v is None or isinstance(v, str), "a file path"),
     "tls_key": (lambda v: v is None or isinstance(v, str), "a file path"),
 }
+
+
+def _tunable_controllers() -> list[str]:
+    from taskspace_fsmc.controllers import CONTROLLERS
+
+    return list(CONTROLLERS)
+
+
+def _tuned_controller(name: str | None) -> str:
+    """The controller a tune setting names (None: the FSMC, tune's default)."""
+    from taskspace_fsmc.controllers import FuzzySlidingModeController
+
+    return FuzzySlidingModeController.name if name is None else name
 
 
 def _problem(values: dict, rules: dict) -> str | None:
@@ -848,6 +863,7 @@ def _run_tune(args) -> int:
     )
 
     _tune_settings(args)
+    args.controller = _tuned_controller(args.controller)
     if args.budget < 1 or args.population < 4:
         raise UserError("--budget must be >= 1 and --population >= 4")
     if args.resume is not None:  # a damaged checkpoint is found now, not after the set-up
