@@ -3,7 +3,9 @@
 - :mod:`.problem`: the decision vector (:class:`Parameterization`), the box from the
   stability conditions, the cost weights, the rollout a cost is measured on and the
   objective;
-- :mod:`.run`: :func:`tune`, an optimizer (SAMBA by default) on an objective, journaled;
+- :mod:`.parameterizations`: the decision vectors of SMC, boundary-layer SMC and CT-PD;
+- :mod:`.run`: :func:`tune`, an optimizer (SAMBA by default, or any of
+  :data:`taskspace_fsmc.optimize.OPTIMIZERS` by name) on an objective, journaled;
 - :mod:`.executors`: serial, process-pool and Dask executors that survive lost workers;
 - :mod:`.checkpoint`: the journal, written atomically, and its replay on resume.
 
@@ -11,6 +13,13 @@ Nothing here draws figures (that is :mod:`taskspace_fsmc.viz`'s job).
 """
 
 from taskspace_fsmc.tuning.checkpoint import Evaluation
+from taskspace_fsmc.tuning.parameterizations import (
+    BoundaryLayerParameterization,
+    PDParameterization,
+    SMCParameterization,
+    parameterization_for,
+    search_bounds,
+)
 from taskspace_fsmc.tuning.problem import (
     PENALTY,
     CostWeights,
@@ -35,6 +44,11 @@ from taskspace_fsmc.tuning.run import (
 
 __all__ = [
     "PENALTY",
+    "BoundaryLayerParameterization",
+    "PDParameterization",
+    "SMCParameterization",
+    "parameterization_for",
+    "search_bounds",
     "CostWeights",
     "Evaluation",
     "FSMCParameterization",
