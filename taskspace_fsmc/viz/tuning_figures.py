@@ -44,3 +44,53 @@ def convergence_figure(runs: dict, title: str = "SAMBA tuning convergence",
         axp.legend(ncol=2, fontsize=8)
         fig.tight_layout()
     return fig
+
+
+#: how the marked gains are drawn on a Pareto front: marker, colour
+_MARK_STYLES = (("*", "black"), ("D", "tab:red"), ("P", "tab:blue"), ("X", "tab:green"))
+
+
+def pareto_figure(result, title: str = "Pareto front: tracking error, effort, chattering"):
+    """MRSE against RMS torque of every evaluated point, coloured by the chattering index.
+
+    ``result``: a :class:`~taskspace_fsmc.tuning.pareto.ParetoResult`. Dominated points are
+    faint, the non-dominated ones opaque and outlined; the marks (e.g. Table II and III, or
+    the start gains) and the default cost's choice are labelled.
+    """
+    import matplotlib.colors as mcolors
+    import numpy as np
+
+    F = result.objectives()
+    on_front = np.zeros(len(F), dtype=bool)
+    on_front[result.front] = True
+    marks = {name: p.objectives for name, p in result.marks.items()}
+    if result.default_choice is not None:
+        marks["default cost's choice"] = tuple(F[result.default_choice])
+    chatter = np.concatenate([F[:, 2], [m[2] for m in marks.values()]])
+    positive = chatter[chatter > 0]
+    low = float(positive.min()) if positive.size else 1e-6
+    high = max(float(chatter.max()) if chatter.size else 1.0, low * 10)
+    norm = mcolors.LogNorm(vmin=low, vmax=high)
+    with styled():
+        fig, ax = new_figure(figsize=(7.0, 5.0))
+        ax.scatter(F[~on_front, 0] * 1e3, F[~on_front, 1], c=np.maximum(F[~on_front, 2], low),
+                   norm=norm, cmap="viridis", s=10, alpha=0.15, linewidths=0,
+                   label=f"dominated ({int((~on_front).sum())})")
+        dots = ax.scatter(F[on_front, 0] * 1e3, F[on_front, 1],
+                          c=np.maximum(F[on_front, 2], low), norm=norm, cmap="viridis", s=28,
+                          edgecolors="black", linewidths=0.6,
+                          label=f"non-dominated ({int(on_front.sum())})")
+        for (name, (mrse, rms, chat)), (marker, colour) in zip(
+                marks.items(), _MARK_STYLES * (1 + len(marks) // len(_MARK_STYLES)),
+                strict=False):
+            ax.scatter([mrse * 1e3], [rms], marker=marker, s=140, c=[max(chat, low)],
+                       norm=norm, cmap="viridis", edgecolors=colour, linewidths=1.8,
+                       label=f"{name} (chattering {chat:.3g} N m)", zorder=5)
+        ax.set_xscale("log")
+        ax.set_xlabel("MRSE (mm)")
+        ax.set_ylabel("RMS torque, mean over the joints (N m)")
+        ax.set_title(title)
+        fig.colorbar(dots, ax=ax, label="chattering index, mean over the joints (N m)")
+        ax.legend(fontsize=7, loc="best", framealpha=0.9)
+        fig.tight_layout()
+    return fig
