@@ -345,6 +345,10 @@ def build_parser() -> argparse.ArgumentParser:
                      help="how --samples' costs combine (default mean)")
     tun.add_argument("--margin", type=float, default=None,
                      help="stability margin on the K and A lower bounds (default 1.2)")
+    tun.add_argument("--pareto", type=_count(2), nargs="?", const=6, default=None, metavar="K",
+                     help="explore MRSE against RMS torque and chattering: K SAMBA runs "
+                          "(default 6) of scalarised costs share --budget; writes pareto.json, "
+                          "pareto_points.json and pareto.png (default: one run of the cost)")
     tun.add_argument("--out", default=None, type=Path, metavar="DIR",
                      help="output folder (created); required unless --resume")
     tun.add_argument("--overwrite", action="store_true",
@@ -583,7 +587,7 @@ TUNE_DEFAULTS = {
     "budget": 200, "population": 20,
     "seed": 0, "duration": None, "disturbance": None, "full_A": False, "torque_weight": 0.0,
     "chattering_weight": 0.0, "violation_weight": 0.0, "samples": 0, "aggregate": "mean",
-    "margin": 1.2,
+    "margin": 1.2, "pareto": None,
 }
 #: tune's executor options: stored for --resume, which may change them
 TUNE_EXECUTOR_OPTIONS = ("workers", "dask_scheduler", "local_dask", "tls_ca", "tls_cert",
@@ -705,6 +709,7 @@ _SETTING_RULES = {
         and _is_real(p[1]) for p in v)), "a list of [joint name, value] pairs"),
     "allow_nonphysical_inertia": (lambda v: isinstance(v, bool), "true or false"),
     "no_reference_check": (lambda v: isinstance(v, bool), "true or false"),
+    "pareto": (lambda v: v is None or (_is_int(v) and v >= 2), "a whole number >= 2"),
 }
 _EXECUTOR_RULES = {
     "workers": (lambda v: v is None or (_is_int(v) and v >= 1), "a whole number >= 1"),
@@ -833,6 +838,10 @@ def _run_tune(args) -> int:
     _tune_settings(args)
     if args.budget < 1 or args.population < 4:
         raise UserError("--budget must be >= 1 and --population >= 4")
+    if args.pareto is not None:  # refused before any set-up
+        from taskspace_fsmc.tuning.pareto import check_budget
+
+        check_budget(args.pareto, args.budget, args.population, "--pareto", "--budget")
     if args.resume is not None:  # a damaged checkpoint is found now, not after the set-up
         from taskspace_fsmc.tuning.checkpoint import read_checkpoint
 
@@ -899,10 +908,21 @@ def _run_tune(args) -> int:
         print(f"{'resuming' if args.resume else 'tuning'} with SAMBA on "
               f"{executor.description}: budget {args.budget}, population {args.population}, "
               f"seed {args.seed}", file=sys.stderr)
-        result = tune(objective, bounds, budget=args.budget, population=args.population,
-                      seed=args.seed, executor=executor, start=start,
-                      progress=not args.no_progress, log_dir=args.out,
-                      resume_from=args.resume)
+        if args.pareto is not None:
+            from taskspace_fsmc.tuning.pareto import pareto_front
+
+            front = pareto_front(
+                objective, bounds, runs=args.pareto, budget=args.budget,
+                population=args.population, seed=args.seed, start=start,
+                marks=_pareto_marks(paper_scenario, start), executor=executor,
+                progress=not args.no_progress, log_dir=args.out, resume_from=args.resume,
+                log=lambda msg: print(msg, file=sys.stderr))
+            result = front.runs[0]
+        else:
+            result = tune(objective, bounds, budget=args.budget, population=args.population,
+                          seed=args.seed, executor=executor, start=start,
+                          progress=not args.no_progress, log_dir=args.out,
+                          resume_from=args.resume)
     except KeyboardInterrupt as exc:  # Ctrl-C, SIGTERM, SIGHUP: the checkpoint is saved
         interrupted = True
         executor.terminate()
@@ -921,6 +941,8 @@ def _run_tune(args) -> int:
     from taskspace_fsmc.viz.figures import save
     from taskspace_fsmc.viz.tuning_figures import convergence_figure
 
+    if args.pareto is not None:
+        return _write_pareto(front, Path(args.out))
     save(convergence_figure({"SAMBA": result.iterations}), Path(args.out) / "convergence.png")
     atomic_write_json(args.out / "tuning.json", {
         "robot": args.robot, "budget": args.budget, "population": args.population,
@@ -933,6 +955,37 @@ def _run_tune(args) -> int:
     print(f"best cost {result.cost:.6g} (MRSE {_mm(result.evaluation.mrse_m)} mm) after "
           f"{result.nfev} rollouts ({result.failures} failed{replayed}) in "
           f"{result.wall_time_s:.1f} s; wrote {args.out / 'best_gains.json'}")
+    return 0
+
+
+def _pareto_marks(paper_scenario: bool, start) -> dict:
+    """The gains a front marks: the paper's tables on its arm, else the start gains."""
+    if not paper_scenario:
+        return {"start gains": start}
+    from taskspace_fsmc.paper import arm as paper
+    from taskspace_fsmc.paper.scenario import table_gains
+
+    return {"Table II": table_gains(paper.TABLE_II, fuzzy=True),
+            "Table III": table_gains(paper.TABLE_III, fuzzy=True)}
+
+
+def _write_pareto(front, out: Path) -> int:
+    """pareto.json, pareto_points.json, pareto.png and the runs' convergence."""
+    from taskspace_fsmc.tuning.pareto import write_pareto_outputs
+    from taskspace_fsmc.viz.figures import save
+    from taskspace_fsmc.viz.tuning_figures import convergence_figure, pareto_figure
+
+    write_pareto_outputs(front, out)
+    save(pareto_figure(front), out / "pareto.png")
+    save(convergence_figure({f"scalarisation {s.index}": r.iterations
+                             for s, r in zip(front.scalarisations, front.runs, strict=True)},
+                            relative=True), out / "convergence.png")
+    F = front.objectives()[front.front]
+    print(f"Pareto front: {len(front.front)} non-dominated of {len(front.points)} evaluated "
+          f"points ({front.failures} failed) from {len(front.runs)} scalarisations; MRSE "
+          f"{F[:, 0].min() * 1e3:.4g}-{F[:, 0].max() * 1e3:.4g} mm, RMS torque "
+          f"{F[:, 1].min():.4g}-{F[:, 1].max():.4g} N m, chattering {F[:, 2].min():.3g}-"
+          f"{F[:, 2].max():.3g} N m; wrote {out / 'pareto.json'} and {out / 'pareto.png'}")
     return 0
 
 

@@ -5,12 +5,19 @@
   objective;
 - :mod:`.run`: :func:`tune`, an optimizer (SAMBA by default) on an objective, journaled;
 - :mod:`.executors`: serial, process-pool and Dask executors that survive lost workers;
-- :mod:`.checkpoint`: the journal, written atomically, and its replay on resume.
+- :mod:`.checkpoint`: the journal, written atomically, and its replay on resume;
+- :mod:`.pareto`: a front of MRSE, RMS torque and chattering from a sweep of scalarisations.
 
 Nothing here draws figures (that is :mod:`taskspace_fsmc.viz`'s job).
 """
 
 from taskspace_fsmc.tuning.checkpoint import Evaluation
+from taskspace_fsmc.tuning.pareto import (
+    ParetoResult,
+    non_dominated,
+    pareto_front,
+    write_pareto_outputs,
+)
 from taskspace_fsmc.tuning.problem import (
     PENALTY,
     CostWeights,
@@ -43,13 +50,17 @@ __all__ = [
     "IterationRecord",
     "Optimizer",
     "Parameterization",
+    "ParetoResult",
     "RolloutSpec",
     "StabilityBounds",
     "TuningObjective",
     "TuningResult",
+    "non_dominated",
+    "pareto_front",
     "run_settings",
     "safe_evaluations",
     "stability_bounds",
     "tune",
+    "write_pareto_outputs",
     "write_tuning_outputs",
 ]

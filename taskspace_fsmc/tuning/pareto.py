@@ -212,6 +212,20 @@ def minimum_budget(runs: int, population: int) -> int:
     return runs * 2 * population
 
 
+def check_budget(runs: int, budget: int, population: int, runs_name: str = "runs",
+                 budget_name: str = "budget") -> None:
+    """InvalidParameterError, in one line, unless ``budget`` pays for ``runs`` SAMBA runs."""
+    if not (isinstance(runs, int) and runs >= 2):
+        raise InvalidParameterError(f"{runs_name} needs at least 2 scalarisations, got "
+                                    f"{runs!r}")
+    if budget < minimum_budget(runs, population):
+        raise InvalidParameterError(
+            f"{budget_name} {budget} shared by {runs} scalarisations ({runs_name} {runs}) "
+            f"leaves {budget // runs} rollouts per SAMBA run, under twice the population "
+            f"({2 * population}); give {budget_name} >= {minimum_budget(runs, population)} "
+            f"or fewer scalarisations")
+
+
 def pareto_front(objective: TuningObjective, bounds: StabilityBounds, *, runs: int = DEFAULT_RUNS,
                  budget: int = 1200, population: int = 20, seed: int = 0, start: Any = None,
                  marks: dict[str, Any] | None = None, span: tuple[float, float] = DEFAULT_SPAN,
@@ -236,22 +250,18 @@ def pareto_front(objective: TuningObjective, bounds: StabilityBounds, *, runs: i
         InvalidParameterError: fewer than 2 runs, or a budget below
             :func:`minimum_budget` (every run needs its swarm and one more).
     """
-    if not (isinstance(runs, int) and runs >= 2):
-        raise InvalidParameterError(f"a Pareto sweep needs at least 2 scalarisations, got "
-                                    f"{runs!r}")
-    if budget < minimum_budget(runs, population):
-        raise InvalidParameterError(
-            f"a budget of {budget} rollouts shared by {runs} scalarisations leaves "
-            f"{budget // runs} per SAMBA run, under 2 x the population ({2 * population}); "
-            f"give a budget >= {minimum_budget(runs, population)} or fewer scalarisations")
+    check_budget(runs, budget, population)
     p = objective.parameterization
     x_start = (np.clip(p.encode(start), bounds.low, bounds.high) if start is not None
                else (bounds.low + bounds.high) / 2)
     reference = objective.evaluate(x_start)
     sweep = scalarisations(runs, objective.weights, reference, span)
-    temporary = tempfile.TemporaryDirectory(prefix="pareto-") if log_dir is None and \
-        resume_from is None else None
-    folder = Path(temporary.name if temporary is not None else (log_dir or resume_from))
+    given = log_dir if log_dir is not None else resume_from
+    temporary = None
+    if given is None:  # the runs still journal: the points are read from their journals
+        temporary = tempfile.TemporaryDirectory(prefix="pareto-")
+        given = temporary.name
+    folder = Path(given)
     union = Checkpoint(settings={"pareto": {"runs": runs, "budget": budget, "seed": seed,
                                             "population": population, "span": list(span)}})
     if resume_from is None:  # a new sweep: an earlier one's runs in this folder are not ours
