@@ -159,3 +159,30 @@ def test_an_interrupted_sweep_resumes_to_the_uninterrupted_front(tmp_path):
     assert resumed.points == reference.points and resumed.front == reference.front
     assert resumed.default_choice == reference.default_choice
     assert sum(r.replayed_evaluations for r in resumed.runs) == saved.nfev
+
+
+def test_reproduce_step3_front_appends_its_section_and_writes_its_files(tmp_path):
+    from dataclasses import replace
+
+    from taskspace_fsmc.paper.pareto_step import add_step3_pareto
+    from taskspace_fsmc.paper.scenario import TuningPlan
+
+    scenario = replace(PaperScenario(), duration_s=0.5, settling_window_s=0.2)
+    (tmp_path / "report.md").write_text("# report\n")
+    assert add_step3_pareto(tmp_path, scenario, None, log=lambda _: None) == {}
+    assert (tmp_path / "report.md").read_text() == "# report\n"  # no plan, no sweep
+    lines: list[str] = []
+    figures = add_step3_pareto(tmp_path, scenario, TuningPlan(budget=8, population=4),
+                               log=lines.append)
+    assert figures == {"step3_pareto": "step3_pareto.png"}
+    assert (tmp_path / "step3_pareto.png").is_file()
+    document = json.loads((tmp_path / "step3_pareto" / "pareto.json").read_text())
+    points = json.loads((tmp_path / "step3_pareto" / "pareto_points.json").read_text())
+    assert document["budget"] == 32  # the smallest sweep of 4 runs of 4 bats
+    assert_front_is_the_non_dominated_set(document, points)
+    report = (tmp_path / "report.md").read_text()
+    assert report.startswith("# report\n")
+    section = report.split("## Step 3: the Pareto front", 1)[1]
+    assert "| Table II |" in section and "| Table III |" in section
+    assert "default cost's choice" in section and "](step3_pareto.png)" in section
+    assert f"{document['front_size']} are non-dominated" in section

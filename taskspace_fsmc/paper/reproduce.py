@@ -10,6 +10,7 @@ from pathlib import Path
 
 from taskspace_fsmc.io import atomic_write_json, atomic_write_text
 from taskspace_fsmc.paper.figures import PAPER_CAPTIONS, paper_figures
+from taskspace_fsmc.paper.pareto_step import add_step3_pareto
 from taskspace_fsmc.paper.report import write_report
 from taskspace_fsmc.paper.scenario import PaperScenario, TuningPlan, run_paper_steps
 from taskspace_fsmc.robots import Robot, load_robot
@@ -54,6 +55,7 @@ def reproduce(out_dir: str | Path, scenario: PaperScenario | None = None,
     atomic_write_text(out / "paper-notes.md",
                       resources.files("taskspace_fsmc.paper").joinpath("notes.md").read_text())
     write_report(out / "report.md", summary, figures, outcomes)
+    figures.update(add_step3_pareto(out, scenario, tuning, log))  # appends to report.md
     log("writing animations and report.html ...")
     animations = write_step_animations(
         {k: o for k, o in outcomes.items() if k in ("smc", "fsmc", "ofsmc")}, out,
