@@ -140,6 +140,23 @@ def test_tune_pareto_writes_the_front_its_points_and_the_marks(tmp_path, capsys)
     assert (out / "pareto.json").read_text() == before
 
 
+def test_tune_pareto_on_another_arm_marks_the_start_gains(tmp_path, capsys):
+    from pathlib import Path
+
+    from taskspace_fsmc.cli import main
+
+    urdf = Path(__file__).parent / "fixtures" / "three_joint_arm.urdf"
+    out = tmp_path / "run"
+    assert main(["tune", "--robot", str(urdf), "--pareto", "2", "--budget", "16",
+                 "--population", "4", "--duration", "0.3", "--no-progress",
+                 "--out", str(out)]) == 0, capsys.readouterr().err
+    document = json.loads((out / "pareto.json").read_text())
+    assert set(document["marks"]) == {"start gains"}
+    assert_front_is_the_non_dominated_set(
+        document, json.loads((out / "pareto_points.json").read_text()))
+    assert (out / "pareto.png").is_file()
+
+
 def test_an_interrupted_sweep_resumes_to_the_uninterrupted_front(tmp_path):
     spec = paper_rollout_spec(PaperScenario(), "challenging", duration_s=0.3)
     objective = InterruptedAfter(spec, FSMCParameterization(2))
