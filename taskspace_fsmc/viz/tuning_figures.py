@@ -87,10 +87,22 @@ def pareto_figure(result, title: str = "Pareto front: tracking error, effort, ch
                        norm=norm, cmap="viridis", edgecolors=colour, linewidths=1.8,
                        label=f"{name} (chattering {chat:.3g} N m)", zorder=5)
         ax.set_xscale("log")
+        # the torque axis spans the front and the marks: a far dominated point would
+        # squeeze them into a line; how many are left out is said in the legend's title
+        shown = np.concatenate([F[on_front, 1], [m[1] for m in marks.values()]])
+        hidden = 0
+        if shown.size:
+            low_t, high_t = float(shown.min()), float(shown.max())
+            pad = 0.1 * (high_t - low_t) or 0.05 * abs(high_t) or 1.0
+            ax.set_ylim(min(low_t, float(F[:, 1].min())) - pad, high_t + pad)
+            hidden = int(np.sum(F[:, 1] > high_t + pad))
         ax.set_xlabel("MRSE (mm)")
         ax.set_ylabel("RMS torque, mean over the joints (N m)")
         ax.set_title(title)
         fig.colorbar(dots, ax=ax, label="chattering index, mean over the joints (N m)")
-        ax.legend(fontsize=7, loc="best", framealpha=0.9)
+        ax.legend(fontsize=7, loc="best", framealpha=0.9,
+                  title=(f"{hidden} dominated point{'s' if hidden > 1 else ''} above the axis"
+                         if hidden else None),
+                  title_fontsize=7)
         fig.tight_layout()
     return fig
