@@ -8,7 +8,7 @@ import json
 import numpy as np
 import pytest
 
-from taskspace_fsmc.errors import InvalidParameterError
+from taskspace_fsmc.errors import CheckpointMismatchError, InvalidParameterError
 from taskspace_fsmc.paper import arm as paper
 from taskspace_fsmc.paper.scenario import PaperScenario, paper_rollout_spec, table_gains
 from taskspace_fsmc.tuning import (
@@ -18,6 +18,7 @@ from taskspace_fsmc.tuning import (
     non_dominated,
     pareto_front,
     stability_bounds,
+    tune,
 )
 from taskspace_fsmc.tuning.checkpoint import read_checkpoint
 from taskspace_fsmc.tuning.pareto import check_budget, scalarisations
@@ -176,6 +177,13 @@ def test_an_interrupted_sweep_resumes_to_the_uninterrupted_front(tmp_path):
     assert resumed.points == reference.points and resumed.front == reference.front
     assert resumed.default_choice == reference.default_choice
     assert sum(r.replayed_evaluations for r in resumed.runs) == saved.nfev
+    # a sweep of other settings, or a single run's folder, is not resumed as this sweep
+    with pytest.raises(CheckpointMismatchError, match="pareto"):
+        pareto_front(objective, bounds, start=START, resume_from=tmp_path / "cut",
+                     **{**SWEEP, "seed": 2})
+    tune(objective, bounds, budget=8, population=4, start=START, log_dir=tmp_path / "single")
+    with pytest.raises(CheckpointMismatchError):
+        pareto_front(objective, bounds, start=START, resume_from=tmp_path / "single", **SWEEP)
 
 
 def test_reproduce_step3_front_appends_its_section_and_writes_its_files(tmp_path):

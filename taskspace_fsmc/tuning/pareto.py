@@ -34,7 +34,9 @@ from taskspace_fsmc.io import atomic_write_json
 from taskspace_fsmc.tuning.checkpoint import (
     Checkpoint,
     Evaluation,
+    check_settings,
     checkpoint_path,
+    normalised,
     read_checkpoint,
 )
 from taskspace_fsmc.tuning.problem import CostWeights, StabilityBounds, TuningObjective
@@ -243,10 +245,12 @@ def pareto_front(objective: TuningObjective, bounds: StabilityBounds, *, runs: i
         marks: name -> gains to evaluate through the same objective and show on the front
             (rollouts beyond ``budget``).
         log_dir, resume_from: as :func:`~taskspace_fsmc.tuning.tune` takes them, per run in
-            ``DIR/scalarisation-K``.
+            ``DIR/scalarisation-K``; ``resume_from`` must hold this sweep's union journal.
         log: a callable given one line per run (default: silent).
 
     Raises:
+        CheckpointNotFoundError, CheckpointMismatchError: ``resume_from`` holds no journal,
+            or one of another run (a single tune run's, or a sweep with other settings).
         InvalidParameterError: fewer than 2 runs, or a budget below
             :func:`minimum_budget` (every run needs its swarm and one more).
     """
@@ -262,9 +266,12 @@ def pareto_front(objective: TuningObjective, bounds: StabilityBounds, *, runs: i
         temporary = tempfile.TemporaryDirectory(prefix="pareto-")
         given = temporary.name
     folder = Path(given)
-    union = Checkpoint(settings={"pareto": {"runs": runs, "budget": budget, "seed": seed,
-                                            "population": population, "span": list(span)}})
-    if resume_from is None:  # a new sweep: an earlier one's runs in this folder are not ours
+    union = Checkpoint(settings=normalised({"pareto": {
+        "runs": runs, "budget": budget, "seed": seed, "population": population,
+        "span": list(span)}}))
+    if resume_from is not None:  # the folder's journal must be of this very sweep
+        check_settings(read_checkpoint(resume_from), union.settings, resume_from)
+    else:  # a new sweep: an earlier one's runs in this folder are not ours
         for s in sweep:
             checkpoint_path(folder / f"scalarisation-{s.index}").unlink(missing_ok=True)
     _write_union(union, folder, 0, runs)
