@@ -27,6 +27,7 @@ import argparse
 import json
 import time
 from dataclasses import replace
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -42,6 +43,10 @@ from taskspace_fsmc.tuning import (
 )
 
 POPULATION = 20
+
+#: the optimizers a run may name: tune's, plus SAMBA as the paper states it (issue 19 asks
+#: whether the default reaches the paper variant's best cost in fewer rollouts)
+CHOICES = {**OPTIMIZERS, "samba-paper": partial(OPTIMIZERS["samba"], variant="paper")}
 
 
 def paper_problem(duration_s: float | None) -> tuple[TuningObjective, StabilityBounds, np.ndarray]:
@@ -82,7 +87,7 @@ def run_costs(objective: TuningObjective, bounds: StabilityBounds, x0: np.ndarra
         costs.extend(out.tolist())
         return out
 
-    OPTIMIZERS[optimizer](batch, list(zip(bounds.low, bounds.high, strict=True)),
+    CHOICES[optimizer](batch, list(zip(bounds.low, bounds.high, strict=True)),
                           max_evals=budget, population=POPULATION, seed=seed,
                           vectorized=True, x0=np.clip(x0, bounds.low, bounds.high))
     return np.array(costs)
@@ -105,7 +110,25 @@ def table(results: dict, budgets: list[int]) -> str:
                 mark = "*" if medians[b][opt] == min(medians[b].values()) else " "
                 cells.append(f"{np.median(best):.5g}{mark} [{min(best):.4g}, {max(best):.4g}]")
             lines.append(f"  {opt:<10}" + "".join(f"{c:>36}" for c in cells))
+        if "samba-paper" in per_opt:
+            lines.extend(_rollouts_to_reach(per_opt, medians[budgets[-1]]["samba-paper"],
+                                            budgets[-1]))
     return "\n".join(lines)
+
+
+def _rollouts_to_reach(per_opt: dict, target: float, budget: int) -> list[str]:
+    """Per optimizer, the median over seeds of the rollouts its best cost needed to reach
+    ``target`` (the paper variant's median best at the largest budget); seeds that never
+    reach it count as more than the budget."""
+    lines = [f"  rollouts to reach samba-paper's median best at B={budget} ({target:.5g}):"]
+    for opt, runs in per_opt.items():
+        reached = [int(np.argmax(np.minimum.accumulate(c) <= target)) + 1
+                   if np.min(c) <= target else budget + 1 for c in runs]
+        median = float(np.median(reached))
+        text = f"{median:.0f}" if median <= budget else f"> {budget}"
+        lines.append(f"    {opt:<12} {text} (seeds that reached it: "
+                     f"{sum(r <= budget for r in reached)} of {len(runs)})")
+    return lines
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -114,7 +137,8 @@ def main(argv: list[str] | None = None) -> int:
                         help="two_link (the paper's Step 3) and/or registry arms (default "
                              "two_link,ur5)")
     parser.add_argument("--optimizers", default=",".join(OPTIMIZERS),
-                        help=f"comma-separated (default {','.join(OPTIMIZERS)})")
+                        help=f"comma-separated (default {','.join(OPTIMIZERS)}; also "
+                             "samba-paper, SAMBA as the paper states it)")
     parser.add_argument("--budgets", default="200,1000",
                         help="comma-separated; one run of the largest per seed (default 200,1000)")
     parser.add_argument("--seeds", type=int, default=5, help="seeds 0..N-1 (default 5)")
@@ -125,9 +149,9 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     budgets = sorted(int(b) for b in args.budgets.split(","))
     optimizers = args.optimizers.split(",")
-    unknown = [o for o in optimizers if o not in OPTIMIZERS]
+    unknown = [o for o in optimizers if o not in CHOICES]
     if unknown:
-        parser.error(f"unknown optimizers {unknown}; choose from {list(OPTIMIZERS)}")
+        parser.error(f"unknown optimizers {unknown}; choose from {list(CHOICES)}")
     results: dict[str, dict[str, list[np.ndarray]]] = {}
     started = time.perf_counter()
     for robot in args.robots.split(","):
