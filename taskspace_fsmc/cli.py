@@ -13,6 +13,7 @@ import json
 import math
 import re
 import sys
+import warnings
 from pathlib import Path
 
 from taskspace_fsmc.errors import TaskspaceFsmcError
@@ -309,6 +310,9 @@ def build_parser() -> argparse.ArgumentParser:
     tun.add_argument("--budget", type=int, default=None, help="rollouts (default 200)")
     tun.add_argument("--population", type=_count(4), default=None, help="bats (default 20)")
     tun.add_argument("--seed", type=int, default=None, help="seed (default 0)")
+    tun.add_argument("--tol", type=float, default=None,
+                     help="stop early when the best cost improves by at most this much "
+                          "(relative) over 20 iterations (default: none, the budget decides)")
     where = tun.add_mutually_exclusive_group()
     where.add_argument("--workers", type=_count(1), default=None,
                        help="local worker processes (default: one process running the compiled "
@@ -332,10 +336,15 @@ def build_parser() -> argparse.ArgumentParser:
                           "otherwise")
     tun.add_argument("--full-A", action="store_true", default=None,
                      help="tune a full positive-definite A (default: diagonal)")
+    tun.add_argument("--cost", default=None, choices=["default", "paper"],
+                     help="the cost: default (MRSE + a chattering term + steep penalties for "
+                          "effort saturation and joint-limit contact) or paper (MRSE alone, "
+                          "eq 53); the weight options below change its weights")
     tun.add_argument("--torque-weight", type=float, default=None,
                      help="cost weight on mean RMS torque (m per N m; default 0)")
     tun.add_argument("--chattering-weight", type=float, default=None,
-                     help="cost weight on the chattering index (m per N m; default 0)")
+                     help="cost weight on the chattering index (m per N m; default: the "
+                          "cost's, 1e-3 for default, 0 for paper)")
     tun.add_argument("--violation-weight", type=float, default=None,
                      help="cost weight on torque above the URDF limits (m per N m; default 0)")
     tun.add_argument("--samples", type=_count(0), default=None,
@@ -581,9 +590,10 @@ TUNE_DEFAULTS = {
     "robot": "two_link", "frame": None, "task": None, "q0": None, "lock": None,
     "allow_nonphysical_inertia": False, "no_reference_check": False,
     "budget": 200, "population": 20,
-    "seed": 0, "duration": None, "disturbance": None, "full_A": False, "torque_weight": 0.0,
-    "chattering_weight": 0.0, "violation_weight": 0.0, "samples": 0, "aggregate": "mean",
-    "margin": 1.2,
+    "seed": 0, "duration": None, "disturbance": None, "full_A": False, "cost": "default",
+    "torque_weight": 0.0, "chattering_weight": None, "violation_weight": 0.0, "samples": 0,
+    "aggregate": "mean",
+    "margin": 1.2, "tol": None,
 }
 #: tune's executor options: stored for --resume, which may change them
 TUNE_EXECUTOR_OPTIONS = ("workers", "dask_scheduler", "local_dask", "tls_ca", "tls_cert",
@@ -656,7 +666,8 @@ def _tune_settings(args) -> None:
                 f"--resume {folder} keeps the run's settings, but {'; '.join(conflicts)}; "
                 f"drop those options (only --workers, --dask-scheduler, --local-dask, --tls-* "
                 f"and --no-progress may change), or start a new run with another --out")
-        settings = {**TUNE_DEFAULTS, **stored_settings}
+        # a run stored before --cost existed was tuned on the paper's cost
+        settings = {**TUNE_DEFAULTS, "cost": "paper", **stored_settings}
         if not any(v is not None for v in executor.values()):
             executor = {k: stored_executor.get(k) for k in TUNE_EXECUTOR_OPTIONS}
         args.out = Path(folder)
@@ -692,11 +703,14 @@ _SETTING_RULES = {
                     "constant, challenging or none"),
     "full_A": (lambda v: isinstance(v, bool), "true or false"),
     "torque_weight": (lambda v: _is_real(v) and 0 <= v <= 1e12, "a number in [0, 1e12]"),
-    "chattering_weight": (lambda v: _is_real(v) and 0 <= v <= 1e12, "a number in [0, 1e12]"),
+    "cost": (lambda v: v in ("default", "paper"), "default or paper"),
+    "chattering_weight": (lambda v: v is None or (_is_real(v) and 0 <= v <= 1e12),
+                          "a number in [0, 1e12]"),
     "violation_weight": (lambda v: _is_real(v) and 0 <= v <= 1e12, "a number in [0, 1e12]"),
     "samples": (lambda v: _is_int(v) and v >= 0, "a whole number >= 0"),
     "aggregate": (lambda v: v in ("mean", "worst"), "mean or worst"),
     "margin": (lambda v: _is_real(v) and v > 0, "a finite number > 0"),
+    "tol": (lambda v: v is None or (_is_real(v) and v >= 0), "a finite number >= 0"),
     "q0": (lambda v: v is None or (not isinstance(v, str | bytes | dict)
                                    and hasattr(v, "__len__") and len(v) > 0
                                    and all(_is_real(x) for x in list(v))), "a list of numbers"),
@@ -816,14 +830,14 @@ def _run_tune(args) -> int:
     from dataclasses import replace
 
     from taskspace_fsmc import resources
-    from taskspace_fsmc.errors import AllEvaluationsFailedError
+    from taskspace_fsmc.errors import AllEvaluationsFailedError, BudgetWarning
     from taskspace_fsmc.io import atomic_write_json
     from taskspace_fsmc.lifecycle import exit_status
     from taskspace_fsmc.tuning import (
-        CostWeights,
         FSMCParameterization,
         GainBounds,
         TuningObjective,
+        cost_weights,
         stability_bounds,
         tune,
         write_tuning_outputs,
@@ -837,8 +851,11 @@ def _run_tune(args) -> int:
         from taskspace_fsmc.tuning.checkpoint import read_checkpoint
 
         read_checkpoint(args.resume)
-    weights = CostWeights(rms_torque=args.torque_weight, chattering=args.chattering_weight,
-                          torque_violation=args.violation_weight)
+    chosen = cost_weights(args.cost)
+    weights = replace(chosen, rms_torque=args.torque_weight,
+                      torque_violation=args.violation_weight,
+                      chattering=(chosen.chattering if args.chattering_weight is None
+                                  else args.chattering_weight))
     paper_scenario = (args.robot == "two_link" and args.task is None and args.frame is None
                       and args.q0 is None and not args.lock)
     if paper_scenario:
@@ -899,10 +916,14 @@ def _run_tune(args) -> int:
         print(f"{'resuming' if args.resume else 'tuning'} with SAMBA on "
               f"{executor.description}: budget {args.budget}, population {args.population}, "
               f"seed {args.seed}", file=sys.stderr)
-        result = tune(objective, bounds, budget=args.budget, population=args.population,
-                      seed=args.seed, executor=executor, start=start,
-                      progress=not args.no_progress, log_dir=args.out,
-                      resume_from=args.resume)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", BudgetWarning)
+            result = tune(objective, bounds, budget=args.budget, population=args.population,
+                          seed=args.seed, executor=executor, start=start,
+                          progress=not args.no_progress, log_dir=args.out,
+                          resume_from=args.resume,
+                          **({"tol": args.tol} if args.tol is not None else {}))
+        _note_budget_warnings(caught)
     except KeyboardInterrupt as exc:  # Ctrl-C, SIGTERM, SIGHUP: the checkpoint is saved
         interrupted = True
         executor.terminate()
@@ -927,13 +948,25 @@ def _run_tune(args) -> int:
         "seed": args.seed, "executor": result.executor, "wall_time_s": result.wall_time_s,
         "nfev": result.nfev, "failed_rollouts": result.failures, "message": result.message,
         "replayed_evaluations": result.replayed_evaluations,
-        "weights": weights.__dict__, "best": result.best_gains_json()})
+        "cost": args.cost, "cost_name": weights.name, "weights": weights.__dict__,
+        "best": result.best_gains_json()})
     replayed = (f", {result.replayed_evaluations} replayed from the checkpoint"
                 if args.resume else "")
     print(f"best cost {result.cost:.6g} (MRSE {_mm(result.evaluation.mrse_m)} mm) after "
           f"{result.nfev} rollouts ({result.failures} failed{replayed}) in "
           f"{result.wall_time_s:.1f} s; wrote {args.out / 'best_gains.json'}")
     return 0
+
+
+def _note_budget_warnings(caught: list) -> None:
+    """One "note:" line per BudgetWarning of the run; other warnings are shown as usual."""
+    from taskspace_fsmc.errors import BudgetWarning
+
+    for w in caught:
+        if issubclass(w.category, BudgetWarning):
+            print(f"note: {w.message}", file=sys.stderr)
+        else:
+            warnings.showwarning(w.message, w.category, w.filename, w.lineno)
 
 
 def _mm(value: float | None) -> str:

@@ -191,3 +191,8 @@ class JointLimitError(TrajectoryError):
         super().__init__(message, time=time, point=point)
         self.joint = joint
         self.limit = limit
+
+
+class BudgetWarning(UserWarning):
+    """An optimizer's evaluation budget is too small for what it was asked to do: below the
+    population (the swarm never moves) or too small to pay for the polish (it is skipped)."""

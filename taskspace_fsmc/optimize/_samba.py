@@ -120,6 +120,7 @@ pulse_rate=0.5, alpha=0.9, population=40`` (bit-identical to the runs of commit 
 from __future__ import annotations
 
 import math
+import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import replace
 from typing import Any, Literal
@@ -127,7 +128,7 @@ from typing import Any, Literal
 import numpy as np
 from scipy.optimize import Bounds
 
-from taskspace_fsmc.errors import InvalidParameterError, ShapeError
+from taskspace_fsmc.errors import BudgetWarning, InvalidParameterError, ShapeError
 from taskspace_fsmc.optimize._bat import (
     BatParameters,
     Callback,
@@ -271,6 +272,8 @@ def samba(
     variant: Literal["default", "paper"] = "default",
     restarts: bool | None = None,
     polish_memory: int | None = None,
+    tol: float | None = None,
+    tol_window: int = 20,
 ) -> OptimizeResult:
     """Minimise ``fun`` over a box with SAMBA (see the module docstring for every reading).
 
@@ -330,6 +333,14 @@ def samba(
             the variant's (default True, paper False).
         polish_memory: L-BFGS-B's number of stored pairs (``maxcor``). None: the
             variant's (default ``max(10, 4 dim)``, paper 10).
+        tol: Optional relative tolerance for an early stop: the run ends (swarm, polish
+            and restarts alike) after an iteration at which the best cost has improved by
+            no more than ``tol * max(|f_old|, 1e-300)`` over the last ``tol_window``
+            iterations (``f_old``: the best cost ``tol_window`` iterations before). The
+            result then has ``success=True`` and a message starting "converged". None
+            (default): only the budget, ``max_iter`` or the callback stop the run. A
+            polish's L-BFGS-B iterations count as iterations here too.
+        tol_window: The window of ``tol``, in iterations (>= 1). Default 20.
 
     Returns:
         :class:`OptimizeResult` with ``pr1_history`` and ``pr2_history`` (entry 0 is 0.5;
@@ -338,6 +349,12 @@ def samba(
         history, with the probabilities, loudness and pulse rate left as the swarm ended;
         evaluations after the last one get one more entry);
         ``polish_nfev`` says how many evaluations the polish used.
+
+    Warns:
+        BudgetWarning: ``max_evals`` is below the population (the initial population is
+            cut short and the swarm never moves), or ``polish > 0`` but its share of the
+            budget cannot pay for three gradients or would leave the swarm fewer
+            evaluations than bats (the polish is skipped).
 
     Raises:
         InvalidParameterError: bad bounds, budget, population or algorithm parameter.
@@ -377,6 +394,69 @@ def samba(
     ev, rng, x0 = prepare(fun, bounds, max_evals=max_evals, population=population,
                           max_iter=max_iter, seed=seed, callback=callback, vectorized=vectorized,
                           executor=executor, x0=x0, args=args)
+    stop = None if tol is None else _Tolerance(tol, tol_window, callback)
+    callback = callback if stop is None else stop
+    warn_small_budget(max_evals, population, dim, polish)
+    result = _samba(ev, rng, params, population, x0, max_iter, callback, dim=dim,
+                    alpha_schedule=alpha_schedule, prob_floor=prob_floor, walk=walk,
+                    velocity=velocity, mod1_selection=mod1_selection, polish=polish,
+                    restarts=restarts, polish_memory=polish_memory, max_evals=max_evals)
+    return result if stop is None else stop.finish(result)
+
+
+def warn_small_budget(max_evals: int, population: int, dim: int, polish: float) -> None:
+    """Warn (BudgetWarning) when the budget is below the population or cannot pay for the
+    polish (the tests of :func:`samba`'s first round)."""
+    if max_evals < population:
+        warnings.warn(f"the budget of {max_evals} evaluations is below the population of "
+                      f"{population} bats: the initial population is cut short and the swarm "
+                      f"never moves; give max_evals >= {population}", BudgetWarning,
+                      stacklevel=3)
+        return
+    reserve = int(round(polish * max_evals))
+    if polish > 0 and (reserve < 3 * (dim + 1) or max_evals - reserve < population):
+        need = max(math.ceil(3 * (dim + 1) / polish), math.ceil(population / (1 - polish)))
+        warnings.warn(f"the budget of {max_evals} evaluations is too small for the polish "
+                      f"(its share {reserve} must pay for 3 gradients, {3 * (dim + 1)} "
+                      f"evaluations, and leave the swarm >= {population}): the polish is "
+                      f"skipped; give max_evals >= {need} or polish=0", BudgetWarning,
+                      stacklevel=3)
+
+
+class _Tolerance:
+    """The callback of a run with ``tol``: the user's callback, then the stall test."""
+
+    def __init__(self, tol: float, window: int, callback: Callback | None):
+        self.tol = check_real("tol", tol, 0.0, math.inf)
+        self.window = check_int("tol_window", window, 1)
+        self.callback = callback
+        self.best: list[float] = []
+        self.converged = False
+
+    def __call__(self, intermediate: OptimizeResult) -> bool:
+        if self.callback is not None and self.callback(intermediate) is True:
+            return True
+        self.best.append(float(intermediate.fun))
+        if len(self.best) <= self.window:
+            return False
+        old, new = self.best[-1 - self.window], self.best[-1]
+        self.converged = old - new <= self.tol * max(abs(old), 1e-300)
+        return self.converged
+
+    def finish(self, result: OptimizeResult) -> OptimizeResult:
+        if not self.converged:
+            return result
+        return replace(result, success=True, message=(
+            f"converged: the best cost improved by at most tol={self.tol:g} relative over "
+            f"{self.window} iterations ({result.message})"))
+
+
+def _samba(ev: Evaluator, rng: np.random.Generator, params: BatParameters, population: int,
+           x0: np.ndarray | None, max_iter: int | None, callback: Callback | None, *,
+           dim: int, alpha_schedule: str, prob_floor: float, walk: str, velocity: str,
+           mod1_selection: str, polish: float, restarts: bool, polish_memory: int,
+           max_evals: int) -> OptimizeResult:
+    """SAMBA's run once its options are checked (see :func:`samba`)."""
     if restarts:
         return _samba_restarts(ev, rng, params, population, x0, max_iter, callback,
                                alpha_schedule=alpha_schedule, prob_floor=prob_floor, walk=walk,

@@ -219,6 +219,7 @@ def run_paper_tuning(scenario: PaperScenario, plan: TuningPlan, progress: bool,
         CostWeights,
         FSMCParameterization,
         TuningObjective,
+        cost_weights,
         stability_bounds,
         tune,
     )
@@ -226,9 +227,10 @@ def run_paper_tuning(scenario: PaperScenario, plan: TuningPlan, progress: bool,
 
     spec = paper_rollout_spec(scenario, "challenging", plan.duration_s)
     start = table_gains(paper.TABLE_II, fuzzy=True)
-    objective = TuningObjective(spec, FSMCParameterization(2))
+    paper_cost = cost_weights("paper")  # the paper's MRSE-only cost, whatever tune defaults to
+    objective = TuningObjective(spec, FSMCParameterization(2), paper_cost)
     bounds = stability_bounds(objective, start)
-    runs = {"ofsmc": ("SAMBA, MRSE cost", CostWeights())}
+    runs = {"ofsmc": ("SAMBA, MRSE cost", paper_cost)}
     if plan.effort:
         reference = objective.evaluate(FSMCParameterization(2).encode(start))
         if reference.mrse_m is None or not reference.rms_torque_Nm:

@@ -12,6 +12,7 @@ Nothing here draws figures (that is :mod:`taskspace_fsmc.viz`'s job).
 
 from taskspace_fsmc.tuning.checkpoint import Evaluation
 from taskspace_fsmc.tuning.problem import (
+    COSTS,
     PENALTY,
     CostWeights,
     FSMCParameterization,
@@ -20,6 +21,7 @@ from taskspace_fsmc.tuning.problem import (
     RolloutSpec,
     StabilityBounds,
     TuningObjective,
+    cost_weights,
     safe_evaluations,
     stability_bounds,
 )
@@ -34,6 +36,7 @@ from taskspace_fsmc.tuning.run import (
 )
 
 __all__ = [
+    "COSTS",
     "PENALTY",
     "CostWeights",
     "Evaluation",
@@ -47,6 +50,7 @@ __all__ = [
     "StabilityBounds",
     "TuningObjective",
     "TuningResult",
+    "cost_weights",
     "run_settings",
     "safe_evaluations",
     "stability_bounds",

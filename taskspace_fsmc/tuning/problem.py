@@ -14,10 +14,18 @@ The cost is the paper's MRSE (eq 53, m) plus optional weighted terms, all in the
 
     cost = MRSE + w_torque * mean_j RMS(u_j) + w_chatter * mean_j chattering_j
            + w_violation * mean_j max(0, peak_j - limit_j)
+           + w_saturation * mean_j (fraction of ticks at joint j's effort limit)
+           + w_joint_limit * mean_j (fraction of the run joint j spends on a position limit)
 
-averaged (or the worst case taken) over the plant samples. A rollout that diverges, hits a
-singularity or leaves the workspace costs PENALTY plus the fraction of the run it missed, so
-it is worse than any finished one and the optimizer learns which way is worse; it is not fatal.
+averaged (or the worst case taken) over the plant samples. Two named costs (:data:`COSTS`):
+``"paper"``, the paper's MRSE alone (eq 53), and ``"default"``, which adds the chattering
+term and steep penalties for effort saturation and joint-limit contact, so that the tuned
+gains are ones you would deploy (issue 15, point 2). The two limit terms come from the
+per-rollout limit metrics both engines report (:func:`taskspace_fsmc.metrics.limit_metrics`).
+
+A rollout that diverges, hits a singularity or leaves the workspace costs PENALTY plus the
+fraction of the run it missed, so it is worse than any finished one and the optimizer learns
+which way is worse; it is not fatal.
 Nor is an objective that raises (anything but KeyboardInterrupt and SystemExit) or returns a
 NaN or infinite cost: that evaluation costs PENALTY + 1 and keeps its reason ("raised
 ValueError: ...", "cost was NaN", "diverged at t=0.42 s: ..."); the run goes on, and the
@@ -188,10 +196,37 @@ class CostWeights:
     rms_torque: float = 0.0
     chattering: float = 0.0
     torque_violation: float = 0.0
+    #: m per unit fraction of ticks at the effort limit (mean over joints)
+    effort_saturation: float = 0.0
+    #: m per unit fraction of the run on a position limit (mean over joints)
+    joint_limit: float = 0.0
 
     def __post_init__(self):
         for k, v in asdict(self).items():
             bounded(f"cost weight {k}", v)
+
+    @property
+    def name(self) -> str:
+        """The name of the preset in :data:`COSTS` these weights are, or "custom"."""
+        return next((name for name, preset in COSTS.items() if preset == self), "custom")
+
+
+#: the named costs. "paper": MRSE alone (eq 53; the paper's reproduction uses it).
+#: "default": MRSE plus 1e-3 m per N m of mean chattering index (the weight that gave the
+#: hand-written 3-joint arm lower error and chattering in issue 15) and 1 m per unit fraction
+#: of effort saturation or joint-limit contact: 1 % of the run saturated costs 1 cm, far
+#: above any usable MRSE, yet below a failed rollout's PENALTY, so the optimizer still ranks
+#: violating gains by how much they violate.
+COSTS: dict[str, CostWeights] = {
+    "default": CostWeights(chattering=1e-3, effort_saturation=1.0, joint_limit=1.0),
+    "paper": CostWeights(),
+}
+
+
+def cost_weights(name: str) -> CostWeights:
+    """The weights of the named cost (InvalidParameterError naming the known ones)."""
+    choice("cost", name, tuple(COSTS))
+    return COSTS[name]
 
 
 # -- one rollout -----------------------------------------------------------------------------
@@ -451,6 +486,7 @@ class TuningObjective:
             if w.torque_violation > 0 and self.torque_limits is not None:
                 excess = np.maximum(np.array(m["peak_torque_Nm"]) - self.torque_limits, 0.0)
                 cost += w.torque_violation * float(np.mean(excess))
+            cost += _limit_penalty(w, m.get("limits"), self.spec.settings.duration_s)
             costs.append(cost)
             mrses.append(m["mrse_m"])
             rms.append(u_rms)
@@ -479,6 +515,15 @@ class TuningObjective:
     def __setstate__(self, state: dict) -> None:
         self.__dict__.update(state)
         _hold(self)
+
+
+def _limit_penalty(w: CostWeights, limits: dict | None, duration_s: float) -> float:
+    """The effort-saturation and joint-limit terms of one rollout's cost (0 without limits)."""
+    if limits is None or (w.effort_saturation == 0 and w.joint_limit == 0):
+        return 0.0
+    saturated = float(np.mean(limits["effort_limit_fraction"]))
+    on_stop = float(np.mean(limits["time_at_position_limit_s"])) / duration_s
+    return w.effort_saturation * saturated + w.joint_limit * on_stop
 
 
 def _stop_reason(m: dict) -> str:

@@ -94,12 +94,15 @@ class TuningResult:
     #: the tuned scenario (RolloutSpec.to_document()) and the cost's weights
     scenario: dict = field(default_factory=dict)
     cost_weights: dict = field(default_factory=dict)
+    #: the named cost the weights are (COSTS), or "custom"
+    cost_name: str = "custom"
 
     def best_gains_json(self) -> dict:
         """The best_gains.json document (loadable by ``simulate --gains``): the gains, what
         they cost, the search box, and the scenario they were tuned on."""
         return {"controller": self.controller, "gains": self.gains.to_dict(), "cost": self.cost,
-                "scenario": self.scenario, "cost_weights": self.cost_weights,
+                "scenario": self.scenario, "cost_name": self.cost_name,
+                "cost_weights": self.cost_weights,
                 "mrse_m": self.evaluation.mrse_m, "rms_torque_Nm": self.evaluation.rms_torque_Nm,
                 "chattering_Nm": self.evaluation.chattering_Nm, "nfev": self.nfev,
                 "search_box": {"names": self.parameter_names, "low": self.bounds.low.tolist(),
@@ -257,7 +260,7 @@ def tune(
         seed=seed, failed_evaluations=failed,
         replayed_evaluations=journal.nfev if journal is not None else 0,
         controller=objective.controller_name, scenario=objective.spec.to_document(),
-        cost_weights=asdict(objective.weights))
+        cost_weights=asdict(objective.weights), cost_name=objective.weights.name)
 
 
 def _check_memory(objective: Any, bounds: StabilityBounds, population: int) -> None:
