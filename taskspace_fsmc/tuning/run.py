@@ -154,7 +154,12 @@ def tune(
             checkpoint's) to continue; its journaled evaluations are replayed, not re-run.
         optimizer: see :data:`Optimizer`; it must be deterministic given its seed and the
             costs for resume to reproduce a run.
-        optimizer_options: passed to ``optimizer``.
+        optimizer_options: passed to ``optimizer``, e.g. samba's ``tol`` and
+            ``tol_window`` for an early stop once the best cost stalls.
+
+    Warns:
+        BudgetWarning: from samba, when ``budget`` is below ``population`` or too small
+            to pay for its polish.
 
     Raises:
         CheckpointNotFoundError: ``resume_from`` holds no checkpoint.
