@@ -15,16 +15,9 @@ import pytest
 from taskspace_fsmc.errors import BudgetWarning, InvalidParameterError
 from taskspace_fsmc.paper import arm as paper
 from taskspace_fsmc.paper.scenario import PaperScenario, paper_rollout_spec, table_gains
-from taskspace_fsmc.tuning import (
-    COSTS,
-    CostWeights,
-    FSMCParameterization,
-    TuningObjective,
-    cost_weights,
-    stability_bounds,
-    tune,
-)
-from taskspace_fsmc.tuning.problem import _limit_penalty
+from taskspace_fsmc.tuning import COSTS, CostWeights, FSMCParameterization, cost_weights
+from taskspace_fsmc.tuning.problem import TuningObjective, _limit_penalty, stability_bounds
+from taskspace_fsmc.tuning.run import tune
 
 SHORT = 0.3  # s
 ARM = Path(__file__).parent / "fixtures" / "three_joint_arm.urdf"
