@@ -337,14 +337,19 @@ def build_parser() -> argparse.ArgumentParser:
     tun.add_argument("--full-A", action="store_true", default=None,
                      help="tune a full positive-definite A (default: diagonal)")
     tun.add_argument("--cost", default=None, choices=["default", "paper"],
-                     help="the cost: default (MRSE + a chattering term + steep penalties for "
-                          "effort saturation and joint-limit contact) or paper (MRSE alone, "
-                          "eq 53); the weight options below change its weights")
+                     help="the cost: default (MRSE + the growth of the worst joint's "
+                          "chattering over the start gains' + steep penalties for effort "
+                          "saturation and joint-limit contact) or paper (MRSE alone, eq 53); "
+                          "the weight options below change its weights")
     tun.add_argument("--torque-weight", type=float, default=None,
                      help="cost weight on mean RMS torque (m per N m; default 0)")
     tun.add_argument("--chattering-weight", type=float, default=None,
-                     help="cost weight on the chattering index (m per N m; default: the "
-                          "cost's, 1e-3 for default, 0 for paper)")
+                     help="absolute cost weight on the mean chattering index (m per N m; "
+                          "default 0)")
+    tun.add_argument("--chattering-growth-weight", type=float, default=None,
+                     help="scale-free cost weight: the start gains' MRSE per unit growth of "
+                          "the worst joint's chattering index over the start gains' "
+                          "(default: the cost's, 0.1 for default, 0 for paper)")
     tun.add_argument("--violation-weight", type=float, default=None,
                      help="cost weight on torque above the URDF limits (m per N m; default 0)")
     tun.add_argument("--samples", type=_count(0), default=None,
@@ -591,7 +596,8 @@ TUNE_DEFAULTS = {
     "allow_nonphysical_inertia": False, "no_reference_check": False,
     "budget": 200, "population": 20,
     "seed": 0, "duration": None, "disturbance": None, "full_A": False, "cost": "default",
-    "torque_weight": 0.0, "chattering_weight": None, "violation_weight": 0.0, "samples": 0,
+    "torque_weight": 0.0, "chattering_weight": None, "chattering_growth_weight": None,
+    "violation_weight": 0.0, "samples": 0,
     "aggregate": "mean",
     "margin": 1.2, "tol": None,
 }
@@ -706,6 +712,8 @@ _SETTING_RULES = {
     "cost": (lambda v: v in ("default", "paper"), "default or paper"),
     "chattering_weight": (lambda v: v is None or (_is_real(v) and 0 <= v <= 1e12),
                           "a number in [0, 1e12]"),
+    "chattering_growth_weight": (lambda v: v is None or (_is_real(v) and 0 <= v <= 1e12),
+                                 "a number in [0, 1e12]"),
     "violation_weight": (lambda v: _is_real(v) and 0 <= v <= 1e12, "a number in [0, 1e12]"),
     "samples": (lambda v: _is_int(v) and v >= 0, "a whole number >= 0"),
     "aggregate": (lambda v: v in ("mean", "worst"), "mean or worst"),
@@ -855,7 +863,10 @@ def _run_tune(args) -> int:
     weights = replace(chosen, rms_torque=args.torque_weight,
                       torque_violation=args.violation_weight,
                       chattering=(chosen.chattering if args.chattering_weight is None
-                                  else args.chattering_weight))
+                                  else args.chattering_weight),
+                      chattering_growth=(chosen.chattering_growth
+                                         if args.chattering_growth_weight is None
+                                         else args.chattering_growth_weight))
     paper_scenario = (args.robot == "two_link" and args.task is None and args.frame is None
                       and args.q0 is None and not args.lock)
     if paper_scenario:
@@ -887,8 +898,10 @@ def _run_tune(args) -> int:
     parameterization = FSMCParameterization(len(start.lam), full_A=args.full_A or coupled)
     resources.check_tuning(args.population, len(parameterization.names()), args.samples,
                            rollout.settings.n_steps, len(rollout.axes or "xyz"))
-    objective = TuningObjective(rollout, parameterization, weights, torque_limits=limits)
-    print("evaluating the stability bounds along the motion ...", file=sys.stderr)
+    print("evaluating the start gains and the stability bounds along the motion ...",
+          file=sys.stderr)
+    objective = TuningObjective(rollout, parameterization, weights, torque_limits=limits,
+                                reference_gains=start)
     # the paper's arm keeps the paper's box; any other arm is searched at its own scale
     user_box = None if paper_scenario else GainBounds.around(start)
     bounds = stability_bounds(objective, start, user=user_box, margin=args.margin)
@@ -939,6 +952,7 @@ def _run_tune(args) -> int:
             f"{first[:160]}); no best_gains.json written. Check the cost weights and the "
             f"scenario (e.g. --torque-weight so large that every cost overflows)")
     write_tuning_outputs(result, args.out)
+    binding = bounds.binding(result.parameter_names, parameterization.encode(result.gains))
     from taskspace_fsmc.viz.figures import save
     from taskspace_fsmc.viz.tuning_figures import convergence_figure
 
@@ -949,13 +963,26 @@ def _run_tune(args) -> int:
         "nfev": result.nfev, "failed_rollouts": result.failures, "message": result.message,
         "replayed_evaluations": result.replayed_evaluations,
         "cost": args.cost, "cost_name": weights.name, "weights": weights.__dict__,
-        "best": result.best_gains_json()})
+        "start_reference": (None if objective.reference is None
+                            else objective.reference.__dict__),
+        "binding_bounds": binding, "best": result.best_gains_json()})
     replayed = (f", {result.replayed_evaluations} replayed from the checkpoint"
                 if args.resume else "")
     print(f"best cost {result.cost:.6g} (MRSE {_mm(result.evaluation.mrse_m)} mm) after "
           f"{result.nfev} rollouts ({result.failures} failed{replayed}) in "
           f"{result.wall_time_s:.1f} s; wrote {args.out / 'best_gains.json'}")
+    print(_binding_summary(binding))
     return 0
+
+
+def _binding_summary(binding: list[dict]) -> str:
+    """One line: the bounds the best point sits on (within 1 % of the box's width)."""
+    if not binding:
+        return "no bound binds: the best point is inside the search box"
+    parts = [f"{b['name']} {b['side']} {b['value']:.4g} ({b['source']})" for b in binding]
+    widen = any(b["source"] == "search box" for b in binding)
+    return ("bounds that bind (within 1 % of the width): " + ", ".join(parts)
+            + ("; a wider search box may give a better point" if widen else ""))
 
 
 def _note_budget_warnings(caught: list) -> None:

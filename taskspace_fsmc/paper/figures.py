@@ -67,6 +67,13 @@ PAPER_CAPTIONS = {
     "extra_spectrum_smc": "Step 1 (SMC): " + CAPTIONS["torque_spectrum"],
     "extra_spectrum_fsmc": "Step 2 (FSMC): " + CAPTIONS["torque_spectrum"] + " Compare with "
                            "Step 1: the high-frequency content is orders of magnitude lower.",
+    "step3_torque_overlay": "Joint torques of Step 2 (Table II gains, constant disturbance), "
+                            "Step 3 (the Step 3 gains, challenging disturbance) and the "
+                            "paper's Table III gains on Step 3's scenario, on one axis per "
+                            "joint; the legend gives each run's peak against the URDF's "
+                            "effort limit. The paper claims Step 3's torques are 42-57 N m "
+                            "(joint 1) and 4.3-7.2 N m (joint 2) below Step 2's: compare the "
+                            "curves' distance by eye.",
     "step3_tuning_convergence": "SAMBA's best cost (relative to its first iteration, log "
                                 "scale) against rollouts, and its two modification "
                                 "probabilities.",
@@ -95,6 +102,41 @@ def torque_zoom_figure(results: dict[str, SimulationResult], t0: float, t1: floa
                         frameon=False, fontsize=8)
         axes[-1].set_xlabel("time (s)")
         fig.suptitle(f"Joint torques, {t0:g}-{t1:g} s")
+        fig.tight_layout()
+    return fig
+
+
+def torque_overlay_figure(results: dict[str, SimulationResult], effort_limits, settle: float,
+                          joint_names: list[str] | None = None):
+    """Joint torques of several runs over the whole run, one axis per joint; each label
+    gives the run's peak |torque| against the joint's effort limit. The vertical scale is
+    that of the torques after ``settle`` (s), so that the start's transient, whose peaks the
+    labels give, does not hide the differences the paper quotes."""
+    import numpy as np
+
+    first = next(iter(results.values()))
+    n = first.u.shape[1]
+    names = joint_names if joint_names and len(joint_names) == n else [
+        f"joint {j + 1}" for j in range(n)]
+    limits = np.asarray(effort_limits, dtype=float)
+    with styled():
+        fig, axes = new_figure(n, 1, sharex=True, figsize=(7.0, 2.4 * n + 1.2))
+        low, high = np.full(n, np.inf), np.full(n, -np.inf)
+        for c, (label, res) in enumerate(results.items()):
+            after = res.u[res.t >= settle]
+            low, high = np.minimum(low, after.min(axis=0)), np.maximum(high, after.max(axis=0))
+            for j in range(n):
+                peak = float(np.max(np.abs(res.u[:, j])))
+                axes[j].plot(res.t, res.u[:, j], color=f"C{c}", lw=1.0, ls=("-", "--", ":")[c % 3],
+                             label=f"{label} (peak {peak:.4g} / {limits[j]:.4g} N m)")
+        for j in range(n):
+            pad = 0.1 * max(high[j] - low[j], 1e-9)
+            axes[j].set_ylim(low[j] - pad, high[j] + pad)
+            axes[j].set_ylabel(f"τ {names[j]}\n(N m)")
+            axes[j].legend(fontsize=7, loc="upper right", framealpha=0.9)
+            plain_ticks(axes[j])
+        axes[-1].set_xlabel("time (s)")
+        fig.suptitle(f"Joint torques: Step 2, Step 3 and Table III (scale: after {settle:g} s)")
         fig.tight_layout()
     return fig
 
@@ -159,6 +201,13 @@ def paper_figures(outcomes: dict, out_dir: Path) -> dict[str, str]:
         "extra_spectrum_fsmc": torque_spectrum_figure(
             fsmc.result, f"Torque spectrum after {settle:g} s, FSMC", settle, model),
     }
+    overlay = {"Step 2 (Table II)": fsmc.result,
+               ("Step 3 (ours, default cost)" if "step3_table_iii" in outcomes
+                else "Step 3 (Table III)"): ofsmc.result}
+    if "step3_table_iii" in outcomes:
+        overlay["Table III on Step 3"] = outcomes["step3_table_iii"].result
+    plan["step3_torque_overlay"] = torque_overlay_figure(
+        overlay, load_robot("two_link").effort_limits, settle, model.joint_names)
     files = {}
     for key, fig in plan.items():
         save(fig, out_dir / f"{key}.png")

@@ -81,7 +81,8 @@ def claims(summary: dict, tc: dict | None = None) -> list[tuple[str, str, str]]:
                  "cannot reach exactly zero)"))
     if "step3_table_ii" in steps:
         base = steps["step3_table_ii"]
-        gains = "our SAMBA gains" if summary.get("tuning") else "Table III gains"
+        gains = ("our SAMBA gains (default cost)" if summary.get("tuning")
+                 else "Table III gains")
         better = ofsmc["mrse_m"] < base["mrse_m"]
         rows.append(("Step 3: SAMBA-tuned gains give smaller errors than Table II's",
                      f"MRSE {_fmt(ofsmc['mrse_m'], 1e3, 4)} mm with {gains} against "
@@ -144,8 +145,15 @@ def write_report(path: Path, summary: dict, figures: dict[str, str], outcomes: d
         return "| quantity | ours |\n|---|---|\n" + "\n".join(f"| {a} | {b} |" for a, b in rows)
 
     traj = sc["trajectory"]
-    step3_gains = ("our SAMBA-tuned gains, see the tuning section below" if summary.get("tuning")
-                   else "the paper's Table III gains on our scenario (--budget N tunes them)")
+    tuned = bool(summary.get("tuning"))
+    step3_gains = ("our gains, tuned by SAMBA on the default cost (MRSE + chattering growth "
+                   "over Table II's + effort and joint-limit penalties); the paper's MRSE-only "
+                   "cost and Table III are beside them in the tuning section below" if tuned
+                   else "the paper's Table III gains on our scenario (--budget N tunes ours)")
+    step3_heading = ("Step 3: FSMC with our default-cost SAMBA gains under the challenging "
+                     "disturbance" if tuned else
+                     "Step 3: FSMC with the paper's Table III gains under the challenging "
+                     "disturbance")
     text = f"""# Reproduction of the paper's three simulation steps
 
 Paper: *{summary['paper']}*. All numbers below were produced by `taskspace-fsmc reproduce`;
@@ -216,7 +224,7 @@ removing the chattering.
 {img('extra_sliding_fsmc', 's, FSMC')}
 {img('extra_trajectory_fsmc', 'trajectory FSMC')}
 
-## Step 3: FSMC with Table III gains under the challenging disturbance
+## {step3_heading}
 
 Paper: with the SAMBA-tuned gains of Table III, errors are smaller than in Step 2 and the
 torques drop by 42-57 N m (joint 1) and 4.3-7.2 N m (joint 2).
@@ -233,6 +241,7 @@ abs(u3 - u2) over time); RMS torque changes by {_fmt(tc['step2_to_step3_rms_chan
 {img('fig9_disturbance_ofsmc', 'Fig 9')}
 {img('fig10_errors_ofsmc', 'Fig 10')}
 {img('fig11_torques_ofsmc', 'Fig 11')}
+{img('step3_torque_overlay', 'Step 3 torque overlay')}
 
 {tuning_section(summary, figures)}
 
@@ -267,40 +276,69 @@ abs(u3 - u2) over time); RMS torque changes by {_fmt(tc['step2_to_step3_rms_chan
     return atomic_write_text(path, text)
 
 
+def _limit_cells(step: dict) -> tuple[str, str]:
+    """(peak applied torque / effort limit per joint, within all limits) of one step."""
+    lim = step.get("limits") or {}
+    peak = lim.get("peak_applied_torque_Nm", step["peak_torque_Nm"])
+    effort = lim.get("effort_limit_Nm")
+    cells = (", ".join(f"{p:.4g} / {e:.4g}" for p, e in zip(peak, effort, strict=True))
+             if effort else _fmt(peak))
+    return cells, str(lim.get("within_limits", "n/a"))
+
+
+#: Step 3's rows in the tuning table: whose gains, tuned with which cost
+STEP3_ROWS = [("ofsmc", "ours, SAMBA on the default cost (Step 3's headline)"),
+              ("ofsmc_paper", "ours, SAMBA on the paper's cost (MRSE alone)"),
+              ("ofsmc_effort", "ours, SAMBA on MRSE + effort"),
+              ("step3_table_ii", "the paper's Table II (Step 2's gains)"),
+              ("step3_table_iii", "the paper's Table III (the paper's SAMBA)")]
+
+
 def tuning_section(summary: dict, figures: dict[str, str]) -> str:
-    """Step 3's tuning: our SAMBA gains beside Table II and Table III on the same scenario."""
+    """Step 3's tuning: our SAMBA gains under both costs beside Table II and Table III."""
     tunings = summary.get("tuning") or {}
     steps = summary["steps"]
     if not tunings or "step3_table_ii" not in steps:
         return ""
-    rows = [("ofsmc", "SAMBA, MRSE cost"), ("ofsmc_effort", "SAMBA, MRSE + effort"),
-            ("step3_table_ii", "Table II"), ("step3_table_iii", "Table III (paper's SAMBA)")]
     lines = ["| gains | MRSE (mm) | max abs e after settling (mm) | RMS torque (N m) | "
-             "chattering index (N m) | lam | K | A diag | gamma1, gamma2 |",
-             "|---|---|---|---|---|---|---|---|---|"]
-    for key, label in rows:
+             "chattering index per joint (N m) | peak applied torque / effort limit (N m) | "
+             "within limits | lam | K | A diag | gamma1, gamma2 |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for key, label in STEP3_ROWS:
         if key not in steps:
             continue
         st = steps[key]
         g = st["gains"]
         a_diag = [g["A"][i][i] for i in range(len(g["A"]))]
+        peak, within = _limit_cells(st)
         lines.append(
             f"| {label} | {st['mrse_m'] * 1e3:.4f} | "
             f"{_fmt(st['max_abs_error_after_settling_m'], 1e3)} | {_fmt(st['rms_torque_Nm'])} | "
-            f"{_fmt(st['chattering_index'])} | {_fmt(g['lam'])} | {_fmt(g['K'])} | "
-            f"{_fmt(a_diag)} | {g['gamma1']:.3g}, {g['gamma2']:.3g} |")
-    tuned, t2, t3 = steps["ofsmc"], steps["step3_table_ii"], steps["step3_table_iii"]
-    gain = 1 - tuned["mrse_m"] / t2["mrse_m"]
-    chatter = max(tuned["chattering_index"]) / max(t2["chattering_index"])
-    verdict = [
-        f"- MRSE cost: the tuned gains give {tuned['mrse_m'] * 1e3:.4f} mm against "
-        f"{t2['mrse_m'] * 1e3:.4f} mm with Table II ({gain * 100:.1f} % lower; target 30 %) and "
-        f"{t3['mrse_m'] * 1e3:.4f} mm with Table III "
-        f"({'better' if tuned['mrse_m'] < t3['mrse_m'] else 'not better'}). "
-        f"The paper's cost knows nothing of chattering: its optimum has a chattering index "
-        f"{chatter:.3g} times Table II's (gamma near its lower bound makes the switching "
-        "steep), which the effort-weighted run below avoids."
-    ]
+            f"{_fmt(st['chattering_index'])} | {peak} | {within} | {_fmt(g['lam'])} | "
+            f"{_fmt(g['K'])} | {_fmt(a_diag)} | {g['gamma1']:.3g}, {g['gamma2']:.3g} |")
+    t2, t3 = steps["step3_table_ii"], steps["step3_table_iii"]
+    verdict = []
+    for key, name in (("ofsmc", "Default cost (the headline)"),
+                      ("ofsmc_paper", "The paper's cost")):
+        if key not in steps:
+            continue
+        st = steps[key]
+        gain = 1 - st["mrse_m"] / t2["mrse_m"]
+        chatter = max(c / r if r > 0 else float("inf")
+                      for c, r in zip(st["chattering_index"], t2["chattering_index"],
+                                      strict=True))
+        _, within = _limit_cells(st)
+        verdict.append(
+            f"- {name}: MRSE {st['mrse_m'] * 1e3:.4f} mm against {t2['mrse_m'] * 1e3:.4f} mm "
+            f"with Table II ({gain * 100:.1f} % lower) and {t3['mrse_m'] * 1e3:.4f} mm with "
+            f"Table III ({'better' if st['mrse_m'] < t3['mrse_m'] else 'not better'}); the "
+            f"worst joint's chattering index is {chatter:.3g} times Table II's; within the "
+            f"URDF's limits: {within}.")
+    if "ofsmc_paper" in steps:
+        verdict.append("- The paper's cost knows nothing of chattering or effort limits: its "
+                       "optimum makes the switching steep (gamma near its lower bound). The "
+                       "default cost charges the growth of chattering over Table II's and "
+                       "time at the effort limit, so its gains are the ones to deploy.")
     if "ofsmc_effort" in steps:
         eff = steps["ofsmc_effort"]
         both = (eff["mrse_m"] < t2["mrse_m"]
@@ -319,16 +357,22 @@ def tuning_section(summary: dict, figures: dict[str, str]) -> str:
         box = dict(zip(t["search_box"]["names"], zip(t["search_box"]["low"],
                                                       t["search_box"]["high"], strict=True),
                        strict=True))
+        binding = t.get("binding_bounds") or []
+        bind = ("; bounds that bind: " + ", ".join(
+            f"{b['name']} {b['side']} {b['value']:.4g} ({b['source']})" for b in binding)
+            if binding else "; no bound binds")
         info.append(f"- {t['title']}: {t['nfev']} rollouts in {t['wall_time_s']:.1f} s on "
                     f"{t['executor']}, {t['failed_rollouts']} failed; best cost "
                     f"{t['cost']:.4g} ({t.get('message', '')}). Search box (stability-derived "
                     "lower bounds for K and A): "
-                    + ", ".join(f"{k} [{lo:.3g}, {hi:.3g}]" for k, (lo, hi) in box.items()))
+                    + ", ".join(f"{k} [{lo:.3g}, {hi:.3g}]" for k, (lo, hi) in box.items())
+                    + bind)
     img = (f"![tuning convergence]({figures['step3_tuning_convergence']})\n"
            f"*{PAPER_CAPTIONS['step3_tuning_convergence']}*\n"
            if "step3_tuning_convergence" in figures else "")
-    return ("## Step 3 tuning: our SAMBA beside the paper's gains\n\n"
-            "All rows on the Step 3 scenario (challenging disturbance). The box for K and A "
-            "comes from eqs 32-33 evaluated along the motion with Table II's gains (x 1.2).\n\n"
+    return ("## Step 3 tuning: our SAMBA under both costs beside the paper's gains\n\n"
+            "All rows on the Step 3 scenario (challenging disturbance); each row says whose "
+            "gains it runs. The box for K and A comes from eqs 32-33 evaluated along the "
+            "motion with Table II's gains (x 1.2).\n\n"
             + "\n".join(lines) + "\n\n" + "\n".join(verdict) + "\n\n" + "\n".join(info)
             + "\n\n" + img + "\n")

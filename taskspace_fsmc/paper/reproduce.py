@@ -13,6 +13,7 @@ from taskspace_fsmc.paper.figures import PAPER_CAPTIONS, paper_figures
 from taskspace_fsmc.paper.report import write_report
 from taskspace_fsmc.paper.scenario import PaperScenario, TuningPlan, run_paper_steps
 from taskspace_fsmc.robots import Robot, load_robot
+from taskspace_fsmc.tuning.problem import FSMCParameterization
 from taskspace_fsmc.viz.animation import write_animation
 from taskspace_fsmc.viz.figures import save
 from taskspace_fsmc.viz.html_report import write_html_report
@@ -40,6 +41,9 @@ def reproduce(out_dir: str | Path, scenario: PaperScenario | None = None,
         "tuning": {k: {"title": t.title, "weights": t.weights, "budget": t.result.nfev,
                        "wall_time_s": t.result.wall_time_s, "executor": t.result.executor,
                        "failed_rollouts": t.result.failures, "message": t.result.message,
+                       "binding_bounds": t.result.bounds.binding(
+                           t.result.parameter_names, FSMCParameterization(2).encode(
+                               t.result.gains)),
                        **t.result.best_gains_json()}
                    for k, t in tunings.items()},
     }

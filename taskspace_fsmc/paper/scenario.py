@@ -142,7 +142,8 @@ class TuningPlan:
         workers: local worker processes (None: this process with the compiled kernel on
             every core, or one process per core without the kernel).
         effort: also tune with an effort weight on the RMS torque, chosen so that at Table
-            II's gains the torque term is ``effort_ratio`` times the MRSE term.
+            II's gains the torque term is ``effort_ratio`` times the MRSE term (default off:
+            the default cost's run already keeps the torque smooth and inside its limit).
         effort_ratio: see ``effort`` (default 10: the RMS torque hardly depends on the gains,
             it is mostly gravity and inertia along the path, so a weaker weight leaves it
             unchanged).
@@ -153,7 +154,7 @@ class TuningPlan:
     population: int = 20
     seed: int = 0
     workers: int | None = None
-    effort: bool = True
+    effort: bool = False
     effort_ratio: float = 10.0
     duration_s: float | None = None
 
@@ -171,9 +172,11 @@ def run_paper_steps(scenario: PaperScenario | None = None, progress: bool = Fals
     """Steps 1-3 of Section 8 on ``scenario``.
 
     Returns (outcomes, tunings). Outcomes are keyed smc, fsmc, ofsmc. Without ``tuning``
-    Step 3 uses the paper's Table III gains; with it Step 3 uses our SAMBA-tuned gains and
-    the outcomes also hold step3_table_ii and step3_table_iii (the same scenario with the
-    paper's gains) and, with ``tuning.effort``, ofsmc_effort.
+    Step 3 uses the paper's Table III gains; with it Step 3 (ofsmc) uses our gains tuned by
+    SAMBA on the default cost (chattering-growth and limit penalties), and the outcomes also
+    hold ofsmc_paper (ours, tuned on the paper's MRSE-only cost), step3_table_ii and
+    step3_table_iii (the same scenario with the paper's gains) and, with ``tuning.effort``,
+    ofsmc_effort.
     """
     scenario = scenario or PaperScenario()
     constant = ConstantDisturbance(scenario.constant_disturbance_N)
@@ -192,8 +195,10 @@ def run_paper_steps(scenario: PaperScenario | None = None, progress: bool = Fals
     else:
         tunings = run_paper_tuning(scenario, tuning, progress, log)
         plan += [
-            ("ofsmc", "Step 3: FSMC, our SAMBA-tuned gains (MRSE cost), challenging disturbance",
+            ("ofsmc", "Step 3: FSMC, our SAMBA gains (default cost), challenging disturbance",
              fuzzy, tunings["ofsmc"].result.gains, challenging),
+            ("ofsmc_paper", "Step 3 scenario with our SAMBA gains (the paper's MRSE cost)",
+             fuzzy, tunings["ofsmc_paper"].result.gains, challenging),
             ("step3_table_ii", "Step 3 scenario with Table II gains", fuzzy,
              table_gains(paper.TABLE_II, fuzzy=True), challenging),
             ("step3_table_iii", "Step 3 scenario with the paper's Table III gains", fuzzy,
@@ -214,7 +219,8 @@ def run_paper_steps(scenario: PaperScenario | None = None, progress: bool = Fals
 
 def run_paper_tuning(scenario: PaperScenario, plan: TuningPlan, progress: bool,
                      log) -> dict[str, TuningOutcome]:
-    """SAMBA on Step 3's scenario: MRSE alone, then (optionally) MRSE plus an effort weight."""
+    """SAMBA on Step 3's scenario: the default cost (measured against Table II's gains), the
+    paper's MRSE alone, then (optionally) MRSE plus an effort weight."""
     from taskspace_fsmc.tuning import (
         CostWeights,
         FSMCParameterization,
@@ -230,7 +236,8 @@ def run_paper_tuning(scenario: PaperScenario, plan: TuningPlan, progress: bool,
     paper_cost = cost_weights("paper")  # the paper's MRSE-only cost, whatever tune defaults to
     objective = TuningObjective(spec, FSMCParameterization(2), paper_cost)
     bounds = stability_bounds(objective, start)
-    runs = {"ofsmc": ("SAMBA, MRSE cost", paper_cost)}
+    runs = {"ofsmc": ("SAMBA, default cost", cost_weights("default")),
+            "ofsmc_paper": ("SAMBA, paper's MRSE cost", paper_cost)}
     if plan.effort:
         reference = objective.evaluate(FSMCParameterization(2).encode(start))
         if reference.mrse_m is None or not reference.rms_torque_Nm:
@@ -249,7 +256,8 @@ def run_paper_tuning(scenario: PaperScenario, plan: TuningPlan, progress: bool,
         for key, (title, weights) in runs.items():
             log(f"tuning ({title}) with SAMBA: {plan.budget} rollouts, population "
                 f"{plan.population}, seed {plan.seed}, on {executor.description} ...")
-            obj = TuningObjective(spec, objective.parameterization, weights)
+            obj = TuningObjective(spec, objective.parameterization, weights,
+                                  reference_gains=start if weights.chattering_growth else None)
             result = tune(obj, bounds, budget=plan.budget, population=plan.population,
                           seed=plan.seed, executor=executor, start=start, progress=progress)
             log(f"  best cost {result.cost:.6g} after {result.nfev} rollouts in "

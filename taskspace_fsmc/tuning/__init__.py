@@ -14,6 +14,7 @@ from taskspace_fsmc.tuning.checkpoint import Evaluation
 from taskspace_fsmc.tuning.problem import (
     COSTS,
     PENALTY,
+    CostReference,
     CostWeights,
     FSMCParameterization,
     GainBounds,
@@ -38,6 +39,7 @@ from taskspace_fsmc.tuning.run import (
 __all__ = [
     "COSTS",
     "PENALTY",
+    "CostReference",
     "CostWeights",
     "Evaluation",
     "FSMCParameterization",

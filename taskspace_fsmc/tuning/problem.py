@@ -13,15 +13,28 @@ margin (default 1.2) is kept.
 The cost is the paper's MRSE (eq 53, m) plus optional weighted terms, all in their own units:
 
     cost = MRSE + w_torque * mean_j RMS(u_j) + w_chatter * mean_j chattering_j
+           + w_growth * MRSE_0 * max(0, max_j chattering_j / chattering_0j - 1)
            + w_violation * mean_j max(0, peak_j - limit_j)
            + w_saturation * mean_j (fraction of ticks at joint j's effort limit)
            + w_joint_limit * mean_j (fraction of the run joint j spends on a position limit)
 
-averaged (or the worst case taken) over the plant samples. Two named costs (:data:`COSTS`):
-``"paper"``, the paper's MRSE alone (eq 53), and ``"default"``, which adds the chattering
-term and steep penalties for effort saturation and joint-limit contact, so that the tuned
-gains are ones you would deploy (issue 15, point 2). The two limit terms come from the
-per-rollout limit metrics both engines report (:func:`taskspace_fsmc.metrics.limit_metrics`).
+averaged (or the worst case taken) over the plant samples. MRSE_0 and chattering_0j are what
+the reference gains (the run's start gains) give on the same scenario (:class:`CostReference`,
+measured once): the growth term is scale-free, the same weight means the same thing on a
+2000 N m arm and a 20 N m one.
+
+Two named costs (:data:`COSTS`): ``"paper"``, the paper's MRSE alone (eq 53), and
+``"default"``, the CLI's, which adds the chattering-growth term and steep penalties for effort
+saturation and joint-limit contact, so that the tuned gains are ones you would deploy (issue
+15, point 2). With growth weight w, a point costs less than the start gains only if its MRSE
+is below theirs, by a fraction f, and no joint chatters more than (1 + f / w) times theirs:
+with the default w = 0.1, under 10 times theirs unless the MRSE drops by more than 90 %.
+The two limit terms come from the per-rollout limit metrics both engines
+report (:func:`taskspace_fsmc.metrics.limit_metrics`).
+
+``TuningObjective``'s own default stays the paper's cost: the default cost is measured against
+reference gains that only the caller knows (pass ``weights=cost_weights("default"),
+reference_gains=start``, as ``taskspace-fsmc tune`` does).
 
 A rollout that diverges, hits a singularity or leaves the workspace costs PENALTY plus the
 fraction of the run it missed, so it is worse than any finished one and the optimizer learns
@@ -190,11 +203,16 @@ class GainBounds:
 
 @dataclass(frozen=True)
 class CostWeights:
-    """Weights of the optional cost terms (units: m per N m; 0 switches a term off)."""
+    """Weights of the optional cost terms (units: m per N m unless said; 0 switches a term
+    off)."""
 
     mrse: float = 1.0
     rms_torque: float = 0.0
+    #: absolute: m per N m of mean chattering index (depends on the arm's torque scale)
     chattering: float = 0.0
+    #: scale-free: the reference gains' MRSE per unit growth of the worst joint's chattering
+    #: index over the reference gains' (dimensionless; needs a :class:`CostReference`)
+    chattering_growth: float = 0.0
     torque_violation: float = 0.0
     #: m per unit fraction of ticks at the effort limit (mean over joints)
     effort_saturation: float = 0.0
@@ -212,13 +230,14 @@ class CostWeights:
 
 
 #: the named costs. "paper": MRSE alone (eq 53; the paper's reproduction uses it).
-#: "default": MRSE plus 1e-3 m per N m of mean chattering index (the weight that gave the
-#: hand-written 3-joint arm lower error and chattering in issue 15) and 1 m per unit fraction
-#: of effort saturation or joint-limit contact: 1 % of the run saturated costs 1 cm, far
-#: above any usable MRSE, yet below a failed rollout's PENALTY, so the optimizer still ranks
+#: "default": MRSE plus the chattering-growth term at 0.1 (a worst joint chattering twice the
+#: start gains' costs a tenth of their MRSE; a point that beats the start gains by a fraction
+#: f of their MRSE chatters at most 1 + 10 f times theirs) and 1 m per unit fraction of
+#: effort saturation or joint-limit contact: 1 % of the run saturated costs 1 cm, far above
+#: any usable MRSE, yet below a failed rollout's PENALTY, so the optimizer still ranks
 #: violating gains by how much they violate.
 COSTS: dict[str, CostWeights] = {
-    "default": CostWeights(chattering=1e-3, effort_saturation=1.0, joint_limit=1.0),
+    "default": CostWeights(chattering_growth=0.1, effort_saturation=1.0, joint_limit=1.0),
     "paper": CostWeights(),
 }
 
@@ -227,6 +246,25 @@ def cost_weights(name: str) -> CostWeights:
     """The weights of the named cost (InvalidParameterError naming the known ones)."""
     choice("cost", name, tuple(COSTS))
     return COSTS[name]
+
+
+@dataclass(frozen=True)
+class CostReference:
+    """What the reference (start) gains give on the tuned scenario: the yardstick of the
+    chattering-growth term. Means over the plant samples."""
+
+    mrse_m: float
+    #: per joint (N m)
+    chattering_Nm: tuple[float, ...]
+
+    def chattering_growth(self, chattering: Any) -> float:
+        """max(0, max_j chattering_j / reference_j - 1). A joint whose reference is
+        (nearly) zero is measured against 1e-3 of the largest reference instead, so that a
+        perfectly smooth start does not make every other point infinitely worse."""
+        ref = np.asarray(self.chattering_Nm, dtype=float)
+        floor = max(1e-3 * float(ref.max()), 1e-12)
+        ratio = np.asarray(chattering, dtype=float) / np.maximum(ref, floor)
+        return max(0.0, float(ratio.max()) - 1.0)
 
 
 # -- one rollout -----------------------------------------------------------------------------
@@ -376,10 +414,23 @@ def _release(key: int) -> None:
 
 
 class TuningObjective:
-    """The cost of a decision vector; picklable, models built once per process."""
+    """The cost of a decision vector; picklable, models built once per process.
+
+    Args:
+        weights: the cost's weights (None: the paper's MRSE alone, ``COSTS["paper"]``).
+        torque_limits: per joint (N m), for the ``torque_violation`` term.
+        reference_gains: the gains the chattering-growth term measures against (the run's
+            start gains); their rollout is run once here and kept as ``reference``
+            (:class:`CostReference`). Required when ``weights.chattering_growth > 0``.
+
+    Raises:
+        InvalidParameterError: a growth weight without reference gains, or reference gains
+            whose rollout fails.
+    """
 
     def __init__(self, spec: RolloutSpec, parameterization: Parameterization,
-                 weights: CostWeights | None = None, torque_limits: np.ndarray | None = None):
+                 weights: CostWeights | None = None, torque_limits: np.ndarray | None = None,
+                 reference_gains: Any = None):
         self.spec = spec
         self.parameterization = parameterization
         self.weights = weights or CostWeights()
@@ -388,6 +439,27 @@ class TuningObjective:
         # repr(spec) could collide, since default reprs of references hold memory addresses
         self.key = uuid.uuid4().int
         _hold(self)
+        self.reference: CostReference | None = None
+        if reference_gains is not None:
+            self.reference = self._measure_reference(reference_gains)
+        elif self.weights.chattering_growth > 0:
+            raise InvalidParameterError(
+                f"the cost's chattering_growth weight ({self.weights.chattering_growth:g}) "
+                "measures chattering against reference gains: pass reference_gains=<the start "
+                "gains>, or weights with chattering_growth=0 (e.g. cost_weights('paper'))")
+
+    def _measure_reference(self, gains: Any) -> CostReference:
+        """The reference gains' MRSE and per-joint chattering, by the evaluations' engine."""
+        per_plant = self._per_plant_metrics([gains])[0]
+        failed = [m for m in per_plant if not m["ok"]]
+        if failed:
+            raise InvalidParameterError(
+                f"the reference gains' rollout fails ({_stop_reason(failed[0])}); the "
+                "chattering-growth term needs gains that track: give other start gains, or a "
+                "cost without it (--cost paper)")
+        chattering = np.mean([m["chattering_index"] for m in per_plant], axis=0)
+        return CostReference(float(np.mean([m["mrse_m"] for m in per_plant])),
+                             tuple(float(c) for c in chattering))
 
     def command_limit(self, plant: TaskSpaceModel) -> np.ndarray | None:
         """The controller's torque clip, as simulate sets it (experiment.controller_limits):
@@ -483,6 +555,9 @@ class TuningObjective:
             u_rms = float(np.mean(m["rms_torque_Nm"]))
             u_chat = float(np.mean(m["chattering_index"]))
             cost = w.mrse * m["mrse_m"] + w.rms_torque * u_rms + w.chattering * u_chat
+            if w.chattering_growth > 0 and self.reference is not None:
+                cost += (w.chattering_growth * self.reference.mrse_m
+                         * self.reference.chattering_growth(m["chattering_index"]))
             if w.torque_violation > 0 and self.torque_limits is not None:
                 excess = np.maximum(np.array(m["peak_torque_Nm"]) - self.torque_limits, 0.0)
                 cost += w.torque_violation * float(np.mean(excess))
@@ -495,13 +570,17 @@ class TuningObjective:
         agg = (lambda v: float(v[pick])) if pick is not None else (lambda v: float(np.mean(v)))
         return Evaluation(agg(costs), agg(mrses), agg(rms), agg(chat))
 
+    def _per_plant_metrics(self, gains: list, threads: int | None = 1) -> list[list[dict]]:
+        """Per gain set, its metrics on each plant sample (compiled when built)."""
+        if not self.compiled:
+            return [self._metrics_python(g) for g in gains]
+        per_plant = [plan.run(gains, threads=threads) for plan in self._plans()]
+        return [[rows[i] for rows in per_plant] for i in range(len(gains))]
+
     def evaluate_many(self, X: np.ndarray, threads: int | None = 1) -> list[Evaluation]:
         """Evaluations of the rows of X; compiled batches over ``threads`` when built."""
         gains = [self.parameterization.decode(x) for x in X]
-        if not self.compiled:
-            return [self._evaluation(self._metrics_python(g)) for g in gains]
-        per_plant = [plan.run(gains, threads=threads) for plan in self._plans()]
-        return [self._evaluation([rows[i] for rows in per_plant]) for i in range(len(gains))]
+        return [self._evaluation(m) for m in self._per_plant_metrics(gains, threads)]
 
     def evaluate(self, x: np.ndarray) -> Evaluation:
         return self.evaluate_many(np.asarray(x, dtype=float)[None, :])[0]
@@ -596,6 +675,28 @@ class StabilityBounds:
     margin: float
     low: np.ndarray
     high: np.ndarray
+    #: per coordinate, True where the lower bound is the stability conditions' (above the
+    #: user's box); every other bound is the search box's
+    low_from_stability: np.ndarray | None = None
+
+    def binding(self, names: list[str], x: np.ndarray, tolerance: float = 0.01) -> list[dict]:
+        """The bounds ``x`` sits on, within ``tolerance`` of the box's width: name, side
+        ("low"/"high"), the bound's value, x's value and where the bound comes from
+        ("stability conditions" or "search box"). A binding search-box bound says that a
+        wider box may give a better point; a binding stability bound does not."""
+        x = np.asarray(x, dtype=float)
+        width = self.high - self.low
+        stable = (self.low_from_stability if self.low_from_stability is not None
+                  else np.zeros(len(self.low), dtype=bool))
+        out = []
+        for i, name in enumerate(names):
+            for side, bound in (("low", self.low[i]), ("high", self.high[i])):
+                if abs(x[i] - bound) <= tolerance * width[i]:
+                    source = ("stability conditions" if side == "low" and stable[i]
+                              else "search box")
+                    out.append({"name": name, "side": side, "value": float(bound),
+                                "x": float(x[i]), "source": source})
+        return out
 
 
 def stability_bounds(objective: TuningObjective, start: FSMCGains,
@@ -603,6 +704,10 @@ def stability_bounds(objective: TuningObjective, start: FSMCGains,
     """The search box: the user's bounds raised to the stability conditions along the motion.
 
     Delta f and dD_x/dt are evaluated on a rollout with ``start`` gains on every plant sample.
+    The box is widened to hold ``start`` wherever only the user's bounds excluded it (to half
+    the start's value past it), so that the run evaluates the gains it starts from and can
+    move beyond them (a lower bound from the stability conditions is kept: a start below it
+    is clipped).
     """
     user = user or GainBounds()
     if not margin >= 1:
@@ -630,16 +735,30 @@ def stability_bounds(objective: TuningObjective, start: FSMCGains,
             f"{user.A[1]}; raise the upper bounds")
     low: list[Any] = [np.full(n, user.lam[0]), K_low]
     high: list[Any] = [np.full(n, user.lam[1]), np.full(n, user.K[1])]
+    stable: list[Any] = [np.zeros(n, dtype=bool), K_low > user.K[0]]
     if p.full_A:
         for i in range(n):
             for j in range(i + 1):
                 low.append([math.sqrt(A_low[i]) if i == j else user.A_offdiag[0]])
                 high.append([math.sqrt(user.A[1]) if i == j else user.A_offdiag[1]])
+                stable.append([i == j and bool(A_low[i] > user.A[0])])
     else:
         low.append(A_low)
         high.append(np.full(n, user.A[1]))
+        stable.append(A_low > user.A[0])
     low.append([user.gamma[0]] * 2)
     high.append([user.gamma[1]] * 2)
-    return StabilityBounds(max_df.tolist(), max_dd.tolist(), margin,
-                           np.concatenate([np.ravel(v) for v in low]),
-                           np.concatenate([np.ravel(v) for v in high]))
+    stable.append([False, False])
+    lows = np.concatenate([np.ravel(v) for v in low])
+    highs = np.concatenate([np.ravel(v) for v in high])
+    from_stability = np.concatenate([np.ravel(v) for v in stable]).astype(bool)
+    # the start gains lie in the box unless they break the stability conditions: a start the
+    # box alone excludes (e.g. a coupled A's Cholesky diagonal, below sqrt of A's diagonal
+    # range) would be clipped, and the run could end worse than the gains it started from.
+    # Such a bound is moved past the start by half its value, so the start is not on the edge
+    x_start = p.encode(start)
+    reach = 0.5 * np.abs(x_start)
+    lows = np.where(~from_stability & (x_start < lows), x_start - reach, lows)
+    highs = np.where(x_start > highs, x_start + reach, highs)
+    return StabilityBounds(max_df.tolist(), max_dd.tolist(), margin, lows, highs,
+                           from_stability)
