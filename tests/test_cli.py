@@ -71,6 +71,15 @@ def test_reproduce_short_run_writes_outputs(tmp_path, capsys):
     assert {"smc", "fsmc", "ofsmc", "step3_table_ii", "step3_table_iii"} <= set(data["steps"])
     assert data["tuning"]["ofsmc"]["nfev"] == 8
     assert data["steps"]["ofsmc"]["gains"] == data["tuning"]["ofsmc"]["gains"]
+    # Step 3's headline is tuned on the default cost, the paper's cost beside it
+    assert data["tuning"]["ofsmc"]["cost_name"] == "default"
+    assert data["tuning"]["ofsmc_paper"]["cost_name"] == "paper"
+    assert data["steps"]["ofsmc_paper"]["gains"] == data["tuning"]["ofsmc_paper"]["gains"]
+    for tuned in data["tuning"].values():
+        for bound in tuned["binding_bounds"]:
+            assert bound["side"] in ("low", "high")
+            assert bound["source"] in ("stability conditions", "search box")
+            assert bound["name"] in tuned["search_box"]["names"]
     keys = {"max_abs_error_m", "max_abs_error_after_settling_m", "mrse_m", "convergence_time_s",
             "rms_torque_Nm", "peak_torque_Nm", "chattering_index", "stability"}
     for step in data["steps"].values():
@@ -83,6 +92,23 @@ def test_reproduce_short_run_writes_outputs(tmp_path, capsys):
     for fig in ("fig3", "fig4", "fig5", "fig6", "fig7", "fig9", "fig10", "fig11"):
         assert fig in report
         assert list(tmp_path.glob(f"{fig}_*.png")), fig
+    assert ("## Step 3: FSMC with our default-cost SAMBA gains under the challenging "
+            "disturbance") in report
+    assert (tmp_path / "step3_torque_overlay.png").is_file()
+    assert "(step3_torque_overlay.png)" in report
+    tuning = report[report.index("## Step 3 tuning"):report.index("## Chattering")]
+    rows = [line for line in tuning.splitlines() if line.startswith("| ours")
+            or line.startswith("| the paper's")]
+    # whose gains, with which cost; each row with its peak torque against the 2000 N m limit
+    assert [r.split(" | ")[0] for r in rows] == [
+        "| ours, SAMBA on the default cost (Step 3's headline)",
+        "| ours, SAMBA on the paper's cost (MRSE alone)",
+        "| the paper's Table II (Step 2's gains)",
+        "| the paper's Table III (the paper's SAMBA)"]
+    assert all(r.count("/ 2000") == 2 for r in rows)
+    assert "- Default cost (the headline): MRSE" in tuning
+    assert "- The paper's cost: MRSE" in tuning
+    assert "bounds that bind" in tuning or "no bound binds" in tuning
     assert not list(tmp_path.glob(".*.tmp"))
 
 

@@ -180,23 +180,31 @@ def test_samba_on_the_reference_scenario_meets_the_papers_claims():
     """The issue's acceptance case, on Step 3's full 10 s scenario with reproduce's settings.
 
     Paper's cost (MRSE) and the stability-derived box: at least 30 % below Table II's MRSE
-    and below Table III's. With the effort weight: below Table II on MRSE and RMS torque.
+    and below Table III's. The default cost: below Table II's MRSE, every joint's chattering
+    within 10 times Table II's, inside the URDF's limits. With the effort weight: below
+    Table II on MRSE and RMS torque.
     """
     from taskspace_fsmc.paper.scenario import TuningPlan, run_paper_tuning
     from taskspace_fsmc.simulation import compiled as kernel
 
     if not kernel.available():
         pytest.skip("400-rollout tuning runs in seconds only with the compiled kernel")
-    plan = TuningPlan(budget=400, population=20, seed=0)
+    plan = TuningPlan(budget=400, population=20, seed=0, effort=True)
     tunings = run_paper_tuning(PaperScenario(), plan, progress=False, log=lambda _m: None)
     spec = paper_rollout_spec(PaperScenario(), "challenging")
     objective = TuningObjective(spec, FSMCParameterization(2))
     table = {name: objective.evaluate(objective.parameterization.encode(
         table_gains(t, fuzzy=True))) for name, t in (("II", paper.TABLE_II),
                                                       ("III", paper.TABLE_III))}
-    tuned = tunings["ofsmc"].result.evaluation
+    tuned = tunings["ofsmc_paper"].result.evaluation
     assert tuned.mrse_m <= 0.7 * table["II"].mrse_m
     assert tuned.mrse_m < table["III"].mrse_m
+    deployed, table_ii = objective._per_plant_metrics(
+        [tunings["ofsmc"].result.gains, table_gains(paper.TABLE_II, fuzzy=True)])
+    assert deployed[0]["mrse_m"] < table_ii[0]["mrse_m"]
+    assert np.all(np.array(deployed[0]["chattering_index"])
+                  <= 10 * np.array(table_ii[0]["chattering_index"]))
+    assert deployed[0]["limits"]["within_limits"], deployed[0]["limits"]["violations"]
     effort = tunings["ofsmc_effort"].result.evaluation
     assert effort.mrse_m < table["II"].mrse_m
     assert effort.rms_torque_Nm < table["II"].rms_torque_Nm

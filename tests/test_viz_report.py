@@ -21,6 +21,7 @@ FIGURE_KEYS = [
     "fig11_torques_ofsmc", "extra_trajectory_fsmc", "extra_sliding_smc",
     "extra_sliding_fsmc", "extra_torque_zoom", "extra_stability", "extra_error_norm",
     "extra_phase_smc", "extra_phase_fsmc", "extra_spectrum_smc", "extra_spectrum_fsmc",
+    "step3_torque_overlay",
 ]
 
 
@@ -157,3 +158,12 @@ def test_report_reads_on_a_phone_width_screen(browser, report_dir):
     assert max(got["images"]) <= got["view"] + 0.5
     assert max(got["tables"]) <= got["view"] + 0.5  # wide tables scroll inside their box
     assert got["font"] >= 14
+
+
+def test_step3_heading_says_whose_gains_it_shows_without_tuning(report_dir):
+    out, *_ = report_dir
+    report = (out / "report.md").read_text()
+    assert ("## Step 3: FSMC with the paper's Table III gains under the challenging "
+            "disturbance") in report
+    assert "default-cost" not in report  # nothing was tuned: no tuning section either
+    assert "![Step 3 torque overlay](step3_torque_overlay.png)" in report
