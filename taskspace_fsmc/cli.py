@@ -13,6 +13,7 @@ import json
 import math
 import re
 import sys
+import warnings
 from pathlib import Path
 
 from taskspace_fsmc.errors import TaskspaceFsmcError
@@ -318,6 +319,9 @@ def build_parser() -> argparse.ArgumentParser:
     tun.add_argument("--controller", default=None, choices=list(CONTROLLERS),
                      help="the controller to tune: fsmc, smc and bl-smc within the stability "
                           "conditions' box, ct-pd around its default gains (default fsmc)")
+    tun.add_argument("--tol", type=float, default=None,
+                     help="stop early when the best cost improves by at most this much "
+                          "(relative) over 20 iterations (default: none, the budget decides)")
     where = tun.add_mutually_exclusive_group()
     where.add_argument("--workers", type=_count(1), default=None,
                        help="local worker processes (default: one process running the compiled "
@@ -341,10 +345,20 @@ def build_parser() -> argparse.ArgumentParser:
                           "otherwise")
     tun.add_argument("--full-A", action="store_true", default=None,
                      help="tune a full positive-definite A (default: diagonal)")
+    tun.add_argument("--cost", default=None, choices=["default", "paper"],
+                     help="the cost: default (MRSE + the growth of the worst joint's "
+                          "chattering over the start gains' + steep penalties for effort "
+                          "saturation and joint-limit contact) or paper (MRSE alone, eq 53); "
+                          "the weight options below change its weights")
     tun.add_argument("--torque-weight", type=float, default=None,
                      help="cost weight on mean RMS torque (m per N m; default 0)")
     tun.add_argument("--chattering-weight", type=float, default=None,
-                     help="cost weight on the chattering index (m per N m; default 0)")
+                     help="absolute cost weight on the mean chattering index (m per N m; "
+                          "default 0)")
+    tun.add_argument("--chattering-growth-weight", type=float, default=None,
+                     help="scale-free cost weight: the start gains' MRSE per unit growth of "
+                          "the worst joint's chattering index over the start gains' "
+                          "(default: the cost's, 0.1 for default, 0 for paper)")
     tun.add_argument("--violation-weight", type=float, default=None,
                      help="cost weight on torque above the URDF limits (m per N m; default 0)")
     tun.add_argument("--samples", type=_count(0), default=None,
@@ -594,9 +608,10 @@ TUNE_DEFAULTS = {
     "robot": "two_link", "frame": None, "task": None, "q0": None, "lock": None,
     "allow_nonphysical_inertia": False, "no_reference_check": False,
     "budget": 200, "population": 20, "optimizer": "samba", "controller": None,
-    "seed": 0, "duration": None, "disturbance": None, "full_A": False, "torque_weight": 0.0,
-    "chattering_weight": 0.0, "violation_weight": 0.0, "samples": 0, "aggregate": "mean",
-    "margin": 1.2, "pareto": None,
+    "seed": 0, "duration": None, "disturbance": None, "full_A": False, "cost": "default",
+    "torque_weight": 0.0, "chattering_weight": None, "chattering_growth_weight": None,
+    "violation_weight": 0.0, "samples": 0, "aggregate": "mean",
+    "margin": 1.2, "pareto": None, "tol": None,
 }
 #: tune's executor options: stored for --resume, which may change them
 TUNE_EXECUTOR_OPTIONS = ("workers", "dask_scheduler", "local_dask", "tls_ca", "tls_cert",
@@ -671,7 +686,8 @@ def _tune_settings(args) -> None:
                 f"--resume {folder} keeps the run's settings, but {'; '.join(conflicts)}; "
                 f"drop those options (only --workers, --dask-scheduler, --local-dask, --tls-* "
                 f"and --no-progress may change), or start a new run with another --out")
-        settings = {**TUNE_DEFAULTS, **stored_settings}
+        # a run stored before --cost existed was tuned on the paper's cost
+        settings = {**TUNE_DEFAULTS, "cost": "paper", **stored_settings}
         if not any(v is not None for v in executor.values()):
             executor = {k: stored_executor.get(k) for k in TUNE_EXECUTOR_OPTIONS}
         args.out = Path(folder)
@@ -712,11 +728,16 @@ _SETTING_RULES = {
                     "constant, challenging or none"),
     "full_A": (lambda v: isinstance(v, bool), "true or false"),
     "torque_weight": (lambda v: _is_real(v) and 0 <= v <= 1e12, "a number in [0, 1e12]"),
-    "chattering_weight": (lambda v: _is_real(v) and 0 <= v <= 1e12, "a number in [0, 1e12]"),
+    "cost": (lambda v: v in ("default", "paper"), "default or paper"),
+    "chattering_weight": (lambda v: v is None or (_is_real(v) and 0 <= v <= 1e12),
+                          "a number in [0, 1e12]"),
+    "chattering_growth_weight": (lambda v: v is None or (_is_real(v) and 0 <= v <= 1e12),
+                                 "a number in [0, 1e12]"),
     "violation_weight": (lambda v: _is_real(v) and 0 <= v <= 1e12, "a number in [0, 1e12]"),
     "samples": (lambda v: _is_int(v) and v >= 0, "a whole number >= 0"),
     "aggregate": (lambda v: v in ("mean", "worst"), "mean or worst"),
     "margin": (lambda v: _is_real(v) and v > 0, "a finite number > 0"),
+    "tol": (lambda v: v is None or (_is_real(v) and v >= 0), "a finite number >= 0"),
     "q0": (lambda v: v is None or (not isinstance(v, str | bytes | dict)
                                    and hasattr(v, "__len__") and len(v) > 0
                                    and all(_is_real(x) for x in list(v))), "a list of numbers"),
@@ -850,13 +871,13 @@ def _run_tune(args) -> int:
     from dataclasses import replace
 
     from taskspace_fsmc import resources
-    from taskspace_fsmc.errors import AllEvaluationsFailedError
+    from taskspace_fsmc.errors import AllEvaluationsFailedError, BudgetWarning
     from taskspace_fsmc.io import atomic_write_json
     from taskspace_fsmc.lifecycle import exit_status
     from taskspace_fsmc.tuning import (
-        CostWeights,
         GainBounds,
         TuningObjective,
+        cost_weights,
         tune,
         write_tuning_outputs,
     )
@@ -879,8 +900,14 @@ def _run_tune(args) -> int:
         from taskspace_fsmc.tuning.checkpoint import read_checkpoint
 
         read_checkpoint(args.resume)
-    weights = CostWeights(rms_torque=args.torque_weight, chattering=args.chattering_weight,
-                          torque_violation=args.violation_weight)
+    chosen = cost_weights(args.cost)
+    weights = replace(chosen, rms_torque=args.torque_weight,
+                      torque_violation=args.violation_weight,
+                      chattering=(chosen.chattering if args.chattering_weight is None
+                                  else args.chattering_weight),
+                      chattering_growth=(chosen.chattering_growth
+                                         if args.chattering_growth_weight is None
+                                         else args.chattering_growth_weight))
     paper_scenario = (args.robot == "two_link" and args.task is None and args.frame is None
                       and args.q0 is None and not args.lock)
     if paper_scenario:
@@ -914,8 +941,10 @@ def _run_tune(args) -> int:
     fsmc_start, start = start, start_gains(parameterization, start)
     resources.check_tuning(args.population, len(parameterization.names()), args.samples,
                            rollout.settings.n_steps, len(rollout.axes or "xyz"))
-    objective = TuningObjective(rollout, parameterization, weights, torque_limits=limits)
-    print("evaluating the stability bounds along the motion ...", file=sys.stderr)
+    print("evaluating the start gains and the stability bounds along the motion ...",
+          file=sys.stderr)
+    objective = TuningObjective(rollout, parameterization, weights, torque_limits=limits,
+                                reference_gains=start)
     # the paper's arm keeps the paper's box; any other arm is searched at its own scale
     user_box = None if paper_scenario else GainBounds.around(fsmc_start)
     bounds = search_bounds(objective, start, user=user_box, margin=args.margin)
@@ -944,21 +973,25 @@ def _run_tune(args) -> int:
               f"{args.optimizer} on "
               f"{executor.description}: budget {args.budget}, population {args.population}, "
               f"seed {args.seed}", file=sys.stderr)
-        if args.pareto is not None:
-            from taskspace_fsmc.tuning.pareto import pareto_front
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", BudgetWarning)
+            options = {"tol": args.tol} if args.tol is not None else {}
+            if args.pareto is not None:
+                from taskspace_fsmc.tuning.pareto import pareto_front
 
-            front = pareto_front(
-                objective, bounds, runs=args.pareto, budget=args.budget,
-                population=args.population, seed=args.seed, start=start,
-                marks=_pareto_marks(paper_scenario, start), executor=executor,
-                progress=not args.no_progress, log_dir=args.out, resume_from=args.resume,
-                log=lambda msg: print(msg, file=sys.stderr), optimizer=args.optimizer)
-            result = front.runs[0]
-        else:
-            result = tune(objective, bounds, budget=args.budget, population=args.population,
-                          seed=args.seed, executor=executor, start=start,
-                          progress=not args.no_progress, log_dir=args.out,
-                          resume_from=args.resume, optimizer=args.optimizer)
+                front = pareto_front(
+                    objective, bounds, runs=args.pareto, budget=args.budget,
+                    population=args.population, seed=args.seed, start=start,
+                    marks=_pareto_marks(paper_scenario, start), executor=executor,
+                    progress=not args.no_progress, log_dir=args.out, resume_from=args.resume,
+                    log=lambda msg: print(msg, file=sys.stderr), optimizer=args.optimizer)
+                result = front.runs[0]
+            else:
+                result = tune(objective, bounds, budget=args.budget,
+                              population=args.population, seed=args.seed, executor=executor,
+                              start=start, progress=not args.no_progress, log_dir=args.out,
+                              resume_from=args.resume, optimizer=args.optimizer, **options)
+        _note_budget_warnings(caught)
     except KeyboardInterrupt as exc:  # Ctrl-C, SIGTERM, SIGHUP: the checkpoint is saved
         interrupted = True
         executor.terminate()
@@ -974,6 +1007,7 @@ def _run_tune(args) -> int:
             f"{first[:160]}); no best_gains.json written. Check the cost weights and the "
             f"scenario (e.g. --torque-weight so large that every cost overflows)")
     write_tuning_outputs(result, args.out)
+    binding = bounds.binding(result.parameter_names, parameterization.encode(result.gains))
     from taskspace_fsmc.viz.figures import save
     from taskspace_fsmc.viz.tuning_figures import convergence_figure
 
@@ -987,12 +1021,16 @@ def _run_tune(args) -> int:
         "seed": args.seed, "executor": result.executor, "wall_time_s": result.wall_time_s,
         "nfev": result.nfev, "failed_rollouts": result.failures, "message": result.message,
         "replayed_evaluations": result.replayed_evaluations,
-        "weights": weights.__dict__, "best": result.best_gains_json()})
+        "cost": args.cost, "cost_name": weights.name, "weights": weights.__dict__,
+        "start_reference": (None if objective.reference is None
+                            else objective.reference.__dict__),
+        "binding_bounds": binding, "best": result.best_gains_json()})
     replayed = (f", {result.replayed_evaluations} replayed from the checkpoint"
                 if args.resume else "")
     print(f"best cost {result.cost:.6g} (MRSE {_mm(result.evaluation.mrse_m)} mm) after "
           f"{result.nfev} rollouts ({result.failures} failed{replayed}) in "
           f"{result.wall_time_s:.1f} s; wrote {args.out / 'best_gains.json'}")
+    print(_binding_summary(binding))
     return 0
 
 
@@ -1025,6 +1063,27 @@ def _write_pareto(front, out: Path) -> int:
           f"{F[:, 1].min():.4g}-{F[:, 1].max():.4g} N m, chattering {F[:, 2].min():.3g}-"
           f"{F[:, 2].max():.3g} N m; wrote {out / 'pareto.json'} and {out / 'pareto.png'}")
     return 0
+
+
+def _binding_summary(binding: list[dict]) -> str:
+    """One line: the bounds the best point sits on (within 1 % of the box's width)."""
+    if not binding:
+        return "no bound binds: the best point is inside the search box"
+    parts = [f"{b['name']} {b['side']} {b['value']:.4g} ({b['source']})" for b in binding]
+    widen = any(b["source"] == "search box" for b in binding)
+    return ("bounds that bind (within 1 % of the width): " + ", ".join(parts)
+            + ("; a wider search box may give a better point" if widen else ""))
+
+
+def _note_budget_warnings(caught: list) -> None:
+    """One "note:" line per BudgetWarning of the run; other warnings are shown as usual."""
+    from taskspace_fsmc.errors import BudgetWarning
+
+    for w in caught:
+        if issubclass(w.category, BudgetWarning):
+            print(f"note: {w.message}", file=sys.stderr)
+        else:
+            warnings.showwarning(w.message, w.category, w.filename, w.lineno)
 
 
 def _mm(value: float | None) -> str:

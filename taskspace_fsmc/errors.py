@@ -194,5 +194,6 @@ class JointLimitError(TrajectoryError):
 
 
 class BudgetWarning(UserWarning):
-    """The evaluation budget is too small for what the optimizer was asked to do (e.g. below
-    its population: the run ends before the first generation is complete)."""
+    """An optimizer's evaluation budget is too small for what it was asked to do: below the
+    population (the run ends before its first generation is complete) or too small to pay
+    for SAMBA's polish (it is skipped)."""

@@ -44,6 +44,7 @@ def add_step3_pareto(out_dir: str | Path, scenario: PaperScenario, plan: TuningP
     from taskspace_fsmc.tuning import (
         FSMCParameterization,
         TuningObjective,
+        cost_weights,
         pareto_front,
         stability_bounds,
         write_pareto_outputs,
@@ -56,7 +57,10 @@ def add_step3_pareto(out_dir: str | Path, scenario: PaperScenario, plan: TuningP
     out = Path(out_dir)
     spec = paper_rollout_spec(scenario, "challenging", plan.duration_s)
     start = table_gains(paper.TABLE_II, fuzzy=True)
-    objective = TuningObjective(spec, FSMCParameterization(2))  # the default cost's weights
+    # scalarisation 0 is the default cost, as Step 3's headline run is tuned on (its chattering
+    # measured against Table II's gains)
+    objective = TuningObjective(spec, FSMCParameterization(2), cost_weights("default"),
+                                reference_gains=start)
     bounds = stability_bounds(objective, start)
     marks = {"Table II": start, "Table III": table_gains(paper.TABLE_III, fuzzy=True)}
     executor = make_executor(plan.workers or (1 if kernel.available() else os.cpu_count() or 1))

@@ -28,7 +28,9 @@ from taskspace_fsmc.tuning.pareto import (
     write_pareto_outputs,
 )
 from taskspace_fsmc.tuning.problem import (
+    COSTS,
     PENALTY,
+    CostReference,
     CostWeights,
     FSMCParameterization,
     GainBounds,
@@ -36,6 +38,7 @@ from taskspace_fsmc.tuning.problem import (
     RolloutSpec,
     StabilityBounds,
     TuningObjective,
+    cost_weights,
     safe_evaluations,
     stability_bounds,
 )
@@ -50,12 +53,14 @@ from taskspace_fsmc.tuning.run import (
 )
 
 __all__ = [
+    "COSTS",
     "PENALTY",
     "BoundaryLayerParameterization",
     "PDParameterization",
     "SMCParameterization",
     "parameterization_for",
     "search_bounds",
+    "CostReference",
     "CostWeights",
     "Evaluation",
     "FSMCParameterization",
@@ -71,6 +76,7 @@ __all__ = [
     "TuningResult",
     "non_dominated",
     "pareto_front",
+    "cost_weights",
     "run_settings",
     "safe_evaluations",
     "stability_bounds",

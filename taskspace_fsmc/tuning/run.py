@@ -96,13 +96,16 @@ class TuningResult:
     cost_weights: dict = field(default_factory=dict)
     #: the optimizer's name in :data:`~taskspace_fsmc.optimize.OPTIMIZERS` (or its qualname)
     optimizer: str = "samba"
+    #: the named cost the weights are (COSTS), or "custom"
+    cost_name: str = "custom"
 
     def best_gains_json(self) -> dict:
         """The best_gains.json document (loadable by ``simulate --gains``): the gains, what
         they cost, the search box, and the scenario they were tuned on."""
         return {"controller": self.controller, "optimizer": self.optimizer,
                 "gains": self.gains.to_dict(), "cost": self.cost,
-                "scenario": self.scenario, "cost_weights": self.cost_weights,
+                "scenario": self.scenario, "cost_name": self.cost_name,
+                "cost_weights": self.cost_weights,
                 "mrse_m": self.evaluation.mrse_m, "rms_torque_Nm": self.evaluation.rms_torque_Nm,
                 "chattering_Nm": self.evaluation.chattering_Nm, "nfev": self.nfev,
                 "search_box": {"names": self.parameter_names, "low": self.bounds.low.tolist(),
@@ -184,7 +187,12 @@ def tune(
             "cmaes", "de", "random") or a function as :data:`Optimizer` says; it must be
             deterministic given its seed and the costs for resume to reproduce a run. Every
             one gets the same ``budget`` of evaluations, ``population`` and executor.
-        optimizer_options: passed to ``optimizer``.
+        optimizer_options: passed to ``optimizer``, e.g. ``tol`` (samba, cmaes, de) for an
+            early stop once the best cost stalls.
+
+    Warns:
+        BudgetWarning: when ``budget`` is below ``population``, or (samba) too small to
+            pay for its polish.
 
     Raises:
         CheckpointNotFoundError: ``resume_from`` holds no checkpoint.
@@ -298,7 +306,8 @@ def tune(
         seed=seed, failed_evaluations=failed,
         replayed_evaluations=journal.nfev if journal is not None else 0,
         controller=objective.controller_name, scenario=objective.spec.to_document(),
-        cost_weights=asdict(objective.weights), optimizer=optimizer_label)
+        cost_weights=asdict(objective.weights), optimizer=optimizer_label,
+        cost_name=objective.weights.name)
 
 
 def _check_memory(objective: Any, bounds: StabilityBounds, population: int) -> None:
