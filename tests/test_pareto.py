@@ -114,8 +114,9 @@ def test_tune_pareto_writes_the_front_its_points_and_the_marks(tmp_path, capsys)
     from taskspace_fsmc.cli import main
 
     out = tmp_path / "run"
+    # the paper's cost (MRSE alone), so the default choice below is checkable from the points
     args = ["tune", "--pareto", "3", "--budget", "24", "--population", "4", "--duration", "0.3",
-            "--no-progress"]
+            "--cost", "paper", "--no-progress"]
     assert main([*args, "--out", str(out)]) == 0
     printed = capsys.readouterr().out
     assert "non-dominated of 24 evaluated points" in printed
@@ -129,7 +130,7 @@ def test_tune_pareto_writes_the_front_its_points_and_the_marks(tmp_path, capsys)
     assert document["marks"]["Table II"]["gains"] == START.to_dict()
     choice = document["default_choice"]
     scal0 = [row for row in points["rows"] if row[0] == 0]
-    # the default cost (MRSE alone here) picks the lowest MRSE of its own run
+    # scalarisation 0's cost (MRSE alone here) picks the lowest MRSE of its own run
     assert choice["mrse_m"] == min(row[2] for row in scal0)
     assert json.loads((out / "best_gains.json").read_text())["mrse_m"] == choice["mrse_m"]
     assert (out / "pareto.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
