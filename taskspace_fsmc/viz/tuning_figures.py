@@ -2,7 +2,13 @@
 
 from __future__ import annotations
 
-from matplotlib.ticker import LogFormatterSciNotation, LogLocator, MaxNLocator
+from matplotlib.ticker import (
+    FuncFormatter,
+    LogFormatterSciNotation,
+    LogLocator,
+    MaxNLocator,
+    NullFormatter,
+)
 
 from taskspace_fsmc.viz.figures import new_figure, styled
 
@@ -87,6 +93,11 @@ def pareto_figure(result, title: str = "Pareto front: tracking error, effort, ch
                        norm=norm, cmap="viridis", edgecolors=colour, linewidths=1.8,
                        label=f"{name} (chattering {chat:.3g} N m)", zorder=5)
         ax.set_xscale("log")
+        # ticks at 1, 2 and 5 per decade as plain numbers: the default labels every minor tick
+        # in scientific notation, which overlap on a front spanning one decade
+        ax.xaxis.set_major_locator(LogLocator(subs=(1.0, 2.0, 5.0)))
+        ax.xaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
+        ax.xaxis.set_minor_formatter(NullFormatter())
         # the torque axis spans the front and the marks: a far dominated point would
         # squeeze them into a line; how many are left out is said in the legend's title
         shown = np.concatenate([F[on_front, 1], [m[1] for m in marks.values()]])
