@@ -72,6 +72,7 @@ class Circle(Reference):
     def __init__(self, center, radius: float, period: float, plane=(0, 1), phase: float = 0.0,
                  ramp: float = 0.0):
         self.center = vector("center", center)
+        self.center.setflags(write=False)  # sample() keeps it as floats
         self.dim = len(self.center)
         radius, period, phase = (finite(n, v) for n, v in (("radius", radius),
                                                              ("period", period),
@@ -93,6 +94,9 @@ class Circle(Reference):
         self.radius, self.period, self.plane, self.phase = float(radius), float(period), tuple(
             plane), float(phase)
         self.ramp = float(ramp)
+        # per-tick constants of sample(): the angular speed and the centre as Python floats
+        self._w = 2 * math.pi / self.period
+        self._center = tuple(self.center.tolist())
 
     def _angle(self, t):
         """Angle, angular speed and angular acceleration at t (a float or an array)."""
@@ -131,7 +135,7 @@ class Circle(Reference):
         # one time, in Python floats: the same formulas as _angle and sample_grid (a per-tick
         # loop calls this, where numpy's per-call overhead would dominate)
         t = float(t)
-        w, T = 2 * math.pi / self.period, self.ramp
+        w, T = self._w, self.ramp
         if T <= 0:
             a, ad, add = self.phase + w * t, w, 0.0
         elif t < T:
@@ -144,7 +148,7 @@ class Circle(Reference):
         c, s, r = math.cos(a), math.sin(a), self.radius
         i = self.plane[0]
         # Python lists, made arrays once: three array allocations instead of nine writes
-        x, v, acc = self.center.tolist(), [0.0] * self.dim, [0.0] * self.dim
+        x, v, acc = list(self._center), [0.0] * self.dim, [0.0] * self.dim
         x[i] += r * c
         v[i] = -r * ad * s
         acc[i] = -r * add * s - r * ad**2 * c
