@@ -1,4 +1,4 @@
-"""Issue 15 point 6: samba warns about budgets too small, and stops early at a tolerance."""
+"""Issue 15 point 6: the optimizers warn about budgets too small, and stop early at a tolerance."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from taskspace_fsmc.errors import BudgetWarning, InvalidParameterError
-from taskspace_fsmc.optimize import samba
+from taskspace_fsmc.optimize import bat, random_search, samba
 
 BOX = [(-5.0, 5.0)] * 3
 
@@ -70,3 +70,13 @@ def test_tolerance_keeps_the_users_callback():
 def test_bad_tolerance_is_refused(tol, window):
     with pytest.raises(InvalidParameterError):
         samba(sphere, BOX, max_evals=100, population=10, seed=0, tol=tol, tol_window=window)
+
+
+@pytest.mark.parametrize("optimizer", [bat, random_search])
+def test_bat_and_random_search_take_the_same_tolerance(optimizer):
+    flat = optimizer(lambda x: 1.0, BOX, max_evals=10_000, population=10, seed=0, tol=0.0,
+                     tol_window=5)
+    assert flat.success and flat.message.startswith("converged") and flat.nfev < 10_000
+    assert optimizer(sphere, BOX, max_evals=3_000, population=10, seed=0).nfev == 3_000
+    with pytest.raises(InvalidParameterError):
+        optimizer(sphere, BOX, max_evals=100, population=10, seed=0, tol=-1.0)

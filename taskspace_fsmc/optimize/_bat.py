@@ -39,6 +39,7 @@ from taskspace_fsmc.optimize._problem import (
     Evaluator,
     Executor,
     OptimizeResult,
+    Tolerance,
     as_bounds,
     as_generator,
     check_int,
@@ -277,6 +278,8 @@ def bat(
     alpha: float = 0.9,
     gamma: float = 0.9,
     walk_scale: float = 0.1,
+    tol: float | None = None,
+    tol_window: int = 20,
 ) -> OptimizeResult:
     """Minimise ``fun`` over a box with Yang's bat algorithm (see the module docstring).
 
@@ -305,6 +308,9 @@ def bat(
         gamma: Pulse-rate growth of eq. (46) (> 0). Default 0.9 (Yang 2010).
         walk_scale: Step of the local walk (44) as a fraction of the bound widths, before
             the factor ``A_mean``. Default 0.1.
+        tol, tol_window: an early stop, as :func:`~taskspace_fsmc.optimize.samba`'s: the run
+            ends once the best cost improved by at most ``tol`` (relative) over the last
+            ``tol_window`` iterations; None (default): only the budget ends it.
 
     Returns:
         :class:`OptimizeResult`; ``pr1_history`` and ``pr2_history`` are empty.
@@ -317,6 +323,7 @@ def bat(
     ev, rng, x0 = prepare(fun, bounds, max_evals=max_evals, population=population,
                           max_iter=max_iter, seed=seed, callback=callback, vectorized=vectorized,
                           executor=executor, x0=x0, args=args)
+    stop = None if tol is None else Tolerance(tol, tol_window, callback)
     sw = _Swarm(ev, rng, population, params, x0)
     hist = History()
     hist.record(sw)
@@ -325,4 +332,5 @@ def bat(
     def step() -> None:
         sw.bat_move(alphas)
 
-    return run_loop(sw, hist, step, max_iter, callback)
+    result = run_loop(sw, hist, step, max_iter, callback if stop is None else stop)
+    return result if stop is None else stop.finish(result)

@@ -15,7 +15,7 @@ from __future__ import annotations
 import math
 import numbers
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Protocol
 
 import numpy as np
@@ -267,3 +267,33 @@ class Evaluator:
                 self.best_raw = _raw_float(value)
                 self.best_x = X[i].copy()
         return costs, n
+
+
+class Tolerance:
+    """The callback of a run with ``tol`` (samba, bat, random search): the user's callback,
+    then the stall test; ``finish`` marks the result of a run it stopped."""
+
+    def __init__(self, tol: float, window: int,
+                 callback: Callable[[OptimizeResult], Any] | None):
+        self.tol = check_real("tol", tol, 0.0, math.inf)
+        self.window = check_int("tol_window", window, 1)
+        self.callback = callback
+        self.best: list[float] = []
+        self.converged = False
+
+    def __call__(self, intermediate: OptimizeResult) -> bool:
+        if self.callback is not None and self.callback(intermediate) is True:
+            return True
+        self.best.append(float(intermediate.fun))
+        if len(self.best) <= self.window:
+            return False
+        old, new = self.best[-1 - self.window], self.best[-1]
+        self.converged = old - new <= self.tol * max(abs(old), 1e-300)
+        return self.converged
+
+    def finish(self, result: OptimizeResult) -> OptimizeResult:
+        if not self.converged:
+            return result
+        return replace(result, success=True, message=(
+            f"converged: the best cost improved by at most tol={self.tol:g} relative over "
+            f"{self.window} iterations ({result.message})"))

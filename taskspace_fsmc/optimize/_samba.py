@@ -144,6 +144,7 @@ from taskspace_fsmc.optimize._problem import (
     Evaluator,
     Executor,
     OptimizeResult,
+    Tolerance,
     as_bounds,
     check_int,
     check_real,
@@ -394,7 +395,7 @@ def samba(
     ev, rng, x0 = prepare(fun, bounds, max_evals=max_evals, population=population,
                           max_iter=max_iter, seed=seed, callback=callback, vectorized=vectorized,
                           executor=executor, x0=x0, args=args)
-    stop = None if tol is None else _Tolerance(tol, tol_window, callback)
+    stop = None if tol is None else Tolerance(tol, tol_window, callback)
     callback = callback if stop is None else stop
     warn_small_budget(max_evals, population, dim, polish)
     result = _samba(ev, rng, params, population, x0, max_iter, callback, dim=dim,
@@ -421,34 +422,6 @@ def warn_small_budget(max_evals: int, population: int, dim: int, polish: float) 
                       f"evaluations, and leave the swarm >= {population}): the polish is "
                       f"skipped; give max_evals >= {need} or polish=0", BudgetWarning,
                       stacklevel=3)
-
-
-class _Tolerance:
-    """The callback of a run with ``tol``: the user's callback, then the stall test."""
-
-    def __init__(self, tol: float, window: int, callback: Callback | None):
-        self.tol = check_real("tol", tol, 0.0, math.inf)
-        self.window = check_int("tol_window", window, 1)
-        self.callback = callback
-        self.best: list[float] = []
-        self.converged = False
-
-    def __call__(self, intermediate: OptimizeResult) -> bool:
-        if self.callback is not None and self.callback(intermediate) is True:
-            return True
-        self.best.append(float(intermediate.fun))
-        if len(self.best) <= self.window:
-            return False
-        old, new = self.best[-1 - self.window], self.best[-1]
-        self.converged = old - new <= self.tol * max(abs(old), 1e-300)
-        return self.converged
-
-    def finish(self, result: OptimizeResult) -> OptimizeResult:
-        if not self.converged:
-            return result
-        return replace(result, success=True, message=(
-            f"converged: the best cost improved by at most tol={self.tol:g} relative over "
-            f"{self.window} iterations ({result.message})"))
 
 
 def _samba(ev: Evaluator, rng: np.random.Generator, params: BatParameters, population: int,

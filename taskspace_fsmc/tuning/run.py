@@ -187,8 +187,8 @@ def tune(
             "cmaes", "de", "random") or a function as :data:`Optimizer` says; it must be
             deterministic given its seed and the costs for resume to reproduce a run. Every
             one gets the same ``budget`` of evaluations, ``population`` and executor.
-        optimizer_options: passed to ``optimizer``, e.g. ``tol`` (samba, cmaes, de) for an
-            early stop once the best cost stalls.
+        optimizer_options: passed to ``optimizer``, e.g. ``tol`` for an early stop (samba,
+            bat, random: once the best cost stalls; cmaes: CMA-ES's tolfun; de: SciPy's tol).
 
     Warns:
         BudgetWarning: when ``budget`` is below ``population``, or (samba) too small to
