@@ -632,7 +632,7 @@ def test_ctrl_c_with_a_local_dask_cluster_prints_one_line(tmp_path):
     os.killpg(proc.pid, signal.SIGINT)  # what Ctrl-C in a terminal does: the whole group
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 130, err
-    after = err[err.index("tuning with SAMBA"):].strip().splitlines()[1:]
+    after = err[err.index("tuning fsmc with samba"):].strip().splitlines()[1:]
     saved = read_checkpoint(out)
     assert after == [f"taskspace-fsmc: interrupted; {saved.nfev} evaluations are saved in "
                      f"{checkpoint_path(out)}; continue with: taskspace-fsmc tune --resume "
