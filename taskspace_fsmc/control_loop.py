@@ -42,7 +42,7 @@ from taskspace_fsmc.errors import (
 )
 from taskspace_fsmc.model import TaskMeasurement
 from taskspace_fsmc.references import Reference
-from taskspace_fsmc.validation import limit_vector, positive
+from taskspace_fsmc.validation import all_finite, limit_vector, positive
 
 
 def task_measurement(position, rotation=None, twist=None) -> TaskMeasurement:
@@ -82,9 +82,7 @@ def _finite_array(name: str, value: Any, shape: tuple[int, ...]) -> np.ndarray:
         raise ControlLoopInputError(f"{name} must be numbers, got {value!r}") from None
     if arr.shape != shape:
         raise ControlLoopInputError(f"{name} must have shape {shape}, got {arr.shape}")
-    # a finite sum means every element is finite (NaN and infinities do not cancel); only
-    # a sum that overflowed needs the element-wise test
-    if not math.isfinite(float(arr.sum())) and not np.isfinite(arr).all():
+    if not all_finite(arr):
         raise ControlLoopInputError(f"{name} must be finite, got {arr.tolist()}")
     return arr
 
@@ -248,7 +246,7 @@ class ControlLoop:
             u = u.clip(self._u_last - step, self._u_last + step)
         if self.torque_limit is not None:
             u = u.clip(-self.torque_limit, self.torque_limit)
-        if not math.isfinite(float(u.sum())) and not np.isfinite(u).all():
+        if not all_finite(u):
             raise ControlLoopInputError(
                 f"the controller returned a non-finite torque {u.tolist()} at t = {t} s from "
                 f"q = {q.tolist()}, qd = {qd.tolist()}; the state is outside what its model "

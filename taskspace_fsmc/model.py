@@ -46,6 +46,7 @@ from taskspace_fsmc.errors import (
 )
 from taskspace_fsmc.small_linalg import (
     inverse_spd,
+    mirror_upper,
     singular_values,
     smallest_singular_value,
     solve_spd,
@@ -179,7 +180,6 @@ class TaskSpaceModel:
             )
         self.model = model
         self.data = model.createData()
-        self._strictly_lower = np.tril_indices(model.nv, -1)
         self.frame = frame
         self.frame_id = model.getFrameId(frame)
         if model.frames[self.frame_id].parentJoint == 0:  # issue 16: J would be zero
@@ -312,10 +312,7 @@ class TaskSpaceModel:
 
     # -- dynamics ---------------------------------------------------------------------------
     def mass_matrix(self, q: np.ndarray) -> np.ndarray:
-        M = pin.crba(self.model, self.data, q).copy()
-        below = self._strictly_lower
-        M[below] = M.T[below]  # crba fills the upper triangle only: mirror it
-        return M
+        return mirror_upper(pin.crba(self.model, self.data, q).copy())
 
     def task_inertia(self, J: np.ndarray, Minv_JT: np.ndarray) -> tuple[np.ndarray, float, float]:
         """(D_x, mu^2, sigma_min(J)): the exact inverse of J M^-1 J^T, damped near singularity."""
@@ -355,9 +352,7 @@ class TaskSpaceModel:
         Jdot_qd = pin.getFrameClassicalAcceleration(model, data, fid, _WORLD).vector[take].copy()
         # reshaped: eigenpy returns a 6 x 1 Jacobian (a 1-DOF arm) as a vector
         J = np.reshape(pin.getFrameJacobian(model, data, fid, _WORLD), (6, model.nv))[take]
-        M = data.M.copy()
-        below = self._strictly_lower
-        M[below] = M.T[below]  # the upper triangle is M: mirror it
+        M = mirror_upper(data.M.copy())
         h = data.nle.copy()
         try:
             Minv_JT = solve_spd(M, J.T)

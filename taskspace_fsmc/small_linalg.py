@@ -38,7 +38,7 @@ def solve_spd(A: np.ndarray, B: np.ndarray) -> np.ndarray:
     """
     _, X, info = _routines().dposv(A, B)
     if info != 0:  # not positive definite (or a bad argument): numpy decides and explains
-        return np.linalg.solve(np.triu(A) + np.triu(A, 1).T, B)
+        return np.linalg.solve(mirror_upper(np.array(A, dtype=float)), B)
     return X
 
 
@@ -51,20 +51,21 @@ def inverse_spd(A: np.ndarray) -> np.ndarray:
     factor, info = lapack.dpotrf(A)
     if info == 0:
         inverse, info = lapack.dpotri(factor)
-        if info == 0:  # dpotri fills the upper triangle: mirror it
-            below = _strictly_lower(len(inverse))
-            inverse[below] = inverse.T[below]
-            return inverse
+        if info == 0:  # dpotri fills the upper triangle
+            return mirror_upper(inverse)
     return np.linalg.inv(A)
 
 
-def _strictly_lower(n: int) -> tuple[np.ndarray, np.ndarray]:
-    """Index arrays of the n x n strictly lower triangle (cached: np.tril_indices costs more
-    than the mirroring)."""
+def mirror_upper(A: np.ndarray) -> np.ndarray:
+    """A with its strictly lower triangle overwritten by the upper one's mirror, in place: the
+    full matrix of what LAPACK's dpotri and Pinocchio's crba and computeAllTerms fill (the
+    upper triangle only). Returns A."""
+    n = len(A)
     below = _LOWER.get(n)
-    if below is None:
+    if below is None:  # cached: np.tril_indices costs more than the mirroring
         below = _LOWER[n] = np.tril_indices(n, -1)
-    return below
+    A[below] = A.T[below]
+    return A
 
 
 def singular_values(A: np.ndarray) -> np.ndarray:

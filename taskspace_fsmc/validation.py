@@ -248,14 +248,19 @@ def check_real(
 def all_finite(*values: Any) -> bool:
     """True when every element of every array in ``values`` is finite (None is skipped).
 
-    The hot loops call this every tick, so it sums all elements in one call instead of
-    testing array by array: a sum of finite numbers is finite unless it overflows, and a NaN
-    or infinity makes it NaN or infinite; only then are the elements themselves tested.
+    The hot loops call this every tick (a controller on its command, the control loop on
+    its inputs), so it sums the elements instead of testing them one by one: a sum of finite
+    numbers is finite unless it overflows, and a NaN or infinity makes it NaN or infinite;
+    only then are the elements themselves tested. Python's ``math.fsum`` on each array, not
+    numpy's sum: no RuntimeWarning on an overflow or on inf - inf.
     """
-    present = [value.ravel() if isinstance(value, np.ndarray) else np.ravel(value)
-               for value in values if value is not None]
-    try:  # Python's sum, not numpy's: no RuntimeWarning on overflow or inf - inf
-        if not present or math.isfinite(math.fsum(np.concatenate(present).tolist())):
+    total = 0.0
+    try:
+        for value in values:
+            if value is not None:
+                flat = value.ravel() if isinstance(value, np.ndarray) else np.ravel(value)
+                total += math.fsum(flat.tolist())
+        if math.isfinite(total):
             return True
     except (OverflowError, ValueError):  # fsum's words for an overflow and for inf - inf
         pass

@@ -2,10 +2,9 @@
 
 from __future__ import annotations
 
-import math
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar, NoReturn
 
 import numpy as np
 
@@ -199,7 +198,7 @@ class TaskSpaceController(ABC):
         command = u
         if self.torque_limit is not None:
             u = u.clip(-self.torque_limit, self.torque_limit)
-        if not math.isfinite(float(u @ u) + float(F @ F)):  # overflow of the squares: see below
+        if not all_finite(u, F):
             self._diagnose(q, qd, measurement, ref, terms, u, F)
         if self.torque_rate_limit is not None and self._u_prev is not None and dt is not None:
             step = self.torque_rate_limit * dt
@@ -211,16 +210,14 @@ class TaskSpaceController(ABC):
                               clipped=self._clipped, windup_offset=self._z.copy())
 
     def _diagnose(self, q, qd, measurement: TaskMeasurement, ref: ReferenceSample,
-                  terms: TaskSpaceTerms, u: np.ndarray, F: np.ndarray) -> None:
-        """The named error for a command that failed compute()'s quick check: the input, then
-        the model term, that is not finite; else the command itself. Returns if all are
-        finite (the quick check's squares overflowed on a finite but huge command)."""
+                  terms: TaskSpaceTerms, u: np.ndarray, F: np.ndarray) -> NoReturn:
+        """The named error for a command that is not finite: the input, then the model
+        term, that is not finite; else the command itself."""
         _check_finite_inputs(q, qd, measurement, ref)
         self.model.check_terms(q, qd, terms)
-        if not all_finite(u, F):
-            raise NonFiniteResultError(
-                f"{type(self).__name__} computed a non-finite command (u = {u}, F = {F}) from "
-                f"finite inputs: the gains or the errors are too large for floating point")
+        raise NonFiniteResultError(
+            f"{type(self).__name__} computed a non-finite command (u = {u}, F = {F}) from "
+            f"finite inputs: the gains or the errors are too large for floating point")
 
     def null_space_torque(self, terms: TaskSpaceTerms, q: np.ndarray, qd: np.ndarray):
         """N^T tau_0 with the dynamically consistent projector N = I - Jbar J.
