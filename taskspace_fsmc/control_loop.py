@@ -75,16 +75,31 @@ def task_measurement(position, rotation=None, twist=None) -> TaskMeasurement:
     return TaskMeasurement(p, R, v)
 
 
-def _finite_array(name: str, value: Any, shape: tuple[int, ...]) -> np.ndarray:
+def _float_array(name: str, value: Any, shape: tuple[int, ...]) -> np.ndarray:
     try:
         arr = np.asarray(value, dtype=float)
     except (TypeError, ValueError):
         raise ControlLoopInputError(f"{name} must be numbers, got {value!r}") from None
     if arr.shape != shape:
         raise ControlLoopInputError(f"{name} must have shape {shape}, got {arr.shape}")
+    return arr
+
+
+def _finite_array(name: str, value: Any, shape: tuple[int, ...]) -> np.ndarray:
+    arr = _float_array(name, value, shape)
     if not all_finite(arr):
         raise ControlLoopInputError(f"{name} must be finite, got {arr.tolist()}")
     return arr
+
+
+def _finite_state(q: Any, qd: Any, nq: int, nv: int) -> tuple[np.ndarray, np.ndarray]:
+    """(q, qd) as float arrays of the model's sizes, both finite: one check for the two,
+    the culprit named only when it fails."""
+    q, qd = _float_array("q", q, (nq,)), _float_array("qd", qd, (nv,))
+    if not all_finite(q, qd):
+        _finite_array("q", q, (nq,))
+        _finite_array("qd", qd, (nv,))
+    return q, qd
 
 
 class ControlLoop:
@@ -216,8 +231,7 @@ class ControlLoop:
                 t = _time_value(t)
             if measurement is not None or not self._tick_samples_reference:
                 # handed over before the step, so q and qd must not be refused after it
-                q = _finite_array("q", q, (self.controller.model.nq,))
-                qd = _finite_array("qd", qd, (self._nv,))
+                q, qd = _finite_state(q, qd, self.controller.model.nq, self._nv)
                 if measurement is not None:
                     self._hand_over_measurement(measurement)
                 if not self._tick_samples_reference:
@@ -232,8 +246,7 @@ class ControlLoop:
             self._ticked = True
             return u
         model = self.controller.model
-        q = _finite_array("q", q, (model.nq,))
-        qd = _finite_array("qd", qd, (model.nv,))
+        q, qd = _finite_state(q, qd, model.nq, model.nv)
         t = self._check_time(t)
         if measurement is not None:  # None: the controller measures with its own model
             _check_measurement(measurement)

@@ -49,15 +49,20 @@ def switching_function(
     """
     if (isinstance(s, np.ndarray) and s.ndim == 1 and len(s) <= 8
             and np.ndim(gamma1) == 0 and np.ndim(gamma2) == 0):
-        # a controller's few axes: the same formulas on floats, without numpy's per-call cost
-        g1, g2 = float(gamma1), float(gamma2)
-        out = np.empty(len(s))
-        for k, v in enumerate(s.tolist()):
-            z1, s2 = _zmf(v, -g1, g1), 1.0 - _zmf(v, -g2, g2)
-            out[k] = (s2 - z1) / (z1 + s2)
-        return out
+        return np.array(switching_values(s.tolist(), float(gamma1), float(gamma2)))
     mu1, mu2 = rule_strengths(s, gamma1, gamma2)
     return (mu2 - mu1) / (mu1 + mu2)
+
+
+def switching_values(s: list[float], gamma1: float, gamma2: float) -> list[float]:
+    """:func:`switching_function` of a few numbers (a controller's axes), on Python floats:
+    numpy's per-call cost would exceed the arithmetic. The same formulas, operation for
+    operation."""
+    out = []
+    for v in s:
+        mu1, mu2 = _zmf(v, -gamma1, gamma1), 1.0 - _zmf(v, -gamma2, gamma2)
+        out.append((mu2 - mu1) / (mu1 + mu2))
+    return out
 
 
 def _zmf(s: float, a: float, b: float) -> float:

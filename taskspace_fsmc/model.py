@@ -45,6 +45,7 @@ from taskspace_fsmc.errors import (
     ShapeError,
 )
 from taskspace_fsmc.small_linalg import (
+    inverse_and_solve_spd,
     inverse_spd,
     mirror_upper,
     singular_values,
@@ -97,7 +98,7 @@ def parse_axes(axes: str | Sequence[str]) -> tuple[str, ...]:
     return tuple(sorted(names, key=AXIS_INDEX.__getitem__))
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)  # per tick: a frozen dataclass's __init__ costs 4x
 class TaskMeasurement:
     """The frame's pose and spatial velocity in the world (what a task-space sensor reports).
 
@@ -112,7 +113,7 @@ class TaskMeasurement:
     velocity: np.ndarray
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)  # per tick: a frozen dataclass's __init__ costs 4x
 class TaskSpaceTerms:
     """Everything the controller needs at one state, all world-aligned, selected rows.
 
@@ -320,12 +321,17 @@ class TaskSpaceModel:
         sigma = smallest_singular_value(J)
         if sigma >= self.damping_threshold:  # Cholesky reads one triangle: no symmetrising
             return inverse_spd(lam_inv), 0.0, sigma
+        D, mu2 = self._damped_inverse(lam_inv, sigma)
+        return D, mu2, sigma
+
+    def _damped_inverse(self, lam_inv: np.ndarray, sigma: float) -> tuple[np.ndarray, float]:
+        """(D_x, mu^2) below the damping threshold: (L^2 + mu^2 I)^-1 L, L = J M^-1 J^T."""
         lam_inv = 0.5 * (lam_inv + lam_inv.T)
         ratio = sigma / self.damping_threshold
         scale = np.trace(lam_inv) / len(lam_inv)
         mu2 = self.damping * (1.0 - ratio * ratio) * scale * scale
         D = np.linalg.solve(lam_inv @ lam_inv + mu2 * np.eye(len(lam_inv)), lam_inv)
-        return 0.5 * (D + D.T), float(mu2), sigma
+        return 0.5 * (D + D.T), float(mu2)
 
     def evaluate(self, q: np.ndarray, qd: np.ndarray, check: bool = True) -> TaskSpaceTerms:
         """All task-space terms at (q, qd).
@@ -351,18 +357,24 @@ class TaskSpaceModel:
         xdot = velocity[take]  # views of arrays made for this call
         Jdot_qd = pin.getFrameClassicalAcceleration(model, data, fid, _WORLD).vector[take].copy()
         # reshaped: eigenpy returns a 6 x 1 Jacobian (a 1-DOF arm) as a vector
-        J = np.reshape(pin.getFrameJacobian(model, data, fid, _WORLD), (6, model.nv))[take]
+        J = pin.getFrameJacobian(model, data, fid, _WORLD).reshape(6, model.nv)[take]
         M = mirror_upper(data.M.copy())
         h = data.nle.copy()
         try:
             Minv_JT = solve_spd(M, J.T)
-            D_x, mu2, sigma = self.task_inertia(J, Minv_JT)
+            b = Minv_JT.T @ h - Jdot_qd  # H_x = D_x b
+            sigma = smallest_singular_value(J)
+            if sigma >= self.damping_threshold:  # task_inertia's exact inverse, and H_x with it
+                D_x, H_x = inverse_and_solve_spd(J @ Minv_JT, b)
+                mu2 = 0.0
+            else:
+                D_x, mu2 = self._damped_inverse(J @ Minv_JT, sigma)
+                H_x = D_x @ b
         except np.linalg.LinAlgError as exc:
             raise NonFiniteResultError(
                 f"the task-space terms at q = {np.round(q, 4).tolist()} cannot be computed: "
                 f"{exc} (the joint-space inertia M or J M^-1 J^T is singular or not "
                 f"finite)") from None
-        H_x = D_x @ (Minv_JT.T @ h - Jdot_qd)
         terms = TaskSpaceTerms(x, xdot, J, Jdot_qd, M, h, D_x, H_x, Minv_JT, rotation, sigma,
                                mu2, measurement)
         if check:

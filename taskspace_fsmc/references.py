@@ -15,7 +15,7 @@ from taskspace_fsmc.errors import InvalidParameterError, ShapeError
 from taskspace_fsmc.validation import finite, vector
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)  # per tick: a frozen dataclass's __init__ costs 4x
 class ReferenceSample:
     """x_d, its velocity and acceleration at one time, in task coordinates.
 

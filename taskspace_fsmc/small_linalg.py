@@ -19,7 +19,8 @@ from typing import Any
 import numpy as np
 
 _lapack: Any = None
-_LOWER: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+_LOWER: dict[int, np.ndarray] = {}
+_IDENTITY_AND_COLUMN: dict[int, np.ndarray] = {}
 
 
 def _routines() -> Any:
@@ -62,10 +63,29 @@ def mirror_upper(A: np.ndarray) -> np.ndarray:
     upper triangle only). Returns A."""
     n = len(A)
     below = _LOWER.get(n)
-    if below is None:  # cached: np.tril_indices costs more than the mirroring
-        below = _LOWER[n] = np.tril_indices(n, -1)
-    A[below] = A.T[below]
+    if below is None:  # cached: np.tril costs more than the mirroring
+        below = _LOWER[n] = np.tril(np.ones((n, n), dtype=bool), -1)
+    np.copyto(A, A.T, where=below)  # one masked copy: a third of fancy indexing's cost
     return A
+
+
+def inverse_and_solve_spd(A: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(A^-1, A^-1 b) for a symmetric positive-definite A, from one Cholesky solve of
+    A X = [I | b] (only A's upper triangle is read). A^-1 is symmetric to rounding.
+
+    Raises numpy.linalg.LinAlgError as ``numpy.linalg.inv`` does when A is singular.
+    """
+    n = len(A)
+    identity = _IDENTITY_AND_COLUMN.get(n)
+    if identity is None:  # cached: [I | 0], copied per call
+        identity = _IDENTITY_AND_COLUMN[n] = np.eye(n, n + 1)
+    rhs = identity.copy()
+    rhs[:, n] = b
+    _, X, info = _routines().dposv(A, rhs)
+    if info != 0:  # not positive definite (or a bad argument): numpy decides and explains
+        inverse = np.linalg.inv(A)
+        return inverse, inverse @ b
+    return X[:, :n], X[:, n]
 
 
 def singular_values(A: np.ndarray) -> np.ndarray:

@@ -21,7 +21,7 @@ if TYPE_CHECKING:  # annotations only: importing the controllers needs no Pinocc
     from taskspace_fsmc.references import ReferenceSample
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)  # per tick: a frozen dataclass's __init__ costs 4x
 class ControlCommand:
     """One control step's output.
 
@@ -233,12 +233,14 @@ class TaskSpaceController(ABC):
         p = self.posture
         acc = -p.kp * self.posture_error(q) - p.kd * qd
         if p.limit_gain > 0:
-            acc = acc + self.limit_acceleration(q, qd)
+            near = self._limit_terms(q, qd)
+            if near is not None:
+                acc = acc + near
         tau0 = terms.M @ acc
         if p.compensate:
             tau0 = tau0 + terms.h
-        Jbar_T = terms.D_x @ terms.Minv_JT.T  # = D_x J M^-1
-        return tau0 - terms.J.T @ (Jbar_T @ tau0)
+        # Jbar^T tau0 = D_x (J M^-1 tau0): two products with vectors, no matrix product
+        return tau0 - terms.J.T @ (terms.D_x @ (terms.Minv_JT.T @ tau0))
 
     def posture_error(self, q: np.ndarray) -> np.ndarray:
         """q - q_posture as a velocity-sized vector: Pinocchio's configuration difference,
@@ -255,8 +257,14 @@ class TaskSpaceController(ABC):
         Inside the zone, a joint moving toward the limit also gets the braking qd^2 / (2 d)
         that would stop it there (d floored at rho / 20 like the repulsion).
         """
+        near = self._limit_terms(q, qd)
+        return np.zeros(self.model.nv) if near is None else near
+
+    def _limit_terms(self, q: np.ndarray, qd: np.ndarray | None) -> np.ndarray | None:
+        """:meth:`limit_acceleration`, or None when no joint is inside its zone (a tick far
+        from every limit then adds nothing)."""
         g = self.posture.limit_gain
-        a = [0.0] * self.model.nv
+        a: list[float] | None = None
         # on Python floats: numpy's per-element indexing would cost more than the arithmetic
         qs, zone = q.tolist(), self._zone.tolist()
         qds = qd.tolist() if qd is not None else None
@@ -264,17 +272,19 @@ class TaskSpaceController(ABC):
             rho = zone[v]
             d = qs[i] - lo
             if d < rho:
+                a = a or [0.0] * self.model.nv
                 dd = max(d, 0.05 * rho)
                 a[v] += g * rho * (1.0 / dd - 1.0 / rho)
                 if qds is not None and qds[v] < 0:
                     a[v] += qds[v] * qds[v] / (2.0 * dd)
             d = hi - qs[i]
             if d < rho:
+                a = a or [0.0] * self.model.nv
                 dd = max(d, 0.05 * rho)
                 a[v] -= g * rho * (1.0 / dd - 1.0 / rho)
                 if qds is not None and qds[v] > 0:
                     a[v] -= qds[v] * qds[v] / (2.0 * dd)
-        return np.array(a)
+        return None if a is None else np.array(a)
 
     @abstractmethod
     def task_force(

@@ -8,7 +8,7 @@ from taskspace_fsmc.controllers.defaults import sliding_scales
 from taskspace_fsmc.controllers.gains import FSMCGains
 from taskspace_fsmc.controllers.registry import register_controller
 from taskspace_fsmc.controllers.smc import SlidingModeController
-from taskspace_fsmc.fuzzy import switching_function
+from taskspace_fsmc.fuzzy import switching_values
 
 
 @register_controller
@@ -37,4 +37,5 @@ class FuzzySlidingModeController(SlidingModeController):
         return {"lam": g.lam, "K": g.K, "A": g.A, "gamma1": g.gamma1, "gamma2": g.gamma2}
 
     def switching(self, s: np.ndarray) -> np.ndarray:
-        return switching_function(s, self.gains.gamma1, self.gains.gamma2)
+        # s has the task's few axes and the widths are numbers (FSMCGains): floats are faster
+        return np.array(switching_values(s.tolist(), self.gains.gamma1, self.gains.gamma2))
