@@ -121,7 +121,7 @@ class JointLimits:
 
     def saturate(self, u: np.ndarray) -> np.ndarray:
         """The torque that reaches the joints: u clipped to the effort limits."""
-        return np.clip(u, -self.effort, self.effort)
+        return u.clip(-self.effort, self.effort)  # the method: a third of np.clip's call cost
 
     def first_violation(self, q: np.ndarray) -> tuple[int, str, float] | None:
         """(velocity index, "lower"/"upper", limit) of the first joint of q beyond a limit."""
@@ -151,6 +151,9 @@ def apply_stops(model: pin.Model, data: pin.Data, limits: JointLimits, q: np.nda
     """
     stops = limits.stops
     if not stops:
+        return q, qd
+    qs = q.tolist()  # the common case, every joint strictly inside, on floats
+    if all(lo < qs[i] < hi for _, i, lo, hi in stops):
         return q, qd
     q = np.array(q, dtype=float)
     side = np.zeros(limits.nv, dtype=int)  # +1 on the upper stop, -1 on the lower, 0 free

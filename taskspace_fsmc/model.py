@@ -61,8 +61,7 @@ _WORLD = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 
 def frame_jacobian(model: pin.Model, data: pin.Data, q: np.ndarray, frame_id: int) -> np.ndarray:
     """The frame's 6 x nv world-aligned Jacobian (Pinocchio returns a 1-joint arm's as (6,))."""
-    J = pin.computeFrameJacobian(model, data, q, frame_id, _WORLD)
-    return np.reshape(J, (6, model.nv))
+    return pin.computeFrameJacobian(model, data, q, frame_id, _WORLD).reshape(6, model.nv)
 
 
 def orientation_error(rotation: np.ndarray, desired: np.ndarray, rows=(0, 1, 2)) -> np.ndarray:

@@ -12,6 +12,7 @@ position stops after every integration step.
 from __future__ import annotations
 
 import time
+from functools import partial
 from typing import Any
 
 import numpy as np
@@ -49,40 +50,52 @@ class Plant:
         """The torque that reaches the joints for the command u."""
         return u if self.limits is None else self.limits.saturate(u)
 
-    def acceleration(self, t: float, q: np.ndarray, qd: np.ndarray, u: np.ndarray):
-        J = self.model.jacobian(q)
+    def acceleration(self, t: float, q: np.ndarray, qd: np.ndarray, u: np.ndarray,
+                     J: np.ndarray | None = None):
+        """qdd under the held torque u; ``J``: the task Jacobian at q, if already known."""
+        if J is None:
+            J = self.model.jacobian(q)
         tau = u - J.T @ self.disturbance(t)
         if self.effects is not None:
             tau = tau + self.effects.friction_torque(qd)
         return self.model.forward_dynamics(q, qd, tau)
 
-    def step(self, t, q, qd, u, h, integrator):
-        """One integration step of length h under the joint torque u, then the stops."""
-        q_next, qd_next = self._integrate(t, q, qd, u, h, integrator)
+    def step(self, t, q, qd, u, h, integrator, J=None):
+        """One integration step of length h under the joint torque u, then the stops.
+
+        ``J``: the task Jacobian at q, if the caller has it (the first stage reuses it)."""
+        q_next, qd_next = self._integrate(t, q, qd, u, h, integrator, J)
         if self.limits is not None:
             q_next, qd_next = apply_stops(self.model.model, self.model.data, self.limits,
                                           q_next, qd_next)
         return q_next, qd_next
 
-    def _integrate(self, t, q, qd, u, h, integrator):
+    def _integrate(self, t, q, qd, u, h, integrator, J=None):
         m = self.model.model
+        # q + dq where every joint is a vector space (nq == nv: revolute or prismatic), the
+        # same numbers as pin.integrate's without its call
+        advance = _add if m.nq == m.nv else partial(pin.integrate, m)
         if integrator == "semi-implicit-euler":
-            qd_next = qd + h * self.acceleration(t, q, qd, u)
-            return pin.integrate(m, q, qd_next * h), qd_next
-        # classic RK4 on (q, qd); positions advanced with pin.integrate (exact for R^n joints)
-        a1 = self.acceleration(t, q, qd, u)
+            qd_next = qd + h * self.acceleration(t, q, qd, u, J)
+            return advance(q, qd_next * h), qd_next
+        # classic RK4 on (q, qd); positions advanced on the configuration manifold
+        a1 = self.acceleration(t, q, qd, u, J)
         v2 = qd + 0.5 * h * a1
-        q2 = pin.integrate(m, q, 0.5 * h * qd)
+        q2 = advance(q, 0.5 * h * qd)
         a2 = self.acceleration(t + 0.5 * h, q2, v2, u)
         v3 = qd + 0.5 * h * a2
-        q3 = pin.integrate(m, q, 0.5 * h * v2)
+        q3 = advance(q, 0.5 * h * v2)
         a3 = self.acceleration(t + 0.5 * h, q3, v3, u)
         v4 = qd + h * a3
-        q4 = pin.integrate(m, q, h * v3)
+        q4 = advance(q, h * v3)
         a4 = self.acceleration(t + h, q4, v4, u)
-        q_next = pin.integrate(m, q, h / 6.0 * (qd + 2 * v2 + 2 * v3 + v4))
+        q_next = advance(q, h / 6.0 * (qd + 2 * v2 + 2 * v3 + v4))
         qd_next = qd + h / 6.0 * (a1 + 2 * a2 + 2 * a3 + a4)
         return q_next, qd_next
+
+
+def _add(q: np.ndarray, dq: np.ndarray) -> np.ndarray:
+    return q + dq
 
 
 def simulate_python(
@@ -108,6 +121,7 @@ def simulate_python(
     q = np.array(q0, dtype=float)
     qd = np.zeros(plant_model.nv) if qd0 is None else np.array(qd0, dtype=float)
     limits = JointLimits.from_model(plant_model.model)
+    own_plant = plant is None
     if plant is None:
         plant = Plant(plant_model, disturbance, plant_effects,
                       None if settings.ideal_plant else limits)
@@ -124,7 +138,8 @@ def simulate_python(
     rec_null = np.empty((N + 1, plant_model.nv))
     rec_z = np.empty((N + 1, n_axes))
     sigma = np.empty(N + 1)
-    condition = np.empty(N + 1)
+    # J M^-1 J^T of the controller's model per tick; its condition numbers in one batch
+    lambda_inv = np.full((N + 1, n_axes, n_axes), np.nan)
     damping = np.empty(N + 1)
     t_axis = np.arange(N + 1) * settings.dt_s
     bar = _progress_bar(N, progress, controller.name)
@@ -134,7 +149,8 @@ def simulate_python(
         truth = plant_model.measure(q, qd)
         x = plant_model.task_coordinates(truth.position, truth.rotation)
         xdot = truth.velocity[plant_model.rows]
-        sigma[k] = plant_model.smallest_singular_value(plant_model.jacobian(q))
+        J = plant_model.jacobian(q)  # also the first integration stage's
+        sigma[k] = plant_model.smallest_singular_value(J)
         if settings.min_singular_value is not None and sigma[k] < settings.min_singular_value:
             raise singular_error(t, sigma[k], q, settings)
         ref = reference.sample(t)
@@ -146,21 +162,27 @@ def simulate_python(
         rec_tau[k] = tau
         rec_z[k] = cmd.windup_offset if cmd.windup_offset is not None else 0.0
         damping[k] = cmd.damping
-        condition[k] = _condition(cmd, controller)
-        for key, value in (("x", x), ("xdot", xdot), ("x_d", ref.x), ("xdot_d", ref.xdot),
-                           ("xddot_d", ref.xddot), ("e", cmd.e), ("s", cmd.s), ("F", cmd.F),
-                           ("F_hat", cmd.F_hat), ("disturbance", disturbance(t))):
-            rec[key][k] = value
+        terms = controller.last_terms
+        if terms is not None:
+            lambda_inv[k] = terms.J @ terms.Minv_JT
+        rec["x"][k], rec["xdot"][k], rec["disturbance"][k] = x, xdot, disturbance(t)
+        rec["x_d"][k], rec["xdot_d"][k], rec["xddot_d"][k] = ref.x, ref.xdot, ref.xddot
+        rec["e"][k], rec["s"][k], rec["F"][k], rec["F_hat"][k] = cmd.e, cmd.s, cmd.F, cmd.F_hat
         if k == N:
             break
         for sub in range(settings.substeps):
-            q, qd = plant.step(t + sub * h, q, qd, tau, h, settings.integrator)
+            if own_plant:
+                q, qd = plant.step(t + sub * h, q, qd, tau, h, settings.integrator,
+                                   J if sub == 0 else None)
+            else:
+                q, qd = plant.step(t + sub * h, q, qd, tau, h, settings.integrator)
         if bar is not None and k % max(N // 100, 1) == 0:
             bar.update(max(N // 100, 1))
     if bar is not None:
         bar.close()
     return SimulationResult(
-        t=t_axis, q=rec_q, qd=rec_qd, u=rec_u, sigma_min=sigma, lambda_condition=condition,
+        t=t_axis, q=rec_q, qd=rec_qd, u=rec_u, sigma_min=sigma,
+        lambda_condition=condition_numbers(lambda_inv),
         damping=damping, tau_null=rec_null, tau=rec_tau, windup_offset=rec_z,
         joint_limits=limits, torque_rate_limit=controller.torque_rate_limit,
         plant_effects=plant_effects.to_dict() if plant_effects is not None else {},
@@ -170,10 +192,19 @@ def simulate_python(
         **rec)
 
 
-def _condition(cmd, controller: TaskSpaceController) -> float:
-    """cond(J M^-1 J^T) of the controller's model at this tick (from its last evaluation)."""
-    terms = controller.last_terms
-    return terms.Lambda_inv_condition if terms is not None else float("nan")
+def condition_numbers(matrices: np.ndarray) -> np.ndarray:
+    """cond() of each of a stack of square matrices, as TaskSpaceTerms.Lambda_inv_condition
+    computes one: largest over smallest singular value, inf where singular, NaN where the
+    matrix holds NaN (a tick without model terms)."""
+    sv = np.full(matrices.shape[:2], np.nan)
+    ok = np.isfinite(matrices).all(axis=(1, 2))
+    if ok.any():
+        sv[ok] = np.linalg.svd(matrices[ok], compute_uv=False)
+    low = sv[:, -1]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        cond = sv[:, 0] / low
+    cond[low == 0] = np.inf
+    return cond
 
 
 def _progress_bar(total: int, enabled: bool, label: str):
