@@ -351,8 +351,10 @@ class TaskSpaceModel:
         rotation = placement.rotation.copy()
         velocity = pin.getFrameVelocity(model, data, fid, _WORLD).vector.copy()
         measurement = TaskMeasurement(placement.translation.copy(), rotation, velocity)
-        x = self.task_coordinates(measurement.position, rotation)
         take = self.row_take
+        # task_coordinates, inline for a position task: a view of the measurement's own copy
+        x = (measurement.position[take] if not self.has_orientation
+             else self.task_coordinates(measurement.position, rotation))
         xdot = velocity[take]  # views of arrays made for this call
         Jdot_qd = pin.getFrameClassicalAcceleration(model, data, fid, _WORLD).vector[take].copy()
         # reshaped: eigenpy returns a 6 x 1 Jacobian (a 1-DOF arm) as a vector

@@ -97,5 +97,13 @@ def singular_values(A: np.ndarray) -> np.ndarray:
 
 
 def smallest_singular_value(A: np.ndarray) -> float:
-    """sigma_min(A) of a wide or square matrix (the last of its min(m, n) singular values)."""
+    """sigma_min(A) of a wide or square matrix (the last of its min(m, n) singular values).
+
+    A wide A goes to LAPACK transposed, as the tall matrix it is in Fortran's order (no
+    reordering copy), and to dgesvd, which is quicker than dgesdd at these sizes.
+    """
+    if A.ndim == 2 and A.shape[0] < A.shape[1] and A.flags.c_contiguous:
+        _, s, _, info = _routines().dgesvd(A.T, compute_uv=0)
+        if info == 0:
+            return float(s[-1])
     return float(singular_values(A)[-1])
