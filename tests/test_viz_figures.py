@@ -12,6 +12,7 @@ from dataclasses import replace
 import matplotlib.image
 import numpy as np
 import pytest
+from figure_checks import assert_on_page
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 
 import taskspace_fsmc as tf
@@ -65,6 +66,7 @@ def test_every_run_figure_names_axes_and_units(ur5, tmp_path):
     assert set(figures) <= set(F.CAPTIONS)
     for key, fig in figures.items():
         _check_labels_and_ticks(fig, key)
+        assert_on_page(fig)  # laid out without drawing (fit_margins), nothing falls off
     # errors: mm, world axis names, and the zoom column has its own y label
     err = figures["errors"].axes
     assert [ax.get_ylabel() for ax in err[::2]] == [f"e world {a}\n(mm)" for a in "xyz"]

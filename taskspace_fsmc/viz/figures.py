@@ -29,12 +29,16 @@ from typing import Any
 
 import matplotlib
 import numpy as np
+import PIL.Image
+from matplotlib import transforms
+from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator, ScalarFormatter
 
 from taskspace_fsmc.io import atomic_write_bytes, atomic_write_text
 from taskspace_fsmc.simulation import SimulationResult
 from taskspace_fsmc.viz.decimate import decimated, pixel_columns
+from taskspace_fsmc.viz.layout import fit_margins, legend_height_pt, log_ticks, room_below_pt
 
 STYLE: dict[str, Any] = {
     "figure.figsize": (7.0, 4.2),
@@ -109,10 +113,24 @@ def new_figure(nrows: int = 1, ncols: int = 1, **subplots: Any) -> tuple[Figure,
     return fig, fig.subplots(nrows, ncols, **subplots)
 
 
-def save(fig: Figure, path: Path) -> Path:
-    """Write ``fig`` as a PNG at ``path``, atomically."""
+def save(fig: Figure, path: Path, crop: bool = True) -> Path:
+    """Write ``fig`` as a PNG at ``path``, atomically.
+
+    ``crop``: trim the page to what is drawn (a second layout pass); a figure already laid
+    out to fill its page (the run figures, :func:`fit_margins`) is drawn once and written as
+    it is.
+    """
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", bbox_inches="tight")
+    if crop:
+        fig.savefig(buf, format="png", bbox_inches="tight")
+    else:
+        canvas = FigureCanvasAgg(fig)  # its own canvas: no backend is chosen or changed
+        canvas.draw()
+        rgba = np.asarray(canvas.buffer_rgba())
+        # an opaque page loses nothing as RGB, and encodes in a third of the time
+        opaque = bool(np.all(rgba[..., 3] == 255))
+        image = PIL.Image.fromarray(np.ascontiguousarray(rgba[..., :3]) if opaque else rgba)
+        image.save(buf, format="png", compress_level=3)
     return atomic_write_bytes(path, buf.getvalue())
 
 
@@ -152,7 +170,7 @@ def _draw_limits(ax, values: np.ndarray, low: float | None, high: float | None,
         else:
             text = ", ".join(f"{v:g}" for v in off)
         ax.set_title(f"{what} limit {text} {unit_text} (off scale)", fontsize=7, color="C3",
-                     loc="right", pad=2)
+                     loc="right", pad=2, y=1.0)
 
 
 def per_axis_figure(t, values, labels, ylabel, title, zoom_after: float | None = None,
@@ -183,7 +201,7 @@ def per_axis_figure(t, values, labels, ylabel, title, zoom_after: float | None =
                 axes[r, 1].set_ylabel(unit_r)
                 if r == 0:
                     axes[r, 1].set_title(f"after the settling window, t >= {zoom_after:g} s",
-                                         fontsize=9)
+                                         fontsize=9, y=1.0)
         for ax in axes.flat:
             plain_ticks(ax, 4 if n > 3 else 5)
         for c in range(cols):
@@ -193,7 +211,7 @@ def per_axis_figure(t, values, labels, ylabel, title, zoom_after: float | None =
             handles, names = next(ax.get_legend_handles_labels() for ax in axes.flat
                                   if ax.get_legend_handles_labels()[1])
             fig.legend(handles[:1], names[:1], loc="upper right", fontsize=8, frameon=False)
-        fig.tight_layout()
+        fit_margins(fig)
     return fig
 
 
@@ -217,7 +235,7 @@ def trajectory_figure(result: SimulationResult, title: str):
         ax.set_ylabel(f"{axis_label(result.axes[j])} {unit(result.axes[j], '(m)', '(rad)')}")
         ax.set_aspect("equal", adjustable="datalim")
         plain_ticks(ax, 5)
-        ax.set_title(title)
+        ax.set_title(title, y=1.0)
         ax.legend(loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize=8, frameon=False)
         # the inset: around the end of the run, a box ten times the final error wide
         gap = float(np.hypot(result.x[-1, i] - result.x_d[-1, i],
@@ -236,8 +254,9 @@ def trajectory_figure(result: SimulationResult, title: str):
             inset.set_xticks([])
             inset.set_yticks([])
             inset.set_title(f"at t = {result.t[-1]:g} s: box {2 * half * 1e3:.2g} mm,\n"
-                            f"error {gap * 1e3:.2g} mm", fontsize=7)
-        fig.tight_layout()
+                            f"error {gap * 1e3:.2g} mm", fontsize=7, y=1.0)
+        # right of the axes: the legend, then the inset (from 1.05 to 1.55 axes widths)
+        fit_margins(fig, right_fraction=0.6)
     return fig
 
 
@@ -275,10 +294,11 @@ def error_norm_figure(result: SimulationResult, title: str, settle: float | None
         ax.set_xlabel("time (s)")
         ax.set_ylabel("|e| (mm; mrad)" if rot and pos else
                       ("|e| (mrad)" if rot else "|e| (mm)"))
-        ax.set_title(title)
+        ax.set_title(title, y=1.0)
         ax.legend(fontsize=8, loc="upper right", framealpha=0.9)
         plain_ticks(ax)
-        fig.tight_layout()
+        log_ticks(ax.yaxis)
+        fit_margins(fig)
     return fig
 
 
@@ -346,8 +366,11 @@ def torque_spectrum_figure(result: SimulationResult, title: str, settle: float =
                                 textcoords="offset points", xytext=(4, 4), fontsize=7)
         axes[-1, 0].set_xlabel(f"frequency (Hz), up to the Nyquist {0.5 / dt:g} Hz")
         axes[-1, 0].set_xscale("log")
+        for ax in axes.flat:
+            log_ticks(ax.yaxis)
+        log_ticks(axes[-1, 0].xaxis)
         fig.suptitle(title)
-        fig.tight_layout()
+        fit_margins(fig)
     return fig
 
 
@@ -386,7 +409,7 @@ def phase_figure(result: SimulationResult, title: str):
         for k in range(n, rows * cols):
             axes[k // cols, k % cols].set_visible(False)
         fig.suptitle(title)
-        fig.tight_layout()
+        fit_margins(fig)
     return fig
 
 
@@ -432,11 +455,14 @@ def stability_figure(traces: dict, gains: dict, axes_names: list[str] | tuple[st
                 _log_floor(axes[i, 0], np.abs(tr.delta_f[:, i]), K[i])
                 _log_floor(axes[i, 1], half_dd[:, i], A[i, i])
                 axes[i, 1].set_ylabel("(N s/m)" if lin else "(N m s/rad)")
-        axes[0, 0].set_title("(32): |Δf_i| must stay below K_i", fontsize=9)
-        axes[0, 1].set_title("(33): |dD_x,ii/dt| / 2 must stay below A_ii", fontsize=9)
+        axes[0, 0].set_title("(32): |Δf_i| must stay below K_i", fontsize=9, y=1.0)
+        axes[0, 1].set_title("(33): |dD_x,ii/dt| / 2 must stay below A_ii", fontsize=9, y=1.0)
+        for ax in axes.flat:
+            log_ticks(ax.yaxis)
         for c in range(2):
             axes[-1, c].set_xlabel("time (s)")
         # legends under the panels, off the data
+        legend_rows = 0
         for c in range(2):
             handles, labels = [], []
             for i in range(n):
@@ -444,10 +470,14 @@ def stability_figure(traces: dict, gains: dict, axes_names: list[str] | tuple[st
                     if lab not in labels:
                         handles.append(h)
                         labels.append(lab)
-            axes[-1, c].legend(handles, labels, loc="upper center", bbox_to_anchor=(0.5, -0.35),
-                               ncol=2, fontsize=7, frameon=False)
+            # under the tick labels and x label, whatever the panel's height
+            offset = transforms.offset_copy(axes[-1, c].transAxes, fig=fig,
+                                            y=-room_below_pt(axes[-1, c]), units="points")
+            axes[-1, c].legend(handles, labels, loc="upper center", bbox_to_anchor=(0.5, 0.0),
+                               bbox_transform=offset, ncol=2, fontsize=7, frameon=False)
+            legend_rows = max(legend_rows, -(-len(labels) // 2))
         fig.suptitle(title)
-        fig.tight_layout()
+        fit_margins(fig, below_pt=legend_height_pt(legend_rows, 7.0))
     return fig
 
 
@@ -533,7 +563,7 @@ def _share(keys: list[str]) -> tuple[list[str], list[str]]:
 
 def _draw_and_save(builders: dict[str, Any], keys: list[str], out: Path) -> None:
     for key in keys:
-        save(builders[key](), out / f"{key}.png")
+        save(builders[key](), out / f"{key}.png", crop=False)
 
 
 def write_run_figures(result: SimulationResult, name: str, out_dir: str | Path,

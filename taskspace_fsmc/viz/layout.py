@@ -1,0 +1,194 @@
+"""Margins of a grid of axes from the figure's own structure, without drawing it first.
+
+``Figure.tight_layout`` finds the margins by drawing every tick label and measuring it, and
+the PNG is then drawn a second time: half of a run figure's cost. Here the margins come from
+what each axes will show (its labels, titles, and the tick labels its locator and formatter
+give in its view limits) with the text widths estimated from DejaVu Sans' advance widths
+(matplotlib's default font), rounded up, so the figure is drawn once. Tick labels use the
+text as it will be drawn; nothing is measured on a renderer.
+
+:class:`PowerOfTen` labels log axes "10⁻³" with Unicode superscripts: the same text as
+matplotlib's default, without its mathtext parser (a tenth of a second per figure).
+"""
+
+from __future__ import annotations
+
+import math
+
+import matplotlib
+import numpy as np
+from matplotlib.figure import Figure
+from matplotlib.font_manager import FontProperties
+from matplotlib.ticker import Formatter, LogLocator, NullLocator
+
+#: DejaVu Sans advance widths in em, rounded up; other characters by their class below
+_ADVANCE = {**dict.fromkeys("0123456789", 0.66), ".": 0.33, ",": 0.33, " ": 0.33,
+            "-": 0.38, "−": 0.85, "×": 0.85, "±": 0.85, "|": 0.35, "(": 0.40, ")": 0.40,
+            **dict.fromkeys("⁰¹²³⁴⁵⁶⁷⁸⁹⁻", 0.42), **dict.fromkeys("mwMW", 1.0)}
+_LOWER, _UPPER, _OTHER = 0.64, 0.78, 0.72
+_SLACK_PT = 2.0  # per text: the drawn box rounds out to whole pixels
+_LINE = 1.2  # matplotlib's line spacing
+_PAD_PT = 4.0  # around the figure and between panels, as tight_layout's default (1.08 em)
+_SUPERSCRIPT = str.maketrans("0123456789-", "⁰¹²³⁴⁵⁶⁷⁸⁹⁻")
+
+
+def text_width_pt(text: str, size: float) -> float:
+    """Width (points) of ``text`` at ``size`` points: its widest line."""
+    def advance(ch: str) -> float:
+        if ch in _ADVANCE:
+            return _ADVANCE[ch]
+        return _LOWER if ch.islower() else _UPPER if ch.isupper() else _OTHER
+
+    widest = max(sum(advance(ch) for ch in line) for line in text.split("\n"))
+    return widest * size + _SLACK_PT
+
+
+def text_height_pt(text: str, size: float) -> float:
+    """Height (points) of ``text`` at ``size`` points: its lines at matplotlib's spacing."""
+    return (text.count("\n") + 1) * size * _LINE if text else 0.0
+
+
+class PowerOfTen(Formatter):
+    """Log-axis tick labels: "10⁻³" at decades, "2×10⁻³" elsewhere; with ``minor``, labels
+    only when the axis spans under two decades (else the decades say enough)."""
+
+    def __init__(self, minor: bool = False):
+        self.minor = minor
+
+    def __call__(self, x: float, pos: int | None = None) -> str:
+        if not x > 0 or not math.isfinite(x):
+            return ""
+        if self.minor and self.axis is not None:
+            low, high = sorted(self.axis.get_view_interval())
+            if low > 0 and high / low >= 100.0:
+                return ""
+        exponent = math.floor(math.log10(x) + 1e-9)
+        mantissa = x / 10.0 ** exponent
+        power = f"10{str(exponent).translate(_SUPERSCRIPT)}"
+        return power if abs(mantissa - 1.0) < 1e-6 else f"{mantissa:.2g}×{power}"
+
+
+def log_ticks(axis) -> None:
+    """Decades as major ticks, 2 and 5 as minor ones (labelled on a short axis), in
+    :class:`PowerOfTen`; the default eight minor ticks a decade cost more than they say."""
+    axis.set_major_locator(LogLocator(base=10.0, numticks=7))
+    axis.set_major_formatter(PowerOfTen())
+    low, high = sorted(axis.get_view_interval())
+    if low > 0 and high / low > 1e6:  # many decades: minor ticks would be a solid comb
+        axis.set_minor_locator(NullLocator())
+    else:
+        axis.set_minor_locator(LogLocator(base=10.0, subs=(2.0, 5.0), numticks=12))
+    axis.set_minor_formatter(PowerOfTen(minor=True))
+
+
+def _tick_labels(axis) -> list[str]:
+    """The tick labels ``axis`` will draw in its view limits (major and minor)."""
+    low, high = sorted(axis.get_view_interval())
+    labels: list[str] = []
+    for ticker in (axis.major, axis.minor):
+        locs = [v for v in ticker.locator() if low - 1e-12 * abs(low) <= v <= high +
+                1e-12 * abs(high)]
+        if locs:
+            ticker.formatter.set_locs(locs)
+            labels += [ticker.formatter(v, k) for k, v in enumerate(locs)]
+    return [text for text in labels if text]
+
+
+def _ticks_extent_pt(axis, label_side: str, across: bool) -> tuple[float, float]:
+    """Room (points) the tick labels of ``axis`` take off its axes: their width beside a y
+    axis (``across`` False) or their height under an x axis, with the tick and its pad; and
+    how far past the axes' end the end labels (centred on their tick) can reach."""
+    if not axis.get_tick_params().get(label_side, True):
+        return 0.0, 0.0
+    labels = _tick_labels(axis)
+    if not labels:
+        return 0.0, 0.0
+    rc = matplotlib.rcParams
+    if axis.axis_name == "x":
+        size_rc, tick = rc["xtick.labelsize"], rc["xtick.major.size"] + rc["xtick.major.pad"]
+    else:
+        size_rc, tick = rc["ytick.labelsize"], rc["ytick.major.size"] + rc["ytick.major.pad"]
+    size = FontProperties(size=size_rc).get_size_in_points()
+    tick = float(tick)
+    widest = max(text_width_pt(text, size) for text in labels)
+    if across:
+        return tick + size * _LINE, widest / 2
+    return tick + widest, size * _LINE / 2
+
+
+def _titles_pt(ax) -> float:
+    """Room (points) above ``ax`` for its titles (centre, left, right)."""
+    room = 0.0
+    for title in (ax.title, getattr(ax, "_left_title", None), getattr(ax, "_right_title",
+                                                                        None)):
+        if title is not None and title.get_text():
+            room = max(room, text_height_pt(title.get_text(), title.get_fontsize())
+                       + float(matplotlib.rcParams["axes.titlepad"]))
+    return room
+
+
+def _extents_pt(ax) -> tuple[float, float, float, float]:
+    """(left, right, bottom, top) room in points that ``ax``'s labels and titles take."""
+    ylabel, xlabel = ax.yaxis.label, ax.xaxis.label
+    left, over_top = _ticks_extent_pt(ax.yaxis, "labelleft", across=False)
+    if ylabel.get_text():
+        left += text_height_pt(ylabel.get_text(), ylabel.get_fontsize()) + ax.yaxis.labelpad
+    bottom, over_right = _ticks_extent_pt(ax.xaxis, "labelbottom", across=True)
+    if xlabel.get_text():
+        bottom += text_height_pt(xlabel.get_text(), xlabel.get_fontsize()) + ax.xaxis.labelpad
+    return left, over_right, bottom, max(_titles_pt(ax), over_top)
+
+
+def room_below_pt(ax) -> float:
+    """Room (points) under ``ax`` that its x tick labels and x label take."""
+    return _extents_pt(ax)[2]
+
+
+def legend_height_pt(rows: int, size: float) -> float:
+    """Height (points) of a frameless legend of ``rows`` rows of ``size``-point text, with
+    matplotlib's default spacing (0.5 em between rows, 0.4 em border)."""
+    return rows * size * (_LINE + 0.5) + 0.8 * size if rows else 0.0
+
+
+def fit_margins(fig: Figure, below_pt: float = 0.0, right_in: float = 0.0,
+                right_fraction: float = 0.0) -> None:
+    """Set ``fig``'s subplot margins and gaps so that every grid axes' labels, tick labels
+    and titles, and the suptitle, fit: tight_layout's result without drawing.
+
+    ``below_pt``: extra room under the bottom row (a legend there); ``right_in`` and
+    ``right_fraction``: room right of the last column, in inches plus a fraction of its width
+    (a legend or inset outside the axes).
+    """
+    specs = [(ax, spec) for ax in fig.axes if ax.get_visible()
+             and (spec := ax.get_subplotspec()) is not None]
+    if not specs:
+        return
+    nrows, ncols = specs[0][1].get_gridspec().get_geometry()
+    left_col, right_col = np.zeros(ncols), np.zeros(ncols)
+    bottom_row, top_row = np.zeros(nrows), np.zeros(nrows)
+    for ax, spec in specs:
+        left, right, bottom, top = _extents_pt(ax)
+        c, r = spec.colspan.start, spec.rowspan.start
+        left_col[c] = max(left_col[c], left)
+        right_col[spec.colspan.stop - 1] = max(right_col[spec.colspan.stop - 1], right)
+        bottom_row[spec.rowspan.stop - 1] = max(bottom_row[spec.rowspan.stop - 1], bottom)
+        top_row[r] = max(top_row[r], top)
+    width_pt, height_pt = fig.get_size_inches() * 72.0
+    suptitle = fig.get_suptitle()
+    size = FontProperties(size=matplotlib.rcParams["figure.titlesize"]).get_size_in_points()
+    head = text_height_pt(suptitle, size) + _PAD_PT if suptitle else 0.0
+    left = left_col[0] + _PAD_PT
+    top = head + top_row[0] + _PAD_PT
+    bottom = bottom_row[-1] + below_pt + _PAD_PT
+    gap_w = float(max(right_col[:-1] + left_col[1:], default=0.0)) + 2 * _PAD_PT
+    gap_h = float(max(bottom_row[:-1] + top_row[1:], default=0.0)) + 2 * _PAD_PT
+    # the columns' width w: left + ncols w + (ncols - 1) gap + right_fraction w + right = W
+    right = right_in * 72.0 + _PAD_PT + (right_col[-1] if right_fraction == 0 else 0.0)
+    column = (width_pt - left - right - (ncols - 1) * gap_w) / (ncols + right_fraction)
+    row = (height_pt - top - bottom - (nrows - 1) * gap_h) / nrows
+    if column <= 0 or row <= 0:  # labels larger than the page: leave matplotlib's margins
+        return
+    fig.subplots_adjust(left=left / width_pt,
+                        right=(left + ncols * column + (ncols - 1) * gap_w) / width_pt,
+                        bottom=bottom / height_pt, top=1.0 - top / height_pt,
+                        wspace=gap_w / column, hspace=gap_h / row)
