@@ -200,3 +200,23 @@ def test_figures_drawn_in_two_processes_are_those_drawn_in_one(two_link_smc, tmp
         assert one[key].read_bytes() == two[key].read_bytes(), key
     assert (tmp_path / "one" / "figures.md").read_text() == \
         (tmp_path / "two" / "figures.md").read_text()
+
+
+def test_spectrum_finds_a_sinusoid_at_its_frequency_and_amplitude():
+    """The zero-padded FFT keeps the amplitude: 3 N m at 40 Hz reads 3 N m within the Hann
+    window's scalloping loss (at most 15 %, between two bins), 40 Hz within two bins."""
+    from types import SimpleNamespace
+
+    dt = 1e-3
+    t = np.arange(59_001) * dt  # 59,001 = 3 x 71 x 277 samples: padded to 59,049
+    u = np.stack([3.0 * np.sin(2 * np.pi * 40.0 * t), 0.5 * np.cos(2 * np.pi * 0.25 * t)],
+                 axis=1)
+    run = SimpleNamespace(t=t, u=u, settings=SimpleNamespace(dt_s=dt))
+    fig = F.torque_spectrum_figure(run, "sinusoids", settle=0.0)
+    curve = fig.axes[0].get_lines()[0]
+    f, amp = curve.get_xdata(), curve.get_ydata()
+    k = int(np.argmax(amp))
+    assert abs(f[k] - 40.0) <= 2 / (len(t) * dt)
+    assert 0.85 * 3.0 <= amp[k] <= 3.0 * 1.001
+    (marker,) = [line for line in fig.axes[0].get_lines() if line.get_marker() == "v"]
+    assert marker.get_xdata()[0] == pytest.approx(40.0, abs=0.05)

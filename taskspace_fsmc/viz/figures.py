@@ -333,6 +333,22 @@ def joint_figure(result: SimulationResult, title: str, model=None):
                            limit_name="position", limit_unit="rad")
 
 
+def _fast_fft_length(n: int) -> int:
+    """The least length >= n whose only prime factors are 2, 3 and 5."""
+    best = 1 << max(n - 1, 0).bit_length()
+    power5 = 1
+    while power5 < best:
+        power35 = power5
+        while power35 < best:
+            length = power35
+            while length < n:
+                length *= 2
+            best = min(best, length)
+            power35 *= 3
+        power5 *= 5
+    return best
+
+
 def torque_spectrum_figure(result: SimulationResult, title: str, settle: float = 0.0,
                            model=None):
     """Amplitude spectrum (N m, log) of each joint torque for t >= settle."""
@@ -349,10 +365,14 @@ def torque_spectrum_figure(result: SimulationResult, title: str, settle: float =
                             ha="center", transform=axes[0, 0].transAxes)
         else:
             window = np.hanning(len(u))
-            freqs = np.fft.rfftfreq(len(u), dt)
+            # zero-padded to a length of small prime factors: the same spectrum on a grid a
+            # little finer, in a fraction of the time (59,001 = 3 x 71 x 277 samples is slow)
+            length = _fast_fft_length(len(u))
+            freqs = np.fft.rfftfreq(length, dt)
+            spectra = 2 * np.abs(np.fft.rfft((u - u.mean(axis=0)) * window[:, None], n=length,
+                                             axis=0)) / window.sum()
             for j in range(n):
-                x = (u[:, j] - u[:, j].mean()) * window
-                amp = 2 * np.abs(np.fft.rfft(x)) / window.sum()
+                amp = spectra[:, j]
                 ax = axes[j, 0]
                 ax.semilogy(*decimated(freqs[1:], np.maximum(amp[1:], 1e-12),
                                        pixel_columns(fig), log=True),
@@ -368,7 +388,8 @@ def torque_spectrum_figure(result: SimulationResult, title: str, settle: float =
         axes[-1, 0].set_xscale("log")
         for ax in axes.flat:
             log_ticks(ax.yaxis)
-        log_ticks(axes[-1, 0].xaxis)
+        # the shared frequency axis: decades only (the peaks are annotated with their Hz)
+        log_ticks(axes[-1, 0].xaxis, minor=False)
         fig.suptitle(title)
         fit_margins(fig)
     return fig
@@ -543,21 +564,30 @@ def run_figures(result: SimulationResult, name: str, settle: float, model=None,
     return {key: build() for key, build in builders.items()}
 
 
-#: relative time to draw and save each figure (a 60 s run; matplotlib's ticks, text and
-#: layout dominate), to share them between two processes
-_DRAW_COST = {"stability": 3.0, "torque_spectrum": 1.3, "errors": 1.0, "sliding": 1.0,
-              "error_norm": 0.9, "torques": 0.7, "joints": 0.7, "trajectory": 0.6,
-              "phase": 0.5, "disturbance": 0.45}
+#: CPU seconds to draw and save each figure of a 60 s run, as (figure, per task axis, per
+#: joint): per panel, matplotlib's axes, ticks and text cost about the same whatever the run
+#: (measured on two_link and panda, best of 3), to share the figures between two processes
+_DRAW_COST = {"trajectory": (0.25, 0.0, 0.0), "error_norm": (0.25, 0.0, 0.0),
+              "errors": (0.1, 0.22, 0.0), "sliding": (0.1, 0.2, 0.0),
+              "torques": (0.1, 0.0, 0.09), "joints": (0.1, 0.0, 0.09),
+              "torque_spectrum": (0.1, 0.0, 0.12), "disturbance": (0.1, 0.09, 0.0),
+              "phase": (0.1, 0.11, 0.0), "stability": (0.1, 0.3, 0.0)}
 
 
-def _share(keys: list[str]) -> tuple[list[str], list[str]]:
+def _draw_cost(key: str, n_axes: int, n_joints: int) -> float:
+    """The expected cost of figure ``key`` (see :data:`_DRAW_COST`; 0.5 if not listed)."""
+    base, per_axis, per_joint = _DRAW_COST.get(key, (0.5, 0.0, 0.0))
+    return base + per_axis * n_axes + per_joint * n_joints
+
+
+def _share(keys: list[str], n_axes: int, n_joints: int) -> tuple[list[str], list[str]]:
     """Two lists of keys of about equal drawing cost (largest first, to the lighter one)."""
     groups: tuple[list[str], list[str]] = ([], [])
     load = [0.0, 0.0]
-    for key in sorted(keys, key=lambda k: -_DRAW_COST.get(k, 1.0)):
+    for key in sorted(keys, key=lambda k: -_draw_cost(k, n_axes, n_joints)):
         i = int(load[1] < load[0])
         groups[i].append(key)
-        load[i] += _DRAW_COST.get(key, 1.0)
+        load[i] += _draw_cost(key, n_axes, n_joints)
     return groups
 
 
@@ -587,7 +617,8 @@ def write_run_figures(result: SimulationResult, name: str, out_dir: str | Path,
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else 1
     child = None
     if parallel and cores > 1 and len(mine) > 1 and "fork" in mp.get_all_start_methods():
-        theirs, mine = _share(mine)  # the child takes the heavier half: this one has more
+        # the child takes the heavier half: this one has more to do
+        theirs, mine = _share(mine, len(result.axes), np.shape(result.u)[1])
         child = mp.get_context("fork").Process(target=_draw_and_save,
                                                args=(builders, theirs, out), daemon=True)
         child.start()

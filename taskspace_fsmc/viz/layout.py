@@ -68,13 +68,14 @@ class PowerOfTen(Formatter):
         return power if abs(mantissa - 1.0) < 1e-6 else f"{mantissa:.2g}×{power}"
 
 
-def log_ticks(axis) -> None:
+def log_ticks(axis, minor: bool = True) -> None:
     """Decades as major ticks, 2 and 5 as minor ones (labelled on a short axis), in
-    :class:`PowerOfTen`; the default eight minor ticks a decade cost more than they say."""
+    :class:`PowerOfTen`; the default eight minor ticks a decade cost more than they say.
+    ``minor`` False: none (an axis shared by many panels, whose values are annotated)."""
     axis.set_major_locator(LogLocator(base=10.0, numticks=7))
     axis.set_major_formatter(PowerOfTen())
     low, high = sorted(axis.get_view_interval())
-    if low > 0 and high / low > 1e6:  # many decades: minor ticks would be a solid comb
+    if not minor or (low > 0 and high / low > 1e6):  # many decades: a solid comb
         axis.set_minor_locator(NullLocator())
     else:
         axis.set_minor_locator(LogLocator(base=10.0, subs=(2.0, 5.0), numticks=12))
