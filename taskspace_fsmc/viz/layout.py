@@ -175,9 +175,12 @@ def fit_margins(fig: Figure, below_pt: float = 0.0, right_in: float = 0.0,
         bottom_row[spec.rowspan.stop - 1] = max(bottom_row[spec.rowspan.stop - 1], bottom)
         top_row[r] = max(top_row[r], top)
     width_pt, height_pt = fig.get_size_inches() * 72.0
-    suptitle = fig.get_suptitle()
-    size = FontProperties(size=matplotlib.rcParams["figure.titlesize"]).get_size_in_points()
-    head = text_height_pt(suptitle, size) + _PAD_PT if suptitle else 0.0
+    head = 0.0
+    title = getattr(fig, "_suptitle", None)  # the suptitle's Text (get_suptitle: its text)
+    if title is not None and title.get_text():
+        title.set_y(1.0 - _PAD_PT / height_pt)  # at the page's top (not 2 % under it)
+        title.set_verticalalignment("top")
+        head = text_height_pt(title.get_text(), title.get_fontsize()) + _PAD_PT
     left = left_col[0] + _PAD_PT
     top = head + top_row[0] + _PAD_PT
     bottom = bottom_row[-1] + below_pt + _PAD_PT
