@@ -220,3 +220,28 @@ def test_spectrum_finds_a_sinusoid_at_its_frequency_and_amplitude():
     assert 0.85 * 3.0 <= amp[k] <= 3.0 * 1.001
     (marker,) = [line for line in fig.axes[0].get_lines() if line.get_marker() == "v"]
     assert marker.get_xdata()[0] == pytest.approx(40.0, abs=0.05)
+
+
+def test_a_figure_the_forked_process_claimed_and_did_not_draw_is_drawn_here(two_link_smc,
+                                                                              tmp_path,
+                                                                              monkeypatch):
+    """The child claims the heaviest figure and dies: this process draws it after all."""
+    import os
+
+    if len(os.sched_getaffinity(0)) < 2:
+        pytest.skip("one core: write_run_figures draws everything in this process")
+    result, model = two_link_smc.result, two_link_smc.plant
+    real = F._draw_claimed
+
+    def child_dies_after_claiming(builders, order, claims, me, out):
+        if me == F._CHILD:
+            with claims.get_lock():
+                claims[0] = F._CHILD
+            os._exit(3)
+        real(builders, order, claims, me, out)
+
+    monkeypatch.setattr(F, "_draw_claimed", child_dies_after_claiming)
+    paths = F.write_run_figures(result, "two_link", tmp_path, 0.5, model=model)
+    assert len(paths) == 10
+    for key, path in paths.items():
+        assert matplotlib.image.imread(path).shape[0] > 300, key

@@ -566,12 +566,13 @@ def run_figures(result: SimulationResult, name: str, settle: float, model=None,
 
 #: CPU seconds to draw and save each figure of a 60 s run, as (figure, per task axis, per
 #: joint): per panel, matplotlib's axes, ticks and text cost about the same whatever the run
-#: (measured on two_link and panda, best of 3), to share the figures between two processes
+#: (measured on two_link and panda, best of 3); the heaviest are drawn first
 _DRAW_COST = {"trajectory": (0.25, 0.0, 0.0), "error_norm": (0.25, 0.0, 0.0),
               "errors": (0.1, 0.22, 0.0), "sliding": (0.1, 0.2, 0.0),
               "torques": (0.1, 0.0, 0.09), "joints": (0.1, 0.0, 0.09),
               "torque_spectrum": (0.1, 0.0, 0.12), "disturbance": (0.1, 0.09, 0.0),
               "phase": (0.1, 0.11, 0.0), "stability": (0.1, 0.3, 0.0)}
+_UNCLAIMED, _PARENT, _CHILD = 0, 1, 2
 
 
 def _draw_cost(key: str, n_axes: int, n_joints: int) -> float:
@@ -580,20 +581,23 @@ def _draw_cost(key: str, n_axes: int, n_joints: int) -> float:
     return base + per_axis * n_axes + per_joint * n_joints
 
 
-def _share(keys: list[str], n_axes: int, n_joints: int) -> tuple[list[str], list[str]]:
-    """Two lists of keys of about equal drawing cost (largest first, to the lighter one)."""
-    groups: tuple[list[str], list[str]] = ([], [])
-    load = [0.0, 0.0]
-    for key in sorted(keys, key=lambda k: -_draw_cost(k, n_axes, n_joints)):
-        i = int(load[1] < load[0])
-        groups[i].append(key)
-        load[i] += _draw_cost(key, n_axes, n_joints)
-    return groups
-
-
 def _draw_and_save(builders: dict[str, Any], keys: list[str], out: Path) -> None:
     for key in keys:
         save(builders[key](), out / f"{key}.png", crop=False)
+
+
+def _draw_claimed(builders: dict[str, Any], order: list[str], claims, me: int,
+                  out: Path) -> None:
+    """Draw the figures of ``order`` that no process has claimed yet, claiming each in turn
+    (``claims``: a shared array, one flag per key): two processes share the work whatever
+    else each has to do and however the machine's other load slows either."""
+    while True:
+        with claims.get_lock():
+            free = next((i for i, c in enumerate(claims) if c == _UNCLAIMED), None)
+            if free is None:
+                return
+            claims[free] = me
+        _draw_and_save(builders, [order[free]], out)
 
 
 def write_run_figures(result: SimulationResult, name: str, out_dir: str | Path,
@@ -602,35 +606,40 @@ def write_run_figures(result: SimulationResult, name: str, out_dir: str | Path,
     """Write the figures of one run as PNGs, and figures.md: each with its caption.
 
     Returns {key: path}. See :func:`run_figures` for ``model`` and ``trace``. With
-    ``parallel`` (default) and two or more cores, a forked process draws about half of the
-    figures while this one draws the rest (matplotlib holds the GIL, so threads would not
-    help); where fork is not available, or the child fails, this process draws them all.
-    ``alongside``: a function of no arguments (other output of the command, e.g. writing
-    the time series) run in this process while the forked one draws, else before drawing.
+    ``parallel`` (default) and two or more cores, a forked process and this one draw the
+    figures, heaviest first, each taking the next one not yet taken (matplotlib holds the
+    GIL, so threads would not help); where fork is not available, or the child fails, this
+    process draws the child's too. ``alongside``: a function of no arguments (other output
+    of the command, e.g. writing the time series) run in this process while the forked one
+    draws, else before drawing.
     """
     import multiprocessing as mp
     import os
 
     out = Path(out_dir)
     builders = figure_builders(result, name, settle, model, trace)
-    mine, theirs = list(builders), list[str]()
+    order = sorted(builders, key=lambda k: -_draw_cost(k, len(result.axes),
+                                                       np.shape(result.u)[1]))
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else 1
-    child = None
-    if parallel and cores > 1 and len(mine) > 1 and "fork" in mp.get_all_start_methods():
-        # the child takes the heavier half: this one has more to do
-        theirs, mine = _share(mine, len(result.axes), np.shape(result.u)[1])
-        child = mp.get_context("fork").Process(target=_draw_and_save,
-                                               args=(builders, theirs, out), daemon=True)
-        child.start()
-    try:
+    if not (parallel and cores > 1 and len(order) > 1 and "fork" in mp.get_all_start_methods()):
         if alongside is not None:
             alongside()
-        _draw_and_save(builders, mine, out)
-    finally:
-        if child is not None:
+        _draw_and_save(builders, order, out)
+    else:
+        context = mp.get_context("fork")
+        claims = context.Array("b", len(order))  # zeros: _UNCLAIMED
+        child = context.Process(target=_draw_claimed, args=(builders, order, claims, _CHILD,
+                                                            out), daemon=True)
+        child.start()
+        try:
+            if alongside is not None:
+                alongside()
+            _draw_claimed(builders, order, claims, _PARENT, out)
+        finally:
             child.join()
-    if child is not None and child.exitcode != 0:  # drawn here: a real error is raised here
-        _draw_and_save(builders, theirs, out)
+        if child.exitcode != 0:  # drawn here: a real error is raised here
+            _draw_and_save(builders, [k for i, k in enumerate(order)
+                                      if claims[i] == _CHILD], out)
     lines = [f"# Figures of {name}", ""]
     for key in builders:
         lines += [f"![{key}]({key}.png)", "", f"*{key}.png*: {CAPTIONS[key]}", ""]
