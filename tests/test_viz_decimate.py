@@ -78,3 +78,39 @@ def test_a_long_figure_spans_the_data_of_every_sample():
             assert len(y) <= 2 * columns + 2
             assert (y.min(), y.max()) == (values[mask, r].min(), values[mask, r].max())
             assert (line.get_xdata()[0], line.get_xdata()[-1]) == (t[mask][0], t[mask][-1])
+
+
+def _envelope_by_loop(x, y, columns):
+    """The envelope one column at a time: first index of the minimum, last of the maximum."""
+    span = x[-1] - x[0]
+    column = np.minimum(((x - x[0]) / span * columns).astype(int), columns - 1)
+    keep = {0, len(x) - 1}
+    for c in np.unique(column):
+        inside = np.flatnonzero(column == c)
+        values = y[inside]
+        numbers = inside[~np.isnan(values)]
+        keep.add(int(numbers[np.argmin(y[numbers])]) if numbers.size else int(inside[0]))
+        nan = inside[np.isnan(values)]
+        keep.add(int(nan[-1]) if nan.size else
+                 int(inside[np.flatnonzero(values == values.max())[-1]]))
+    return np.array(sorted(keep))
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_ties_and_nan_pick_the_samples_a_column_by_column_scan_picks(seed):
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(500, 4_000))
+    x = np.round(np.sort(rng.uniform(0.0, 10.0, n)), 2)  # repeated abscissae too
+    y = rng.integers(-2, 3, n).astype(float)  # many ties
+    y[rng.integers(0, n, 4)] = np.nan
+    y[: n // 10] = np.nan  # whole columns of NaN
+    columns = int(rng.integers(20, 200))
+    np.testing.assert_array_equal(envelope_indices(x, y, columns), _envelope_by_loop(x, y,
+                                                                                     columns))
+
+
+def test_an_abscissa_that_goes_back_is_refused():
+    x = np.arange(100.0)
+    x[50] = 10.0
+    with pytest.raises(InvalidParameterError, match="non-decreasing"):
+        envelope_indices(x, x, 10)

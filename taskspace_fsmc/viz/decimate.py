@@ -19,15 +19,16 @@ def envelope_indices(x: np.ndarray, y: np.ndarray, columns: int, log: bool = Fal
     """Indices of the samples to draw: per column of x, those holding y's min and max.
 
     Args:
-        x: increasing abscissa (time, or frequency with ``log``), shape (N,).
+        x: non-decreasing abscissa (time, or frequency with ``log``), shape (N,).
         y: the values, shape (N,).
         columns: pixel columns the x range spans (or more: finer columns keep more).
         log: the x axis is logarithmic (x > 0): columns are equal in log x.
 
     Returns:
         Sorted indices into x and y: the first and last sample and, in every column, the
-        sample of its minimum and the one of its maximum (NaN counts as a maximum). A series
-        of at most 2 * columns samples is returned whole.
+        first sample of its minimum and the last one of its maximum (NaN counts as a
+        maximum). A series of at most 2 * columns samples is returned whole. O(N): each
+        column is a run of consecutive samples.
     """
     x, y = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
     if x.ndim != 1 or y.shape != x.shape:
@@ -40,14 +41,22 @@ def envelope_indices(x: np.ndarray, y: np.ndarray, columns: int, log: bool = Fal
     if log and not np.all(x > 0):
         raise InvalidParameterError("a logarithmic x axis needs x > 0")
     u = np.log10(x) if log else x
+    if np.any(np.diff(u) < 0):
+        raise InvalidParameterError("x must be non-decreasing (time, or frequency)")
     span = u[-1] - u[0]
     column = (np.zeros(n, dtype=np.int64) if not span > 0
               else np.minimum(((u - u[0]) / span * columns).astype(np.int64), columns - 1))
-    order = np.lexsort((y, column))  # by column, then by value within it
-    ends = np.flatnonzero(np.diff(column[order])) + 1
-    first = np.concatenate(([0], ends))  # per column: position of its minimum in `order`
-    last = np.concatenate((ends - 1, [n - 1]))  # and of its maximum
-    keep = np.concatenate((order[first], order[last], [0, n - 1]))
+    # x is sorted, so each column is one run of samples: reduce each run in O(n)
+    starts = np.concatenate(([0], np.flatnonzero(np.diff(column)) + 1))
+    run = np.repeat(np.arange(len(starts)), np.diff(np.append(starts, n)))
+    index = np.arange(n)
+    low = np.fmin.reduceat(y, starts)[run]  # NaN skipped: it is never the minimum
+    high = np.maximum.reduceat(y, starts)[run]  # NaN propagates: it counts as the maximum
+    is_high = (y == high) | (np.isnan(high) & np.isnan(y))
+    first_low = np.minimum.reduceat(np.where(y == low, index, n), starts)
+    first_low = np.where(first_low < n, first_low, starts)  # a column of NaN only
+    last_high = np.maximum.reduceat(np.where(is_high, index, -1), starts)
+    keep = np.concatenate((first_low, last_high, [0, n - 1]))
     return np.unique(keep)
 
 
