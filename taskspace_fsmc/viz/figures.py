@@ -18,7 +18,10 @@ Conventions, the same in every figure:
 - :data:`CAPTIONS` says, per figure, what to look at;
 - curves against time (and the spectrum against frequency) are drawn through their min/max
   envelope per pixel column (:mod:`taskspace_fsmc.viz.decimate`): the same picture as every
-  sample, so a 60 s run draws about as fast as a 6 s one.
+  sample, so a 60 s run draws about as fast as a 6 s one;
+- the run figures are laid out by :func:`taskspace_fsmc.viz.layout.fit_margins` from what
+  they show, without a layout pass that draws them, and drawn once when saved; log axes are
+  labelled 10⁻³ in plain Unicode (:class:`taskspace_fsmc.viz.layout.PowerOfTen`).
 """
 
 from __future__ import annotations
@@ -127,10 +130,12 @@ def save(fig: Figure, path: Path, crop: bool = True) -> Path:
         canvas = FigureCanvasAgg(fig)  # its own canvas: no backend is chosen or changed
         canvas.draw()
         rgba = np.asarray(canvas.buffer_rgba())
-        # an opaque page loses nothing as RGB, and encodes in a third of the time
-        opaque = bool(np.all(rgba[..., 3] == 255))
-        image = PIL.Image.fromarray(np.ascontiguousarray(rgba[..., :3]) if opaque else rgba)
-        image.save(buf, format="png", compress_level=3)
+        image = PIL.Image.fromarray(rgba)  # (h, w, 4) uint8: RGBA
+        # an opaque page loses nothing as RGB, and encodes in a third of the time; zlib
+        # level 1: 60 % of level 3's time for a PNG 5 % larger
+        if bool(np.all(rgba[..., 3] == 255)):
+            image = image.convert("RGB")
+        image.save(buf, format="png", compress_level=1)
     return atomic_write_bytes(path, buf.getvalue())
 
 
