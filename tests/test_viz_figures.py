@@ -140,7 +140,7 @@ def test_limits_are_drawn_when_the_run_comes_near_them(two_link_smc):
 
 def test_spectrum_marks_the_chattering_peak(two_link_smc):
     fig = F.torque_spectrum_figure(two_link_smc.result, "SMC", 0.5, two_link_smc.plant)
-    _drawn(fig)
+    assert_on_page(fig)  # the note of a peak near the Nyquist frequency too
     for ax in fig.axes:
         (marker,) = [line for line in ax.get_lines() if line.get_marker() == "v"]
         assert marker.get_xdata()[0] > 10.0  # Hz: the switching, not the 0.25 Hz circle
@@ -245,3 +245,11 @@ def test_a_figure_the_forked_process_claimed_and_did_not_draw_is_drawn_here(two_
     assert len(paths) == 10
     for key, path in paths.items():
         assert matplotlib.image.imread(path).shape[0] > 300, key
+
+
+def test_every_figure_of_a_chattering_run_stays_on_its_page(two_link_smc):
+    """SMC's switching puts the spectrum's peak at the Nyquist frequency and fills bands:
+    the notes, legends and labels must still be on the page (it is not cropped)."""
+    figures = F.run_figures(two_link_smc.result, "two_link", 0.5, two_link_smc.plant)
+    for fig in figures.values():
+        assert_on_page(fig)

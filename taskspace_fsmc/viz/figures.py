@@ -387,8 +387,13 @@ def torque_spectrum_figure(result: SimulationResult, title: str, settle: float =
                 if np.any(high[1:]):
                     k = int(np.argmax(np.where(high, amp, -1.0)))
                     ax.plot(freqs[k], amp[k], "v", color="C3", ms=5)
+                    # in the right third of the (log) axis the note goes left of the
+                    # marker: right of a peak near the Nyquist frequency it leaves the page
+                    span = np.log10(freqs[-1] / freqs[1])
+                    left = np.log10(freqs[k] / freqs[1]) > 0.67 * span
                     ax.annotate(f"{freqs[k]:.0f} Hz: {amp[k]:.2g} N m", (freqs[k], amp[k]),
-                                textcoords="offset points", xytext=(4, 4), fontsize=7)
+                                textcoords="offset points", xytext=(-4, 4) if left else (4, 4),
+                                ha="right" if left else "left", fontsize=7)
         axes[-1, 0].set_xlabel(f"frequency (Hz), up to the Nyquist {0.5 / dt:g} Hz")
         axes[-1, 0].set_xscale("log")
         for ax in axes.flat:
