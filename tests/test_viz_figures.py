@@ -12,6 +12,7 @@ from dataclasses import replace
 import matplotlib.image
 import numpy as np
 import pytest
+from figure_checks import assert_on_page
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 
 import taskspace_fsmc as tf
@@ -65,6 +66,7 @@ def test_every_run_figure_names_axes_and_units(ur5, tmp_path):
     assert set(figures) <= set(F.CAPTIONS)
     for key, fig in figures.items():
         _check_labels_and_ticks(fig, key)
+        assert_on_page(fig)  # laid out without drawing (fit_margins), nothing falls off
     # errors: mm, world axis names, and the zoom column has its own y label
     err = figures["errors"].axes
     assert [ax.get_ylabel() for ax in err[::2]] == [f"e world {a}\n(mm)" for a in "xyz"]
@@ -138,7 +140,7 @@ def test_limits_are_drawn_when_the_run_comes_near_them(two_link_smc):
 
 def test_spectrum_marks_the_chattering_peak(two_link_smc):
     fig = F.torque_spectrum_figure(two_link_smc.result, "SMC", 0.5, two_link_smc.plant)
-    _drawn(fig)
+    assert_on_page(fig)  # the note of a peak near the Nyquist frequency too
     for ax in fig.axes:
         (marker,) = [line for line in ax.get_lines() if line.get_marker() == "v"]
         assert marker.get_xdata()[0] > 10.0  # Hz: the switching, not the 0.25 Hz circle
@@ -198,3 +200,56 @@ def test_figures_drawn_in_two_processes_are_those_drawn_in_one(two_link_smc, tmp
         assert one[key].read_bytes() == two[key].read_bytes(), key
     assert (tmp_path / "one" / "figures.md").read_text() == \
         (tmp_path / "two" / "figures.md").read_text()
+
+
+def test_spectrum_finds_a_sinusoid_at_its_frequency_and_amplitude():
+    """The zero-padded FFT keeps the amplitude: 3 N m at 40 Hz reads 3 N m within the Hann
+    window's scalloping loss (at most 15 %, between two bins), 40 Hz within two bins."""
+    from types import SimpleNamespace
+
+    dt = 1e-3
+    t = np.arange(59_001) * dt  # 59,001 = 3 x 71 x 277 samples: padded to 59,049
+    u = np.stack([3.0 * np.sin(2 * np.pi * 40.0 * t), 0.5 * np.cos(2 * np.pi * 0.25 * t)],
+                 axis=1)
+    run = SimpleNamespace(t=t, u=u, settings=SimpleNamespace(dt_s=dt))
+    fig = F.torque_spectrum_figure(run, "sinusoids", settle=0.0)
+    curve = fig.axes[0].get_lines()[0]
+    f, amp = curve.get_xdata(), curve.get_ydata()
+    k = int(np.argmax(amp))
+    assert abs(f[k] - 40.0) <= 2 / (len(t) * dt)
+    assert 0.85 * 3.0 <= amp[k] <= 3.0 * 1.001
+    (marker,) = [line for line in fig.axes[0].get_lines() if line.get_marker() == "v"]
+    assert marker.get_xdata()[0] == pytest.approx(40.0, abs=0.05)
+
+
+def test_a_figure_the_forked_process_claimed_and_did_not_draw_is_drawn_here(two_link_smc,
+                                                                              tmp_path,
+                                                                              monkeypatch):
+    """The child claims the heaviest figure and dies: this process draws it after all."""
+    import os
+
+    if len(os.sched_getaffinity(0)) < 2:
+        pytest.skip("one core: write_run_figures draws everything in this process")
+    result, model = two_link_smc.result, two_link_smc.plant
+    real = F._draw_claimed
+
+    def child_dies_after_claiming(builders, order, claims, me, out):
+        if me == F._CHILD:
+            with claims.get_lock():
+                claims[0] = F._CHILD
+            os._exit(3)
+        real(builders, order, claims, me, out)
+
+    monkeypatch.setattr(F, "_draw_claimed", child_dies_after_claiming)
+    paths = F.write_run_figures(result, "two_link", tmp_path, 0.5, model=model)
+    assert len(paths) == 10
+    for key, path in paths.items():
+        assert matplotlib.image.imread(path).shape[0] > 300, key
+
+
+def test_every_figure_of_a_chattering_run_stays_on_its_page(two_link_smc):
+    """SMC's switching puts the spectrum's peak at the Nyquist frequency and fills bands:
+    the notes, legends and labels must still be on the page (it is not cropped)."""
+    figures = F.run_figures(two_link_smc.result, "two_link", 0.5, two_link_smc.plant)
+    for fig in figures.values():
+        assert_on_page(fig)

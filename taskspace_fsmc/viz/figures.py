@@ -18,7 +18,10 @@ Conventions, the same in every figure:
 - :data:`CAPTIONS` says, per figure, what to look at;
 - curves against time (and the spectrum against frequency) are drawn through their min/max
   envelope per pixel column (:mod:`taskspace_fsmc.viz.decimate`): the same picture as every
-  sample, so a 60 s run draws about as fast as a 6 s one.
+  sample, so a 60 s run draws about as fast as a 6 s one;
+- the run figures are laid out by :func:`taskspace_fsmc.viz.layout.fit_margins` from what
+  they show, without a layout pass that draws them, and drawn once when saved; log axes are
+  labelled 10⁻³ in plain Unicode (:class:`taskspace_fsmc.viz.layout.PowerOfTen`).
 """
 
 from __future__ import annotations
@@ -29,12 +32,16 @@ from typing import Any
 
 import matplotlib
 import numpy as np
+import PIL.Image
+from matplotlib import transforms
+from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator, ScalarFormatter
 
 from taskspace_fsmc.io import atomic_write_bytes, atomic_write_text
 from taskspace_fsmc.simulation import SimulationResult
 from taskspace_fsmc.viz.decimate import decimated, pixel_columns
+from taskspace_fsmc.viz.layout import fit_margins, legend_height_pt, log_ticks, room_below_pt
 
 STYLE: dict[str, Any] = {
     "figure.figsize": (7.0, 4.2),
@@ -109,10 +116,26 @@ def new_figure(nrows: int = 1, ncols: int = 1, **subplots: Any) -> tuple[Figure,
     return fig, fig.subplots(nrows, ncols, **subplots)
 
 
-def save(fig: Figure, path: Path) -> Path:
-    """Write ``fig`` as a PNG at ``path``, atomically."""
+def save(fig: Figure, path: Path, crop: bool = True) -> Path:
+    """Write ``fig`` as a PNG at ``path``, atomically.
+
+    ``crop``: trim the page to what is drawn (a second layout pass); a figure already laid
+    out to fill its page (the run figures, :func:`fit_margins`) is drawn once and written as
+    it is.
+    """
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", bbox_inches="tight")
+    if crop:
+        fig.savefig(buf, format="png", bbox_inches="tight")
+    else:
+        canvas = FigureCanvasAgg(fig)  # its own canvas: no backend is chosen or changed
+        canvas.draw()
+        rgba = np.asarray(canvas.buffer_rgba())
+        image = PIL.Image.fromarray(rgba)  # (h, w, 4) uint8: RGBA
+        # an opaque page loses nothing as RGB, and encodes in a third of the time; zlib
+        # level 1: 60 % of level 3's time for a PNG 5 % larger
+        if bool(np.all(rgba[..., 3] == 255)):
+            image = image.convert("RGB")
+        image.save(buf, format="png", compress_level=1)
     return atomic_write_bytes(path, buf.getvalue())
 
 
@@ -152,7 +175,7 @@ def _draw_limits(ax, values: np.ndarray, low: float | None, high: float | None,
         else:
             text = ", ".join(f"{v:g}" for v in off)
         ax.set_title(f"{what} limit {text} {unit_text} (off scale)", fontsize=7, color="C3",
-                     loc="right", pad=2)
+                     loc="right", pad=2, y=1.0)
 
 
 def per_axis_figure(t, values, labels, ylabel, title, zoom_after: float | None = None,
@@ -183,7 +206,7 @@ def per_axis_figure(t, values, labels, ylabel, title, zoom_after: float | None =
                 axes[r, 1].set_ylabel(unit_r)
                 if r == 0:
                     axes[r, 1].set_title(f"after the settling window, t >= {zoom_after:g} s",
-                                         fontsize=9)
+                                         fontsize=9, y=1.0)
         for ax in axes.flat:
             plain_ticks(ax, 4 if n > 3 else 5)
         for c in range(cols):
@@ -193,7 +216,7 @@ def per_axis_figure(t, values, labels, ylabel, title, zoom_after: float | None =
             handles, names = next(ax.get_legend_handles_labels() for ax in axes.flat
                                   if ax.get_legend_handles_labels()[1])
             fig.legend(handles[:1], names[:1], loc="upper right", fontsize=8, frameon=False)
-        fig.tight_layout()
+        fit_margins(fig)
     return fig
 
 
@@ -217,7 +240,7 @@ def trajectory_figure(result: SimulationResult, title: str):
         ax.set_ylabel(f"{axis_label(result.axes[j])} {unit(result.axes[j], '(m)', '(rad)')}")
         ax.set_aspect("equal", adjustable="datalim")
         plain_ticks(ax, 5)
-        ax.set_title(title)
+        ax.set_title(title, y=1.0)
         ax.legend(loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize=8, frameon=False)
         # the inset: around the end of the run, a box ten times the final error wide
         gap = float(np.hypot(result.x[-1, i] - result.x_d[-1, i],
@@ -236,8 +259,9 @@ def trajectory_figure(result: SimulationResult, title: str):
             inset.set_xticks([])
             inset.set_yticks([])
             inset.set_title(f"at t = {result.t[-1]:g} s: box {2 * half * 1e3:.2g} mm,\n"
-                            f"error {gap * 1e3:.2g} mm", fontsize=7)
-        fig.tight_layout()
+                            f"error {gap * 1e3:.2g} mm", fontsize=7, y=1.0)
+        # right of the axes: the legend, then the inset (from 1.05 to 1.55 axes widths)
+        fit_margins(fig, right_fraction=0.6)
     return fig
 
 
@@ -275,10 +299,11 @@ def error_norm_figure(result: SimulationResult, title: str, settle: float | None
         ax.set_xlabel("time (s)")
         ax.set_ylabel("|e| (mm; mrad)" if rot and pos else
                       ("|e| (mrad)" if rot else "|e| (mm)"))
-        ax.set_title(title)
+        ax.set_title(title, y=1.0)
         ax.legend(fontsize=8, loc="upper right", framealpha=0.9)
         plain_ticks(ax)
-        fig.tight_layout()
+        log_ticks(ax.yaxis)
+        fit_margins(fig)
     return fig
 
 
@@ -313,6 +338,22 @@ def joint_figure(result: SimulationResult, title: str, model=None):
                            limit_name="position", limit_unit="rad")
 
 
+def _fast_fft_length(n: int) -> int:
+    """The least length >= n whose only prime factors are 2, 3 and 5."""
+    best = 1 << max(n - 1, 0).bit_length()
+    power5 = 1
+    while power5 < best:
+        power35 = power5
+        while power35 < best:
+            length = power35
+            while length < n:
+                length *= 2
+            best = min(best, length)
+            power35 *= 3
+        power5 *= 5
+    return best
+
+
 def torque_spectrum_figure(result: SimulationResult, title: str, settle: float = 0.0,
                            model=None):
     """Amplitude spectrum (N m, log) of each joint torque for t >= settle."""
@@ -329,10 +370,14 @@ def torque_spectrum_figure(result: SimulationResult, title: str, settle: float =
                             ha="center", transform=axes[0, 0].transAxes)
         else:
             window = np.hanning(len(u))
-            freqs = np.fft.rfftfreq(len(u), dt)
+            # zero-padded to a length of small prime factors: the same spectrum on a grid a
+            # little finer, in a fraction of the time (59,001 = 3 x 71 x 277 samples is slow)
+            length = _fast_fft_length(len(u))
+            freqs = np.fft.rfftfreq(length, dt)
+            spectra = 2 * np.abs(np.fft.rfft((u - u.mean(axis=0)) * window[:, None], n=length,
+                                             axis=0)) / window.sum()
             for j in range(n):
-                x = (u[:, j] - u[:, j].mean()) * window
-                amp = 2 * np.abs(np.fft.rfft(x)) / window.sum()
+                amp = spectra[:, j]
                 ax = axes[j, 0]
                 ax.semilogy(*decimated(freqs[1:], np.maximum(amp[1:], 1e-12),
                                        pixel_columns(fig), log=True),
@@ -342,12 +387,21 @@ def torque_spectrum_figure(result: SimulationResult, title: str, settle: float =
                 if np.any(high[1:]):
                     k = int(np.argmax(np.where(high, amp, -1.0)))
                     ax.plot(freqs[k], amp[k], "v", color="C3", ms=5)
+                    # in the right third of the (log) axis the note goes left of the
+                    # marker: right of a peak near the Nyquist frequency it leaves the page
+                    span = np.log10(freqs[-1] / freqs[1])
+                    left = np.log10(freqs[k] / freqs[1]) > 0.67 * span
                     ax.annotate(f"{freqs[k]:.0f} Hz: {amp[k]:.2g} N m", (freqs[k], amp[k]),
-                                textcoords="offset points", xytext=(4, 4), fontsize=7)
+                                textcoords="offset points", xytext=(-4, 4) if left else (4, 4),
+                                ha="right" if left else "left", fontsize=7)
         axes[-1, 0].set_xlabel(f"frequency (Hz), up to the Nyquist {0.5 / dt:g} Hz")
         axes[-1, 0].set_xscale("log")
+        for ax in axes.flat:
+            log_ticks(ax.yaxis)
+        # the shared frequency axis: decades only (the peaks are annotated with their Hz)
+        log_ticks(axes[-1, 0].xaxis, minor=False)
         fig.suptitle(title)
-        fig.tight_layout()
+        fit_margins(fig)
     return fig
 
 
@@ -386,7 +440,7 @@ def phase_figure(result: SimulationResult, title: str):
         for k in range(n, rows * cols):
             axes[k // cols, k % cols].set_visible(False)
         fig.suptitle(title)
-        fig.tight_layout()
+        fit_margins(fig)
     return fig
 
 
@@ -432,11 +486,14 @@ def stability_figure(traces: dict, gains: dict, axes_names: list[str] | tuple[st
                 _log_floor(axes[i, 0], np.abs(tr.delta_f[:, i]), K[i])
                 _log_floor(axes[i, 1], half_dd[:, i], A[i, i])
                 axes[i, 1].set_ylabel("(N s/m)" if lin else "(N m s/rad)")
-        axes[0, 0].set_title("(32): |Δf_i| must stay below K_i", fontsize=9)
-        axes[0, 1].set_title("(33): |dD_x,ii/dt| / 2 must stay below A_ii", fontsize=9)
+        axes[0, 0].set_title("(32): |Δf_i| must stay below K_i", fontsize=9, y=1.0)
+        axes[0, 1].set_title("(33): |dD_x,ii/dt| / 2 must stay below A_ii", fontsize=9, y=1.0)
+        for ax in axes.flat:
+            log_ticks(ax.yaxis)
         for c in range(2):
             axes[-1, c].set_xlabel("time (s)")
         # legends under the panels, off the data
+        legend_rows = 0
         for c in range(2):
             handles, labels = [], []
             for i in range(n):
@@ -444,10 +501,14 @@ def stability_figure(traces: dict, gains: dict, axes_names: list[str] | tuple[st
                     if lab not in labels:
                         handles.append(h)
                         labels.append(lab)
-            axes[-1, c].legend(handles, labels, loc="upper center", bbox_to_anchor=(0.5, -0.35),
-                               ncol=2, fontsize=7, frameon=False)
+            # under the tick labels and x label, whatever the panel's height
+            offset = transforms.offset_copy(axes[-1, c].transAxes, fig=fig,
+                                            y=-room_below_pt(axes[-1, c]), units="points")
+            axes[-1, c].legend(handles, labels, loc="upper center", bbox_to_anchor=(0.5, 0.0),
+                               bbox_transform=offset, ncol=2, fontsize=7, frameon=False)
+            legend_rows = max(legend_rows, -(-len(labels) // 2))
         fig.suptitle(title)
-        fig.tight_layout()
+        fit_margins(fig, below_pt=legend_height_pt(legend_rows, 7.0))
     return fig
 
 
@@ -513,27 +574,40 @@ def run_figures(result: SimulationResult, name: str, settle: float, model=None,
     return {key: build() for key, build in builders.items()}
 
 
-#: relative time to draw and save each figure (a 60 s run; matplotlib's ticks, text and
-#: layout dominate), to share them between two processes
-_DRAW_COST = {"stability": 3.0, "torque_spectrum": 1.3, "errors": 1.0, "sliding": 1.0,
-              "error_norm": 0.9, "torques": 0.7, "joints": 0.7, "trajectory": 0.6,
-              "phase": 0.5, "disturbance": 0.45}
+#: CPU seconds to draw and save each figure of a 60 s run, as (figure, per task axis, per
+#: joint): per panel, matplotlib's axes, ticks and text cost about the same whatever the run
+#: (measured on two_link and panda, best of 3); the heaviest are drawn first
+_DRAW_COST = {"trajectory": (0.25, 0.0, 0.0), "error_norm": (0.25, 0.0, 0.0),
+              "errors": (0.1, 0.22, 0.0), "sliding": (0.1, 0.2, 0.0),
+              "torques": (0.1, 0.0, 0.09), "joints": (0.1, 0.0, 0.09),
+              "torque_spectrum": (0.1, 0.0, 0.12), "disturbance": (0.1, 0.09, 0.0),
+              "phase": (0.1, 0.11, 0.0), "stability": (0.1, 0.3, 0.0)}
+_UNCLAIMED, _PARENT, _CHILD = 0, 1, 2
 
 
-def _share(keys: list[str]) -> tuple[list[str], list[str]]:
-    """Two lists of keys of about equal drawing cost (largest first, to the lighter one)."""
-    groups: tuple[list[str], list[str]] = ([], [])
-    load = [0.0, 0.0]
-    for key in sorted(keys, key=lambda k: -_DRAW_COST.get(k, 1.0)):
-        i = int(load[1] < load[0])
-        groups[i].append(key)
-        load[i] += _DRAW_COST.get(key, 1.0)
-    return groups
+def _draw_cost(key: str, n_axes: int, n_joints: int) -> float:
+    """The expected cost of figure ``key`` (see :data:`_DRAW_COST`; 0.5 if not listed)."""
+    base, per_axis, per_joint = _DRAW_COST.get(key, (0.5, 0.0, 0.0))
+    return base + per_axis * n_axes + per_joint * n_joints
 
 
 def _draw_and_save(builders: dict[str, Any], keys: list[str], out: Path) -> None:
     for key in keys:
-        save(builders[key](), out / f"{key}.png")
+        save(builders[key](), out / f"{key}.png", crop=False)
+
+
+def _draw_claimed(builders: dict[str, Any], order: list[str], claims, me: int,
+                  out: Path) -> None:
+    """Draw the figures of ``order`` that no process has claimed yet, claiming each in turn
+    (``claims``: a shared array, one flag per key): two processes share the work whatever
+    else each has to do and however the machine's other load slows either."""
+    while True:
+        with claims.get_lock():
+            free = next((i for i, c in enumerate(claims) if c == _UNCLAIMED), None)
+            if free is None:
+                return
+            claims[free] = me
+        _draw_and_save(builders, [order[free]], out)
 
 
 def write_run_figures(result: SimulationResult, name: str, out_dir: str | Path,
@@ -542,34 +616,40 @@ def write_run_figures(result: SimulationResult, name: str, out_dir: str | Path,
     """Write the figures of one run as PNGs, and figures.md: each with its caption.
 
     Returns {key: path}. See :func:`run_figures` for ``model`` and ``trace``. With
-    ``parallel`` (default) and two or more cores, a forked process draws about half of the
-    figures while this one draws the rest (matplotlib holds the GIL, so threads would not
-    help); where fork is not available, or the child fails, this process draws them all.
-    ``alongside``: a function of no arguments (other output of the command, e.g. writing
-    the time series) run in this process while the forked one draws, else before drawing.
+    ``parallel`` (default) and two or more cores, a forked process and this one draw the
+    figures, heaviest first, each taking the next one not yet taken (matplotlib holds the
+    GIL, so threads would not help); where fork is not available, or the child fails, this
+    process draws the child's too. ``alongside``: a function of no arguments (other output
+    of the command, e.g. writing the time series) run in this process while the forked one
+    draws, else before drawing.
     """
     import multiprocessing as mp
     import os
 
     out = Path(out_dir)
     builders = figure_builders(result, name, settle, model, trace)
-    mine, theirs = list(builders), list[str]()
+    order = sorted(builders, key=lambda k: -_draw_cost(k, len(result.axes),
+                                                       np.shape(result.u)[1]))
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else 1
-    child = None
-    if parallel and cores > 1 and len(mine) > 1 and "fork" in mp.get_all_start_methods():
-        theirs, mine = _share(mine)  # the child takes the heavier half: this one has more
-        child = mp.get_context("fork").Process(target=_draw_and_save,
-                                               args=(builders, theirs, out), daemon=True)
-        child.start()
-    try:
+    if not (parallel and cores > 1 and len(order) > 1 and "fork" in mp.get_all_start_methods()):
         if alongside is not None:
             alongside()
-        _draw_and_save(builders, mine, out)
-    finally:
-        if child is not None:
+        _draw_and_save(builders, order, out)
+    else:
+        context = mp.get_context("fork")
+        claims = context.Array("b", len(order))  # zeros: _UNCLAIMED
+        child = context.Process(target=_draw_claimed, args=(builders, order, claims, _CHILD,
+                                                            out), daemon=True)
+        child.start()
+        try:
+            if alongside is not None:
+                alongside()
+            _draw_claimed(builders, order, claims, _PARENT, out)
+        finally:
             child.join()
-    if child is not None and child.exitcode != 0:  # drawn here: a real error is raised here
-        _draw_and_save(builders, theirs, out)
+        if child.exitcode != 0:  # drawn here: a real error is raised here
+            _draw_and_save(builders, [k for i, k in enumerate(order)
+                                      if claims[i] == _CHILD], out)
     lines = [f"# Figures of {name}", ""]
     for key in builders:
         lines += [f"![{key}]({key}.png)", "", f"*{key}.png*: {CAPTIONS[key]}", ""]
