@@ -190,11 +190,31 @@ def _add_max_memory(parser: argparse.ArgumentParser) -> None:
                              "than SIZE (e.g. 2G); default: the memory available")
 
 
+class ControllerChoices:
+    """--controller's choices: --help lists them without importing the controllers, a value
+    is checked against the full registry (a controller registered at run time included)."""
+
+    def __iter__(self):
+        from taskspace_fsmc.controllers.registry import known_names
+
+        return iter(known_names())
+
+    def __contains__(self, name: object) -> bool:
+        from taskspace_fsmc.controllers import import_controllers
+        from taskspace_fsmc.controllers.registry import known_names
+
+        import_controllers()
+        return name in known_names()
+
+
 def build_parser() -> argparse.ArgumentParser:
-    # the registry's names for --controller: numpy, but not Pinocchio (controllers/ imports
-    # the model for annotations only)
-    from taskspace_fsmc.controllers import CONTROLLERS, FuzzySlidingModeController
-    from taskspace_fsmc.optimize import OPTIMIZERS
+    # the names alone, so that --help imports neither numpy nor SciPy (a test holds them
+    # equal to the registries)
+    from taskspace_fsmc.controllers import DEFAULT_CONTROLLER
+    from taskspace_fsmc.controllers.registry import known_names
+    from taskspace_fsmc.optimize import OPTIMIZER_NAMES as OPTIMIZERS
+
+    controller_names = known_names()
 
     parser = OneLineParser(
         prog="taskspace-fsmc",
@@ -249,10 +269,10 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--mujoco-ideal", action="store_true",
                      help="with --plant mujoco: no joint ranges, damping or torque saturation "
                           "(the ideal arm our plant integrates)")
-    sim.add_argument("--controller", default=FuzzySlidingModeController.name,
-                     choices=list(CONTROLLERS),
-                     help="control law: " + ", ".join(CONTROLLERS) + " (default "
-                          f"{FuzzySlidingModeController.name})")
+    sim.add_argument("--controller", default=DEFAULT_CONTROLLER,
+                     choices=ControllerChoices(),
+                     help="control law: " + ", ".join(controller_names) + " (default "
+                          f"{DEFAULT_CONTROLLER})")
     sim.add_argument("--gains", type=Path, default=None, metavar="FILE",
                      help='JSON gains file: {"controller": "fsmc", "gains": {"lam": [...], '
                           '"K": [...], "A": [[...]], "gamma1": g, "gamma2": g}}, one value per '
@@ -316,7 +336,7 @@ def build_parser() -> argparse.ArgumentParser:
                      help="samba (the paper's), bat (Yang's), cmaes (CMA-ES with restarts), de "
                           "(SciPy's differential evolution) or random (uniform search); each "
                           "gets the same budget, executors and checkpoint (default samba)")
-    tun.add_argument("--controller", default=None, choices=list(CONTROLLERS),
+    tun.add_argument("--controller", default=None, choices=ControllerChoices(),
                      help="the controller to tune: fsmc, smc and bl-smc within the stability "
                           "conditions' box, ct-pd around its default gains (default fsmc)")
     tun.add_argument("--tol", type=float, default=None,

@@ -7,19 +7,36 @@ all read from the class (``name``, ``gains_class``, ``kernel_law``, ``default_ga
 
 from __future__ import annotations
 
-from typing import TypeVar
+from typing import TYPE_CHECKING, Any, TypeVar
 
-from taskspace_fsmc.controllers.base import TaskSpaceController
 from taskspace_fsmc.errors import InvalidParameterError
+
+if TYPE_CHECKING:
+    from taskspace_fsmc.controllers.base import TaskSpaceController
 
 #: registry name -> controller class, in registration order
 CONTROLLERS: dict[str, type[TaskSpaceController]] = {}
 
-C = TypeVar("C", bound=type[TaskSpaceController])
+#: the names of the controllers this package ships, in their registration order: what the
+#: command line's --help lists without importing numpy (tests/test_cli_startup.py holds it
+#: equal to CONTROLLERS; a new controller file adds its name here)
+BUILT_IN_CONTROLLERS = ("ct-pd", "smc", "bl-smc", "fsmc")
+#: the controller simulate and tune run unless told otherwise (FuzzySlidingModeController)
+DEFAULT_CONTROLLER = "fsmc"
+
+C = TypeVar("C", bound="type[Any]")
+
+
+def known_names() -> tuple[str, ...]:
+    """The built-in controllers' names, then those registered since, without importing
+    the controllers (numpy)."""
+    return tuple(dict.fromkeys([*BUILT_IN_CONTROLLERS, *CONTROLLERS]))
 
 
 def register_controller(cls: C) -> C:
     """Add ``cls`` to :data:`CONTROLLERS` under ``cls.name`` (a class decorator)."""
+    from taskspace_fsmc.controllers.base import TaskSpaceController
+
     name = cls.__dict__.get("name")
     if not isinstance(name, str) or not name:
         raise InvalidParameterError(f"{cls.__name__} must set a class attribute name (a str)")
@@ -43,6 +60,9 @@ def unregister_controller(name: str) -> None:
 
 def controller_class(name: str) -> type[TaskSpaceController]:
     """The registered class called ``name``, or InvalidParameterError listing the names."""
+    import taskspace_fsmc.controllers as package
+
+    package.import_controllers()  # the registry is full once every controller file ran
     try:
         return CONTROLLERS[name]
     except (KeyError, TypeError):
