@@ -6,8 +6,9 @@ and the plant in :func:`simulate` -> :class:`SimulationResult` -> :func:`compute
 
 from __future__ import annotations
 
-import importlib
 from typing import TYPE_CHECKING
+
+from taskspace_fsmc.lazy import lazy_exports
 
 __version__ = "0.1.0"
 
@@ -82,17 +83,7 @@ _EXPORTS: dict[str, str] = {
 __all__ = sorted(_EXPORTS)
 
 
-def __getattr__(name: str):
-    module = _EXPORTS.get(name)
-    if module is None:
-        raise AttributeError(f"module 'taskspace_fsmc' has no attribute {name!r}")
-    value = getattr(importlib.import_module(module), name)
-    globals()[name] = value  # the next access skips this function
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(_EXPORTS))
+__getattr__, __dir__ = lazy_exports(globals(), _EXPORTS)
 
 
 if TYPE_CHECKING:  # what the names are, for type checkers and editors

@@ -18,6 +18,7 @@ from taskspace_fsmc.controllers.registry import (  # noqa: F401 (re-exported)
     BUILT_IN_CONTROLLERS,
     DEFAULT_CONTROLLER,
 )
+from taskspace_fsmc.lazy import lazy_exports
 
 #: the public names and the modules that define them
 _EXPORTS: dict[str, str] = {
@@ -49,18 +50,7 @@ def import_controllers() -> None:
         importlib.import_module(f"{__name__}.{module.name}")
 
 
-def __getattr__(name: str):
-    module = _EXPORTS.get(name)
-    if module is None:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    import_controllers()
-    value = getattr(importlib.import_module(module), name)
-    globals()[name] = value  # the next access skips this function
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(_EXPORTS))
+__getattr__, __dir__ = lazy_exports(globals(), _EXPORTS, before=import_controllers)
 
 
 if TYPE_CHECKING:  # what the names are, for type checkers and editors

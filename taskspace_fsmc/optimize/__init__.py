@@ -16,67 +16,48 @@ The names below are imported when first used (PEP 562): the command line's --hel
 
 from __future__ import annotations
 
-import importlib
 from typing import TYPE_CHECKING
+
+from taskspace_fsmc.lazy import lazy_exports
 
 #: the optimizers' names, the ones ``tune --optimizer`` takes, in the order of OPTIMIZERS
 OPTIMIZER_NAMES = ("samba", "bat", "cmaes", "de", "random")
 
 #: the public names and the modules that define them
 _EXPORTS: dict[str, str] = {
-    "ALPHA_SCHEDULES": "_samba",
-    "MOD1_SELECTIONS": "_samba",
-    "OptimizeResult": "_problem",
-    "VELOCITIES": "_samba",
-    "WALKS": "_samba",
-    "alpha_factor": "_samba",
-    "default_population": "_samba",
-    "bat": "_bat",
-    "cmaes": "_cmaes",
-    "de": "_de",
-    "loudness_update": "_bat",
-    "pulse_rate": "_bat",
-    "random_search": "_random_search",
-    "rank_weights": "_samba",
-    "reflect_into_bounds": "_problem",
-    "samba": "_samba",
-    "update_modification_probabilities": "_samba",
+    "OPTIMIZERS": f"{__name__}._registry",
+    "ALPHA_SCHEDULES": f"{__name__}._samba",
+    "MOD1_SELECTIONS": f"{__name__}._samba",
+    "OptimizeResult": f"{__name__}._problem",
+    "VELOCITIES": f"{__name__}._samba",
+    "WALKS": f"{__name__}._samba",
+    "alpha_factor": f"{__name__}._samba",
+    "default_population": f"{__name__}._samba",
+    "bat": f"{__name__}._bat",
+    "cmaes": f"{__name__}._cmaes",
+    "de": f"{__name__}._de",
+    "loudness_update": f"{__name__}._bat",
+    "pulse_rate": f"{__name__}._bat",
+    "random_search": f"{__name__}._random_search",
+    "rank_weights": f"{__name__}._samba",
+    "reflect_into_bounds": f"{__name__}._problem",
+    "samba": f"{__name__}._samba",
+    "update_modification_probabilities": f"{__name__}._samba",
 }
 
-__all__ = sorted([*_EXPORTS, "OPTIMIZERS", "OPTIMIZER_NAMES"])
+__all__ = sorted([*_EXPORTS, "OPTIMIZER_NAMES"])
 
 
-def _optimizers() -> dict:
-    """The optimizers by the names ``tune --optimizer`` takes."""
-    functions = (__getattr__("samba"), __getattr__("bat"), __getattr__("cmaes"),
-                 __getattr__("de"), __getattr__("random_search"))
-    return dict(zip(OPTIMIZER_NAMES, functions, strict=True))
-
-
-def __getattr__(name: str):
-    if name == "OPTIMIZERS":
-        value = _optimizers()
-    elif name in _EXPORTS:
-        value = getattr(importlib.import_module(f"{__name__}.{_EXPORTS[name]}"), name)
-    else:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    globals()[name] = value  # the next access skips this function
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(_EXPORTS) | {"OPTIMIZERS"})
+__getattr__, __dir__ = lazy_exports(globals(), _EXPORTS)
 
 
 if TYPE_CHECKING:  # what the names are, for type checkers and editors
-    from collections.abc import Callable
-    from typing import Any
-
     from taskspace_fsmc.optimize._bat import bat, loudness_update, pulse_rate  # noqa: F401
     from taskspace_fsmc.optimize._cmaes import cmaes  # noqa: F401
     from taskspace_fsmc.optimize._de import de  # noqa: F401
     from taskspace_fsmc.optimize._problem import OptimizeResult, reflect_into_bounds  # noqa: F401
     from taskspace_fsmc.optimize._random_search import random_search  # noqa: F401
+    from taskspace_fsmc.optimize._registry import OPTIMIZERS  # noqa: F401
     from taskspace_fsmc.optimize._samba import (  # noqa: F401
         ALPHA_SCHEDULES,
         MOD1_SELECTIONS,
@@ -88,5 +69,3 @@ if TYPE_CHECKING:  # what the names are, for type checkers and editors
         samba,
         update_modification_probabilities,
     )
-
-    OPTIMIZERS: dict[str, Callable[..., Any]]
