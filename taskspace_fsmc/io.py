@@ -13,7 +13,6 @@ import json
 import os
 import tempfile
 from pathlib import Path
-from typing import Any
 
 
 def atomic_write_bytes(path: str | Path, data: bytes) -> Path:
@@ -57,15 +56,26 @@ def atomic_write_json(path: str | Path, obj) -> Path:
     return atomic_write_text(path, json.dumps(obj, indent=2, allow_nan=False) + "\n")
 
 
+#: zlib level of the .npz files: 1 packs a run's float time series within 2 % of numpy's
+#: level 6 (savez_compressed) in about 60 % of the time (9.96 against 9.83 MB, 1.05 against
+#: 1.68 s for two_link's 60 s run)
+NPZ_COMPRESSLEVEL = 1
+
+
 def atomic_write_npz(path: str | Path, **arrays) -> Path:
-    """``numpy.savez_compressed`` of ``arrays`` into ``path``, atomically (no pickles)."""
+    """A compressed .npz of ``arrays`` (what ``numpy.load`` reads; no pickles) into ``path``,
+    atomically: one ``NAME.npy`` member per array, deflated at :data:`NPZ_COMPRESSLEVEL`."""
     import io
+    import zipfile
 
     import numpy as np
 
     buf = io.BytesIO()
-    data: dict[str, Any] = {k: np.asarray(v) for k, v in arrays.items()}
-    np.savez_compressed(buf, **data)
+    with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_DEFLATED,
+                         compresslevel=NPZ_COMPRESSLEVEL) as archive:
+        for name, value in arrays.items():
+            with archive.open(f"{name}.npy", "w", force_zip64=True) as member:
+                np.lib.format.write_array(member, np.asarray(value), allow_pickle=False)
     return atomic_write_bytes(path, buf.getvalue())
 
 

@@ -31,6 +31,7 @@ the null space (controllers.gains.PostureGains).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -178,9 +179,13 @@ def check_singularities(task: TaskSpaceModel, reference: Reference, q0: np.ndarr
     times = np.append(np.arange(0.0, duration, step), duration)
     q = np.array(q0, dtype=float)
     rest = np.zeros(task.nv)
+    previous = None
     for k, t in enumerate(times.tolist()):
         ref = reference.sample(t)
-        q, converged = _track(task, q, ref, rest, iterations=100 if k == 0 else 20)
+        before = q
+        q, converged = _track_ahead(task, q, previous, ref, rest,
+                                    iterations=100 if k == 0 else 20)
+        previous = before if k > 0 else None  # the first step may be a long way from q0
         if k == 0 and not converged:
             return  # the start is too far from the reference to pin down the arm's branch
         sigma = task.smallest_singular_value(task.jacobian(q))
@@ -227,21 +232,45 @@ def follow_reference(task: TaskSpaceModel, reference: Reference, q0: np.ndarray,
     return path
 
 
+def _track_ahead(task: TaskSpaceModel, q: np.ndarray, previous: np.ndarray | None, ref,
+                 rest: np.ndarray, iterations: int) -> tuple[np.ndarray, bool]:
+    """:func:`_track` from q extrapolated along its last step (q + (q - previous)), which
+    lands within the second-order change of the path and so saves a Gauss-Newton step per
+    sample; from q itself, as before, where that does not converge within 1e-7 (the
+    extrapolation crossed a fold) or makes the step longer than the last one."""
+    if previous is not None:
+        ahead = 2.0 * q - previous
+        moved, converged = _track(task, ahead, ref, rest, iterations, accept=1e-7)
+        last = _norm(q - previous)
+        if converged and _norm(moved - q) <= 2.0 * last + 1e-9:
+            return moved, True
+    return _track(task, q, ref, rest, iterations)
+
+
+def _norm(v: np.ndarray) -> float:
+    """The 2-norm of a vector (np.linalg.norm's value, without its per-call overhead)."""
+    return math.sqrt(float(v @ v))
+
+
 def _track(task: TaskSpaceModel, q: np.ndarray, ref, rest: np.ndarray, iterations: int,
-           tol: float = 1e-7) -> tuple[np.ndarray, bool]:
-    """Damped Gauss-Newton steps from q toward the reference sample; (q, converged)."""
+           tol: float = 1e-7, accept: float = 1e-5) -> tuple[np.ndarray, bool]:
+    """Damped Gauss-Newton steps from q toward the reference sample; (q, converged):
+    converged within ``tol``, or within ``accept`` after the last step."""
+    damping = None
     for _ in range(iterations):
         e, _ = task.error(task.measure(q, rest), ref)
-        if np.linalg.norm(e) < tol:
+        if _norm(e) < tol:
             return q, True
         J = task.jacobian(q)
-        dq = -J.T @ np.linalg.solve(J @ J.T + 1e-8 * np.eye(len(e)), e)
-        norm = np.linalg.norm(dq)
+        if damping is None:
+            damping = 1e-8 * np.eye(len(e))
+        dq = -J.T @ np.linalg.solve(J @ J.T + damping, e)
+        norm = _norm(dq)
         if norm > 0.3:  # keep each step small, so the iteration stays on the arm's branch
             dq *= 0.3 / norm
         q = pin.integrate(task.model, q, dq)
     e, _ = task.error(task.measure(q, rest), ref)
-    return q, bool(np.linalg.norm(e) < 1e-5)
+    return q, bool(_norm(e) < accept)
 
 
 def check_reference(task: TaskSpaceModel, reference: Reference, q0: np.ndarray,
