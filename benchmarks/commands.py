@@ -8,7 +8,8 @@ Rows (all timed on this machine, in this run, so the ratios hold for its load at
   ``baseline_loop`` (the idiomatic Python loop) over the same experiment: the same arm,
   estimate, start, reference, disturbance and gains, for the same T seconds. Ratio:
   baseline / measured (target: at least 10 on two_link, 5 on Panda; the issue states none
-  for UR5, Panda's is used).
+  for UR5, Panda's is used). A second line: the same command up to drawing its figures (the
+  imports, the run, metrics.json and timeseries.npz), as a fraction of the whole.
 - ``python engine ARM``: ``simulate(..., engine="python")`` per 1 ms step against the same
   idiomatic loop per step, on benchmarks/rollout.py's FSMC scenarios. Ratio: measured /
   baseline (target at most 1).
@@ -82,6 +83,35 @@ def run_cli(args: list[str]) -> float:
     return wall
 
 
+#: simulate up to its figures: the run, metrics.json and timeseries.npz (written here, where
+#: the command writes it beside the figures' drawing), then the process exits
+_UNTIL_FIGURES = """
+import os, sys, time
+start = time.perf_counter()
+from taskspace_fsmc import cli
+from taskspace_fsmc.viz import figures
+
+def stop(*args, alongside=None, **kwargs):
+    if alongside is not None:
+        alongside()
+    print(time.perf_counter() - start, flush=True)
+    os._exit(0)
+
+figures.write_run_figures = stop
+cli.main(sys.argv[1:])
+"""
+
+
+def until_figures(args: list[str]) -> float:
+    """Wall seconds of a simulate command in a subprocess, up to drawing its figures (the
+    interpreter's start not included; the figures' imports are)."""
+    done = subprocess.run([sys.executable, "-c", _UNTIL_FIGURES, *args], capture_output=True,
+                          text=True, env=os.environ.copy())
+    if done.returncode != 0:
+        raise SystemExit(f"{' '.join(args)} failed ({done.returncode}):\n{done.stderr}")
+    return float(done.stdout.split()[-1])
+
+
 def idiomatic_experiment(arm: str, duration: float) -> float:
     """Wall seconds of the idiomatic loop over simulate's default experiment on ``arm``."""
     spec = experiment.ExperimentSpec(robot=arm, duration_s=duration,
@@ -98,11 +128,15 @@ def simulate_rows(duration: float, work: Path, arms: list[str]) -> list[Row]:
     rows = []
     for arm in arms:
         target = SIMULATE_TARGETS[arm]
-        wall = run_cli(["simulate", "--robot", arm, "--duration", f"{duration:g}",
-                        "--out", str(work / f"simulate-{arm}")])
+        words = ["simulate", "--robot", arm, "--duration", f"{duration:g}",
+                 "--out", str(work / f"simulate-{arm}")]
+        wall = run_cli(words)
+        before = until_figures(words)
         base = idiomatic_experiment(arm, duration)
         rows.append(Row(f"simulate {arm} {duration:g} s: >= {target:g}x faster",
                         f"{wall:.2f} s", f"{base:.2f} s", base / wall, base / wall >= target))
+        rows.append(Row("  of which all but drawing the figures", f"{before:.2f} s", "-",
+                        before / wall, True))
     return rows
 
 
