@@ -201,10 +201,10 @@ class ControllerChoices:
 
     def __contains__(self, name: object) -> bool:
         from taskspace_fsmc.controllers import import_controllers
-        from taskspace_fsmc.controllers.registry import known_names
+        from taskspace_fsmc.controllers.registry import CONTROLLERS
 
         import_controllers()
-        return name in known_names()
+        return name in CONTROLLERS
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -52,3 +52,21 @@ def test_lazy_packages_refuse_unknown_names():
         _ = optimize.nope  # type: ignore[attr-defined]
     assert set(controllers.__all__) <= set(dir(controllers))
     assert set(optimize.__all__) <= set(dir(optimize))
+
+
+def test_controller_choices_are_the_registry_at_parse_time():
+    """--help lists the built-in names; a value is checked against the registry as it is."""
+    from taskspace_fsmc.cli import ControllerChoices
+    from taskspace_fsmc.controllers import unregister_controller
+
+    choices = ControllerChoices()
+    assert tuple(choices) == controllers.BUILT_IN_CONTROLLERS
+    assert "fsmc" in choices and "pid" not in choices
+    saved = dict(controllers.CONTROLLERS)
+    unregister_controller("fsmc")
+    try:
+        assert "fsmc" not in choices
+    finally:  # the registry as it was, in its order
+        controllers.CONTROLLERS.clear()
+        controllers.CONTROLLERS.update(saved)
+    assert "fsmc" in choices

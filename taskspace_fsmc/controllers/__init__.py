@@ -43,11 +43,18 @@ _EXPORTS: dict[str, str] = {
 __all__ = sorted([*_EXPORTS, "BUILT_IN_CONTROLLERS", "DEFAULT_CONTROLLER"])
 
 
+_imported = False
+
+
 def import_controllers() -> None:
-    """Import every module of this package, so that a new controller's own file is all it
-    takes for its @register_controller class to join CONTROLLERS."""
+    """Import every module of this package (once), so that a new controller's own file is
+    all it takes for its @register_controller class to join CONTROLLERS."""
+    global _imported
+    if _imported:
+        return
     for module in pkgutil.iter_modules(__path__):
         importlib.import_module(f"{__name__}.{module.name}")
+    _imported = True
 
 
 __getattr__, __dir__ = lazy_exports(globals(), _EXPORTS, before=import_controllers)
