@@ -144,8 +144,6 @@ def python_engine_rows(duration: float) -> list[Row]:
     rows = []
     settings = tf.SimulationSettings(duration_s=duration)
     for name, plant, est, q0, ref, dist, gains in scenarios():
-        if name == "ur5":
-            continue  # two arms suffice: the planar one and the 7-DOF one
         g = gains["fsmc"]
         ctrl = tf.FuzzySlidingModeController(est, g)
         steps = settings.n_steps
