@@ -198,6 +198,18 @@ def test_stops_like_the_python_path():
         assert np.isnan(entry["mrse_m"])
 
 
+def test_a_law_the_kernel_does_not_have_is_refused_by_name():
+    class Retuned(tf.SlidingModeController):  # a subclass: its law may differ from smc's
+        name = "retuned-smc"
+
+    _, plant, estimate, _ = paper_setup()
+    controller = Retuned(estimate, table_gains(paper.TABLE_II, False))
+    assert not kernel.supports(plant, controller)
+    with pytest.raises(tf.EngineUnavailableError, match="cannot run this set-up"):
+        kernel.simulate_compiled(plant, controller, tf.Circle([0.9, 0.9], 0.2, 4.0),
+                                 q0=np.array([0.5, 1.5]))
+
+
 def test_falls_back_without_the_extension(monkeypatch):
     _, plant, estimate, _ = paper_setup()
     controller = tf.SlidingModeController(estimate, table_gains(paper.TABLE_II, False))
@@ -205,7 +217,7 @@ def test_falls_back_without_the_extension(monkeypatch):
     assert not kernel.available()
     assert not kernel.supports(plant, controller)
     assert "not built" in kernel.unsupported_reason(plant, controller)
-    with pytest.raises(RuntimeError, match="not available"):
+    with pytest.raises(tf.EngineUnavailableError, match="not available"):
         kernel.rollout_batch(plant, estimate, "smc", [controller.gains], tf.Circle(
             [0.9, 0.9], 0.2, 4.0), None, np.zeros(2), None, None)
 

@@ -164,6 +164,10 @@ def test_engine_choice():
         tf.ControlLoop(ctrl, base.reference, engine="compiled")
     with pytest.raises(tf.InvalidParameterError, match="not known"):
         tf.ControlLoop(ctrl, base.reference, engine="fast")
+    # called directly, the compiled tick refuses with the same named error
+    with pytest.raises(tf.EngineUnavailableError, match="no compiled law"):
+        compiled.control_tick(ctrl, base.reference, dt=1e-3, max_gap_periods=10.0,
+                              torque_limit=None, torque_rate_limit=None)
 
 
 def test_no_command_before_the_first_tick():

@@ -41,6 +41,7 @@ from taskspace_fsmc.controllers import (
 )
 from taskspace_fsmc.disturbances import ConstantDisturbance, Disturbance, NoDisturbance
 from taskspace_fsmc.errors import (
+    EngineUnavailableError,
     InvalidParameterError,
     ShapeError,
     SimulationError,
@@ -413,7 +414,7 @@ class RolloutPlan:
         anti_windup: bool = True,
     ):
         if _kernel is None:
-            raise RuntimeError(f"the compiled kernel is not available: {IMPORT_ERROR}")
+            raise EngineUnavailableError(f"the compiled kernel is not available: {IMPORT_ERROR}")
         cls = controller_class(controller) if isinstance(controller, str) else controller
         reason = unsupported_reason(plant_model, cls)
         if reason is not None:
@@ -612,7 +613,7 @@ def simulate_compiled(
     """:func:`~taskspace_fsmc.simulation.simulate` in compiled code: same arguments, result, errors.
 
     ``progress`` is accepted for the same signature and ignored (a run takes milliseconds).
-    Raises RuntimeError when :func:`supports` is False for this set-up.
+    Raises EngineUnavailableError when :func:`supports` is False for this set-up.
     """
     del progress
     reason = unsupported_reason(plant_model, controller, plant_effects)
@@ -620,7 +621,7 @@ def simulate_compiled(
         if controller.model.n_axes != plant_model.n_axes:
             raise ShapeError(f"controller's task has {controller.model.n_axes} axes, the "
                              f"plant's {plant_model.n_axes}")
-        raise RuntimeError(f"simulate_compiled cannot run this set-up: {reason}")
+        raise EngineUnavailableError(f"simulate_compiled cannot run this set-up: {reason}")
     controller.reset()
     (entry,) = rollout_batch(
         plant_model, controller.model, type(controller), [controller.gains], reference,
@@ -682,7 +683,7 @@ def control_tick(controller: TaskSpaceController, reference: Reference, *, dt: f
 
     reason = unsupported_reason(controller.model, controller)
     if reason is not None:
-        raise RuntimeError(f"the compiled tick cannot run this controller: {reason}")
+        raise EngineUnavailableError(f"the compiled tick cannot run this controller: {reason}")
     cls, model = type(controller), controller.model
     layouts = _layouts(model.nq, model.nv, model.n_axes)
     gains = _pack_gains(cls, [controller.gains], layouts["gain"], dt, model.n_axes)[0]
