@@ -137,12 +137,14 @@ class TaskSpaceTerms:
     #: the frame's pose and velocity in this model at (q, qd): what a sensor on an arm
     #: equal to the model would report
     measurement: TaskMeasurement
+    #: J M^-1 J^T (1/kg), the matrix D_x inverts
+    Lambda_inv: np.ndarray
 
     @property
     def Lambda_inv_condition(self) -> float:
         """Condition number of J M^-1 J^T."""
         # np.linalg.cond's own ratio of singular values, without its wrapper's checks
-        sv = singular_values(self.J @ self.Minv_JT)
+        sv = singular_values(self.Lambda_inv)
         low = float(sv[-1])
         if low > 0:
             return float(sv[0]) / low
@@ -365,11 +367,12 @@ class TaskSpaceModel:
             Minv_JT = solve_spd(M, J.T)
             b = Minv_JT.T @ h - Jdot_qd  # H_x = D_x b
             sigma = smallest_singular_value(J)
+            Lambda_inv = J @ Minv_JT
             if sigma >= self.damping_threshold:  # task_inertia's exact inverse, and H_x with it
-                D_x, H_x = inverse_and_solve_spd(J @ Minv_JT, b)
+                D_x, H_x = inverse_and_solve_spd(Lambda_inv, b)
                 mu2 = 0.0
             else:
-                D_x, mu2 = self._damped_inverse(J @ Minv_JT, sigma)
+                D_x, mu2 = self._damped_inverse(Lambda_inv, sigma)
                 H_x = D_x @ b
         except np.linalg.LinAlgError as exc:
             raise NonFiniteResultError(
@@ -377,7 +380,7 @@ class TaskSpaceModel:
                 f"{exc} (the joint-space inertia M or J M^-1 J^T is singular or not "
                 f"finite)") from None
         terms = TaskSpaceTerms(x, xdot, J, Jdot_qd, M, h, D_x, H_x, Minv_JT, rotation, sigma,
-                               mu2, measurement)
+                               mu2, measurement, Lambda_inv)
         if check:
             self.check_terms(q, qd, terms)
         return terms

@@ -164,7 +164,7 @@ def simulate_python(
         damping[k] = cmd.damping
         terms = controller.last_terms
         if terms is not None:
-            lambda_inv[k] = terms.J @ terms.Minv_JT
+            lambda_inv[k] = terms.Lambda_inv
         rec["x"][k], rec["xdot"][k], rec["disturbance"][k] = x, xdot, disturbance(t)
         rec["x_d"][k], rec["xdot_d"][k], rec["xddot_d"][k] = ref.x, ref.xdot, ref.xddot
         rec["e"][k], rec["s"][k], rec["F"][k], rec["F_hat"][k] = cmd.e, cmd.s, cmd.F, cmd.F_hat
