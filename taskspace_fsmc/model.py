@@ -305,7 +305,9 @@ class TaskSpaceModel:
 
     def jacobian(self, q: np.ndarray) -> np.ndarray:
         """Task Jacobian J (world-aligned, selected rows of the 6-D frame Jacobian)."""
-        return frame_jacobian(self.model, self.data, q, self.frame_id)[self.rows]
+        # row_take: a slice (a view) where the rows are evenly spaced; the 6 x nv Jacobian is
+        # a new array per call, so the view is not overwritten by the next call
+        return frame_jacobian(self.model, self.data, q, self.frame_id)[self.row_take]
 
     def orientation(self, q: np.ndarray) -> np.ndarray:
         """Rotation matrix of the frame in the world."""
@@ -420,8 +422,8 @@ class TaskSpaceModel:
         return 0.5 * (dD + dD.T)
 
     def forward_dynamics(self, q: np.ndarray, qd: np.ndarray, tau: np.ndarray) -> np.ndarray:
-        """Joint accelerations by Pinocchio's ABA."""
-        return pin.aba(self.model, self.data, q, qd, tau).copy()
+        """Joint accelerations by Pinocchio's ABA (a new array: the binding copies data.ddq)."""
+        return pin.aba(self.model, self.data, q, qd, tau)
 
     def smallest_singular_value(self, J: np.ndarray) -> float:
         """sigma_min(J), used to detect the approach to a singularity."""

@@ -90,3 +90,18 @@ def test_mass_matrix_is_symmetric_positive_definite(task, rng):
     M = task.mass_matrix(q)
     assert np.allclose(M, M.T, atol=0)
     assert np.linalg.eigvalsh(M).min() > 0
+
+
+def test_results_do_not_alias_pinocchio_buffers(task, rng):
+    """forward_dynamics and jacobian return no copy of their own (speed): what they return
+    must still be a new array per call, not a view of Pinocchio's Data that the next call
+    overwrites (the Python engine keeps both across RK4 stages)."""
+    q1, qd1 = random_state(task, rng)
+    q2, qd2 = random_state(task, rng)
+    tau = rng.normal(size=task.nv)
+    a1, J1 = task.forward_dynamics(q1, qd1, tau), task.jacobian(q1)
+    kept_a, kept_J = a1.copy(), J1.copy()
+    task.forward_dynamics(q2, qd2, -tau)
+    task.jacobian(q2)
+    assert np.array_equal(a1, kept_a) and np.array_equal(J1, kept_J)
+    assert not np.shares_memory(a1, task.data.ddq)

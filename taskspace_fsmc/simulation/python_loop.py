@@ -45,6 +45,10 @@ class Plant:
         self.disturbance = disturbance
         self.effects = effects if effects is not None and effects.has_friction else None
         self.limits = limits
+        m = model.model
+        # q + dq where every joint is a vector space (nq == nv: revolute or prismatic), the
+        # same numbers as pin.integrate's without its call
+        self._advance = _add if m.nq == m.nv else partial(pin.integrate, m)
 
     def actuate(self, u: np.ndarray) -> np.ndarray:
         """The torque that reaches the joints for the command u."""
@@ -71,10 +75,7 @@ class Plant:
         return q_next, qd_next
 
     def _integrate(self, t, q, qd, u, h, integrator, J=None):
-        m = self.model.model
-        # q + dq where every joint is a vector space (nq == nv: revolute or prismatic), the
-        # same numbers as pin.integrate's without its call
-        advance = _add if m.nq == m.nv else partial(pin.integrate, m)
+        advance = self._advance
         if integrator == "semi-implicit-euler":
             qd_next = qd + h * self.acceleration(t, q, qd, u, J)
             return advance(q, qd_next * h), qd_next
@@ -142,17 +143,18 @@ def simulate_python(
     lambda_inv = np.full((N + 1, n_axes, n_axes), np.nan)
     damping = np.empty(N + 1)
     t_axis = np.arange(N + 1) * settings.dt_s
+    times = t_axis.tolist()  # Python floats: cheaper arithmetic in the per-step calls
     bar = _progress_bar(N, progress, controller.name)
     start = time.perf_counter()
     for k in range(N + 1):
-        t = t_axis[k]
+        t = times[k]
         truth = plant_model.measure(q, qd)
         x = plant_model.task_coordinates(truth.position, truth.rotation)
-        xdot = truth.velocity[plant_model.rows]
+        xdot = truth.velocity[plant_model.row_take]
         J = plant_model.jacobian(q)  # also the first integration stage's
-        sigma[k] = plant_model.smallest_singular_value(J)
-        if settings.min_singular_value is not None and sigma[k] < settings.min_singular_value:
-            raise singular_error(t, sigma[k], q, settings)
+        sigma[k] = s_min = plant_model.smallest_singular_value(J)
+        if settings.min_singular_value is not None and s_min < settings.min_singular_value:
+            raise singular_error(t, s_min, q, settings)
         ref = reference.sample(t)
         cmd = controller.compute(q, qd, truth if sensor is None else sensor(truth), ref,
                                  dt=settings.dt_s)

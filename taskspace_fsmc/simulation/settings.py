@@ -162,12 +162,15 @@ def check_start_within_limits(limits: JointLimits, q0: np.ndarray) -> None:
 
 
 def check_step(t, q, qd, u, e, settings: SimulationSettings) -> None:
-    for name, value in (() if all_finite(q, qd, u, e) else
-                        (("q", q), ("qd", qd), ("torque u", u), ("error e", e))):
-        if not np.all(np.isfinite(value)):
-            raise SimulationDivergedError(
-                f"simulation diverged at t = {t:.4f} s: {name} is not finite ({value})", time=t)
-    fastest, worst = float(np.abs(qd).max()), float(np.abs(e).max())
+    if not all_finite(q, qd, u, e):
+        for name, value in (("q", q), ("qd", qd), ("torque u", u), ("error e", e)):
+            if not np.all(np.isfinite(value)):
+                raise SimulationDivergedError(
+                    f"simulation diverged at t = {t:.4f} s: {name} is not finite ({value})",
+                    time=t)
+    # on Python floats: for a step's few numbers, cheaper than np.abs(...).max()
+    fastest = max(map(abs, qd.tolist()), default=0.0)
+    worst = max(map(abs, e.tolist()), default=0.0)
     if fastest > settings.max_joint_velocity:
         raise SimulationDivergedError(
             f"simulation diverged at t = {t:.4f} s: |qd| = {fastest:.3g} rad/s "
