@@ -298,23 +298,34 @@ def sample_noise(plant_effects: PlantEffects | None, settings: SimulationSetting
     return out
 
 
+def _law_settings(dt: float, posture: PostureGains, anti_windup: bool) -> dict[str, float]:
+    """The settings entries the control law reads: the same for a rollout and a tick."""
+    return {"dt": dt, "posture_kp": posture.kp, "posture_kd": posture.kd,
+            "posture_compensate": posture.compensate, "limit_gain": posture.limit_gain,
+            "anti_windup": anti_windup}
+
+
+def _as_settings(values: dict) -> np.ndarray:
+    """The extension's settings vector, in its order (``_kernel.SETTINGS``)."""
+    return np.array([float(values[k]) for k in _kernel.SETTINGS])
+
+
 def _settings_vector(settings: SimulationSettings, posture: PostureGains,
                      plant_effects: PlantEffects | None, settling_window: float,
                      convergence_tol: float, anti_windup: bool) -> np.ndarray:
     e = plant_effects or PlantEffects()
     friction = e.has_friction
-    values = {
-        "dt": settings.dt_s, "substeps": settings.substeps,
+    return _as_settings({
+        "substeps": settings.substeps,
         "integrator": 0 if settings.integrator == "rk4" else 1, "n_steps": settings.n_steps,
         "min_sigma": settings.min_singular_value or 0.0, "max_error": settings.max_error,
         "max_qd": settings.max_joint_velocity, "settling": settling_window,
-        "conv_tol": convergence_tol, "posture_kp": posture.kp, "posture_kd": posture.kd,
+        "conv_tol": convergence_tol,
         "viscous": e.viscous if friction else 0.0, "coulomb": e.coulomb if friction else 0.0,
         "coulomb_velocity": e.coulomb_velocity, "delay": e.delay_steps,
-        "ideal_plant": settings.ideal_plant, "posture_compensate": posture.compensate,
-        "limit_gain": posture.limit_gain, "anti_windup": anti_windup,
-    }
-    return np.array([float(values[k]) for k in _kernel.SETTINGS])
+        "ideal_plant": settings.ideal_plant,
+        **_law_settings(settings.dt_s, posture, anti_windup),
+    })
 
 
 def _limit(value, n: int) -> np.ndarray:
@@ -533,15 +544,7 @@ def rollout_batch(
     settings: SimulationSettings | None,
     keep_series: bool = False,
     threads: int | None = None,
-    *,
-    torque_limit=None,
-    force_limit=None,
-    posture: PostureGains | None = None,
-    plant_effects: PlantEffects | None = None,
-    settling_window: float = 1.0,
-    convergence_tol: float = 1e-3,
-    torque_rate_limit=None,
-    anti_windup: bool = True,
+    **options: Any,
 ) -> list:
     """Closed-loop rollouts of one scenario for a batch of gain sets, in compiled code.
 
@@ -553,9 +556,10 @@ def rollout_batch(
         reference, disturbance, q0, qd0, settings, plant_effects: as for simulate().
         keep_series: return SimulationResults (full time series) instead of metrics.
         threads: worker threads (default: the cores available); the GIL is released.
-        torque_limit, force_limit, posture, torque_rate_limit, anti_windup: the controller
-            options of TaskSpaceController.
-        settling_window, convergence_tol: as for compute_metrics() (s, m).
+        options: :class:`RolloutPlan`'s keyword options: ``torque_limit``, ``force_limit``,
+            ``posture``, ``torque_rate_limit``, ``anti_windup`` (the controller options of
+            TaskSpaceController), ``plant_effects`` (as for simulate()), ``settling_window``
+            and ``convergence_tol`` (as for compute_metrics(), s and m).
 
     Returns:
         One entry per gain set, in order. Without ``keep_series``: a dict with the keys of
@@ -568,10 +572,7 @@ def rollout_batch(
     :meth:`~RolloutPlan.run`: the sampling is then done once.
     """
     plan = RolloutPlan(plant_model, estimated_model, controller, reference, disturbance,
-                       q0, qd0, settings, torque_limit=torque_limit, force_limit=force_limit,
-                       posture=posture, plant_effects=plant_effects,
-                       settling_window=settling_window, convergence_tol=convergence_tol,
-                       torque_rate_limit=torque_rate_limit, anti_windup=anti_windup)
+                       q0, qd0, settings, **options)
     return plan.run(gains_list, keep_series=keep_series, threads=threads)
 
 
@@ -637,11 +638,8 @@ def simulate_compiled(
 # -- the per-tick controller (ControlLoop's compiled engine) ---------------------------------
 def _tick_settings(dt: float, posture: PostureGains, anti_windup: bool) -> np.ndarray:
     """The settings vector of a tick: the entries the control law reads, the plant's zero."""
-    values = dict.fromkeys(_kernel.SETTINGS, 0.0)
-    values.update(dt=dt, posture_kp=posture.kp, posture_kd=posture.kd,
-                  posture_compensate=float(posture.compensate), limit_gain=posture.limit_gain,
-                  anti_windup=float(anti_windup))
-    return np.array([float(values[k]) for k in _kernel.SETTINGS])
+    return _as_settings({**dict.fromkeys(_kernel.SETTINGS, 0.0),
+                         **_law_settings(dt, posture, anti_windup)})
 
 
 def _set_builtin_reference(tick, reference: Reference) -> bool:
