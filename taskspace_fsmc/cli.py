@@ -1188,6 +1188,14 @@ def _given_options(parser: argparse.ArgumentParser, argv: list[str]) -> set[str]
 
 
 def main(argv: list[str] | None = None) -> int:
+    from taskspace_fsmc.lifecycle import forget_handled_interrupt
+
+    status = _run_command(argv)
+    forget_handled_interrupt()  # any interruption was handled: the status above is the exit's
+    return status
+
+
+def _run_command(argv: list[str] | None) -> int:
     from taskspace_fsmc import resources
     from taskspace_fsmc.lifecycle import Terminated, exit_status, termination_as_interrupt
 

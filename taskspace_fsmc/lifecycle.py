@@ -3,6 +3,8 @@
 - :func:`termination_as_interrupt`: SIGTERM and SIGHUP raise :class:`Terminated`, a
   KeyboardInterrupt, in the main thread, so every path that saves a checkpoint or removes a
   temporary file on Ctrl-C does the same for them; the command exits with 128 + signal.
+- :func:`forget_handled_interrupt`: the exit status of a handled interruption is the
+  command's, not CPython's own SIGINT exit.
 - :func:`watch_parent`: run in a worker process, it ends the worker as soon as the process
   that started it is gone, whatever ended that one (kill -9 included), so no worker is left
   running with parent 1. A thread polls ``os.getppid()`` (a dead parent's children are
@@ -38,6 +40,20 @@ class Terminated(KeyboardInterrupt):
 def exit_status(exc: BaseException) -> int:
     """128 + the signal of an interruption: 130 for Ctrl-C, 143 for SIGTERM, 129 for SIGHUP."""
     return 128 + (exc.signum if isinstance(exc, Terminated) else signal.SIGINT)
+
+
+def forget_handled_interrupt() -> None:
+    """Tell CPython that no KeyboardInterrupt is left unhandled: call once the command has
+    handled its interruption and knows its exit status.
+
+    A KeyboardInterrupt that escapes an ``exec()`` of a string sets CPython's "unhandled
+    KeyboardInterrupt" flag even when an outer ``except`` handles it; at exit the
+    interpreter then kills itself with SIGINT (status -2) instead of returning the command's
+    status. SciPy's import runs such an exec (array_api_compat's clone_module), so Ctrl-C
+    while SciPy loads did that. Every exec of a string clears the flag before it runs, so a
+    successful one leaves it clear.
+    """
+    exec("pass")
 
 
 def signal_name(exc: BaseException) -> str:

@@ -678,3 +678,33 @@ def test_a_run_whose_every_rollout_failed_writes_no_best_gains(tmp_path, monkeyp
     assert "AllEvaluationsFailedError" in last and "all 8 rollouts failed" in last, last
     assert "cost was inf" in last
     assert not (out / "best_gains.json").exists()
+
+
+# A command whose interruption escapes an exec() of a string (as SciPy's import does, so
+# Ctrl-C while SciPy loads) and is then handled; with and without the fix of lifecycle.py.
+EXEC_INTERRUPT = """
+import sys
+from taskspace_fsmc import cli, lifecycle
+if sys.argv[1] == "unfixed":
+    lifecycle.forget_handled_interrupt = lambda: None
+def interrupted_inside_exec(args):
+    exec("raise KeyboardInterrupt")
+cli.COMMANDS["inspect"] = interrupted_inside_exec
+sys.exit(cli.main(["inspect", "--robot", "two_link", "--q", "0.1,0.2"]))
+"""
+
+
+def test_an_interrupt_handled_after_an_exec_exits_130_not_by_sigint(tmp_path):
+    """CPython marks a KeyboardInterrupt that left an exec() of a string as unhandled and
+    then ends the process by SIGINT (-2) even though the CLI handled it; the CLI clears that
+    mark, so the status is its own 130. The unfixed run shows the test can fail."""
+    script = tmp_path / "exec_interrupt.py"
+    script.write_text(EXEC_INTERRUPT)
+    env = {**os.environ, "PYTHONPATH": str(tmp_path)}
+    codes = {}
+    for mode in ("fixed", "unfixed"):
+        done = subprocess.run([sys.executable, "-m", "exec_interrupt", mode], env=env,
+                              capture_output=True, text=True, timeout=120)
+        codes[mode] = done.returncode
+        assert done.stderr.strip().splitlines()[-1] == "taskspace-fsmc: interrupted"
+    assert codes == {"fixed": 130, "unfixed": -signal.SIGINT}, codes
