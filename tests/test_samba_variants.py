@@ -141,6 +141,25 @@ def test_covariance_walk_follows_the_swarm_shape():
     assert np.max(np.abs(spread_steps[:, 0] - spread_steps[:, 1])) > 0.5
 
 
+def test_partners_of_one_draw_are_distinct_others_and_uniform():
+    """The restarts' m1, m2, m3 (one vectorised draw): three distinct bats, never bat i,
+    each of the (n-1)(n-2)(n-3) ordered triples about equally often."""
+    from taskspace_fsmc.optimize._samba import _partners
+
+    n, draws = 6, 12_000
+    rng = np.random.default_rng(5)
+    idx = np.tile(np.arange(n), draws // n)
+    m = _partners(rng, idx, n)
+    assert m.min() >= 0 and m.max() < n
+    assert np.all((m[:, 0] != m[:, 1]) & (m[:, 0] != m[:, 2]) & (m[:, 1] != m[:, 2]))
+    assert not np.any(m == idx[:, None])
+    for i in (0, 3, n - 1):
+        triples, counts = np.unique(m[idx == i], axis=0, return_counts=True)
+        assert len(triples) == (n - 1) * (n - 2) * (n - 3)
+        expected = (draws // n) / len(triples)  # 33.3 per triple; 5 sigma is about 29
+        assert np.all(np.abs(counts - expected) < 5 * np.sqrt(expected))
+
+
 def test_restarts_double_the_swarm_and_keep_the_best():
     sizes = []
 

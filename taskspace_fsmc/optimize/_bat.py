@@ -224,8 +224,9 @@ class History:
 
     def record(self, sw: _Swarm, pr: np.ndarray | None = None) -> None:
         self.rows["best"].append(sw.ev.best_cost)
-        self.rows["A"].append(float(np.mean(sw.A)))
-        self.rows["r"].append(float(np.mean(sw.r)))
+        # sum / size is np.mean's arithmetic, without its Python wrapper
+        self.rows["A"].append(float(sw.A.sum() / sw.n))
+        self.rows["r"].append(float(sw.r.sum() / sw.n))
         if pr is not None:
             self.rows["pr1"].append(float(pr[0]))
             self.rows["pr2"].append(float(pr[1]))

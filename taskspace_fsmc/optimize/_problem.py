@@ -181,12 +181,6 @@ def _raw_float(value: Any) -> float:
         return float(arr.reshape(()))
 
 
-def _to_cost(value: Any) -> float:
-    """A float cost; NaN and +-inf become +inf (worst), never an error."""
-    v = _raw_float(value)
-    return v if math.isfinite(v) else math.inf
-
-
 class Evaluator:
     """Evaluates batches of points under a hard budget and remembers the best point.
 
@@ -231,7 +225,8 @@ class Evaluator:
     def remaining(self) -> int:
         return self.max_evals - self.nfev
 
-    def _raw_values(self, X: np.ndarray) -> list[Any]:
+    def _values(self, X: np.ndarray) -> np.ndarray:
+        """The objective's values at the rows of ``X`` as floats (non-finite ones kept)."""
         if self.vectorized:
             out = np.asarray(self.fun(X, *self.args), dtype=float)
             if out.shape not in ((X.shape[0],), (X.shape[0], 1)):
@@ -239,13 +234,15 @@ class Evaluator:
                     f"a vectorized objective must return shape ({X.shape[0]},) for "
                     f"{X.shape[0]} points, got {out.shape}"
                 )
-            return list(out.reshape(-1))
+            return out.reshape(-1)
         rows = [X[i].copy() for i in range(X.shape[0])]
         if self.executor is None:
-            return [self.fun(r, *self.args) for r in rows]
-        if self.args:
-            return list(self.executor.map(self.fun, rows, *[[a] * len(rows) for a in self.args]))
-        return list(self.executor.map(self.fun, rows))
+            raw = [self.fun(r, *self.args) for r in rows]
+        elif self.args:
+            raw = list(self.executor.map(self.fun, rows, *[[a] * len(rows) for a in self.args]))
+        else:
+            raw = list(self.executor.map(self.fun, rows))
+        return np.array([_raw_float(v) for v in raw], dtype=float)
 
     def evaluate(self, X: np.ndarray) -> tuple[np.ndarray, int]:
         """Costs of the rows of ``X`` (``inf`` for rows beyond the budget) and how many ran."""
@@ -254,18 +251,20 @@ class Evaluator:
         costs = np.full(X.shape[0], math.inf)
         if n == 0:
             return costs, 0
-        if np.any(X[:n] < self.low) or np.any(X[:n] > self.high):  # a bug here, not user input
+        if (X[:n] < self.low).any() or (X[:n] > self.high).any():  # a bug here, not user input
             raise RuntimeError("internal error: a point outside the bounds was to be evaluated")
-        raw = self._raw_values(X[:n])
+        values = self._values(X[:n])
         self.nfev += n
-        for i, value in enumerate(raw):
-            c = _to_cost(value)
-            costs[i] = c
-            if c < self.best_cost or not self.has_best:
-                self.has_best = True
-                self.best_cost = c
-                self.best_raw = _raw_float(value)
-                self.best_x = X[i].copy()
+        # one array operation instead of a Python step per value: the batch's first lowest
+        # cost is the point a value-by-value scan ("c < best") would keep
+        finite = np.isfinite(values)
+        costs[:n] = np.where(finite, values, math.inf)
+        i = int(np.argmin(costs[:n]))
+        if costs[i] < self.best_cost or not self.has_best:
+            self.has_best = True
+            self.best_cost = float(costs[i])
+            self.best_raw = float(values[i])
+            self.best_x = X[i].copy()
         return costs, n
 
 

@@ -231,7 +231,14 @@ def update_modification_probabilities(
     if not np.all(np.isin(choices, (1, 2))):
         raise InvalidParameterError(f"choices must be 1 or 2, got {np.unique(choices)}")
     floor = check_real("floor", floor, 0.0, 0.5)
-    weights = rank_weights(choices.size)
+    return _update_probabilities(p, choices, costs, floor, rank_weights(choices.size))
+
+
+def _update_probabilities(p: np.ndarray, choices: np.ndarray, costs: np.ndarray, floor: float,
+                          weights: np.ndarray) -> np.ndarray:
+    """:func:`update_modification_probabilities` without the checks, ``weights`` given (the
+    swarm's loop calls it every iteration with arguments it built itself)."""
+    p = p.copy()
     rank = np.empty(choices.size, dtype=int)
     rank[np.argsort(costs, kind="stable")] = np.arange(choices.size)
     wt = weights[rank]
@@ -446,7 +453,8 @@ def _samba(ev: Evaluator, rng: np.random.Generator, params: BatParameters, popul
     hist = History()
     hist.record(sw, probs)
     n = population
-    others = np.array([[j for j in range(n) if j != i] for i in range(n)])
+    others = _others(n)
+    weights = rank_weights(n)
 
     def step() -> np.ndarray:
         nonlocal probs
@@ -457,8 +465,9 @@ def _samba(ev: Evaluator, rng: np.random.Generator, params: BatParameters, popul
         sw.bat_move(alphas)
         idx = np.flatnonzero(choice == 1)
         if idx.size and ev.remaining > 0:
-            _modification_1(sw, idx, others, alphas, mod1_selection == "greedy")
-        probs = update_modification_probabilities(probs, choice, sw.cost, prob_floor)
+            _modification_1(sw, idx, _partners_by_choice(rng, idx, others), alphas,
+                            mod1_selection == "greedy")
+        probs = _update_probabilities(probs, choice, sw.cost, prob_floor, weights)
         return probs
 
     result = run_loop(sw, hist, step, max_iter, callback)
@@ -502,9 +511,39 @@ def _polish(sw: _Swarm, hist: History, probs: np.ndarray,
     return stopped, iterations
 
 
-def _modification_1(sw: _Swarm, idx: np.ndarray, others: np.ndarray, alphas: np.ndarray,
+def _others(n: int) -> np.ndarray:
+    """Row i: the bats other than i, in order, shape ``(n, n - 1)``."""
+    j = np.arange(n - 1)
+    return j[None, :] + (j[None, :] >= np.arange(n)[:, None])
+
+
+def _partners_by_choice(rng: np.random.Generator, idx: np.ndarray,
+                        others: np.ndarray) -> np.ndarray:
+    """m1, m2, m3 of eq. (47) for bats ``idx``, shape ``(k, 3)``: one ``rng.choice`` per bat
+    (the random stream of the paper variant, pinned by tests/test_samba_variants.py)."""
+    picks = np.stack([rng.choice(others.shape[1], size=3, replace=False) for _ in idx])
+    return others[idx[:, None], picks]
+
+
+def _partners(rng: np.random.Generator, idx: np.ndarray, n: int) -> np.ndarray:
+    """m1, m2, m3 of eq. (47) for bats ``idx``, shape ``(k, 3)``, with one draw for all bats:
+    uniform over the ordered triples of distinct bats other than i, as
+    :func:`_partners_by_choice`, without a Python step per bat (the restarts' swarms)."""
+    r = rng.integers(0, [n - 1, n - 2, n - 3], size=(idx.size, 3))
+    # positions among the n - 1 others: each later pick skips the positions taken before
+    p0 = r[:, 0]
+    p1 = r[:, 1] + (r[:, 1] >= p0)
+    lo, hi = np.minimum(p0, p1), np.maximum(p0, p1)
+    p2 = r[:, 2] + (r[:, 2] >= lo)
+    p2 = p2 + (p2 >= hi)
+    p = np.stack([p0, p1, p2], axis=1)
+    return p + (p >= idx[:, None])  # position -> bat, skipping bat i itself
+
+
+def _modification_1(sw: _Swarm, idx: np.ndarray, m: np.ndarray, alphas: np.ndarray,
                     greedy: bool = False) -> None:
-    """Eqs. (47)-(48) for bats ``idx``: one batch of 2 children per bat, then selection.
+    """Eqs. (47)-(48) for bats ``idx`` with partners ``m`` (shape ``(k, 3)``): one batch of
+    2 children per bat, then selection.
 
     ``greedy=False``: the better child goes through the acceptance test (45)-(46).
     ``greedy=True``: it replaces the bat whenever ``f(child) <= f(x_i)`` (no loudness draw),
@@ -512,8 +551,6 @@ def _modification_1(sw: _Swarm, idx: np.ndarray, others: np.ndarray, alphas: np.
     """
     rng, gbest, X = sw.rng, sw.ev.best_x, sw.X
     k, dim = idx.size, sw.dim
-    picks = np.stack([rng.choice(others.shape[1], size=3, replace=False) for _ in range(k)])
-    m = others[idx[:, None], picks]
     phi1 = rng.random(k)
     x_test = X[m[:, 0]] + phi1[:, None] * (X[m[:, 1]] - X[m[:, 2]])
     phi2, phi3, phi4 = (rng.random((k, dim)) for _ in range(3))
@@ -618,7 +655,7 @@ def _samba_restarts(ev: Evaluator, rng: np.random.Generator, params: BatParamete
         if rounds > 1:
             nit += 1  # a new swarm's initial population counts as an iteration
         hist.record(sw, probs)
-        others = np.array([[j for j in range(n) if j != i] for i in range(n)])
+        weights = rank_weights(n)
         own_best = [float(np.min(sw.cost))]
         while ev.remaining > 0:
             if max_iter is not None and nit >= max_iter:
@@ -633,8 +670,8 @@ def _samba_restarts(ev: Evaluator, rng: np.random.Generator, params: BatParamete
             sw.bat_move(alphas)
             idx = np.flatnonzero(choice == 1)
             if idx.size and ev.remaining > 0:
-                _modification_1(sw, idx, others, alphas, greedy)
-            probs = update_modification_probabilities(probs, choice, sw.cost, prob_floor)
+                _modification_1(sw, idx, _partners(rng, idx, n), alphas, greedy)
+            probs = _update_probabilities(probs, choice, sw.cost, prob_floor, weights)
             hist.record(sw, probs)
             if callback is not None and callback(_result(ev, hist, nit, "in progress", True)):
                 stopped = True
