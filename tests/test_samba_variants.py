@@ -141,23 +141,39 @@ def test_covariance_walk_follows_the_swarm_shape():
     assert np.max(np.abs(spread_steps[:, 0] - spread_steps[:, 1])) > 0.5
 
 
-def test_partners_of_one_draw_are_distinct_others_and_uniform():
-    """The restarts' m1, m2, m3 (one vectorised draw): three distinct bats, never bat i,
-    each of the (n-1)(n-2)(n-3) ordered triples about equally often."""
+@pytest.mark.parametrize("n", [4, 5, 9, 40, 161])
+def test_partners_are_the_draws_of_one_choice_per_bat(n):
+    """Modification 1's partners come from one vectorised draw that must equal NumPy's
+    rng.choice(n - 1, 3, replace=False) per bat (the pinned stream), leave the generator
+    in the same state, and give three distinct bats other than i."""
     from taskspace_fsmc.optimize._samba import _partners
 
-    n, draws = 6, 12_000
-    rng = np.random.default_rng(5)
-    idx = np.tile(np.arange(n), draws // n)
-    m = _partners(rng, idx, n)
-    assert m.min() >= 0 and m.max() < n
-    assert np.all((m[:, 0] != m[:, 1]) & (m[:, 0] != m[:, 2]) & (m[:, 1] != m[:, 2]))
-    assert not np.any(m == idx[:, None])
-    for i in (0, 3, n - 1):
-        triples, counts = np.unique(m[idx == i], axis=0, return_counts=True)
-        assert len(triples) == (n - 1) * (n - 2) * (n - 3)
-        expected = (draws // n) / len(triples)  # 33.3 per triple; 5 sigma is about 29
-        assert np.all(np.abs(counts - expected) < 5 * np.sqrt(expected))
+    for seed in range(20):
+        a, b = np.random.default_rng(seed), np.random.default_rng(seed)
+        a.integers(0, 9, seed % 2)  # an odd number of 32-bit draws before, for some seeds
+        b.integers(0, 9, seed % 2)
+        idx = np.sort(a.choice(n, size=1 + seed % n, replace=False))
+        b.choice(n, size=1 + seed % n, replace=False)
+        others = np.array([[j for j in range(n) if j != i] for i in range(n)])
+        picks = np.stack([a.choice(n - 1, size=3, replace=False) for _ in idx])
+        m = _partners(b, idx, n)
+        np.testing.assert_array_equal(m, others[idx[:, None], picks])
+        assert a.random() == b.random()
+        assert np.all((m[:, 0] != m[:, 1]) & (m[:, 0] != m[:, 2]) & (m[:, 1] != m[:, 2]))
+        assert not np.any(m == idx[:, None])
+
+
+def test_lean_covariance_is_numpys():
+    from taskspace_fsmc.optimize._bat import BatParameters, _Swarm, prepare
+
+    ev, rng, _ = prepare(sphere, [(-5.0, 5.0), (0.0, 1e-3), (-2.0, 8.0)], max_evals=1000,
+                         population=30, max_iter=None, seed=4, callback=None, vectorized=True,
+                         executor=None, x0=None, args=())
+    sw = _Swarm(ev, rng, 30, BatParameters(), None)
+    L = sw.walk_matrix()
+    C = np.cov(sw.X / sw.width, rowvar=False, bias=True)
+    lam, V = np.linalg.eigh(C)
+    np.testing.assert_array_equal(L, sw.width[:, None] * (V * np.sqrt(np.maximum(lam, 0.0))))
 
 
 def test_restarts_double_the_swarm_and_keep_the_best():

@@ -151,7 +151,10 @@ class _Swarm:
         """
         # In box units, so a box 1e265 wide does not overflow the covariance to inf.
         scale = np.where(self.width > 0.0, self.width, 1.0)
-        C = np.cov(self.X / scale, rowvar=False, bias=True).reshape(self.dim, self.dim)
+        # np.cov(X / scale, rowvar=False, bias=True)'s steps, bit for bit, without its checks
+        Zt = (self.X / scale).T
+        Zt = Zt - Zt.mean(axis=1)[:, None]
+        C = np.dot(Zt, Zt.T) * np.true_divide(1, self.n)
         if not np.all(np.isfinite(C)):  # a degenerate swarm: fall back to the box's axes
             return np.diag(self.width)
         lam, V = np.linalg.eigh(C)

@@ -37,6 +37,14 @@ from taskspace_fsmc.optimize._problem import Evaluator
 __all__ = ["polish_lbfgsb"]
 
 _EPS = float(np.finfo(float).eps)
+#: step factor of each refinement phase (``refine``) against the phase before it
+REFINE_SHRINK = 1e-2
+
+
+def _into_box(x: np.ndarray, low: np.ndarray, high: np.ndarray) -> np.ndarray:
+    """``np.clip(x, low, high)`` with two ufuncs (the same values, less call overhead: the
+    polish clips a few times per gradient)."""
+    return np.minimum(np.maximum(x, low), high)
 
 
 class _StopPolish(Exception):
@@ -46,10 +54,11 @@ class _StopPolish(Exception):
 class _Stencil:
     """Function value and finite-difference gradient from one batch of evaluations."""
 
-    def __init__(self, ev: Evaluator, central: bool):
+    def __init__(self, ev: Evaluator, central: bool, shrink: float = 1.0):
         self.ev = ev
         self.central = central
         self.low, self.high = ev.low, ev.high
+        self.shrink = shrink  # the refinement phases' smaller steps (polish_lbfgsb's refine)
 
     @property
     def batch_size(self) -> int:
@@ -57,19 +66,24 @@ class _Stencil:
         return 2 * dim + 1 if self.central else dim + 1
 
     def points(self, x: np.ndarray) -> np.ndarray:
+        """Rows: ``x``, then ``x`` moved in coordinate j for j = 1..dim (central: up, then
+        down), each moved coordinate clipped into the box."""
         dim = x.size
-        scale = np.maximum(1.0, np.abs(x))
+        scale = self.shrink * np.maximum(1.0, np.abs(x))
+        j = np.arange(dim)
+        P = np.repeat(x[None, :], self.batch_size, axis=0)
         if not self.central:
             h = np.sqrt(_EPS) * scale
             h = np.where(x + h > self.high, -h, h)  # step inwards at the upper bound
-            return np.vstack([x, np.clip(x + np.diag(h), self.low, self.high)])
+            P[j + 1, j] = _into_box(x + h, self.low, self.high)
+            return P
         h = _EPS ** (1.0 / 3.0) * scale
-        up = np.clip(x + np.diag(h), self.low, self.high)
-        down = np.clip(x - np.diag(h), self.low, self.high)
-        return np.vstack([x, up, down]).reshape(2 * dim + 1, dim)
+        P[j + 1, j] = _into_box(x + h, self.low, self.high)
+        P[j + 1 + dim, j] = _into_box(x - h, self.low, self.high)
+        return P
 
     def __call__(self, x: np.ndarray) -> tuple[float, np.ndarray]:
-        x = np.clip(np.asarray(x, dtype=float), self.low, self.high)
+        x = _into_box(np.asarray(x, dtype=float), self.low, self.high)
         if self.ev.remaining < self.batch_size:
             raise _StopPolish
         P = self.points(x)
@@ -92,12 +106,15 @@ class _Stencil:
 
 
 def polish_lbfgsb(ev: Evaluator, x0: np.ndarray,
-                  on_iteration: Callable[[], bool] | None = None, maxcor: int = 10) -> int:
+                  on_iteration: Callable[[], bool] | None = None, maxcor: int = 10,
+                  refine: int = 0) -> int:
     """Polish from ``x0`` with the evaluations ``ev`` has left; return the iterations made.
 
     ``on_iteration()`` runs after every L-BFGS-B iteration; returning True stops the polish.
     The best point is whatever ``ev`` has seen best, so the polish can only improve it.
     ``maxcor``: L-BFGS-B's memory (SciPy's default 10; SAMBA's default variant uses more).
+    ``refine``: phases after the two above, each central, from the best point, with a step
+    ``REFINE_SHRINK`` times the one before (see :data:`REFINE_SHRINK`).
     """
     iterations = 0
     stopped = False
@@ -115,8 +132,10 @@ def polish_lbfgsb(ev: Evaluator, x0: np.ndarray,
     unit_box = Bounds(np.zeros_like(low), np.ones_like(low))
     options = {"maxiter": 10**9, "maxfun": 10**9, "ftol": 0.0, "gtol": 0.0, "maxcor": maxcor}
     start = np.asarray(x0, dtype=float)
-    for central in (False, True):
-        stencil = _Stencil(ev, central)
+    phases = [(False, 1.0), (True, 1.0)]
+    phases += [(True, REFINE_SHRINK ** (k + 1)) for k in range(refine)]
+    for central, shrink in phases:
+        stencil = _Stencil(ev, central, shrink)
 
         def in_box_units(u: np.ndarray, stencil: _Stencil = stencil) -> tuple[float, np.ndarray]:
             f, g = stencil(low + u * width)

@@ -161,7 +161,7 @@ def reflect_into_bounds(
     y = np.where(y > high, 2.0 * high - y, y)
     outside = (y < low) | (y > high) | ~np.isfinite(y)
     y = np.where(outside, fresh, y)
-    return np.clip(y, low, high)
+    return np.minimum(np.maximum(y, low), high)  # np.clip's values, without its wrapper
 
 
 def _raw_float(value: Any) -> float:
@@ -248,18 +248,20 @@ class Evaluator:
         """Costs of the rows of ``X`` (``inf`` for rows beyond the budget) and how many ran."""
         X = np.asarray(X, dtype=float)
         n = min(X.shape[0], max(self.remaining, 0))
-        costs = np.full(X.shape[0], math.inf)
+        costs = np.empty(X.shape[0])
+        costs[n:] = math.inf
         if n == 0:
             return costs, 0
-        if (X[:n] < self.low).any() or (X[:n] > self.high).any():  # a bug here, not user input
+        Xn = X[:n] if n < X.shape[0] else X
+        if (Xn < self.low).any() or (Xn > self.high).any():  # a bug here, not user input
             raise RuntimeError("internal error: a point outside the bounds was to be evaluated")
-        values = self._values(X[:n])
+        values = self._values(Xn)
         self.nfev += n
         # one array operation instead of a Python step per value: the batch's first lowest
         # cost is the point a value-by-value scan ("c < best") would keep
-        finite = np.isfinite(values)
-        costs[:n] = np.where(finite, values, math.inf)
-        i = int(np.argmin(costs[:n]))
+        np.copyto(costs[:n], values)
+        costs[:n][~np.isfinite(values)] = math.inf
+        i = int(costs[:n].argmin())
         if costs[i] < self.best_cost or not self.has_best:
             self.has_best = True
             self.best_cost = float(costs[i])

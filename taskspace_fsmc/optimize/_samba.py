@@ -453,7 +453,6 @@ def _samba(ev: Evaluator, rng: np.random.Generator, params: BatParameters, popul
     hist = History()
     hist.record(sw, probs)
     n = population
-    others = _others(n)
     weights = rank_weights(n)
 
     def step() -> np.ndarray:
@@ -465,8 +464,7 @@ def _samba(ev: Evaluator, rng: np.random.Generator, params: BatParameters, popul
         sw.bat_move(alphas)
         idx = np.flatnonzero(choice == 1)
         if idx.size and ev.remaining > 0:
-            _modification_1(sw, idx, _partners_by_choice(rng, idx, others), alphas,
-                            mod1_selection == "greedy")
+            _modification_1(sw, idx, _partners(rng, idx, n), alphas, mod1_selection == "greedy")
         probs = _update_probabilities(probs, choice, sw.cost, prob_floor, weights)
         return probs
 
@@ -511,33 +509,31 @@ def _polish(sw: _Swarm, hist: History, probs: np.ndarray,
     return stopped, iterations
 
 
-def _others(n: int) -> np.ndarray:
-    """Row i: the bats other than i, in order, shape ``(n, n - 1)``."""
-    j = np.arange(n - 1)
-    return j[None, :] + (j[None, :] >= np.arange(n)[:, None])
-
-
-def _partners_by_choice(rng: np.random.Generator, idx: np.ndarray,
-                        others: np.ndarray) -> np.ndarray:
-    """m1, m2, m3 of eq. (47) for bats ``idx``, shape ``(k, 3)``: one ``rng.choice`` per bat
-    (the random stream of the paper variant, pinned by tests/test_samba_variants.py)."""
-    picks = np.stack([rng.choice(others.shape[1], size=3, replace=False) for _ in idx])
-    return others[idx[:, None], picks]
-
-
 def _partners(rng: np.random.Generator, idx: np.ndarray, n: int) -> np.ndarray:
-    """m1, m2, m3 of eq. (47) for bats ``idx``, shape ``(k, 3)``, with one draw for all bats:
-    uniform over the ordered triples of distinct bats other than i, as
-    :func:`_partners_by_choice`, without a Python step per bat (the restarts' swarms)."""
-    r = rng.integers(0, [n - 1, n - 2, n - 3], size=(idx.size, 3))
-    # positions among the n - 1 others: each later pick skips the positions taken before
-    p0 = r[:, 0]
-    p1 = r[:, 1] + (r[:, 1] >= p0)
-    lo, hi = np.minimum(p0, p1), np.maximum(p0, p1)
-    p2 = r[:, 2] + (r[:, 2] >= lo)
-    p2 = p2 + (p2 >= hi)
-    p = np.stack([p0, p1, p2], axis=1)
-    return p + (p >= idx[:, None])  # position -> bat, skipping bat i itself
+    """m1, m2, m3 of eq. (47) for bats ``idx``, shape ``(k, 3)``: three distinct bats other
+    than i, uniform over the ordered triples.
+
+    The draws are those of ``rng.choice(n - 1, size=3, replace=False)`` per bat (positions
+    among the others), taken for all bats with one ``rng.integers`` call: NumPy's choice
+    runs Floyd's algorithm (draws in [0, n-4], [0, n-3], [0, n-2]; a value already taken is
+    replaced by the upper end) and then shuffles the three (draws in [0, 2], then [0, 1]),
+    each draw a bounded integer as ``integers`` makes it. So the stream, and the pinned
+    paper variant, are bit for bit those of the per-bat loop
+    (tests/test_samba_variants.py checks the equality), without its Python step per bat.
+    """
+    k, pop = idx.size, n - 1
+    r = rng.integers(0, np.tile([pop - 2, pop - 1, pop, 3, 2], k)).reshape(k, 5)
+    first = r[:, 0]
+    second = np.where(r[:, 1] == first, pop - 2, r[:, 1])
+    third = np.where((r[:, 2] == first) | (r[:, 2] == second), pop - 1, r[:, 2])
+    p = np.stack([first, second, third], axis=1)
+    rows = np.arange(k)
+    for i, col in ((2, 3), (1, 4)):  # the shuffle: swap entry i with entry r[:, col]
+        j = r[:, col]
+        swapped = p[rows, j].copy()
+        p[rows, j] = p[:, i]
+        p[:, i] = swapped
+    return p + (p >= idx[:, None])  # position among the others -> bat, skipping bat i
 
 
 def _modification_1(sw: _Swarm, idx: np.ndarray, m: np.ndarray, alphas: np.ndarray,
