@@ -605,6 +605,33 @@ def test_stencil_gradients_match_the_analytic_gradient():
         np.testing.assert_allclose(g, 2 * w * (x - c), rtol=1e-4)
 
 
+def test_polish_refine_phases_go_on_where_the_central_step_stalls():
+    """f = sqrt(sum |x_j - 0.3|^(2 + 4 j / (d - 1))) (bbob's different powers): phase 2's
+    central step, ~6e-6 wide, stalls near 1e-9; three phases of 100 times smaller steps
+    went on to about 1e-13 (measured: 8.7e-10 and 1.1e-13), so a factor 100 is asserted.
+    On a quadratic, where phase 2 already converged, each extra phase costs a few batches."""
+    from taskspace_fsmc.optimize._polish import polish_lbfgsb
+    from taskspace_fsmc.optimize._problem import Evaluator
+
+    def powers(X):
+        d = X.shape[-1]
+        return np.sqrt(np.sum(np.abs(X - 0.3) ** (2 + 4 * np.arange(d) / (d - 1)), axis=-1))
+
+    def quadratic(X):
+        return np.sum((X - 0.3) ** 2, axis=-1)
+
+    low, high = np.full(4, -5.0), np.full(4, 5.0)
+    best, used = {}, {}
+    for fun in (powers, quadratic):
+        for refine in (0, 3):
+            ev = Evaluator(fun, low, high, 5000, vectorized=True, executor=None)
+            polish_lbfgsb(ev, np.full(4, 2.0), refine=refine)
+            best[fun.__name__, refine], used[fun.__name__, refine] = ev.best_cost, ev.nfev
+    assert best["powers", 3] < 1e-2 * best["powers", 0]
+    assert best["quadratic", 3] <= best["quadratic", 0] < 1e-20
+    assert used["quadratic", 3] - used["quadratic", 0] <= 3 * 5 * 9  # <= 5 batches a phase
+
+
 def test_polish_refines_what_the_swarm_found():
     box = [(-5.0, 5.0)] * 6
     polished = samba(_rotated_ellipsoid, box, max_evals=4000, seed=3, vectorized=True)

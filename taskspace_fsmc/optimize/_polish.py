@@ -19,8 +19,19 @@ parallel). Two phases:
    the box (the quotient uses the clipped step): error ``O(h^2)``, so the iterate can go on
    to the precision of the objective itself.
 
-The polish stops when its share of the budget cannot pay for another batch, when phase 2's
-line search fails as well, when the point's own value is not finite, or when the callback
+3. ``refine`` more phases (SAMBA's restart rounds use them), each central as phase 2, from
+   the best point, with a step :data:`REFINE_SHRINK` times the phase before's. Why: phase
+   2's step, about ``6e-6 max(1, |x_j|)``, is far wider than the scale on which an
+   ill-conditioned function must be resolved near its minimum (condition 1e6: a stiff
+   coordinate is within 1e-7 of the optimum at f - f* = 1e-8), and on functions that are
+   not quadratic there (bbob's T_osz oscillation, the different powers of f14) its
+   gradients are too wrong to go on. The smaller steps cost rounding error instead
+   (``eps |f| / h``), far below the gradients that matter at 1e-8. Measured on bbob 20-D,
+   3 instances (docs/optimizers.md): discus f11 median 6.2e-05 -> 9.3e-09, different
+   powers f14 4.6e-06 -> 4.4e-07 with three phases.
+
+The polish stops when its share of the budget cannot pay for another batch, when the last
+phase's line search fails as well, when the point's own value is not finite, or when the callback
 asks for it. Nothing is random: the polish draws no random numbers.
 """
 
@@ -59,6 +70,7 @@ class _Stencil:
         self.central = central
         self.low, self.high = ev.low, ev.high
         self.shrink = shrink  # the refinement phases' smaller steps (polish_lbfgsb's refine)
+        self.lowest = np.inf  # the lowest value at a point of the phase (not its stencil)
 
     @property
     def batch_size(self) -> int:
@@ -91,6 +103,7 @@ class _Stencil:
         f0 = float(cost[0])
         if not np.isfinite(f0):
             raise _StopPolish
+        self.lowest = min(self.lowest, f0)
         dim = x.size
         if self.central:
             f_up, f_down = cost[1:dim + 1], cost[dim + 1:]
@@ -114,7 +127,8 @@ def polish_lbfgsb(ev: Evaluator, x0: np.ndarray,
     The best point is whatever ``ev`` has seen best, so the polish can only improve it.
     ``maxcor``: L-BFGS-B's memory (SciPy's default 10; SAMBA's default variant uses more).
     ``refine``: phases after the two above, each central, from the best point, with a step
-    ``REFINE_SHRINK`` times the one before (see :data:`REFINE_SHRINK`).
+    ``REFINE_SHRINK`` times the one before (see :data:`REFINE_SHRINK`); the first of them
+    that does not lower the value ends the polish.
     """
     iterations = 0
     stopped = False
@@ -134,6 +148,7 @@ def polish_lbfgsb(ev: Evaluator, x0: np.ndarray,
     start = np.asarray(x0, dtype=float)
     phases = [(False, 1.0), (True, 1.0)]
     phases += [(True, REFINE_SHRINK ** (k + 1)) for k in range(refine)]
+    reached = np.inf
     for central, shrink in phases:
         stencil = _Stencil(ev, central, shrink)
 
@@ -150,5 +165,8 @@ def polish_lbfgsb(ev: Evaluator, x0: np.ndarray,
         except _StopPolish:
             if stopped or ev.remaining < stencil.batch_size:
                 break
+        if shrink < 1.0 and stencil.lowest >= reached:
+            break  # a refinement phase that did not improve: the next one would not either
+        reached = min(reached, stencil.lowest)
         start = ev.best_x.copy()
     return iterations

@@ -106,6 +106,13 @@ iterations: an iteration costs ``N + 2 n_1`` evaluations (n_1: bats on modificat
    - ``polish_memory = max(10, 4 dim)``: L-BFGS-B's memory (SciPy's default 10). On the
      ill-conditioned bbob functions the polish with 10 pairs ran out of budget far from
      the optimum (rotated ellipsoid f10, 10-D: median 0.79 with 10 pairs, 2.6e-5 with 40).
+   - A round's polish refines (``ROUND_POLISH_REFINE = 3``): when L-BFGS-B's central phase
+     stalls, up to three more central phases with steps 100 times smaller each, until one
+     does not improve (:mod:`._polish`, 3.). Phase 2's step is too wide to resolve an
+     ill-conditioned minimum (bbob 20-D, 3 instances, 1 seed: discus f11 median 6.2e-05 ->
+     9.3e-09, different powers f14 4.6e-06 -> 4.4e-07, bent cigar f12 1.3e-06 -> 2.8e-11;
+     the ill-conditioned group's geometric mean 5.8e-05 -> 2.2e-06 in 20-D and 2.7e-05 ->
+     7.7e-06 in 10-D; 15 functions better, 29 equal, 4 worse of 48 in 10-D and 20-D).
 
 Defaults that differ from :func:`~taskspace_fsmc.optimize.bat` (all chosen on the benchmark,
 all within the literature's ranges): ``pulse_rate`` r0 = 0.1 (Yang 2010: "r_i^0 can be
@@ -170,6 +177,8 @@ VELOCITIES = ("accepted", "always")
 #: walk_scale when None: 0.1 of the bound widths (BA's default), 3 swarm spreads otherwise.
 DEFAULT_WALK_SCALE = {"width": 0.1, "spread": 3.0, "distance": 3.0, "covariance": 3.0}
 MOD1_SELECTIONS = ("acceptance", "greedy")
+#: refinement phases of a restart round's polish (module docstring, 7.; _polish's refine)
+ROUND_POLISH_REFINE = 3
 VARIANTS = ("default", "paper")
 #: what ``variant`` sets for the options left at None (see samba's docstring)
 VARIANT_DEFAULTS: dict[str, dict[str, Any]] = {
@@ -711,7 +720,8 @@ def _round_polish(sw: _Swarm, ev: Evaluator, hist: History, probs: np.ndarray,
             stopped = True
         return stopped
 
-    polish_lbfgsb(sw.ev, sw.ev.best_x.copy(), on_iteration, maxcor=memory)  # type: ignore[arg-type]
+    polish_lbfgsb(sw.ev, sw.ev.best_x.copy(), on_iteration, maxcor=memory,  # type: ignore[arg-type]
+                  refine=ROUND_POLISH_REFINE)
     return stopped, nit
 
 
