@@ -246,18 +246,23 @@ def update_modification_probabilities(
 def _update_probabilities(p: np.ndarray, choices: np.ndarray, costs: np.ndarray, floor: float,
                           weights: np.ndarray) -> np.ndarray:
     """:func:`update_modification_probabilities` without the checks, ``weights`` given (the
-    swarm's loop calls it every iteration with arguments it built itself)."""
-    p = p.copy()
-    rank = np.empty(choices.size, dtype=int)
-    rank[np.argsort(costs, kind="stable")] = np.arange(choices.size)
-    wt = weights[rank]
-    for k, theta in enumerate((1, 2)):
-        mine = choices == theta
-        if mine.any():
-            p[k] += float(np.mean(wt[mine]))
-    p /= p.sum()
-    p = np.clip(p, floor, 1.0 - floor)
-    return p / p.sum()
+    swarm's loop calls it every iteration with arguments it built itself).
+
+    The two probabilities are Python floats (IEEE doubles, the same operations as the array
+    arithmetic, bit for bit); the means are np.mean's sum / count.
+    """
+    wt = np.empty(choices.size)
+    wt[np.argsort(costs, kind="stable")] = weights  # wt[i]: the weight of bat i's rank
+    pr = [float(p[0]), float(p[1])]
+    mine = choices == 1
+    for k, chose in enumerate((mine, ~mine)):  # choices are 1 or 2
+        count = int(np.count_nonzero(chose))
+        if count:
+            pr[k] += float(wt[chose].sum() / count)
+    total = pr[0] + pr[1]
+    pr = [min(max(v / total, floor), 1.0 - floor) for v in pr]
+    total = pr[0] + pr[1]
+    return np.array([pr[0] / total, pr[1] / total])
 
 
 def samba(
@@ -531,7 +536,8 @@ def _partners(rng: np.random.Generator, idx: np.ndarray, n: int) -> np.ndarray:
     (tests/test_samba_variants.py checks the equality), without its Python step per bat.
     """
     k, pop = idx.size, n - 1
-    r = rng.integers(0, np.tile([pop - 2, pop - 1, pop, 3, 2], k)).reshape(k, 5)
+    highs = np.repeat(np.array([[pop - 2, pop - 1, pop, 3, 2]]), k, axis=0)
+    r = rng.integers(0, highs)  # row by row, in the order of the per-bat calls
     first = r[:, 0]
     second = np.where(r[:, 1] == first, pop - 2, r[:, 1])
     third = np.where((r[:, 2] == first) | (r[:, 2] == second), pop - 1, r[:, 2])
