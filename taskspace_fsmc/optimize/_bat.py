@@ -151,7 +151,10 @@ class _Swarm:
         """
         # In box units, so a box 1e265 wide does not overflow the covariance to inf.
         scale = np.where(self.width > 0.0, self.width, 1.0)
-        C = np.cov(self.X / scale, rowvar=False, bias=True).reshape(self.dim, self.dim)
+        # np.cov(X / scale, rowvar=False, bias=True)'s steps, bit for bit, without its checks
+        Zt = (self.X / scale).T
+        Zt = Zt - Zt.mean(axis=1)[:, None]
+        C = np.dot(Zt, Zt.T) * np.true_divide(1, self.n)
         if not np.all(np.isfinite(C)):  # a degenerate swarm: fall back to the box's axes
             return np.diag(self.width)
         lam, V = np.linalg.eigh(C)
@@ -224,8 +227,9 @@ class History:
 
     def record(self, sw: _Swarm, pr: np.ndarray | None = None) -> None:
         self.rows["best"].append(sw.ev.best_cost)
-        self.rows["A"].append(float(np.mean(sw.A)))
-        self.rows["r"].append(float(np.mean(sw.r)))
+        # sum / size is np.mean's arithmetic, without its Python wrapper
+        self.rows["A"].append(float(sw.A.sum() / sw.n))
+        self.rows["r"].append(float(sw.r.sum() / sw.n))
         if pr is not None:
             self.rows["pr1"].append(float(pr[0]))
             self.rows["pr2"].append(float(pr[1]))

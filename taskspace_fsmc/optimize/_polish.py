@@ -19,8 +19,19 @@ parallel). Two phases:
    the box (the quotient uses the clipped step): error ``O(h^2)``, so the iterate can go on
    to the precision of the objective itself.
 
-The polish stops when its share of the budget cannot pay for another batch, when phase 2's
-line search fails as well, when the point's own value is not finite, or when the callback
+3. ``refine`` more phases (SAMBA's restart rounds use them), each central as phase 2, from
+   the best point, with a step :data:`REFINE_SHRINK` times the phase before's. Why: phase
+   2's step, about ``6e-6 max(1, |x_j|)``, is far wider than the scale on which an
+   ill-conditioned function must be resolved near its minimum (condition 1e6: a stiff
+   coordinate is within 1e-7 of the optimum at f - f* = 1e-8), and on functions that are
+   not quadratic there (bbob's T_osz oscillation, the different powers of f14) its
+   gradients are too wrong to go on. The smaller steps cost rounding error instead
+   (``eps |f| / h``), far below the gradients that matter at 1e-8. Measured on bbob 20-D,
+   3 instances (docs/optimizers.md): discus f11 median 6.2e-05 -> 9.3e-09, different
+   powers f14 4.6e-06 -> 4.4e-07 with three phases.
+
+The polish stops when its share of the budget cannot pay for another batch, when the last
+phase's line search fails as well, when the point's own value is not finite, or when the callback
 asks for it. Nothing is random: the polish draws no random numbers.
 """
 
@@ -37,6 +48,14 @@ from taskspace_fsmc.optimize._problem import Evaluator
 __all__ = ["polish_lbfgsb"]
 
 _EPS = float(np.finfo(float).eps)
+#: step factor of each refinement phase (``refine``) against the phase before it
+REFINE_SHRINK = 1e-2
+
+
+def _into_box(x: np.ndarray, low: np.ndarray, high: np.ndarray) -> np.ndarray:
+    """``np.clip(x, low, high)`` with two ufuncs (the same values, less call overhead: the
+    polish clips a few times per gradient)."""
+    return np.minimum(np.maximum(x, low), high)
 
 
 class _StopPolish(Exception):
@@ -46,10 +65,12 @@ class _StopPolish(Exception):
 class _Stencil:
     """Function value and finite-difference gradient from one batch of evaluations."""
 
-    def __init__(self, ev: Evaluator, central: bool):
+    def __init__(self, ev: Evaluator, central: bool, shrink: float = 1.0):
         self.ev = ev
         self.central = central
         self.low, self.high = ev.low, ev.high
+        self.shrink = shrink  # the refinement phases' smaller steps (polish_lbfgsb's refine)
+        self.lowest = np.inf  # the lowest value at a point of the phase (not its stencil)
 
     @property
     def batch_size(self) -> int:
@@ -57,19 +78,24 @@ class _Stencil:
         return 2 * dim + 1 if self.central else dim + 1
 
     def points(self, x: np.ndarray) -> np.ndarray:
+        """Rows: ``x``, then ``x`` moved in coordinate j for j = 1..dim (central: up, then
+        down), each moved coordinate clipped into the box."""
         dim = x.size
-        scale = np.maximum(1.0, np.abs(x))
+        scale = self.shrink * np.maximum(1.0, np.abs(x))
+        j = np.arange(dim)
+        P = np.repeat(x[None, :], self.batch_size, axis=0)
         if not self.central:
             h = np.sqrt(_EPS) * scale
             h = np.where(x + h > self.high, -h, h)  # step inwards at the upper bound
-            return np.vstack([x, np.clip(x + np.diag(h), self.low, self.high)])
+            P[j + 1, j] = _into_box(x + h, self.low, self.high)
+            return P
         h = _EPS ** (1.0 / 3.0) * scale
-        up = np.clip(x + np.diag(h), self.low, self.high)
-        down = np.clip(x - np.diag(h), self.low, self.high)
-        return np.vstack([x, up, down]).reshape(2 * dim + 1, dim)
+        P[j + 1, j] = _into_box(x + h, self.low, self.high)
+        P[j + 1 + dim, j] = _into_box(x - h, self.low, self.high)
+        return P
 
     def __call__(self, x: np.ndarray) -> tuple[float, np.ndarray]:
-        x = np.clip(np.asarray(x, dtype=float), self.low, self.high)
+        x = _into_box(np.asarray(x, dtype=float), self.low, self.high)
         if self.ev.remaining < self.batch_size:
             raise _StopPolish
         P = self.points(x)
@@ -77,6 +103,7 @@ class _Stencil:
         f0 = float(cost[0])
         if not np.isfinite(f0):
             raise _StopPolish
+        self.lowest = min(self.lowest, f0)
         dim = x.size
         if self.central:
             f_up, f_down = cost[1:dim + 1], cost[dim + 1:]
@@ -92,12 +119,16 @@ class _Stencil:
 
 
 def polish_lbfgsb(ev: Evaluator, x0: np.ndarray,
-                  on_iteration: Callable[[], bool] | None = None, maxcor: int = 10) -> int:
+                  on_iteration: Callable[[], bool] | None = None, maxcor: int = 10,
+                  refine: int = 0) -> int:
     """Polish from ``x0`` with the evaluations ``ev`` has left; return the iterations made.
 
     ``on_iteration()`` runs after every L-BFGS-B iteration; returning True stops the polish.
     The best point is whatever ``ev`` has seen best, so the polish can only improve it.
     ``maxcor``: L-BFGS-B's memory (SciPy's default 10; SAMBA's default variant uses more).
+    ``refine``: phases after the two above, each central, from the best point, with a step
+    ``REFINE_SHRINK`` times the one before (see :data:`REFINE_SHRINK`); the first of them
+    that does not lower the value ends the polish.
     """
     iterations = 0
     stopped = False
@@ -115,8 +146,11 @@ def polish_lbfgsb(ev: Evaluator, x0: np.ndarray,
     unit_box = Bounds(np.zeros_like(low), np.ones_like(low))
     options = {"maxiter": 10**9, "maxfun": 10**9, "ftol": 0.0, "gtol": 0.0, "maxcor": maxcor}
     start = np.asarray(x0, dtype=float)
-    for central in (False, True):
-        stencil = _Stencil(ev, central)
+    phases = [(False, 1.0), (True, 1.0)]
+    phases += [(True, REFINE_SHRINK ** (k + 1)) for k in range(refine)]
+    reached = np.inf
+    for central, shrink in phases:
+        stencil = _Stencil(ev, central, shrink)
 
         def in_box_units(u: np.ndarray, stencil: _Stencil = stencil) -> tuple[float, np.ndarray]:
             f, g = stencil(low + u * width)
@@ -131,5 +165,8 @@ def polish_lbfgsb(ev: Evaluator, x0: np.ndarray,
         except _StopPolish:
             if stopped or ev.remaining < stencil.batch_size:
                 break
+        if shrink < 1.0 and stencil.lowest >= reached:
+            break  # a refinement phase that did not improve: the next one would not either
+        reached = min(reached, stencil.lowest)
         start = ev.best_x.copy()
     return iterations

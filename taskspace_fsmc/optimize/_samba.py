@@ -106,6 +106,13 @@ iterations: an iteration costs ``N + 2 n_1`` evaluations (n_1: bats on modificat
    - ``polish_memory = max(10, 4 dim)``: L-BFGS-B's memory (SciPy's default 10). On the
      ill-conditioned bbob functions the polish with 10 pairs ran out of budget far from
      the optimum (rotated ellipsoid f10, 10-D: median 0.79 with 10 pairs, 2.6e-5 with 40).
+   - A round's polish refines (``ROUND_POLISH_REFINE = 3``): when L-BFGS-B's central phase
+     stalls, up to three more central phases with steps 100 times smaller each, until one
+     does not improve (:mod:`._polish`, 3.). Phase 2's step is too wide to resolve an
+     ill-conditioned minimum (bbob 20-D, 3 instances, 1 seed: discus f11 median 6.2e-05 ->
+     9.3e-09, different powers f14 4.6e-06 -> 4.4e-07, bent cigar f12 1.3e-06 -> 2.8e-11;
+     the ill-conditioned group's geometric mean 5.8e-05 -> 2.2e-06 in 20-D and 2.7e-05 ->
+     7.7e-06 in 10-D; 15 functions better, 29 equal, 4 worse of 48 in 10-D and 20-D).
 
 Defaults that differ from :func:`~taskspace_fsmc.optimize.bat` (all chosen on the benchmark,
 all within the literature's ranges): ``pulse_rate`` r0 = 0.1 (Yang 2010: "r_i^0 can be
@@ -170,6 +177,8 @@ VELOCITIES = ("accepted", "always")
 #: walk_scale when None: 0.1 of the bound widths (BA's default), 3 swarm spreads otherwise.
 DEFAULT_WALK_SCALE = {"width": 0.1, "spread": 3.0, "distance": 3.0, "covariance": 3.0}
 MOD1_SELECTIONS = ("acceptance", "greedy")
+#: refinement phases of a restart round's polish (module docstring, 7.; _polish's refine)
+ROUND_POLISH_REFINE = 3
 VARIANTS = ("default", "paper")
 #: what ``variant`` sets for the options left at None (see samba's docstring)
 VARIANT_DEFAULTS: dict[str, dict[str, Any]] = {
@@ -231,17 +240,29 @@ def update_modification_probabilities(
     if not np.all(np.isin(choices, (1, 2))):
         raise InvalidParameterError(f"choices must be 1 or 2, got {np.unique(choices)}")
     floor = check_real("floor", floor, 0.0, 0.5)
-    weights = rank_weights(choices.size)
-    rank = np.empty(choices.size, dtype=int)
-    rank[np.argsort(costs, kind="stable")] = np.arange(choices.size)
-    wt = weights[rank]
-    for k, theta in enumerate((1, 2)):
-        mine = choices == theta
-        if mine.any():
-            p[k] += float(np.mean(wt[mine]))
-    p /= p.sum()
-    p = np.clip(p, floor, 1.0 - floor)
-    return p / p.sum()
+    return _update_probabilities(p, choices, costs, floor, rank_weights(choices.size))
+
+
+def _update_probabilities(p: np.ndarray, choices: np.ndarray, costs: np.ndarray, floor: float,
+                          weights: np.ndarray) -> np.ndarray:
+    """:func:`update_modification_probabilities` without the checks, ``weights`` given (the
+    swarm's loop calls it every iteration with arguments it built itself).
+
+    The two probabilities are Python floats (IEEE doubles, the same operations as the array
+    arithmetic, bit for bit); the means are np.mean's sum / count.
+    """
+    wt = np.empty(choices.size)
+    wt[np.argsort(costs, kind="stable")] = weights  # wt[i]: the weight of bat i's rank
+    pr = [float(p[0]), float(p[1])]
+    mine = choices == 1
+    for k, chose in enumerate((mine, ~mine)):  # choices are 1 or 2
+        count = int(np.count_nonzero(chose))
+        if count:
+            pr[k] += float(wt[chose].sum() / count)
+    total = pr[0] + pr[1]
+    pr = [min(max(v / total, floor), 1.0 - floor) for v in pr]
+    total = pr[0] + pr[1]
+    return np.array([pr[0] / total, pr[1] / total])
 
 
 def samba(
@@ -446,7 +467,7 @@ def _samba(ev: Evaluator, rng: np.random.Generator, params: BatParameters, popul
     hist = History()
     hist.record(sw, probs)
     n = population
-    others = np.array([[j for j in range(n) if j != i] for i in range(n)])
+    weights = rank_weights(n)
 
     def step() -> np.ndarray:
         nonlocal probs
@@ -457,8 +478,8 @@ def _samba(ev: Evaluator, rng: np.random.Generator, params: BatParameters, popul
         sw.bat_move(alphas)
         idx = np.flatnonzero(choice == 1)
         if idx.size and ev.remaining > 0:
-            _modification_1(sw, idx, others, alphas, mod1_selection == "greedy")
-        probs = update_modification_probabilities(probs, choice, sw.cost, prob_floor)
+            _modification_1(sw, idx, _partners(rng, idx, n), alphas, mod1_selection == "greedy")
+        probs = _update_probabilities(probs, choice, sw.cost, prob_floor, weights)
         return probs
 
     result = run_loop(sw, hist, step, max_iter, callback)
@@ -502,9 +523,38 @@ def _polish(sw: _Swarm, hist: History, probs: np.ndarray,
     return stopped, iterations
 
 
-def _modification_1(sw: _Swarm, idx: np.ndarray, others: np.ndarray, alphas: np.ndarray,
+def _partners(rng: np.random.Generator, idx: np.ndarray, n: int) -> np.ndarray:
+    """m1, m2, m3 of eq. (47) for bats ``idx``, shape ``(k, 3)``: three distinct bats other
+    than i, uniform over the ordered triples.
+
+    The draws are those of ``rng.choice(n - 1, size=3, replace=False)`` per bat (positions
+    among the others), taken for all bats with one ``rng.integers`` call: NumPy's choice
+    runs Floyd's algorithm (draws in [0, n-4], [0, n-3], [0, n-2]; a value already taken is
+    replaced by the upper end) and then shuffles the three (draws in [0, 2], then [0, 1]),
+    each draw a bounded integer as ``integers`` makes it. So the stream, and the pinned
+    paper variant, are bit for bit those of the per-bat loop
+    (tests/test_samba_variants.py checks the equality), without its Python step per bat.
+    """
+    k, pop = idx.size, n - 1
+    highs = np.repeat(np.array([[pop - 2, pop - 1, pop, 3, 2]]), k, axis=0)
+    r = rng.integers(0, highs)  # row by row, in the order of the per-bat calls
+    first = r[:, 0]
+    second = np.where(r[:, 1] == first, pop - 2, r[:, 1])
+    third = np.where((r[:, 2] == first) | (r[:, 2] == second), pop - 1, r[:, 2])
+    p = np.stack([first, second, third], axis=1)
+    rows = np.arange(k)
+    for i, col in ((2, 3), (1, 4)):  # the shuffle: swap entry i with entry r[:, col]
+        j = r[:, col]
+        swapped = p[rows, j].copy()
+        p[rows, j] = p[:, i]
+        p[:, i] = swapped
+    return p + (p >= idx[:, None])  # position among the others -> bat, skipping bat i
+
+
+def _modification_1(sw: _Swarm, idx: np.ndarray, m: np.ndarray, alphas: np.ndarray,
                     greedy: bool = False) -> None:
-    """Eqs. (47)-(48) for bats ``idx``: one batch of 2 children per bat, then selection.
+    """Eqs. (47)-(48) for bats ``idx`` with partners ``m`` (shape ``(k, 3)``): one batch of
+    2 children per bat, then selection.
 
     ``greedy=False``: the better child goes through the acceptance test (45)-(46).
     ``greedy=True``: it replaces the bat whenever ``f(child) <= f(x_i)`` (no loudness draw),
@@ -512,8 +562,6 @@ def _modification_1(sw: _Swarm, idx: np.ndarray, others: np.ndarray, alphas: np.
     """
     rng, gbest, X = sw.rng, sw.ev.best_x, sw.X
     k, dim = idx.size, sw.dim
-    picks = np.stack([rng.choice(others.shape[1], size=3, replace=False) for _ in range(k)])
-    m = others[idx[:, None], picks]
     phi1 = rng.random(k)
     x_test = X[m[:, 0]] + phi1[:, None] * (X[m[:, 1]] - X[m[:, 2]])
     phi2, phi3, phi4 = (rng.random((k, dim)) for _ in range(3))
@@ -618,7 +666,7 @@ def _samba_restarts(ev: Evaluator, rng: np.random.Generator, params: BatParamete
         if rounds > 1:
             nit += 1  # a new swarm's initial population counts as an iteration
         hist.record(sw, probs)
-        others = np.array([[j for j in range(n) if j != i] for i in range(n)])
+        weights = rank_weights(n)
         own_best = [float(np.min(sw.cost))]
         while ev.remaining > 0:
             if max_iter is not None and nit >= max_iter:
@@ -633,8 +681,8 @@ def _samba_restarts(ev: Evaluator, rng: np.random.Generator, params: BatParamete
             sw.bat_move(alphas)
             idx = np.flatnonzero(choice == 1)
             if idx.size and ev.remaining > 0:
-                _modification_1(sw, idx, others, alphas, greedy)
-            probs = update_modification_probabilities(probs, choice, sw.cost, prob_floor)
+                _modification_1(sw, idx, _partners(rng, idx, n), alphas, greedy)
+            probs = _update_probabilities(probs, choice, sw.cost, prob_floor, weights)
             hist.record(sw, probs)
             if callback is not None and callback(_result(ev, hist, nit, "in progress", True)):
                 stopped = True
@@ -678,7 +726,8 @@ def _round_polish(sw: _Swarm, ev: Evaluator, hist: History, probs: np.ndarray,
             stopped = True
         return stopped
 
-    polish_lbfgsb(sw.ev, sw.ev.best_x.copy(), on_iteration, maxcor=memory)  # type: ignore[arg-type]
+    polish_lbfgsb(sw.ev, sw.ev.best_x.copy(), on_iteration, maxcor=memory,  # type: ignore[arg-type]
+                  refine=ROUND_POLISH_REFINE)
     return stopped, nit
 
 
