@@ -43,19 +43,13 @@ from collections.abc import Callable
 import numpy as np
 from scipy.optimize import Bounds, minimize
 
-from taskspace_fsmc.optimize._problem import Evaluator
+from taskspace_fsmc.optimize._problem import Evaluator, into_box
 
 __all__ = ["polish_lbfgsb"]
 
 _EPS = float(np.finfo(float).eps)
 #: step factor of each refinement phase (``refine``) against the phase before it
 REFINE_SHRINK = 1e-2
-
-
-def _into_box(x: np.ndarray, low: np.ndarray, high: np.ndarray) -> np.ndarray:
-    """``np.clip(x, low, high)`` with two ufuncs (the same values, less call overhead: the
-    polish clips a few times per gradient)."""
-    return np.minimum(np.maximum(x, low), high)
 
 
 class _StopPolish(Exception):
@@ -87,15 +81,15 @@ class _Stencil:
         if not self.central:
             h = np.sqrt(_EPS) * scale
             h = np.where(x + h > self.high, -h, h)  # step inwards at the upper bound
-            P[j + 1, j] = _into_box(x + h, self.low, self.high)
+            P[j + 1, j] = into_box(x + h, self.low, self.high)
             return P
         h = _EPS ** (1.0 / 3.0) * scale
-        P[j + 1, j] = _into_box(x + h, self.low, self.high)
-        P[j + 1 + dim, j] = _into_box(x - h, self.low, self.high)
+        P[j + 1, j] = into_box(x + h, self.low, self.high)
+        P[j + 1 + dim, j] = into_box(x - h, self.low, self.high)
         return P
 
     def __call__(self, x: np.ndarray) -> tuple[float, np.ndarray]:
-        x = _into_box(np.asarray(x, dtype=float), self.low, self.high)
+        x = into_box(np.asarray(x, dtype=float), self.low, self.high)
         if self.ev.remaining < self.batch_size:
             raise _StopPolish
         P = self.points(x)

@@ -161,7 +161,13 @@ def reflect_into_bounds(
     y = np.where(y > high, 2.0 * high - y, y)
     outside = (y < low) | (y > high) | ~np.isfinite(y)
     y = np.where(outside, fresh, y)
-    return np.minimum(np.maximum(y, low), high)  # np.clip's values, without its wrapper
+    return into_box(y, low, high)
+
+
+def into_box(x: np.ndarray, low: np.ndarray, high: np.ndarray) -> np.ndarray:
+    """``np.clip(x, low, high)`` with two ufuncs: the same values, less call overhead (the
+    optimizers clip a few times per iteration)."""
+    return np.minimum(np.maximum(x, low), high)
 
 
 def _raw_float(value: Any) -> float:
