@@ -398,6 +398,9 @@ def test_readout_matches_the_simulation_at_seek_times(browser, which, two_link_p
 
 def test_play_pause_button_and_scrubber_follow_the_animation(browser, two_link_page):
     page, _ = browser.open(two_link_page, settle_ms=300)
+    # the animation loaded (and, as the page asks, started) before the first look at it: on
+    # a loaded machine 300 ms may not be enough, and a start after the pause below was seen
+    page.wait_for_function("() => viewer.animator.actions.length > 0")
     # a tenth of real time: on a loaded machine a click can take a second or two
     page.evaluate("() => { viewer.animator.mixer.timeScale = 0.1; }")
     button = page.locator("#play")
