@@ -398,14 +398,14 @@ def test_readout_matches_the_simulation_at_seek_times(browser, which, two_link_p
 
 def test_play_pause_button_and_scrubber_follow_the_animation(browser, two_link_page):
     page, _ = browser.open(two_link_page, settle_ms=300)
-    # the animation loaded (and, as the page asks, started) before the first look at it: on
-    # a loaded machine 300 ms may not be enough, and a start after the pause below was seen
-    page.wait_for_function("() => viewer.animator.actions.length > 0")
+    page.wait_for_function("() => viewer.animator.actions.length > 0")  # loaded
     # a tenth of real time: on a loaded machine a click can take a second or two
     page.evaluate("() => { viewer.animator.mixer.timeScale = 0.1; }")
     button = page.locator("#play")
-    if page.evaluate("() => viewer.animator.playing"):
-        button.click()  # the page starts playing: pause it
+    # The page plays its 2 s once on load. Paused through the animator, not the button: a
+    # click meant to pause could arrive after that playback ended and start it again (seen
+    # on a loaded machine); the button's pause and play are clicked below.
+    page.evaluate("() => { viewer.animator.pause(); taskspaceReadout(); }")  # + refresh
     assert page.evaluate("() => viewer.animator.playing") is False
     assert "play" in button.inner_text()
     _scrub(page, 0.2)
