@@ -30,6 +30,7 @@ upper have stops; continuous joints and joints without ``<limit>`` have none.
 from __future__ import annotations
 
 import functools
+import operator
 from dataclasses import dataclass
 
 import numpy as np
@@ -119,8 +120,23 @@ class JointLimits:
         """(nv,) the avoidance zone of each limited joint: min(width, range / 4); NaN else."""
         return np.minimum(width, 0.25 * (self.upper - self.lower))
 
+    @functools.cached_property
+    def _effort_list(self) -> list[float]:
+        return self.effort.tolist()
+
+    @functools.cached_property
+    def _stop_bounds(self) -> tuple[list[int] | None, list[float], list[float]]:
+        """The stops as three aligned lists for apply_stops' per-step test: the configuration
+        indices (None where they are 0, 1, 2, ...: q itself is the list), lowers, uppers."""
+        index = [i for _, i, _, _ in self.stops]
+        return (None if index == list(range(len(index))) else index,
+                [lo for _, _, lo, _ in self.stops], [hi for _, _, _, hi in self.stops])
+
     def saturate(self, u: np.ndarray) -> np.ndarray:
-        """The torque that reaches the joints: u clipped to the effort limits."""
+        """The torque that reaches the joints: u clipped to the effort limits (u itself when
+        every joint is within its limit, the common case, tested on floats)."""
+        if all(map(operator.le, map(abs, u.tolist()), self._effort_list)):
+            return u
         return u.clip(-self.effort, self.effort)  # the method: a third of np.clip's call cost
 
     def first_violation(self, q: np.ndarray) -> tuple[int, str, float] | None:
@@ -152,8 +168,11 @@ def apply_stops(model: pin.Model, data: pin.Data, limits: JointLimits, q: np.nda
     stops = limits.stops
     if not stops:
         return q, qd
-    qs = q.tolist()  # the common case, every joint strictly inside, on floats
-    if all(lo < qs[i] < hi for _, i, lo, hi in stops):
+    # the common case, every joint strictly inside, on floats (map over C comparisons)
+    index, lower, upper = limits._stop_bounds
+    qs = q.tolist()
+    x = qs if index is None else list(map(qs.__getitem__, index))
+    if all(map(operator.lt, lower, x)) and all(map(operator.lt, x, upper)):
         return q, qd
     q = np.array(q, dtype=float)
     side = np.zeros(limits.nv, dtype=int)  # +1 on the upper stop, -1 on the lower, 0 free

@@ -71,6 +71,33 @@ def test_stop_clamps_and_removes_the_outward_velocity_by_an_impulse():
     np.testing.assert_array_equal(qd3, qd)
 
 
+def test_the_per_step_fast_paths_agree_with_the_clamps_they_skip():
+    """apply_stops and saturate test the common case (every joint inside, every torque within
+    its limit) on floats and then return their input; elsewhere they clamp. Checked on an arm
+    whose first joint has no stop, so the stops' configuration indices are not 0, 1, 2, ..."""
+    robot = tf.load_robot(IIWA)
+    model = pin.Model(robot.model)
+    model.lowerPositionLimit[0], model.upperPositionLimit[0] = -1e30, 1e30  # no stop
+    data, limits = model.createData(), JointLimits.from_model(model)
+    assert [i for _, i, _, _ in limits.stops] == [1, 2, 3, 4, 5, 6]
+    rng = np.random.default_rng(5)
+    qd = np.zeros(7)
+    for _ in range(200):
+        q = rng.uniform(-1.2, 1.2, 7) * np.r_[10.0, limits.upper[1:]]
+        q2, qd2 = apply_stops(model, data, limits, q, qd)
+        np.testing.assert_array_equal(q2[1:], np.clip(q[1:], limits.lower[1:],
+                                                      limits.upper[1:]))
+        assert q2[0] == q[0]
+        inside = np.all((limits.lower[1:] < q[1:]) & (q[1:] < limits.upper[1:]))
+        assert (q2 is q) == inside
+        u = rng.uniform(-1.2, 1.2, 7) * limits.effort
+        tau = limits.saturate(u)
+        np.testing.assert_array_equal(tau, np.clip(u, -limits.effort, limits.effort))
+        assert (tau is u) == bool(np.all(np.abs(u) <= limits.effort))
+    at_limit = limits.effort.copy()
+    assert limits.saturate(at_limit) is at_limit  # on the limit is within it
+
+
 @pytest.mark.parametrize("engine", ["python", "auto"])
 def test_unreachable_posture_stops_hold_and_the_time_on_the_stop_is_reported(engine):
     """A posture beyond joint 2's limit: the null space drives it onto its stop, which holds."""

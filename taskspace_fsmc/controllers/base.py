@@ -149,6 +149,7 @@ class TaskSpaceController(ABC):
         self._e_prev: np.ndarray | None = None
         self._clipped = False
         self._z = np.zeros(self.model.n_axes)
+        self._z_is_zero = True
 
     def compute(
         self,
@@ -181,12 +182,14 @@ class TaskSpaceController(ABC):
         if self.anti_windup:
             if self._clipped and self._e_prev is not None:
                 self._z = self._z + (e - self._e_prev)
-            elif dt is not None:
+                self._z_is_zero = False
+            elif dt is not None and not self._z_is_zero:  # a zero offset decays to zero
                 if dt != self._decay_dt:  # the per-period decay, computed once per period
                     self._decay_dt, self._decay = dt, 1.0 / (1.0 + self._rate * dt)
                 self._z = self._z * self._decay
         self._e_prev = e
-        F, s, F_hat = self.task_force(terms, e - self._z, edot, ref)
+        # until the first clipped tick z is exactly zero, and e - z is e: two calls saved
+        F, s, F_hat = self.task_force(terms, e if self._z_is_zero else e - self._z, edot, ref)
         if self.force_limit is not None:  # ndarray.clip: a third of np.clip's call cost
             F = F.clip(-self.force_limit, self.force_limit)
         u = terms.J.T @ F
