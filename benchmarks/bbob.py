@@ -207,8 +207,9 @@ def make_observer(name: str, exdata: str | None):
 
 
 def run_optimizer(name: str, functions: list[int], dim: int, seeds: int, budget_factor: int,
-                  observer=None, progress: bool = True) -> list[Run]:
-    """All runs of one optimizer in one dimension (logged by ``observer`` if given)."""
+                  observer=None, progress: bool = True, first_seed: int = 0) -> list[Run]:
+    """All runs of one optimizer in one dimension (logged by ``observer`` if given): seeds
+    ``first_seed`` ... ``first_seed + seeds - 1`` of each instance."""
     import cocoex
 
     suite = cocoex.Suite("bbob", "", f"dimensions: {dim} "
@@ -216,7 +217,8 @@ def run_optimizer(name: str, functions: list[int], dim: int, seeds: int, budget_
                          f"instance_indices: {','.join(map(str, INSTANCES))}")
     runs: list[Run] = []
     t_start = time.perf_counter()
-    jobs = [(f, i, s) for f in functions for i in INSTANCES for s in range(seeds)]
+    jobs = [(f, i, s) for f in functions for i in INSTANCES
+            for s in range(first_seed, first_seed + seeds)]
     budget = budget_factor * dim
     for k, (f, i, s) in enumerate(jobs, 1):
         problem = suite.get_problem_by_function_dimension_instance(f, dim, i)
@@ -525,6 +527,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--functions", default="1-24", help="bbob functions, e.g. 1-5,7 (1-24)")
     p.add_argument("--seeds", type=int, default=5,
                    help="seeds per instance (5); with --report: use only the first ones")
+    p.add_argument("--first-seed", type=int, default=0,
+                   help="run seeds FIRST_SEED ... FIRST_SEED + SEEDS - 1 of each instance (0): "
+                   "more seeds for a saved run, merged with --report")
     p.add_argument("--budget-factor", type=int, default=1000, help="evaluations / dim (1000)")
     p.add_argument("--optimizers", default=",".join(OPTIMIZERS),
                    help="comma-separated subset of: " + ", ".join(OPTIMIZERS))
@@ -599,7 +604,7 @@ def main(argv: list[str] | None = None) -> int:
             for d in dims:
                 for f in functions:
                     for i in INSTANCES:
-                        for s in range(args.seeds):
+                        for s in range(args.first_seed, args.first_seed + args.seeds):
                             r = by_key.get((n, d, f, i, 100 * i + s))
                             if r is None:
                                 missing += 1
@@ -613,14 +618,16 @@ def main(argv: list[str] | None = None) -> int:
     exdata = None if args.no_coco else os.path.join(out, "exdata")
     observers = {n: make_observer(n, exdata) for n in to_run}
     meta = {"budget_factor": args.budget_factor, "dims": dims, "functions": functions,
-            "seeds": args.seeds, "instances": list(INSTANCES), "optimizers": names,
+            "seeds": args.seeds, "first_seed": args.first_seed, "instances": list(INSTANCES),
+            "optimizers": names,
             "ran": to_run, "reused_from": args.reuse, "samba_kw": samba_kw}
     json_path = os.path.join(out, "bbob.json")
     for d in dims:  # saved after every function: a long run keeps what it has done
         for n in to_run:
             for f in functions:
                 runs.extend(run_optimizer(n, [f], d, args.seeds, args.budget_factor,
-                                          observers[n], progress=False))
+                                          observers[n], progress=False,
+                                          first_seed=args.first_seed))
                 save(json_path, meta, runs)
                 print(f"{n} {d}-D f{f} done", file=sys.stderr, flush=True)
     summary = report(runs, names)
