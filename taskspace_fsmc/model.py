@@ -367,15 +367,17 @@ class TaskSpaceModel:
         h = data.nle.copy()
         try:
             Minv_JT = solve_spd(M, J.T)
-            b = Minv_JT.T @ h - Jdot_qd  # H_x = D_x b
+            # ndarray.dot, not @: per call on these small arrays about 60 % of matmul's
+            # instructions (its generalized-ufunc dispatch), and h.dot(X) needs no X.T
+            b = h.dot(Minv_JT) - Jdot_qd  # (M^-1 J^T)^T h - Jdot qd; H_x = D_x b
             sigma = smallest_singular_value(J)
-            Lambda_inv = J @ Minv_JT
+            Lambda_inv = J.dot(Minv_JT)
             if sigma >= self.damping_threshold:  # task_inertia's exact inverse, and H_x with it
                 D_x, H_x = inverse_and_solve_spd(Lambda_inv, b)
                 mu2 = 0.0
             else:
                 D_x, mu2 = self._damped_inverse(Lambda_inv, sigma)
-                H_x = D_x @ b
+                H_x = D_x.dot(b)
         except np.linalg.LinAlgError as exc:
             raise NonFiniteResultError(
                 f"the task-space terms at q = {np.round(q, 4).tolist()} cannot be computed: "

@@ -192,7 +192,7 @@ class TaskSpaceController(ABC):
         F, s, F_hat = self.task_force(terms, e if self._z_is_zero else e - self._z, edot, ref)
         if self.force_limit is not None:  # ndarray.clip: a third of np.clip's call cost
             F = F.clip(-self.force_limit, self.force_limit)
-        u = terms.J.T @ F
+        u = F.dot(terms.J)  # J^T F; ndarray.dot per tick (model.evaluate says why)
         if self.model.is_redundant:
             tau_null = self.null_space_torque(terms, q, qd)
             u = u + tau_null
@@ -239,11 +239,13 @@ class TaskSpaceController(ABC):
             near = self._limit_terms(q, qd)
             if near is not None:
                 acc = acc + near
-        tau0 = terms.M @ acc
+        tau0 = terms.M.dot(acc)
         if p.compensate:
             tau0 = tau0 + terms.h
-        # Jbar^T tau0 = D_x (J M^-1 tau0): two products with vectors, no matrix product
-        return tau0 - terms.J.T @ (terms.D_x @ (terms.Minv_JT.T @ tau0))
+        # Jbar^T tau0 = D_x (J M^-1 tau0): products with vectors only, no matrix product;
+        # v.dot(A) is A^T v without forming the transpose
+        task_part = terms.D_x.dot(tau0.dot(terms.Minv_JT))  # D_x J M^-1 tau0
+        return tau0 - task_part.dot(terms.J)
 
     def posture_error(self, q: np.ndarray) -> np.ndarray:
         """q - q_posture as a velocity-sized vector: Pinocchio's configuration difference,

@@ -48,8 +48,8 @@ class SlidingModeController(TaskSpaceController):
         g = self.gains
         s = edot + g.lam * e
         xddot_r = ref.xddot - g.lam * edot
-        F_hat = terms.D_x @ xddot_r + terms.H_x
-        F = F_hat - g.K * self.switching(s) - g.A @ s
+        F_hat = terms.D_x.dot(xddot_r) + terms.H_x  # ndarray.dot per tick (see model.py)
+        F = F_hat - g.K * self.switching(s) - g.A.dot(s)
         return F, s, F_hat
 
 

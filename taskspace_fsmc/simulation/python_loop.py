@@ -59,7 +59,7 @@ class Plant:
         """qdd under the held torque u; ``J``: the task Jacobian at q, if already known."""
         if J is None:
             J = self.model.jacobian(q)
-        tau = u - J.T @ self.disturbance(t)
+        tau = u - np.dot(self.disturbance(t), J)  # u - J^T T_dx, no transpose formed
         if self.effects is not None:
             tau = tau + self.effects.friction_torque(qd)
         return self.model.forward_dynamics(q, qd, tau)
