@@ -11,6 +11,7 @@ position stops after every integration step.
 
 from __future__ import annotations
 
+import operator
 import time
 from functools import partial
 from typing import Any
@@ -47,8 +48,8 @@ class Plant:
         self.limits = limits
         m = model.model
         # q + dq where every joint is a vector space (nq == nv: revolute or prismatic), the
-        # same numbers as pin.integrate's without its call
-        self._advance = _add if m.nq == m.nv else partial(pin.integrate, m)
+        # same numbers as pin.integrate's without its call (operator.add: no Python frame)
+        self._advance = operator.add if m.nq == m.nv else partial(pin.integrate, m)
 
     def actuate(self, u: np.ndarray) -> np.ndarray:
         """The torque that reaches the joints for the command u."""
@@ -93,10 +94,6 @@ class Plant:
         q_next = advance(q, h / 6.0 * (qd + 2 * v2 + 2 * v3 + v4))
         qd_next = qd + h / 6.0 * (a1 + 2 * a2 + 2 * a3 + a4)
         return q_next, qd_next
-
-
-def _add(q: np.ndarray, dq: np.ndarray) -> np.ndarray:
-    return q + dq
 
 
 def simulate_python(
