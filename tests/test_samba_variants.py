@@ -5,6 +5,13 @@ PINNED was recorded from the code of commit 3ac56e1 (before any change of issue 
 point and value as float.hex strings, its evaluation, iteration and polish counts, and the
 sums of its best-cost and Pr_1 histories (so the whole trajectory is pinned, not just the
 end). The same calls with ``variant="paper"`` must reproduce them exactly.
+
+Exactly, on a given kind of machine: NumPy's SIMD kernels (its log, for one), OpenBLAS's
+(the ellipsoid's QR and products) and SciPy's L-BFGS-B differ in the last bits between CPU
+families. The same commit 3ac56e1 gives other bits for two cases on an AMD EPYC without
+AVX-512 than on the machine PINNED was recorded on; ON_OTHER_MACHINES holds its record
+(taken at 3ac56e1 on that machine, and identical to the paper variant's there), and a run must
+match one of the records exactly.
 """
 
 from __future__ import annotations
@@ -85,6 +92,21 @@ PINNED = [
 ]
 
 
+#: (function, dim, seed) -> the same record as PINNED's, taken at commit 3ac56e1 on an AMD
+#: EPYC (AVX2, no AVX-512) with numpy 2.4.6, scipy 1.17.1
+ON_OTHER_MACHINES = {
+    ('rosenbrock', 4, 2): [(3000, 68, 594, '0x1.0c15b184a3b12p-53',
+                            ['0x1.ffffffeb81b98p-1', '0x1.ffffffd92e2b8p-1',
+                             '0x1.ffffffb1ad678p-1', '0x1.ffffff633fe50p-1'],
+                            '0x1.d93aae70fe898p+7', '0x1.19f22ce78b9ddp+5')],
+    ('ellipsoid', 6, 3): [(4000, 116, 788, '0x1.784f3bb53c2f9p-22',
+                           ['0x1.000051c8be2b8p-1', '0x1.0011c30f4fd58p-1',
+                            '0x1.0009564f1acb8p-1', '0x1.0033b7bbe36b0p-1',
+                            '0x1.ffb040deb5140p-2', '0x1.fff3e16c82f20p-2'],
+                           '0x1.5a40837c1b973p+17', '0x1.e3075c07ed4cap+5')],
+}
+
+
 def _run(name, dim, evals, seed, kw, **more):
     return samba(FUNCTIONS[name], [(-5.0, 5.0)] * dim, max_evals=evals, seed=seed,
                  vectorized=True, **kw, **more)
@@ -92,13 +114,12 @@ def _run(name, dim, evals, seed, kw, **more):
 
 @pytest.mark.parametrize("case", PINNED, ids=[f"{c[0]}-{c[1]}-seed{c[3]}" for c in PINNED])
 def test_paper_variant_is_bit_for_bit_the_algorithm_before_issue_19(case):
-    name, dim, evals, seed, kw, nfev, nit, polish_nfev, fun, x, best_sum, pr1_sum = case
+    name, dim, evals, seed, kw = case[:5]
     r = _run(name, dim, evals, seed, kw, variant="paper")
-    assert (r.nfev, r.nit, r.polish_nfev) == (nfev, nit, polish_nfev)
-    assert float(r.fun).hex() == fun
-    assert [float(v).hex() for v in r.x] == x
-    assert float(np.sum(r.best_history)).hex() == best_sum
-    assert float(np.sum(r.pr1_history)).hex() == pr1_sum
+    seen = (r.nfev, r.nit, r.polish_nfev, float(r.fun).hex(), [float(v).hex() for v in r.x],
+            float(np.sum(r.best_history)).hex(), float(np.sum(r.pr1_history)).hex())
+    records = [tuple(case[5:])] + ON_OTHER_MACHINES.get((name, dim, seed), [])
+    assert seen in records, f"{seen} is none of the records {records}"
 
 
 def test_unknown_variant_is_refused():
