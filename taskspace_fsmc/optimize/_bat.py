@@ -128,6 +128,21 @@ class _Swarm:
         self.r[acc] = pulse_rate(self.r0, self.gamma, self.t)
         return ok
 
+    def accept_all(self, cand: np.ndarray, cand_cost: np.ndarray, n_done: int,
+                   alpha: np.ndarray) -> np.ndarray:
+        """:meth:`accept` for every bat (``cand[i]`` is bat i's), the first ``n_done``
+        evaluated: the same draws and updates, as masked in-place writes instead of
+        gathers and scatters."""
+        ok = self.rng.random(self.n) < self.A
+        ok &= cand_cost <= self.cost
+        if n_done < self.n:
+            ok[n_done:] = False
+        np.copyto(self.X, cand, where=ok[:, None])
+        np.copyto(self.cost, cand_cost, where=ok)
+        np.multiply(alpha, self.A, out=self.A, where=ok)  # loudness_update, bat by bat
+        np.copyto(self.r, pulse_rate(self.r0, self.gamma, self.t), where=ok)
+        return ok
+
     def walk_extent(self) -> np.ndarray:
         """Per-coordinate extent of the walk (44), before ``A_mean * walk_scale``.
 
@@ -136,7 +151,7 @@ class _Swarm:
         ``|x_i - gbest|`` per coordinate, shape ``(N, dim)``.
         """
         if self.walk == "spread":
-            return np.std(self.X, axis=0)
+            return _column_std(self.X)
         if self.walk == "distance":
             return np.abs(self.X - self.ev.best_x)
         return self.width
@@ -152,10 +167,11 @@ class _Swarm:
         # In box units, so a box 1e265 wide does not overflow the covariance to inf.
         scale = np.where(self.width > 0.0, self.width, 1.0)
         # np.cov(X / scale, rowvar=False, bias=True)'s steps, bit for bit, without its checks
+        # (Zt.mean(axis=1) is its sum divided by the count, as here)
         Zt = (self.X / scale).T
-        Zt = Zt - Zt.mean(axis=1)[:, None]
+        Zt = Zt - (np.add.reduce(Zt, axis=1) / self.n)[:, None]
         C = np.dot(Zt, Zt.T) * np.true_divide(1, self.n)
-        if not np.all(np.isfinite(C)):  # a degenerate swarm: fall back to the box's axes
+        if not np.isfinite(C).all():  # a degenerate swarm: fall back to the box's axes
             return np.diag(self.width)
         lam, V = np.linalg.eigh(C)
         return scale[:, None] * (V * np.sqrt(np.maximum(lam, 0.0)))
@@ -164,24 +180,37 @@ class _Swarm:
         """Eqs. (43)-(46) for every bat: one batch of N evaluations."""
         rng, gbest = self.rng, self.ev.best_x
         f = self.f_min + (self.f_max - self.f_min) * rng.random(self.n)
-        v_new = self.V + f[:, None] * (gbest - self.X)
+        v_new = gbest - self.X
+        v_new *= f[:, None]
+        v_new += self.V  # V + f (gbest - X), each product and sum as written
         if self.velocity == "always":
             self.V = v_new
-        flight = self.X + v_new
         walk = rng.random(self.n) > self.r
         eps = rng.uniform(-1.0, 1.0, (self.n, self.dim))
+        # np.mean's arithmetic (sum / count) without its Python wrapper
+        size = float(self.A.sum() / self.n) * self.walk_scale
         if self.walk == "covariance":  # SAMBA's rotation-invariant walk (samba's docstring)
-            step = eps @ (float(np.mean(self.A)) * self.walk_scale * self.walk_matrix()).T
-            cand = np.where(walk[:, None], gbest + step, flight)
+            step = eps @ (size * self.walk_matrix()).T
         else:
-            step = float(np.mean(self.A)) * self.walk_scale * self.walk_extent()
-            cand = np.where(walk[:, None], gbest + eps * step, flight)
+            step = eps * (size * self.walk_extent())
+        step += gbest
+        cand = self.X + v_new  # the flight, then the walkers' rows replaced
+        np.copyto(cand, step, where=walk[:, None])
         cand = reflect_into_bounds(cand, self.low, self.high, rng)
         cost, n_done = self.ev.evaluate(cand)
-        evaluated = np.arange(self.n) < n_done
-        ok = self.accept(np.arange(self.n), cand, cost, evaluated, alpha)
+        ok = self.accept_all(cand, cost, n_done, alpha)
         if self.velocity == "accepted":
-            self.V[ok] = v_new[ok]
+            np.copyto(self.V, v_new, where=ok[:, None])
+
+
+def _column_std(X: np.ndarray) -> np.ndarray:
+    """``np.std(X, axis=0)`` with its own ufunc steps (sum / count for the mean, squared
+    deviations, sum / count, square root), bit for bit, without its Python wrapper."""
+    n = X.shape[0]
+    dev = X - np.add.reduce(X, axis=0, keepdims=True) / n
+    np.square(dev, out=dev)
+    var = np.add.reduce(dev, axis=0) / n
+    return np.sqrt(var, out=var)
 
 
 def prepare(

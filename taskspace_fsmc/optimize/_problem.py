@@ -155,13 +155,24 @@ def reflect_into_bounds(
     Returns:
         A new array of the shape of ``x`` inside ``[low, high]``.
     """
-    x = np.array(x, dtype=float)
-    fresh = low + rng.random(x.shape) * (high - low)
-    y = np.where(x < low, 2.0 * low - x, x)
-    y = np.where(y > high, 2.0 * high - y, y)
-    outside = (y < low) | (y > high) | ~np.isfinite(y)
-    y = np.where(outside, fresh, y)
-    return into_box(y, low, high)
+    x = np.asarray(x, dtype=float)
+    draws = rng.random(x.shape)
+    inside = (x >= low) & (x <= high)  # False for NaN too
+    y = into_box(x, low, high)  # a new array; the coordinates inside keep their values
+    if inside.all():
+        return y
+    # the rule applied to the coordinates outside only (few of them, so the swarm's
+    # iteration does not pay for the whole array); the same operations, value by value
+    flat = np.flatnonzero(~inside)
+    col = flat % x.shape[-1] if x.ndim else flat
+    lo, hi = np.broadcast_to(low, x.shape[-1:])[col], np.broadcast_to(high, x.shape[-1:])[col]
+    out = x.reshape(-1)[flat]
+    out = np.where(out < lo, 2.0 * lo - out, out)
+    out = np.where(out > hi, 2.0 * hi - out, out)
+    again = (out < lo) | (out > hi) | ~np.isfinite(out)
+    out[again] = lo[again] + draws.reshape(-1)[flat][again] * (hi[again] - lo[again])
+    y.reshape(-1)[flat] = into_box(out, lo, hi)
+    return y
 
 
 def into_box(x: np.ndarray, low: np.ndarray, high: np.ndarray) -> np.ndarray:
@@ -226,6 +237,7 @@ class Evaluator:
         self.best_cost = math.inf
         self.best_raw: float = math.inf
         self.has_best = False  # becomes True at the first evaluation
+        self._rows_low = self._rows_high = np.empty((0, low.size))  # see _outside
 
     @property
     def remaining(self) -> int:
@@ -250,24 +262,41 @@ class Evaluator:
             raw = list(self.executor.map(self.fun, rows))
         return np.array([_raw_float(v) for v in raw], dtype=float)
 
+    def _outside(self, X: np.ndarray) -> bool:
+        """Whether a row of ``X`` has a coordinate below ``low`` or above ``high``.
+
+        Against bounds repeated to the batch's shape (kept from the largest batch so far):
+        NumPy compares equal shapes several times faster than it broadcasts a row.
+        """
+        if X.ndim != 2 or X.shape[1] != self.low.size:
+            return bool((X < self.low).any() or (X > self.high).any())
+        if self._rows_low.shape[0] < X.shape[0]:
+            self._rows_low = np.tile(self.low, (X.shape[0], 1))
+            self._rows_high = np.tile(self.high, (X.shape[0], 1))
+        n = X.shape[0]
+        bad = np.less(X, self._rows_low[:n])
+        bad |= np.greater(X, self._rows_high[:n])
+        return bool(np.logical_or.reduce(bad, axis=None))
+
     def evaluate(self, X: np.ndarray) -> tuple[np.ndarray, int]:
         """Costs of the rows of ``X`` (``inf`` for rows beyond the budget) and how many ran."""
         X = np.asarray(X, dtype=float)
-        n = min(X.shape[0], max(self.remaining, 0))
+        n = min(X.shape[0], max(self.max_evals - self.nfev, 0))
         costs = np.empty(X.shape[0])
         costs[n:] = math.inf
         if n == 0:
             return costs, 0
         Xn = X[:n] if n < X.shape[0] else X
-        if (Xn < self.low).any() or (Xn > self.high).any():  # a bug here, not user input
+        if self._outside(Xn):  # a bug here, not user input
             raise RuntimeError("internal error: a point outside the bounds was to be evaluated")
         values = self._values(Xn)
         self.nfev += n
         # one array operation instead of a Python step per value: the batch's first lowest
         # cost is the point a value-by-value scan ("c < best") would keep
-        np.copyto(costs[:n], values)
-        costs[:n][~np.isfinite(values)] = math.inf
-        i = int(costs[:n].argmin())
+        costs_n = costs[:n]
+        np.copyto(costs_n, values)
+        np.copyto(costs_n, math.inf, where=~np.isfinite(values))
+        i = int(costs_n.argmin())
         if costs[i] < self.best_cost or not self.has_best:
             self.has_best = True
             self.best_cost = float(costs[i])

@@ -251,14 +251,19 @@ def _update_probabilities(p: np.ndarray, choices: np.ndarray, costs: np.ndarray,
     The two probabilities are Python floats (IEEE doubles, the same operations as the array
     arithmetic, bit for bit); the means are np.mean's sum / count.
     """
-    wt = np.empty(choices.size)
-    wt[np.argsort(costs, kind="stable")] = weights  # wt[i]: the weight of bat i's rank
+    return _update_probabilities_mod1(p, choices == 1, costs, floor, weights)
+
+
+def _update_probabilities_mod1(p: np.ndarray, mod1: np.ndarray, costs: np.ndarray,
+                               floor: float, weights: np.ndarray) -> np.ndarray:
+    """:func:`_update_probabilities` with the choices as a mask, True for modification 1."""
+    wt = np.empty(mod1.size)
+    wt[costs.argsort(kind="stable")] = weights  # wt[i]: the weight of bat i's rank
     pr = [float(p[0]), float(p[1])]
-    mine = choices == 1
-    for k, chose in enumerate((mine, ~mine)):  # choices are 1 or 2
+    for k, chose in enumerate((mod1, ~mod1)):
         count = int(np.count_nonzero(chose))
         if count:
-            pr[k] += float(wt[chose].sum() / count)
+            pr[k] += float(np.add.reduce(wt[chose]) / count)  # np.mean's sum / count
     total = pr[0] + pr[1]
     pr = [min(max(v / total, floor), 1.0 - floor) for v in pr]
     total = pr[0] + pr[1]
@@ -471,15 +476,12 @@ def _samba(ev: Evaluator, rng: np.random.Generator, params: BatParameters, popul
 
     def step() -> np.ndarray:
         nonlocal probs
-        choice = np.where(rng.random(n) <= probs[0], 1, 2)
-        c_t = alpha_factor(sw.t)
-        alpha_mod2 = sw.alpha * c_t if alpha_schedule == "initial" else c_t
-        alphas = np.where(choice == 2, alpha_mod2, sw.alpha)
+        mod1, alphas = _roulette(sw, probs, alpha_schedule)
         sw.bat_move(alphas)
-        idx = np.flatnonzero(choice == 1)
+        idx = np.flatnonzero(mod1)
         if idx.size and ev.remaining > 0:
             _modification_1(sw, idx, _partners(rng, idx, n), alphas, mod1_selection == "greedy")
-        probs = _update_probabilities(probs, choice, sw.cost, prob_floor, weights)
+        probs = _update_probabilities_mod1(probs, mod1, sw.cost, prob_floor, weights)
         return probs
 
     result = run_loop(sw, hist, step, max_iter, callback)
@@ -500,6 +502,18 @@ def _samba(ev: Evaluator, rng: np.random.Generator, params: BatParameters, popul
         summary += f", then swarm {ev.nfev - n_swarm - n_polish}"
     return replace(hist.result(sw, f"{result.message} ({summary})", result.success),
                    polish_nfev=n_polish)
+
+
+def _roulette(sw: _Swarm, probs: np.ndarray, alpha_schedule: str) -> tuple[np.ndarray, np.ndarray]:
+    """Step 1 of an iteration: which bats take modification 1 (eqs. 50-52: ``u_i <= Pr_1``)
+    and every bat's alpha for the loudness update (eq. 49 for modification 2)."""
+    mod1 = sw.rng.random(sw.n) <= probs[0]
+    t = sw.t
+    c_t = (1.0 / (2.0 * t)) ** (1.0 / t)  # alpha_factor(t), t >= 1 here
+    alpha_mod2 = sw.alpha * c_t if alpha_schedule == "initial" else c_t
+    alphas = np.full(sw.n, alpha_mod2)
+    alphas[mod1] = sw.alpha
+    return mod1, alphas
 
 
 def _polish(sw: _Swarm, hist: History, probs: np.ndarray,
@@ -538,17 +552,31 @@ def _partners(rng: np.random.Generator, idx: np.ndarray, n: int) -> np.ndarray:
     k, pop = idx.size, n - 1
     highs = np.repeat(np.array([[pop - 2, pop - 1, pop, 3, 2]]), k, axis=0)
     r = rng.integers(0, highs)  # row by row, in the order of the per-bat calls
-    first = r[:, 0]
-    second = np.where(r[:, 1] == first, pop - 2, r[:, 1])
-    third = np.where((r[:, 2] == first) | (r[:, 2] == second), pop - 1, r[:, 2])
-    p = np.stack([first, second, third], axis=1)
-    rows = np.arange(k)
-    for i, col in ((2, 3), (1, 4)):  # the shuffle: swap entry i with entry r[:, col]
-        j = r[:, col]
-        swapped = p[rows, j].copy()
-        p[rows, j] = p[:, i]
-        p[:, i] = swapped
+    floyd = r[:, :3].copy()  # first, second, third
+    second, third = floyd[:, 1], floyd[:, 2]
+    np.copyto(second, pop - 2, where=second == floyd[:, 0])
+    np.copyto(third, pop - 1, where=(third == floyd[:, 0]) | (third == second))
+    # the shuffle's two swaps, looked up as one permutation per bat
+    order = _SHUFFLES[r[:, 3], r[:, 4]]
+    order += 3 * np.arange(k)[:, None]
+    p = floyd.take(order)
     return p + (p >= idx[:, None])  # position among the others -> bat, skipping bat i
+
+
+def _shuffles() -> np.ndarray:
+    """``[j3, j4]``: where the shuffle of :func:`_partners` takes each of its three entries
+    from, after it swapped entry 2 with entry j3, then entry 1 with entry j4."""
+    table = np.empty((3, 2, 3), dtype=np.intp)
+    for j3 in range(3):
+        for j4 in range(2):
+            p = [0, 1, 2]
+            p[2], p[j3] = p[j3], p[2]
+            p[1], p[j4] = p[j4], p[1]
+            table[j3, j4] = p
+    return table
+
+
+_SHUFFLES = _shuffles()
 
 
 def _modification_1(sw: _Swarm, idx: np.ndarray, m: np.ndarray, alphas: np.ndarray,
@@ -562,20 +590,29 @@ def _modification_1(sw: _Swarm, idx: np.ndarray, m: np.ndarray, alphas: np.ndarr
     """
     rng, gbest, X = sw.rng, sw.ev.best_x, sw.X
     k, dim = idx.size, sw.dim
-    phi1 = rng.random(k)
-    x_test = X[m[:, 0]] + phi1[:, None] * (X[m[:, 1]] - X[m[:, 2]])
-    phi2, phi3, phi4 = (rng.random((k, dim)) for _ in range(3))
-    test1 = np.where(phi2 < phi3, X[idx], gbest)
-    test2 = np.where(phi3 < phi4, x_test, gbest)
-    children = np.empty((2 * k, dim))
-    children[0::2], children[1::2] = test1, test2  # pairs stay whole when the budget cuts
-    children = reflect_into_bounds(children, sw.low, sw.high, rng)
+    # phi1, then phi2, phi3, phi4: one draw gives the stream of the four calls
+    u = rng.random(k * (1 + 3 * dim))
+    phi1 = u[:k]
+    phi2, phi3, phi4 = u[k:].reshape(3, k, dim)
+    x_test = X.take(m[:, 1], axis=0)
+    x_test -= X.take(m[:, 2], axis=0)
+    x_test *= phi1[:, None]
+    x_test += X.take(m[:, 0], axis=0)  # x_m1 + phi1 (x_m2 - x_m3)
+    pairs = np.empty((k, 2, dim))  # rows 2i, 2i+1: bat i's children (pairs stay whole
+    test1, test2 = pairs[:, 0], pairs[:, 1]  # when the budget cuts)
+    test1[...] = gbest
+    np.copyto(test1, X.take(idx, axis=0), where=phi2 < phi3)
+    test2[...] = gbest
+    np.copyto(test2, x_test, where=phi3 < phi4)
+    children = reflect_into_bounds(pairs.reshape(2 * k, dim), sw.low, sw.high, rng)
     cost, n_done = sw.ev.evaluate(children)
-    evaluated = np.arange(2 * k) < n_done
     c1, c2 = cost[0::2], cost[1::2]
-    e1, e2 = evaluated[0::2], evaluated[1::2]
-    take2 = e2 & (c2 < c1)
-    cand = np.where(take2[:, None], children[1::2], children[0::2])
+    e1 = 2 * np.arange(k) < n_done
+    take2 = c2 < c1
+    if n_done < 2 * k:
+        take2 &= 2 * np.arange(k) + 1 < n_done
+    cand = children[0::2].copy()
+    np.copyto(cand, children[1::2], where=take2[:, None])
     cand_cost = np.where(take2, c2, c1)
     if not greedy:
         sw.accept(idx, cand, cand_cost, e1, alphas[idx])
@@ -674,15 +711,12 @@ def _samba_restarts(ev: Evaluator, rng: np.random.Generator, params: BatParamete
                 break
             sw.t += 1
             nit += 1
-            choice = np.where(rng.random(n) <= probs[0], 1, 2)
-            c_t = alpha_factor(sw.t)
-            alpha_mod2 = sw.alpha * c_t if alpha_schedule == "initial" else c_t
-            alphas = np.where(choice == 2, alpha_mod2, sw.alpha)
+            mod1, alphas = _roulette(sw, probs, alpha_schedule)
             sw.bat_move(alphas)
-            idx = np.flatnonzero(choice == 1)
+            idx = np.flatnonzero(mod1)
             if idx.size and ev.remaining > 0:
                 _modification_1(sw, idx, _partners(rng, idx, n), alphas, greedy)
-            probs = _update_probabilities(probs, choice, sw.cost, prob_floor, weights)
+            probs = _update_probabilities_mod1(probs, mod1, sw.cost, prob_floor, weights)
             hist.record(sw, probs)
             if callback is not None and callback(_result(ev, hist, nit, "in progress", True)):
                 stopped = True
