@@ -140,7 +140,7 @@ class _Swarm:
         np.copyto(self.X, cand, where=ok[:, None])
         np.copyto(self.cost, cand_cost, where=ok)
         np.multiply(alpha, self.A, out=self.A, where=ok)  # loudness_update, bat by bat
-        np.copyto(self.r, pulse_rate(self.r0, self.gamma, self.t), where=ok)
+        np.copyto(self.r, self.r0 * (1.0 - math.exp(-self.gamma * self.t)), where=ok)  # (46)
         return ok
 
     def walk_extent(self) -> np.ndarray:
@@ -188,7 +188,7 @@ class _Swarm:
         walk = rng.random(self.n) > self.r
         eps = rng.uniform(-1.0, 1.0, (self.n, self.dim))
         # np.mean's arithmetic (sum / count) without its Python wrapper
-        size = float(self.A.sum() / self.n) * self.walk_scale
+        size = float(np.add.reduce(self.A) / self.n) * self.walk_scale
         if self.walk == "covariance":  # SAMBA's rotation-invariant walk (samba's docstring)
             step = eps @ (size * self.walk_matrix()).T
         else:
@@ -257,8 +257,8 @@ class History:
     def record(self, sw: _Swarm, pr: np.ndarray | None = None) -> None:
         self.rows["best"].append(sw.ev.best_cost)
         # sum / size is np.mean's arithmetic, without its Python wrapper
-        self.rows["A"].append(float(sw.A.sum() / sw.n))
-        self.rows["r"].append(float(sw.r.sum() / sw.n))
+        self.rows["A"].append(float(np.add.reduce(sw.A) / sw.n))
+        self.rows["r"].append(float(np.add.reduce(sw.r) / sw.n))
         if pr is not None:
             self.rows["pr1"].append(float(pr[0]))
             self.rows["pr2"].append(float(pr[1]))

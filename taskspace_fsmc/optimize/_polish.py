@@ -37,6 +37,7 @@ asks for it. Nothing is random: the polish draws no random numbers.
 
 from __future__ import annotations
 
+import math
 import warnings
 from collections.abc import Callable
 
@@ -48,6 +49,8 @@ from taskspace_fsmc.optimize._problem import Evaluator, into_box
 __all__ = ["polish_lbfgsb"]
 
 _EPS = float(np.finfo(float).eps)
+_FORWARD_STEP = float(np.sqrt(_EPS))  # times max(1, |x_j|): phase 1's step
+_CENTRAL_STEP = _EPS ** (1.0 / 3.0)  # phase 2's
 #: step factor of each refinement phase (``refine``) against the phase before it
 REFINE_SHRINK = 1e-2
 
@@ -65,6 +68,12 @@ class _Stencil:
         self.low, self.high = ev.low, ev.high
         self.shrink = shrink  # the refinement phases' smaller steps (polish_lbfgsb's refine)
         self.lowest = np.inf  # the lowest value at a point of the phase (not its stencil)
+        # flat positions of the moved coordinates in points()' rows: (j + 1, j), then
+        # (j + 1 + dim, j) for the central steps down
+        dim = self.low.size
+        j = np.arange(dim)
+        self.up = (j + 1) * dim + j
+        self.down = (j + 1 + dim) * dim + j
 
     @property
     def batch_size(self) -> int:
@@ -74,18 +83,18 @@ class _Stencil:
     def points(self, x: np.ndarray) -> np.ndarray:
         """Rows: ``x``, then ``x`` moved in coordinate j for j = 1..dim (central: up, then
         down), each moved coordinate clipped into the box."""
-        dim = x.size
         scale = self.shrink * np.maximum(1.0, np.abs(x))
-        j = np.arange(dim)
-        P = np.repeat(x[None, :], self.batch_size, axis=0)
+        P = np.empty((self.batch_size, x.size))
+        P[...] = x
+        flat = P.reshape(-1)
         if not self.central:
-            h = np.sqrt(_EPS) * scale
-            h = np.where(x + h > self.high, -h, h)  # step inwards at the upper bound
-            P[j + 1, j] = into_box(x + h, self.low, self.high)
+            h = _FORWARD_STEP * scale
+            np.negative(h, out=h, where=x + h > self.high)  # step inwards at the upper bound
+            flat[self.up] = into_box(x + h, self.low, self.high)
             return P
-        h = _EPS ** (1.0 / 3.0) * scale
-        P[j + 1, j] = into_box(x + h, self.low, self.high)
-        P[j + 1 + dim, j] = into_box(x - h, self.low, self.high)
+        h = _CENTRAL_STEP * scale
+        flat[self.up] = into_box(x + h, self.low, self.high)
+        flat[self.down] = into_box(x - h, self.low, self.high)
         return P
 
     def __call__(self, x: np.ndarray) -> tuple[float, np.ndarray]:
@@ -95,18 +104,19 @@ class _Stencil:
         P = self.points(x)
         cost, _ = self.ev.evaluate(P)
         f0 = float(cost[0])
-        if not np.isfinite(f0):
+        if not math.isfinite(f0):
             raise _StopPolish
         self.lowest = min(self.lowest, f0)
         dim = x.size
+        flat = P.reshape(-1)
         if self.central:
-            f_up, f_down = cost[1:dim + 1], cost[dim + 1:]
-            step = P[1:dim + 1].diagonal() - P[dim + 1:].diagonal()
+            diff = cost[1:dim + 1] - cost[dim + 1:]
+            step = flat[self.up] - flat[self.down]
         else:
-            f_up, f_down = cost[1:], np.full(dim, f0)
-            step = P[1:].diagonal() - x
+            diff = cost[1:] - f0
+            step = flat[self.up] - x
         with np.errstate(invalid="ignore", divide="ignore"):
-            g = (f_up - f_down) / step
+            g = diff / step
         # a coordinate whose neighbour failed (inf) or whose box is narrower than the step
         g[~np.isfinite(g)] = 0.0
         return f0, g

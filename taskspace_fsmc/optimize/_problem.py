@@ -156,16 +156,17 @@ def reflect_into_bounds(
         A new array of the shape of ``x`` inside ``[low, high]``.
     """
     x = np.asarray(x, dtype=float)
+    low, high = np.asarray(low, dtype=float), np.asarray(high, dtype=float)
     draws = rng.random(x.shape)
-    inside = (x >= low) & (x <= high)  # False for NaN too
     y = into_box(x, low, high)  # a new array; the coordinates inside keep their values
-    if inside.all():
+    outside = y != x  # moved by the clip, or NaN
+    if not outside.any():
         return y
     # the rule applied to the coordinates outside only (few of them, so the swarm's
     # iteration does not pay for the whole array); the same operations, value by value
-    flat = np.flatnonzero(~inside)
-    col = flat % x.shape[-1] if x.ndim else flat
-    lo, hi = np.broadcast_to(low, x.shape[-1:])[col], np.broadcast_to(high, x.shape[-1:])[col]
+    flat = np.flatnonzero(outside)
+    col = flat % low.size  # low and high: one bound per column, or one for all
+    lo, hi = low.take(col), high.take(col)
     out = x.reshape(-1)[flat]
     out = np.where(out < lo, 2.0 * lo - out, out)
     out = np.where(out > hi, 2.0 * hi - out, out)

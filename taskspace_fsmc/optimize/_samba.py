@@ -550,7 +550,8 @@ def _partners(rng: np.random.Generator, idx: np.ndarray, n: int) -> np.ndarray:
     (tests/test_samba_variants.py checks the equality), without its Python step per bat.
     """
     k, pop = idx.size, n - 1
-    highs = np.repeat(np.array([[pop - 2, pop - 1, pop, 3, 2]]), k, axis=0)
+    highs = np.empty((k, 5), dtype=np.int64)
+    highs[...] = (pop - 2, pop - 1, pop, 3, 2)
     r = rng.integers(0, highs)  # row by row, in the order of the per-bat calls
     floyd = r[:, :3].copy()  # first, second, third
     second, third = floyd[:, 1], floyd[:, 2]
