@@ -119,13 +119,14 @@ class _Swarm:
     def accept(self, idx: np.ndarray, cand: np.ndarray, cand_cost: np.ndarray,
                evaluated: np.ndarray, alpha: np.ndarray) -> np.ndarray:
         """Eqs. (45)-(46) for bats ``idx`` with candidates ``cand``; returns the accept mask."""
-        draw = self.rng.random(idx.size)
-        ok = evaluated & (draw < self.A[idx]) & (cand_cost <= self.cost[idx])
+        ok = self.rng.random(idx.size) < self.A.take(idx)
+        ok &= cand_cost <= self.cost.take(idx)
+        ok &= evaluated
         acc = idx[ok]
         self.X[acc] = cand[ok]
         self.cost[acc] = cand_cost[ok]
-        self.A[acc] = loudness_update(self.A[acc], alpha[ok])
-        self.r[acc] = pulse_rate(self.r0, self.gamma, self.t)
+        self.A[acc] = alpha[ok] * self.A[acc]  # loudness_update
+        self.r[acc] = self.r0 * (1.0 - math.exp(-self.gamma * self.t))  # pulse_rate
         return ok
 
     def accept_all(self, cand: np.ndarray, cand_cost: np.ndarray, n_done: int,

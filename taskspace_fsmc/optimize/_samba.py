@@ -657,7 +657,7 @@ class _OwnBest:
     def evaluate(self, X: np.ndarray) -> tuple[np.ndarray, int]:
         cost, n = self.ev.evaluate(X)
         if n:
-            i = int(np.argmin(cost[:n]))
+            i = int(cost[:n].argmin())
             if cost[i] < self.own_cost or not self.has_own:
                 self.has_own = True
                 self.own_cost = float(cost[i])
@@ -705,7 +705,7 @@ def _samba_restarts(ev: Evaluator, rng: np.random.Generator, params: BatParamete
             nit += 1  # a new swarm's initial population counts as an iteration
         hist.record(sw, probs)
         weights = rank_weights(n)
-        own_best = [float(np.min(sw.cost))]
+        own_best = [float(sw.cost.min())]
         while ev.remaining > 0:
             if max_iter is not None and nit >= max_iter:
                 message = "maximum number of iterations reached"
@@ -722,7 +722,7 @@ def _samba_restarts(ev: Evaluator, rng: np.random.Generator, params: BatParamete
             if callback is not None and callback(_result(ev, hist, nit, "in progress", True)):
                 stopped = True
                 break
-            own_best.append(float(np.min(sw.cost)))
+            own_best.append(float(sw.cost.min()))
             if _stalled(sw, own_best):
                 break
         if stopped:
