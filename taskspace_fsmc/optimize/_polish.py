@@ -109,14 +109,15 @@ class _Stencil:
         self.lowest = min(self.lowest, f0)
         dim = x.size
         flat = P.reshape(-1)
+        f_up = cost[1:dim + 1]
+        f_down: np.ndarray | float = f0  # forward differences: the point itself
         if self.central:
-            diff = cost[1:dim + 1] - cost[dim + 1:]
+            f_down = cost[dim + 1:]
             step = flat[self.up] - flat[self.down]
         else:
-            diff = cost[1:] - f0
             step = flat[self.up] - x
         with np.errstate(invalid="ignore", divide="ignore"):
-            g = diff / step
+            g = (f_up - f_down) / step
         # a coordinate whose neighbour failed (inf) or whose box is narrower than the step
         g[~np.isfinite(g)] = 0.0
         return f0, g

@@ -168,10 +168,13 @@ def reflect_into_bounds(
     col = flat % low.size  # low and high: one bound per column, or one for all
     lo, hi = low.take(col), high.take(col)
     out = x.reshape(-1)[flat]
-    out = np.where(out < lo, 2.0 * lo - out, out)
-    out = np.where(out > hi, 2.0 * hi - out, out)
-    again = (out < lo) | (out > hi) | ~np.isfinite(out)
-    out[again] = lo[again] + draws.reshape(-1)[flat][again] * (hi[again] - lo[again])
+    np.subtract(2.0 * lo, out, out=out, where=out < lo)  # the mirror at the lower face
+    np.subtract(2.0 * hi, out, out=out, where=out > hi)  # and at the upper one
+    fresh = draws.reshape(-1)[flat]
+    fresh *= hi - lo
+    fresh += lo  # low + draw (high - low)
+    again = (out >= lo) & (out <= hi)  # False where still outside, or not finite
+    np.copyto(out, fresh, where=~again)
     y.reshape(-1)[flat] = into_box(out, lo, hi)
     return y
 
@@ -284,10 +287,13 @@ class Evaluator:
         X = np.asarray(X, dtype=float)
         n = min(X.shape[0], max(self.max_evals - self.nfev, 0))
         costs = np.empty(X.shape[0])
-        costs[n:] = math.inf
         if n == 0:
+            costs.fill(math.inf)
             return costs, 0
-        Xn = X[:n] if n < X.shape[0] else X
+        Xn = X
+        if n < X.shape[0]:
+            costs[n:] = math.inf
+            Xn = X[:n]
         if self._outside(Xn):  # a bug here, not user input
             raise RuntimeError("internal error: a point outside the bounds was to be evaluated")
         values = self._values(Xn)
