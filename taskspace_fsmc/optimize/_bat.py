@@ -100,6 +100,9 @@ class _Swarm:
         self.ev, self.rng = ev, rng
         self.low, self.high = ev.low, ev.high
         self.width = ev.high - ev.low
+        # walk_matrix works in box units, so a box 1e265 wide does not overflow the
+        # covariance to inf
+        self.box_scale = np.where(self.width > 0.0, self.width, 1.0)
         self.n = population
         self.dim = self.low.size
         self.f_min, self.f_max = params.f_min, params.f_max
@@ -165,13 +168,12 @@ class _Swarm:
         the "spread" walk and, across coordinates, the swarm's own correlations: the walk
         follows a rotated or ill-conditioned valley instead of the coordinate axes.
         """
-        # In box units, so a box 1e265 wide does not overflow the covariance to inf.
-        scale = np.where(self.width > 0.0, self.width, 1.0)
+        scale = self.box_scale
         # np.cov(X / scale, rowvar=False, bias=True)'s steps, bit for bit, without its checks
         # (Zt.mean(axis=1) is its sum divided by the count, as here)
         Zt = (self.X / scale).T
         Zt = Zt - (np.add.reduce(Zt, axis=1) / self.n)[:, None]
-        C = np.dot(Zt, Zt.T) * np.true_divide(1, self.n)
+        C = np.dot(Zt, Zt.T) * (1 / self.n)  # np.true_divide(1, n): the same double
         if not np.isfinite(C).all():  # a degenerate swarm: fall back to the box's axes
             return np.diag(self.width)
         lam, V = np.linalg.eigh(C)
