@@ -103,6 +103,10 @@ class _Swarm:
         # walk_matrix works in box units, so a box 1e265 wide does not overflow the
         # covariance to inf
         self.box_scale = np.where(self.width > 0.0, self.width, 1.0)
+        # the bounds repeated for a whole batch (N moves, up to 2 N children): NumPy clips
+        # against arrays of the points' shape several times faster than it broadcasts a row
+        self.low_rows = np.tile(self.low, (2 * population, 1))
+        self.high_rows = np.tile(self.high, (2 * population, 1))
         self.n = population
         self.dim = self.low.size
         self.f_min, self.f_max = params.f_min, params.f_max
@@ -199,7 +203,7 @@ class _Swarm:
         step += gbest
         cand = self.X + v_new  # the flight, then the walkers' rows replaced
         np.copyto(cand, step, where=walk[:, None])
-        cand = reflect_into_bounds(cand, self.low, self.high, rng)
+        cand = reflect_into_bounds(cand, self.low_rows[:self.n], self.high_rows[:self.n], rng)
         cost, n_done = self.ev.evaluate(cand)
         ok = self.accept_all(cand, cost, n_done, alpha)
         if self.velocity == "accepted":

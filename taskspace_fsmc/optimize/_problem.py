@@ -149,7 +149,8 @@ def reflect_into_bounds(
 
     Args:
         x: Points, shape ``(n, dim)`` (or ``(dim,)``).
-        low, high: Bounds, shape ``(dim,)``.
+        low, high: Bounds, shape ``(dim,)``, or repeated to the shape of ``x`` (the same
+            result, computed faster).
         rng: Generator for the resampling draws.
 
     Returns:
@@ -165,7 +166,8 @@ def reflect_into_bounds(
     # the rule applied to the coordinates outside only (few of them, so the swarm's
     # iteration does not pay for the whole array); the same operations, value by value
     flat = np.flatnonzero(outside)
-    col = flat % low.size  # low and high: one bound per column, or one for all
+    # low and high: one bound per point and coordinate, per column, or one for all
+    col = flat if low.size == x.size else flat % low.size
     lo, hi = low.take(col), high.take(col)
     out = x.reshape(-1)[flat]
     np.subtract(2.0 * lo, out, out=out, where=out < lo)  # the mirror at the lower face

@@ -605,7 +605,8 @@ def _modification_1(sw: _Swarm, idx: np.ndarray, m: np.ndarray, alphas: np.ndarr
     np.copyto(test1, X.take(idx, axis=0), where=phi2 < phi3)
     test2[...] = gbest
     np.copyto(test2, x_test, where=phi3 < phi4)
-    children = reflect_into_bounds(pairs.reshape(2 * k, dim), sw.low, sw.high, rng)
+    children = reflect_into_bounds(pairs.reshape(2 * k, dim), sw.low_rows[:2 * k],
+                                   sw.high_rows[:2 * k], rng)
     cost, n_done = sw.ev.evaluate(children)
     c1, c2 = cost[0::2], cost[1::2]
     e1 = 2 * np.arange(k) < n_done
