@@ -599,12 +599,12 @@ def _modification_1(sw: _Swarm, idx: np.ndarray, m: np.ndarray, alphas: np.ndarr
     x_test -= X.take(m[:, 2], axis=0)
     x_test *= phi1[:, None]
     x_test += X.take(m[:, 0], axis=0)  # x_m1 + phi1 (x_m2 - x_m3)
-    pairs = np.empty((k, 2, dim))  # rows 2i, 2i+1: bat i's children (pairs stay whole
-    test1, test2 = pairs[:, 0], pairs[:, 1]  # when the budget cuts)
-    test1[...] = gbest
-    np.copyto(test1, X.take(idx, axis=0), where=phi2 < phi3)
-    test2[...] = gbest
-    np.copyto(test2, x_test, where=phi3 < phi4)
+    # rows 2i, 2i+1: bat i's two children (a budget cut keeps pairs whole); a coordinate
+    # is gbest's unless its crossover takes x_i's (test1) or x_test's (test2)
+    pairs = np.empty((k, 2, dim))
+    pairs[...] = gbest
+    np.copyto(pairs[:, 0], X.take(idx, axis=0), where=phi2 < phi3)
+    np.copyto(pairs[:, 1], x_test, where=phi3 < phi4)
     children = reflect_into_bounds(pairs.reshape(2 * k, dim), sw.low_rows[:2 * k],
                                    sw.high_rows[:2 * k], rng)
     cost, n_done = sw.ev.evaluate(children)
