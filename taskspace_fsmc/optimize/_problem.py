@@ -160,23 +160,20 @@ def reflect_into_bounds(
     low, high = np.asarray(low, dtype=float), np.asarray(high, dtype=float)
     draws = rng.random(x.shape)
     y = into_box(x, low, high)  # a new array; the coordinates inside keep their values
-    outside = y != x  # moved by the clip, or NaN
-    if not outside.any():
+    flat = (y != x).reshape(-1).nonzero()[0]  # moved by the clip, or NaN
+    if not flat.size:
         return y
     # the rule applied to the coordinates outside only (few of them, so the swarm's
     # iteration does not pay for the whole array); the same operations, value by value
-    flat = np.flatnonzero(outside)
+    # (lo + lo is 2 lo exactly, and cheaper than a product with a Python float)
     # low and high: one bound per point and coordinate, per column, or one for all
     col = flat if low.size == x.size else flat % low.size
     lo, hi = low.take(col), high.take(col)
-    out = x.reshape(-1)[flat]
-    np.subtract(2.0 * lo, out, out=out, where=out < lo)  # the mirror at the lower face
-    np.subtract(2.0 * hi, out, out=out, where=out > hi)  # and at the upper one
-    fresh = draws.reshape(-1)[flat]
-    fresh *= hi - lo
-    fresh += lo  # low + draw (high - low)
-    again = (out >= lo) & (out <= hi)  # False where still outside, or not finite
-    np.copyto(out, fresh, where=~again)
+    out = x.reshape(-1).take(flat)
+    out = np.where(out < lo, (lo + lo) - out, out)  # the mirror at the lower face
+    out = np.where(out > hi, (hi + hi) - out, out)  # and at the upper one
+    fresh = lo + draws.reshape(-1).take(flat) * (hi - lo)
+    out = np.where((out >= lo) & (out <= hi), out, fresh)  # still outside, or not finite
     y.reshape(-1)[flat] = into_box(out, lo, hi)
     return y
 
