@@ -164,14 +164,14 @@ def reflect_into_bounds(
     if not flat.size:
         return y
     # the rule applied to the coordinates outside only (few of them, so the swarm's
-    # iteration does not pay for the whole array); the same operations, value by value
-    # (lo + lo is 2 lo exactly, and cheaper than a product with a Python float)
+    # iteration does not pay for the whole array); the same operations, value by value.
     # low and high: one bound per point and coordinate, per column, or one for all
     col = flat if low.size == x.size else flat % low.size
     lo, hi = low.take(col), high.take(col)
     out = x.reshape(-1).take(flat)
-    out = np.where(out < lo, (lo + lo) - out, out)  # the mirror at the lower face
-    out = np.where(out > hi, (hi + hi) - out, out)  # and at the upper one
+    # the mirrors at the lower and upper faces (lo + lo is 2 lo exactly, and cheaper)
+    out = np.where(out < lo, (lo + lo) - out, out)
+    out = np.where(out > hi, (hi + hi) - out, out)
     fresh = lo + draws.reshape(-1).take(flat) * (hi - lo)
     out = np.where((out >= lo) & (out <= hi), out, fresh)  # still outside, or not finite
     y.reshape(-1)[flat] = into_box(out, lo, hi)
