@@ -216,8 +216,10 @@ def test_resume_refuses_another_run_or_a_changed_journal(spec, bounds, tmp_path)
 CLI_ARGS = ["tune", "--budget", "96", "--population", "8", "--duration", "1", "--seed", "2",
             "--no-progress"]
 #: the command line, with a pause per batch so that the run is still going when it is killed
-SLOW_CLI = ("import sys, time; import taskspace_fsmc.tuning as t; live = t.safe_evaluations; "
-            "t.safe_evaluations = lambda *a, **k: (time.sleep(0.1), live(*a, **k))[1]; "
+#: (patched where the tuning loop looks it up: run.py imports it by name; 0.3 s a batch
+#: leaves the test about 2 s between the second iteration and the end of the run)
+SLOW_CLI = ("import sys, time; import taskspace_fsmc.tuning.run as t; live = t.safe_evaluations; "
+            "t.safe_evaluations = lambda *a, **k: (time.sleep(0.3), live(*a, **k))[1]; "
             "from taskspace_fsmc.cli import main; sys.exit(main(sys.argv[1:]))")
 
 
