@@ -405,7 +405,8 @@ def test_a_damaged_tune_command_is_one_line(damage, finished_run, tmp_path, capf
 
 # -- processes: signals, orphans, debris, timeouts --------------------------------------------
 #: the command line with a pause per batch, so that a run is still going when signalled
-SLOW_CLI = ("import sys, time; import taskspace_fsmc.tuning as t; live = t.safe_evaluations; "
+#: (patched where the tuning loop looks it up: tuning/run.py imports it by name)
+SLOW_CLI = ("import sys, time; import taskspace_fsmc.tuning.run as t; live = t.safe_evaluations; "
             "t.safe_evaluations = lambda *a, **k: (time.sleep(0.2), live(*a, **k))[1]; "
             "from taskspace_fsmc.cli import main; sys.exit(main(sys.argv[1:]))")
 TUNE = ["tune", "--budget", "400", "--population", "8", "--duration", "1", "--no-progress"]
