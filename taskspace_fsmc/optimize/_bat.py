@@ -36,6 +36,7 @@ from scipy.optimize import Bounds
 
 from taskspace_fsmc.errors import InvalidParameterError, ShapeError
 from taskspace_fsmc.optimize._problem import (
+    BoundRows,
     Evaluator,
     Executor,
     OptimizeResult,
@@ -103,10 +104,8 @@ class _Swarm:
         # walk_matrix works in box units, so a box 1e265 wide does not overflow the
         # covariance to inf
         self.box_scale = np.where(self.width > 0.0, self.width, 1.0)
-        # the bounds repeated for a whole batch (N moves, up to 2 N children): NumPy clips
-        # against arrays of the points' shape several times faster than it broadcasts a row
-        self.low_rows = np.tile(self.low, (2 * population, 1))
-        self.high_rows = np.tile(self.high, (2 * population, 1))
+        # the bounds repeated for a whole batch (N moves, up to 2 N children)
+        self.bound_rows = BoundRows(self.low, self.high)
         self.n = population
         self.dim = self.low.size
         self.f_min, self.f_max = params.f_min, params.f_max
@@ -132,8 +131,8 @@ class _Swarm:
         acc = idx[ok]
         self.X[acc] = cand[ok]
         self.cost[acc] = cand_cost[ok]
-        self.A[acc] = alpha[ok] * self.A[acc]  # loudness_update
-        self.r[acc] = self.r0 * (1.0 - math.exp(-self.gamma * self.t))  # pulse_rate
+        self.A[acc] = loudness_update(self.A[acc], alpha[ok])
+        self.r[acc] = pulse_rate(self.r0, self.gamma, self.t)
         return ok
 
     def accept_all(self, cand: np.ndarray, cand_cost: np.ndarray, n_done: int,
@@ -147,8 +146,8 @@ class _Swarm:
             ok[n_done:] = False
         np.copyto(self.X, cand, where=ok[:, None])
         np.copyto(self.cost, cand_cost, where=ok)
-        np.multiply(alpha, self.A, out=self.A, where=ok)  # loudness_update, bat by bat
-        np.copyto(self.r, self.r0 * (1.0 - math.exp(-self.gamma * self.t)), where=ok)  # (46)
+        np.multiply(alpha, self.A, out=self.A, where=ok)  # loudness_update, in place
+        np.copyto(self.r, pulse_rate(self.r0, self.gamma, self.t), where=ok)
         return ok
 
     def walk_extent(self) -> np.ndarray:
@@ -203,7 +202,7 @@ class _Swarm:
         step += gbest
         cand = self.X + v_new  # the flight, then the walkers' rows replaced
         np.copyto(cand, step, where=walk[:, None])
-        cand = reflect_into_bounds(cand, self.low_rows[:self.n], self.high_rows[:self.n], rng)
+        cand = reflect_into_bounds(cand, *self.bound_rows(self.n), rng)
         cost, n_done = self.ev.evaluate(cand)
         ok = self.accept_all(cand, cost, n_done, alpha)
         if self.velocity == "accepted":

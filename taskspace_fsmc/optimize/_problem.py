@@ -178,6 +178,23 @@ def reflect_into_bounds(
     return y
 
 
+class BoundRows:
+    """``low`` and ``high`` repeated to the rows of a batch, from a cache grown to the largest
+    batch asked for: NumPy compares and clips arrays of equal shapes several times faster than
+    it broadcasts one row against many."""
+
+    def __init__(self, low: np.ndarray, high: np.ndarray):
+        self.low, self.high = low, high
+        self._low = self._high = np.empty((0, low.size))
+
+    def __call__(self, n: int) -> tuple[np.ndarray, np.ndarray]:
+        """(low, high), each ``(n, dim)`` (views of the cache: read, do not write)."""
+        if self._low.shape[0] < n:
+            self._low = np.tile(self.low, (n, 1))
+            self._high = np.tile(self.high, (n, 1))
+        return self._low[:n], self._high[:n]
+
+
 def into_box(x: np.ndarray, low: np.ndarray, high: np.ndarray) -> np.ndarray:
     """``np.clip(x, low, high)`` with two ufuncs: the same values, less call overhead (the
     optimizers clip a few times per iteration)."""
@@ -240,7 +257,7 @@ class Evaluator:
         self.best_cost = math.inf
         self.best_raw: float = math.inf
         self.has_best = False  # becomes True at the first evaluation
-        self._rows_low = self._rows_high = np.empty((0, low.size))  # see _outside
+        self._bound_rows = BoundRows(self.low, self.high)  # see _outside
 
     @property
     def remaining(self) -> int:
@@ -268,17 +285,13 @@ class Evaluator:
     def _outside(self, X: np.ndarray) -> bool:
         """Whether a row of ``X`` has a coordinate below ``low`` or above ``high``.
 
-        Against bounds repeated to the batch's shape (kept from the largest batch so far):
-        NumPy compares equal shapes several times faster than it broadcasts a row.
+        Against the bounds repeated to the batch's shape (:class:`BoundRows`).
         """
         if X.ndim != 2 or X.shape[1] != self.low.size:
             return bool((X < self.low).any() or (X > self.high).any())
-        if self._rows_low.shape[0] < X.shape[0]:
-            self._rows_low = np.tile(self.low, (X.shape[0], 1))
-            self._rows_high = np.tile(self.high, (X.shape[0], 1))
-        n = X.shape[0]
-        bad = np.less(X, self._rows_low[:n])
-        bad |= np.greater(X, self._rows_high[:n])
+        low, high = self._bound_rows(X.shape[0])
+        bad = np.less(X, low)
+        bad |= np.greater(X, high)
         return bool(np.logical_or.reduce(bad, axis=None))
 
     def evaluate(self, X: np.ndarray) -> tuple[np.ndarray, int]:

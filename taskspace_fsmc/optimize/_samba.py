@@ -196,7 +196,11 @@ def default_population(dim: int) -> int:
 
 def alpha_factor(t: int) -> float:
     """The factor of eq. (49) at iteration t >= 1: ``(1 / (2 t))^(1 / t)``."""
-    t = check_int("t", t, 1)
+    return _alpha_factor(check_int("t", t, 1))
+
+
+def _alpha_factor(t: int) -> float:
+    """:func:`alpha_factor` without the check (the iteration's t is an int >= 1)."""
     return (1.0 / (2.0 * t)) ** (1.0 / t)
 
 
@@ -240,23 +244,18 @@ def update_modification_probabilities(
     if not np.all(np.isin(choices, (1, 2))):
         raise InvalidParameterError(f"choices must be 1 or 2, got {np.unique(choices)}")
     floor = check_real("floor", floor, 0.0, 0.5)
-    return _update_probabilities(p, choices, costs, floor, rank_weights(choices.size))
+    return _update_probabilities(p, choices == 1, costs, floor, rank_weights(choices.size))
 
 
-def _update_probabilities(p: np.ndarray, choices: np.ndarray, costs: np.ndarray, floor: float,
+def _update_probabilities(p: np.ndarray, mod1: np.ndarray, costs: np.ndarray, floor: float,
                           weights: np.ndarray) -> np.ndarray:
-    """:func:`update_modification_probabilities` without the checks, ``weights`` given (the
-    swarm's loop calls it every iteration with arguments it built itself).
+    """:func:`update_modification_probabilities` without the checks, the choices as a mask
+    (True: modification 1) and ``weights`` given (the swarm's loop calls it every iteration
+    with arguments it built itself).
 
     The two probabilities are Python floats (IEEE doubles, the same operations as the array
     arithmetic, bit for bit); the means are np.mean's sum / count.
     """
-    return _update_probabilities_mod1(p, choices == 1, costs, floor, weights)
-
-
-def _update_probabilities_mod1(p: np.ndarray, mod1: np.ndarray, costs: np.ndarray,
-                               floor: float, weights: np.ndarray) -> np.ndarray:
-    """:func:`_update_probabilities` with the choices as a mask, True for modification 1."""
     wt = np.empty(mod1.size)
     wt[costs.argsort(kind="stable")] = weights  # wt[i]: the weight of bat i's rank
     pr = [float(p[0]), float(p[1])]
@@ -481,7 +480,7 @@ def _samba(ev: Evaluator, rng: np.random.Generator, params: BatParameters, popul
         idx = np.flatnonzero(mod1)
         if idx.size and ev.remaining > 0:
             _modification_1(sw, idx, _partners(rng, idx, n), alphas, mod1_selection == "greedy")
-        probs = _update_probabilities_mod1(probs, mod1, sw.cost, prob_floor, weights)
+        probs = _update_probabilities(probs, mod1, sw.cost, prob_floor, weights)
         return probs
 
     result = run_loop(sw, hist, step, max_iter, callback)
@@ -508,8 +507,7 @@ def _roulette(sw: _Swarm, probs: np.ndarray, alpha_schedule: str) -> tuple[np.nd
     """Step 1 of an iteration: which bats take modification 1 (eqs. 50-52: ``u_i <= Pr_1``)
     and every bat's alpha for the loudness update (eq. 49 for modification 2)."""
     mod1 = sw.rng.random(sw.n) <= probs[0]
-    t = sw.t
-    c_t = (1.0 / (2.0 * t)) ** (1.0 / t)  # alpha_factor(t), t >= 1 here
+    c_t = _alpha_factor(sw.t)
     alpha_mod2 = sw.alpha * c_t if alpha_schedule == "initial" else c_t
     alphas = np.full(sw.n, alpha_mod2)
     alphas[mod1] = sw.alpha
@@ -605,8 +603,7 @@ def _modification_1(sw: _Swarm, idx: np.ndarray, m: np.ndarray, alphas: np.ndarr
     pairs[...] = gbest
     np.copyto(pairs[:, 0], X.take(idx, axis=0), where=phi2 < phi3)
     np.copyto(pairs[:, 1], x_test, where=phi3 < phi4)
-    children = reflect_into_bounds(pairs.reshape(2 * k, dim), sw.low_rows[:2 * k],
-                                   sw.high_rows[:2 * k], rng)
+    children = reflect_into_bounds(pairs.reshape(2 * k, dim), *sw.bound_rows(2 * k), rng)
     cost, n_done = sw.ev.evaluate(children)
     c1, c2 = cost[0::2], cost[1::2]
     e1 = 2 * np.arange(k) < n_done
@@ -718,7 +715,7 @@ def _samba_restarts(ev: Evaluator, rng: np.random.Generator, params: BatParamete
             idx = np.flatnonzero(mod1)
             if idx.size and ev.remaining > 0:
                 _modification_1(sw, idx, _partners(rng, idx, n), alphas, greedy)
-            probs = _update_probabilities_mod1(probs, mod1, sw.cost, prob_floor, weights)
+            probs = _update_probabilities(probs, mod1, sw.cost, prob_floor, weights)
             hist.record(sw, probs)
             if callback is not None and callback(_result(ev, hist, nit, "in progress", True)):
                 stopped = True

@@ -7,7 +7,6 @@ their stops with :func:`check_step` and :func:`singular_error`, so the two say t
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -163,22 +162,15 @@ def check_start_within_limits(limits: JointLimits, q0: np.ndarray) -> None:
 
 
 def check_step(t, q, qd, u, e, settings: SimulationSettings) -> None:
-    # on Python floats: for a step's few numbers, cheaper than numpy's calls; the lists of qd
-    # and e serve the finite test (all_finite's sum, inline) and the two maxima
-    qds, es = qd.tolist(), e.tolist()
-    try:
-        finite = math.isfinite(math.fsum(q.tolist()) + math.fsum(qds) + math.fsum(u.tolist())
-                               + math.fsum(es))
-    except (OverflowError, ValueError):  # fsum's words for an overflow and for inf - inf
-        finite = False
-    if not finite and not all_finite(q, qd, u, e):
+    if not all_finite(q, qd, u, e):
         for name, value in (("q", q), ("qd", qd), ("torque u", u), ("error e", e)):
             if not np.all(np.isfinite(value)):
                 raise SimulationDivergedError(
                     f"simulation diverged at t = {t:.4f} s: {name} is not finite ({value})",
                     time=t)
-    fastest = max(map(abs, qds), default=0.0)
-    worst = max(map(abs, es), default=0.0)
+    # on Python floats: for a step's few numbers, cheaper than np.abs(...).max()
+    fastest = max(map(abs, qd.tolist()), default=0.0)
+    worst = max(map(abs, e.tolist()), default=0.0)
     if fastest > settings.max_joint_velocity:
         raise SimulationDivergedError(
             f"simulation diverged at t = {t:.4f} s: |qd| = {fastest:.3g} rad/s "
