@@ -56,23 +56,21 @@ def atomic_write_json(path: str | Path, obj) -> Path:
     return atomic_write_text(path, json.dumps(obj, indent=2, allow_nan=False) + "\n")
 
 
-#: zlib level of the .npz files: 1 packs a run's float time series within 2 % of numpy's
-#: level 6 (savez_compressed) in about 60 % of the time (9.96 against 9.83 MB, 1.05 against
-#: 1.68 s for two_link's 60 s run)
-NPZ_COMPRESSLEVEL = 1
-
-
 def atomic_write_npz(path: str | Path, **arrays) -> Path:
-    """A compressed .npz of ``arrays`` (what ``numpy.load`` reads; no pickles) into ``path``,
-    atomically: one ``NAME.npy`` member per array, deflated at :data:`NPZ_COMPRESSLEVEL`."""
+    """An .npz of ``arrays`` (what ``numpy.load`` reads; no pickles) into ``path``,
+    atomically: one ``NAME.npy`` member per array, stored as ``numpy.savez`` stores them.
+
+    Not deflated: a run's float time series packs to only 60-70 % of its size (zlib level 1:
+    9.96 of 16.8 MB for two_link's 60 s run, 25 of 37 MB for Panda's), at 1.2 s for
+    Panda's, the largest part of ``simulate``'s own work after the run itself.
+    """
     import io
     import zipfile
 
     import numpy as np
 
     buf = io.BytesIO()
-    with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_DEFLATED,
-                         compresslevel=NPZ_COMPRESSLEVEL) as archive:
+    with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_STORED) as archive:
         for name, value in arrays.items():
             with archive.open(f"{name}.npy", "w", force_zip64=True) as member:
                 np.lib.format.write_array(member, np.asarray(value), allow_pickle=False)

@@ -26,8 +26,12 @@ from taskspace_fsmc.model import TaskSpaceModel
 from taskspace_fsmc.references import Reference
 from taskspace_fsmc.simulation import SimulationSettings, simulate
 
-#: the preview's control period (s): its PD (40 1/s) is slow next to it; 2 ms halves the cost
-PREVIEW_DT_S = 2e-3
+#: the preview's control period (s) and integrator: its PD (40 1/s) on its own model (exact
+#: cancellation) is slow next to 4 ms, and semi-implicit Euler at 4 ms costs a third of RK4 at
+#: 2 ms for configurations within 4 mrad of RK4's at 2 ms (60 s runs: xArm7 3.7, Panda 1.2,
+#: UR10 0.7, UR5 0.2 mrad): far inside the preview's own distance from a controller's run
+PREVIEW_DT_S = 4e-3
+PREVIEW_INTEGRATOR = "semi-implicit-euler"
 #: configurations kept along the preview
 PREVIEW_SAMPLES = 40
 
@@ -45,7 +49,7 @@ def preview_configurations(model: TaskSpaceModel, reference: Reference, q0: np.n
     controller = ComputedTorquePD(model, ComputedTorquePD.default_gains(model, q0))
     dt = min(PREVIEW_DT_S, duration_s)
     settings = SimulationSettings(duration_s=duration_s, dt_s=dt, ideal_plant=True,
-                                  check_reference=False)
+                                  check_reference=False, integrator=PREVIEW_INTEGRATOR)
     try:
         result = simulate(model, controller, reference, q0=q0, settings=settings)
     except TaskspaceFsmcError:  # the run's own checks will say what is wrong

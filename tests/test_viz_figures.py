@@ -253,3 +253,78 @@ def test_every_figure_of_a_chattering_run_stays_on_its_page(two_link_smc):
     figures = F.run_figures(two_link_smc.result, "two_link", 0.5, two_link_smc.plant)
     for fig in figures.values():
         assert_on_page(fig)
+
+
+def _two_cores():
+    import os
+
+    if len(os.sched_getaffinity(0)) < 2:
+        pytest.skip("one core: the figure worker draws in this process")
+
+
+def test_the_figure_worker_draws_the_pngs_this_process_would(two_link_smc, tmp_path):
+    """simulate's worker, forked before the run, writes byte for byte the PNGs (and
+    figures.md) of write_run_figures in this process, and runs the command's own output
+    alongside."""
+    from taskspace_fsmc.viz.figure_worker import FigureWorker
+
+    _two_cores()
+    result, model = two_link_smc.result, two_link_smc.plant
+    here = F.write_run_figures(result, "two_link", tmp_path / "here", 0.5, model=model,
+                               trace=two_link_smc.stability_trace, parallel=False)
+    ran = []
+    with FigureWorker.start() as worker:
+        there = worker.write_run_figures(result, "two_link", tmp_path / "there", 0.5,
+                                         model=model, trace=two_link_smc.stability_trace,
+                                         alongside=lambda: ran.append(True))
+        assert worker.fallback_reason is None
+        process = worker._process
+    assert ran == [True]
+    assert not process.is_alive()
+    assert set(here) == set(there) and len(here) == 10
+    for key in here:
+        assert there[key].read_bytes() == here[key].read_bytes(), key
+    assert (tmp_path / "here" / "figures.md").read_text() == \
+        (tmp_path / "there" / "figures.md").read_text()
+
+
+def test_figures_are_drawn_here_when_the_worker_is_gone(two_link_smc, tmp_path):
+    """A worker killed before the run ends: the figures are drawn in this process, and the
+    reason is kept."""
+    from taskspace_fsmc.viz.figure_worker import FigureWorker
+
+    _two_cores()
+    with FigureWorker.start() as worker:
+        worker._process.kill()
+        worker._process.join()
+        paths = worker.write_run_figures(two_link_smc.result, "two_link", tmp_path, 0.5,
+                                         model=two_link_smc.plant)
+        assert "figure worker" in (worker.fallback_reason or "")
+    assert len(paths) == 10
+    for key, path in paths.items():
+        assert matplotlib.image.imread(path).shape[0] > 300, key
+
+
+def test_a_figure_error_in_the_worker_is_raised_here(two_link_smc, tmp_path, monkeypatch):
+    """The worker reports a failure and this process draws: the real error is raised here,
+    with its own type (here: the output folder is a file)."""
+    from taskspace_fsmc.viz.figure_worker import FigureWorker
+
+    _two_cores()
+    blocked = tmp_path / "a-file"
+    blocked.write_text("not a folder")
+    with FigureWorker.start() as worker, pytest.raises(OSError):
+        worker.write_run_figures(two_link_smc.result, "two_link", blocked, 0.5,
+                                 model=two_link_smc.plant)
+    assert "failed" in (worker.fallback_reason or "")
+
+
+def test_a_worker_without_a_job_ends_with_its_context(tmp_path):
+    """A command that fails before its run (bad input) leaves no worker behind."""
+    from taskspace_fsmc.viz.figure_worker import FigureWorker
+
+    _two_cores()
+    with pytest.raises(ValueError), FigureWorker.start() as worker:
+        process = worker._process
+        raise ValueError("bad input")
+    assert process.exitcode == 0
