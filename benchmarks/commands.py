@@ -84,29 +84,34 @@ def run_cli(args: list[str]) -> float:
 
 
 #: simulate up to its figures: the run, metrics.json and timeseries.npz (written here, where
-#: the command writes it beside the figures' drawing), then the process exits (its figure
-#: worker, which imported matplotlib meanwhile, told to leave)
+#: the command writes it beside the figures' drawing), then the process exits
 _UNTIL_FIGURES = """
 import os, sys, time
 start = time.perf_counter()
-from taskspace_fsmc import cli
-from taskspace_fsmc.viz.figure_worker import FigureWorker
+from taskspace_fsmc import cli, experiment
 
-def stop(self, *args, alongside=None, **kwargs):
+def stop(*args, alongside=None, **kwargs):
     if alongside is not None:
         alongside()
     print(time.perf_counter() - start, flush=True)
-    self.close()
     os._exit(0)
 
-FigureWorker.write_run_figures = stop
+write_metrics = experiment.write_metrics
+
+def metrics_then_stop(*args, **kwargs):  # the command's next step draws: stop it there
+    written = write_metrics(*args, **kwargs)
+    from taskspace_fsmc.viz import figures  # (imported in the background meanwhile)
+    figures.write_run_figures = stop
+    return written
+
+experiment.write_metrics = metrics_then_stop
 cli.main(sys.argv[1:])
 """
 
 
 def until_figures(args: list[str]) -> float:
     """Wall seconds of a simulate command in a subprocess, up to drawing its figures (the
-    interpreter's start not included)."""
+    interpreter's start not included; the figures' imports are)."""
     done = subprocess.run([sys.executable, "-c", _UNTIL_FIGURES, *args], capture_output=True,
                           text=True, env=os.environ.copy())
     if done.returncode != 0:

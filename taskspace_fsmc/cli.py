@@ -464,14 +464,6 @@ def cmd_reproduce(args) -> int:
 
 
 def cmd_simulate(args) -> int:
-    from taskspace_fsmc.viz.figure_worker import FigureWorker
-
-    # forked first: it imports matplotlib on another core while this process runs
-    with FigureWorker.start() as figure_worker:
-        return _simulate(args, figure_worker)
-
-
-def _simulate(args, figure_worker) -> int:
     from taskspace_fsmc.experiment import (
         ExperimentSpec,
         load_gains_file,
@@ -480,7 +472,10 @@ def _simulate(args, figure_worker) -> int:
         write_metrics,
         write_timeseries,
     )
+    from taskspace_fsmc.lazy import import_in_background
 
+    # on the second core while the compiled run holds no GIL: not waited for after it
+    import_in_background("scipy.linalg.lapack", "taskspace_fsmc.viz.figures")
     gains, scenario = None, None
     given: set[str] = getattr(args, "given", set())
     if args.gains is not None:
@@ -518,11 +513,12 @@ def _simulate(args, figure_worker) -> int:
                                  notify=lambda text: print(f"taskspace-fsmc: note: {text}",
                                                            file=sys.stderr))
         summary = write_metrics(outcome, args.out)
-        # the time series is written while the worker draws the figures
-        figure_worker.write_run_figures(
-            outcome.result, outcome.robot.name, args.out, spec.settling_window_s,
-            model=outcome.plant, trace=outcome.stability_trace,
-            alongside=lambda: write_timeseries(outcome, args.out))
+        from taskspace_fsmc.viz.figures import write_run_figures
+
+        # the time series is written while a forked process draws half of the figures
+        write_run_figures(outcome.result, outcome.robot.name, args.out, spec.settling_window_s,
+                          model=outcome.plant, trace=outcome.stability_trace,
+                          alongside=lambda: write_timeseries(outcome, args.out))
         if args.html is not None:
             from taskspace_fsmc.viz.animation import write_animation
 

@@ -70,3 +70,53 @@ def test_controller_choices_are_the_registry_at_parse_time():
         controllers.CONTROLLERS.clear()
         controllers.CONTROLLERS.update(saved)
     assert "fsmc" in choices
+
+
+def test_modules_imported_in_the_background_are_those_an_importer_gets(tmp_path,
+                                                                         monkeypatch):
+    """import_in_background loads its modules on a thread, in order; an importer meanwhile
+    gets the module whole, and a module that fails there fails again, with its own error,
+    where it is imported."""
+    import importlib
+
+    from taskspace_fsmc.lazy import import_in_background
+
+    (tmp_path / "slow_background_module.py").write_text(
+        "import time\ntime.sleep(0.3)\nVALUE = 42\n")
+    (tmp_path / "broken_background_module.py").write_text("raise ImportError('broken here')\n")
+    (tmp_path / "after_the_broken_one.py").write_text("VALUE = 1\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    thread = import_in_background("slow_background_module", "broken_background_module",
+                                  "after_the_broken_one")
+    module = importlib.import_module("slow_background_module")  # waits for the thread's
+    assert module.VALUE == 42
+    thread.join(10)
+    assert not thread.is_alive()
+    assert "after_the_broken_one" not in sys.modules  # the thread stops at the failure
+    with pytest.raises(ImportError, match="broken here"):
+        importlib.import_module("broken_background_module")
+    for name in ("slow_background_module", "after_the_broken_one"):
+        sys.modules.pop(name, None)
+
+
+def test_simulate_imports_matplotlib_on_a_thread_while_the_kernel_runs(tmp_path):
+    """simulate asks for SciPy's LAPACK wrappers and the figure module in the background
+    before its run, and still writes every figure."""
+    script = (
+        "from taskspace_fsmc import cli\n"
+        "seen = []\n"
+        "import taskspace_fsmc.lazy as lazy\n"
+        "real = lazy.import_in_background\n"
+        "def spy(*modules):\n"
+        "    seen.append(modules)\n"
+        "    return real(*modules)\n"
+        "lazy.import_in_background = spy\n"
+        f"cli.main(['simulate', '--robot', 'two_link', '--duration', '0.3', '--out', "
+        f"{str(tmp_path / 'out')!r}])\n"
+        "assert seen == [('scipy.linalg.lapack', 'taskspace_fsmc.viz.figures')], seen\n")
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(
+        [str(REPO), *filter(None, [os.environ.get("PYTHONPATH")])]))
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                          env=env, timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert (tmp_path / "out" / "stability.png").exists()
