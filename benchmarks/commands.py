@@ -8,7 +8,7 @@ Rows (all timed on this machine, in this run, so the ratios hold for its load at
   ``baseline_loop`` (the idiomatic Python loop) over the same experiment: the same arm,
   estimate, start, reference, disturbance and gains, for the same T seconds. Ratio:
   baseline / measured (target: at least 10 on two_link, 5 on Panda; the issue states none
-  for UR5, Panda's is used). A second line: the same command up to drawing its figures (the
+  for UR5, Panda's is used). A second line: the same command with ``--no-figures`` (the
   imports, the run, metrics.json and timeseries.npz), as a fraction of the whole.
 - ``python engine ARM``: ``simulate(..., engine="python")`` per 1 ms step against the same
   idiomatic loop per step, on benchmarks/rollout.py's FSMC scenarios. Ratio: measured /
@@ -83,42 +83,6 @@ def run_cli(args: list[str]) -> float:
     return wall
 
 
-#: simulate up to its figures: the run, metrics.json and timeseries.npz (written here, where
-#: the command writes it beside the figures' drawing), then the process exits
-_UNTIL_FIGURES = """
-import os, sys, time
-start = time.perf_counter()
-from taskspace_fsmc import cli, experiment
-
-def stop(*args, alongside=None, **kwargs):
-    if alongside is not None:
-        alongside()
-    print(time.perf_counter() - start, flush=True)
-    os._exit(0)
-
-write_metrics = experiment.write_metrics
-
-def metrics_then_stop(*args, **kwargs):  # the command's next step draws: stop it there
-    written = write_metrics(*args, **kwargs)
-    from taskspace_fsmc.viz import figures  # (imported in the background meanwhile)
-    figures.write_run_figures = stop
-    return written
-
-experiment.write_metrics = metrics_then_stop
-cli.main(sys.argv[1:])
-"""
-
-
-def until_figures(args: list[str]) -> float:
-    """Wall seconds of a simulate command in a subprocess, up to drawing its figures (the
-    interpreter's start not included; the figures' imports are)."""
-    done = subprocess.run([sys.executable, "-c", _UNTIL_FIGURES, *args], capture_output=True,
-                          text=True, env=os.environ.copy())
-    if done.returncode != 0:
-        raise SystemExit(f"{' '.join(args)} failed ({done.returncode}):\n{done.stderr}")
-    return float(done.stdout.split()[-1])
-
-
 def idiomatic_experiment(arm: str, duration: float) -> float:
     """Wall seconds of the idiomatic loop over simulate's default experiment on ``arm``."""
     spec = experiment.ExperimentSpec(robot=arm, duration_s=duration,
@@ -138,12 +102,12 @@ def simulate_rows(duration: float, work: Path, arms: list[str]) -> list[Row]:
         words = ["simulate", "--robot", arm, "--duration", f"{duration:g}",
                  "--out", str(work / f"simulate-{arm}")]
         wall = run_cli(words)
-        before = until_figures(words)
+        bare = run_cli([*words, "--no-figures"])
         base = idiomatic_experiment(arm, duration)
         rows.append(Row(f"simulate {arm} {duration:g} s: >= {target:g}x faster",
                         f"{wall:.2f} s", f"{base:.2f} s", base / wall, base / wall >= target))
-        rows.append(Row("  of which all but drawing the figures", f"{before:.2f} s", "-",
-                        before / wall, True))
+        rows.append(Row("  the same with --no-figures (share of the above)", f"{bare:.2f} s",
+                        "-", bare / wall, True))
     return rows
 
 

@@ -309,6 +309,9 @@ def build_parser() -> argparse.ArgumentParser:
                      help="also write the run as a self-contained HTML animation (opens from "
                           "file://, no server; play/pause, scrubber, time and error readout) "
                           "(default: none)")
+    sim.add_argument("--no-figures", action="store_true",
+                     help="write metrics.json and timeseries.npz only, no PNG figures (for "
+                          "scripts that run many simulations: matplotlib is not loaded)")
     _add_max_memory(sim)
 
     tun = sub.add_parser(
@@ -475,7 +478,8 @@ def cmd_simulate(args) -> int:
     from taskspace_fsmc.lazy import import_in_background
 
     # on the second core while the compiled run holds no GIL: not waited for after it
-    import_in_background("scipy.linalg.lapack", "taskspace_fsmc.viz.figures")
+    imports = import_in_background("scipy.linalg.lapack", *(
+        () if args.no_figures else ("taskspace_fsmc.viz.figures",)))
     gains, scenario = None, None
     given: set[str] = getattr(args, "given", set())
     if args.gains is not None:
@@ -513,12 +517,17 @@ def cmd_simulate(args) -> int:
                                  notify=lambda text: print(f"taskspace-fsmc: note: {text}",
                                                            file=sys.stderr))
         summary = write_metrics(outcome, args.out)
-        from taskspace_fsmc.viz.figures import write_run_figures
+        if args.no_figures:
+            write_timeseries(outcome, args.out)
+        else:
+            imports.join()  # done before the drawing forks: no import half-way in the child
+            from taskspace_fsmc.viz.figures import write_run_figures
 
-        # the time series is written while a forked process draws half of the figures
-        write_run_figures(outcome.result, outcome.robot.name, args.out, spec.settling_window_s,
-                          model=outcome.plant, trace=outcome.stability_trace,
-                          alongside=lambda: write_timeseries(outcome, args.out))
+            # the time series is written while a forked process draws half of the figures
+            write_run_figures(outcome.result, outcome.robot.name, args.out,
+                              spec.settling_window_s, model=outcome.plant,
+                              trace=outcome.stability_trace,
+                              alongside=lambda: write_timeseries(outcome, args.out))
         if args.html is not None:
             from taskspace_fsmc.viz.animation import write_animation
 

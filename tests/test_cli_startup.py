@@ -120,3 +120,27 @@ def test_simulate_imports_matplotlib_on_a_thread_while_the_kernel_runs(tmp_path)
                           env=env, timeout=300)
     assert done.returncode == 0, done.stderr[-2000:]
     assert (tmp_path / "out" / "stability.png").exists()
+
+
+def test_simulate_without_figures_writes_the_data_and_loads_no_matplotlib(tmp_path):
+    """--no-figures: metrics.json and timeseries.npz, no PNG, and matplotlib never imported
+    (the background import leaves it out too)."""
+    out = tmp_path / "out"
+    script = (
+        "import sys\n"
+        "from taskspace_fsmc import cli\n"
+        f"code = cli.main(['simulate', '--robot', 'two_link', '--duration', '0.3', "
+        f"'--no-figures', '--out', {str(out)!r}])\n"
+        "import threading\n"
+        "for thread in threading.enumerate():\n"
+        "    if thread is not threading.main_thread():\n"
+        "        thread.join()\n"
+        "assert code == 0, code\n"
+        "heavy = sorted(m for m in sys.modules if m.split('.')[0] == 'matplotlib')\n"
+        "assert heavy == [], heavy[:5]\n")
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(
+        [str(REPO), *filter(None, [os.environ.get("PYTHONPATH")])]))
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                          env=env, timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert sorted(p.name for p in out.iterdir()) == ["metrics.json", "timeseries.npz"]
