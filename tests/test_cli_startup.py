@@ -17,6 +17,15 @@ HEAVY = ("numpy", "scipy", "matplotlib", "pinocchio", "dask", "distributed", "me
 REPO = Path(taskspace_fsmc.__file__).resolve().parent.parent
 
 
+def run_python(script: str) -> None:
+    """Run ``script`` in a new interpreter on this checkout; it must succeed."""
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(
+        [str(REPO), *filter(None, [os.environ.get("PYTHONPATH")])]))
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                          env=env, timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]
+
+
 def imported_modules(words: list[str]) -> set[str]:
     """The modules `python -X importtime -m taskspace_fsmc.cli WORDS` imports."""
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(
@@ -114,11 +123,7 @@ def test_simulate_imports_matplotlib_on_a_thread_while_the_kernel_runs(tmp_path)
         f"cli.main(['simulate', '--robot', 'two_link', '--duration', '0.3', '--out', "
         f"{str(tmp_path / 'out')!r}])\n"
         "assert seen == [('scipy.linalg.lapack', 'taskspace_fsmc.viz.figures')], seen\n")
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join(
-        [str(REPO), *filter(None, [os.environ.get("PYTHONPATH")])]))
-    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
-                          env=env, timeout=300)
-    assert done.returncode == 0, done.stderr[-2000:]
+    run_python(script)
     assert (tmp_path / "out" / "stability.png").exists()
 
 
@@ -138,9 +143,5 @@ def test_simulate_without_figures_writes_the_data_and_loads_no_matplotlib(tmp_pa
         "assert code == 0, code\n"
         "heavy = sorted(m for m in sys.modules if m.split('.')[0] == 'matplotlib')\n"
         "assert heavy == [], heavy[:5]\n")
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join(
-        [str(REPO), *filter(None, [os.environ.get("PYTHONPATH")])]))
-    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
-                          env=env, timeout=300)
-    assert done.returncode == 0, done.stderr[-2000:]
+    run_python(script)
     assert sorted(p.name for p in out.iterdir()) == ["metrics.json", "timeseries.npz"]
