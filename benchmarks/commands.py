@@ -95,15 +95,20 @@ def idiomatic_experiment(arm: str, duration: float) -> float:
                                        setup.start.q, duration))
 
 
-def simulate_rows(duration: float, work: Path, arms: list[str]) -> list[Row]:
+def simulate_rows(duration: float, work: Path, arms: list[str], repeat: int) -> list[Row]:
+    """The simulate rows; each time the best of ``repeat``, command and baseline alternating
+    (the same treatment for both, so a busy moment of the machine hits neither alone)."""
     rows = []
     for arm in arms:
         target = SIMULATE_TARGETS[arm]
         words = ["simulate", "--robot", arm, "--duration", f"{duration:g}",
                  "--out", str(work / f"simulate-{arm}")]
-        wall = run_cli(words)
-        bare = run_cli([*words, "--no-figures"])
-        base = idiomatic_experiment(arm, duration)
+        walls, bares, bases = [], [], []
+        for _ in range(repeat):
+            walls.append(run_cli(words))
+            bares.append(run_cli([*words, "--no-figures"]))
+            bases.append(idiomatic_experiment(arm, duration))
+        wall, bare, base = min(walls), min(bares), min(bases)
         rows.append(Row(f"simulate {arm} {duration:g} s: >= {target:g}x faster",
                         f"{wall:.2f} s", f"{base:.2f} s", base / wall, base / wall >= target))
         rows.append(Row("  the same with --no-figures (share of the above)", f"{bare:.2f} s",
@@ -201,6 +206,8 @@ def main(argv: list[str] | None = None) -> int:
                         help="tune's rollouts (default 1000, quick 60)")
     parser.add_argument("--only", default="simulate,engine,tune,help",
                         help="comma-separated groups to run (default all)")
+    parser.add_argument("--repeat", type=int, default=2,
+                        help="simulate rows: best of this many runs of each (default 2)")
     parser.add_argument("--arms", default=",".join(SIMULATE_TARGETS),
                         help="arms of the simulate rows (default two_link,ur5,panda)")
     args = parser.parse_args(argv)
@@ -214,7 +221,7 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory(prefix="bench-commands-") as tmp:
         work = Path(tmp)
         if "simulate" in groups:
-            rows += simulate_rows(duration, work, args.arms.split(","))
+            rows += simulate_rows(duration, work, args.arms.split(","), args.repeat)
         if "engine" in groups:
             rows += python_engine_rows(engine_duration)
         if "tune" in groups:
