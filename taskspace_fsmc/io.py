@@ -61,7 +61,7 @@ def atomic_write_npz(path: str | Path, **arrays) -> Path:
     atomically: one ``NAME.npy`` member per array, stored as ``numpy.savez`` stores them.
 
     Not deflated: a run's float time series packs to only 60-70 % of its size (zlib level 1:
-    9.96 of 16.8 MB for two_link's 60 s run, 25 of 37 MB for Panda's), at 1.2 s for
+    9.96 of 16.8 MB for two_link's 60 s run, 25 of 34 MB for Panda's), at 1.2 s for
     Panda's, the largest part of ``simulate``'s own work after the run itself.
     """
     import io

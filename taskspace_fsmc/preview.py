@@ -12,8 +12,11 @@ dt lambda_max(D_x^-1 G) reach 2 (a sign-alternating divergence).
 The preview runs the reference on the controller's own model with the computed-torque PD
 and the default posture (controllers.baselines, controllers.base): its task error stays
 below a millimetre, so its null-space motion is that of any task-space controller tracking
-the same reference with the same posture. Measured on the xArm7: within 6 mrad of the
-FSMC run's joints over 4 s.
+the same reference with the same posture. An earlier measurement on the xArm7 had it within
+6 mrad of the FSMC run's joints over 4 s; checked again on today's default 4 s xArm7 run
+(FSMC, challenging disturbance), the run's joints leave the preview's by up to 2.6 rad mid-run
+(t = 2.1 s; 27 mrad at 0.1 s) and come back within 0.08 rad by 3.7 s, with or without the
+disturbance, at either of the preview's integrators: an open question, not yet explained.
 """
 
 from __future__ import annotations

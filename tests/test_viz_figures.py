@@ -253,4 +253,3 @@ def test_every_figure_of_a_chattering_run_stays_on_its_page(two_link_smc):
     figures = F.run_figures(two_link_smc.result, "two_link", 0.5, two_link_smc.plant)
     for fig in figures.values():
         assert_on_page(fig)
-
