@@ -41,7 +41,13 @@ from matplotlib.ticker import MaxNLocator, ScalarFormatter
 from taskspace_fsmc.io import atomic_write_bytes, atomic_write_text
 from taskspace_fsmc.simulation import SimulationResult
 from taskspace_fsmc.viz.decimate import decimated, pixel_columns
-from taskspace_fsmc.viz.layout import fit_margins, legend_height_pt, log_ticks, room_below_pt
+from taskspace_fsmc.viz.layout import (
+    InView,
+    fit_margins,
+    legend_height_pt,
+    log_ticks,
+    room_below_pt,
+)
 
 STYLE: dict[str, Any] = {
     "figure.figsize": (7.0, 4.2),
@@ -144,7 +150,7 @@ def plain_ticks(ax, nbins: int = 5) -> None:
     for axis in (ax.xaxis, ax.yaxis):
         if axis.get_scale() != "linear":
             continue
-        axis.set_major_locator(MaxNLocator(nbins=nbins))
+        axis.set_major_locator(InView(MaxNLocator(nbins=nbins)))
         formatter = ScalarFormatter(useOffset=False)
         formatter.set_scientific(False)
         axis.set_major_formatter(formatter)
@@ -490,6 +496,8 @@ def stability_figure(traces: dict, gains: dict, axes_names: list[str] | tuple[st
         axes[0, 1].set_title("(33): |dD_x,ii/dt| / 2 must stay below A_ii", fontsize=9, y=1.0)
         for ax in axes.flat:
             log_ticks(ax.yaxis)
+        time_axis = axes[0, 0].xaxis  # shared by all panels
+        time_axis.set_major_locator(InView(time_axis.get_major_locator()))
         for c in range(2):
             axes[-1, c].set_xlabel("time (s)")
         # legends under the panels, off the data

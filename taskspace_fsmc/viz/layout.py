@@ -19,7 +19,7 @@ import matplotlib
 import numpy as np
 from matplotlib.figure import Figure
 from matplotlib.font_manager import FontProperties
-from matplotlib.ticker import Formatter, LogLocator, NullLocator
+from matplotlib.ticker import Formatter, Locator, LogLocator, NullLocator
 
 #: DejaVu Sans advance widths in em, rounded up; other characters by their class below
 _ADVANCE = {**dict.fromkeys("0123456789", 0.66), ".": 0.33, ",": 0.33, " ": 0.33,
@@ -68,17 +68,52 @@ class PowerOfTen(Formatter):
         return power if abs(mantissa - 1.0) < 1e-6 else f"{mantissa:.2g}×{power}"
 
 
+class InView(Locator):
+    """``base``'s ticks inside the view limits only. Matplotlib makes a Tick (three lines,
+    two texts) for every location a locator returns, and MaxNLocator and LogLocator return
+    one or more past each end that are never drawn: a third of a figure's ticks."""
+
+    def __init__(self, base: Locator):
+        self.base = base
+
+    def set_axis(self, axis) -> None:
+        super().set_axis(axis)
+        self.base.set_axis(axis)
+
+    def __call__(self):
+        locs = np.asarray(self.base(), dtype=float)
+        if self.axis is None or locs.size == 0:
+            return locs
+        # as matplotlib tests it before drawing (in the scale's coordinates), a little wider
+        transform = self.axis.get_transform()
+        low, high = sorted(transform.transform(np.asarray(self.axis.get_view_interval(),
+                                                          dtype=float)))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = transform.transform(locs)
+        slack = 1e-9 * (high - low)
+        return locs[(t >= low - slack) & (t <= high + slack)]
+
+    def tick_values(self, vmin, vmax):
+        return self.base.tick_values(vmin, vmax)
+
+    def nonsingular(self, v0, v1):
+        return self.base.nonsingular(v0, v1)
+
+    def view_limits(self, vmin, vmax):
+        return self.base.view_limits(vmin, vmax)
+
+
 def log_ticks(axis, minor: bool = True) -> None:
     """Decades as major ticks, 2 and 5 as minor ones (labelled on a short axis), in
     :class:`PowerOfTen`; the default eight minor ticks a decade cost more than they say.
     ``minor`` False: none (an axis shared by many panels, whose values are annotated)."""
-    axis.set_major_locator(LogLocator(base=10.0, numticks=7))
+    axis.set_major_locator(InView(LogLocator(base=10.0, numticks=7)))
     axis.set_major_formatter(PowerOfTen())
     low, high = sorted(axis.get_view_interval())
     if not minor or (low > 0 and high / low > 1e6):  # many decades: a solid comb
         axis.set_minor_locator(NullLocator())
     else:
-        axis.set_minor_locator(LogLocator(base=10.0, subs=(2.0, 5.0), numticks=12))
+        axis.set_minor_locator(InView(LogLocator(base=10.0, subs=(2.0, 5.0), numticks=12)))
     axis.set_minor_formatter(PowerOfTen(minor=True))
 
 
