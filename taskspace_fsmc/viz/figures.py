@@ -47,6 +47,7 @@ from taskspace_fsmc.viz.layout import (
     legend_height_pt,
     log_ticks,
     room_below_pt,
+    unlabelled_ticks,
 )
 
 STYLE: dict[str, Any] = {
@@ -223,6 +224,7 @@ def per_axis_figure(t, values, labels, ylabel, title, zoom_after: float | None =
                                   if ax.get_legend_handles_labels()[1])
             fig.legend(handles[:1], names[:1], loc="upper right", fontsize=8, frameon=False)
         fit_margins(fig)
+        unlabelled_ticks(fig)
     return fig
 
 
@@ -408,6 +410,7 @@ def torque_spectrum_figure(result: SimulationResult, title: str, settle: float =
         log_ticks(axes[-1, 0].xaxis, minor=False)
         fig.suptitle(title)
         fit_margins(fig)
+        unlabelled_ticks(fig)
     return fig
 
 
@@ -517,6 +520,7 @@ def stability_figure(traces: dict, gains: dict, axes_names: list[str] | tuple[st
             legend_rows = max(legend_rows, -(-len(labels) // 2))
         fig.suptitle(title)
         fit_margins(fig, below_pt=legend_height_pt(legend_rows, 7.0))
+        unlabelled_ticks(fig)
     return fig
 
 

@@ -17,8 +17,10 @@ import math
 
 import matplotlib
 import numpy as np
+from matplotlib.artist import Artist
 from matplotlib.figure import Figure
 from matplotlib.font_manager import FontProperties
+from matplotlib.lines import Line2D
 from matplotlib.ticker import Formatter, Locator, LogLocator, NullLocator
 
 #: DejaVu Sans advance widths in em, rounded up; other characters by their class below
@@ -101,6 +103,67 @@ class InView(Locator):
 
     def view_limits(self, vmin, vmax):
         return self.base.view_limits(vmin, vmax)
+
+
+class TickMarks(Artist):
+    """The major tick marks and grid lines of an axis that shows no tick labels, drawn as
+    one line each through all its ticks, where the axis' locator puts them at draw time.
+
+    Matplotlib makes, updates and draws a Tick (three lines, two texts) per location: in a
+    column of panels sharing x, the unlabelled x ticks of the upper panels were a sixth of
+    the figure's cost. These two lines copy the style, transforms and clipping of the
+    axis' own tick lines, and draw the same pixels.
+    """
+
+    def __init__(self, axis):
+        super().__init__()
+        self._axis = axis
+        tick = axis.majorTicks[0]  # made with the axes: it carries the rcParams' style
+        self._grid, self._mark = Line2D([], []), Line2D([], [])
+        self._grid.update_from(tick.gridline)
+        self._mark.update_from(tick.tick1line)
+        self._mark.set_visible(tick.tick1line.get_visible())
+        self._grid.set_visible(tick.gridline.get_visible())
+        self.set_zorder(axis.get_zorder())
+        axis.axes.add_artist(self)
+        self._grid.set_figure(self.get_figure(root=False))
+        self._mark.set_figure(self.get_figure(root=False))
+        # from here matplotlib makes no Tick for this axis' major ticks
+        axis.set_tick_params(which="major", tick1On=False, tick2On=False, label1On=False,
+                             label2On=False, gridOn=False)
+
+    def draw(self, renderer) -> None:
+        if not self.get_visible():
+            return
+        locs = np.asarray(self._axis.get_majorticklocs(), dtype=float)
+        low, high = sorted(self._axis.get_view_interval())
+        locs = locs[(locs >= low - 1e-10 * (high - low)) & (locs <= high + 1e-10 * (high -
+                                                                                   low))]
+        across = np.tile([0.0, 1.0, np.nan], len(locs))  # one segment per tick
+        along = np.repeat(locs, 3)
+        if self._axis.axis_name == "x":
+            self._grid.set_data(along, across)
+            self._mark.set_data(locs, np.zeros(len(locs)))
+        else:
+            self._grid.set_data(across, along)
+            self._mark.set_data(np.zeros(len(locs)), locs)
+        self._grid.draw(renderer)
+        self._mark.draw(renderer)
+        self.stale = False
+
+
+def unlabelled_ticks(fig: Figure) -> None:
+    """Draw the major ticks of every axis of ``fig`` whose tick labels are all hidden (the
+    upper panels of a shared x column) with :class:`TickMarks`."""
+    for ax in fig.axes:
+        for axis, (label1, label2, tick1, tick2) in (
+                (ax.xaxis, ("labelbottom", "labeltop", "bottom", "top")),
+                (ax.yaxis, ("labelleft", "labelright", "left", "right"))):
+            params = axis.get_tick_params()  # a missing key: assume shown, leave the axis
+            if (not params.get(label1, True) and not params.get(label2, True)
+                    and not params.get(tick2, True)
+                    and (params.get(tick1, True) or params.get("gridOn", False))):
+                TickMarks(axis)
 
 
 def log_ticks(axis, minor: bool = True) -> None:
