@@ -312,6 +312,7 @@ def error_norm_figure(result: SimulationResult, title: str, settle: float | None
         plain_ticks(ax)
         log_ticks(ax.yaxis)
         fit_margins(fig)
+        unlabelled_ticks(fig)
     return fig
 
 

@@ -86,14 +86,7 @@ class InView(Locator):
         locs = np.asarray(self.base(), dtype=float)
         if self.axis is None or locs.size == 0:
             return locs
-        # as matplotlib tests it before drawing (in the scale's coordinates), a little wider
-        transform = self.axis.get_transform()
-        low, high = sorted(transform.transform(np.asarray(self.axis.get_view_interval(),
-                                                          dtype=float)))
-        with np.errstate(divide="ignore", invalid="ignore"):
-            t = transform.transform(locs)
-        slack = 1e-9 * (high - low)
-        return locs[(t >= low - slack) & (t <= high + slack)]
+        return locs[_in_view(self.axis, locs)]
 
     def tick_values(self, vmin, vmax):
         return self.base.tick_values(vmin, vmax)
@@ -106,8 +99,9 @@ class InView(Locator):
 
 
 class TickMarks(Artist):
-    """The major tick marks and grid lines of an axis that shows no tick labels, drawn as
-    one line each through all its ticks, where the axis' locator puts them at draw time.
+    """The tick marks and grid lines of an axis that shows no tick labels (``which``: its
+    major or minor ticks), drawn as one line each through all its ticks, where the axis'
+    locator puts them at draw time.
 
     Matplotlib makes, updates and draws a Tick (three lines, two texts) per location: in a
     column of panels sharing x, the unlabelled x ticks of the upper panels were a sixth of
@@ -115,10 +109,10 @@ class TickMarks(Artist):
     axis' own tick lines, and draw the same pixels.
     """
 
-    def __init__(self, axis):
+    def __init__(self, axis, which: str = "major"):
         super().__init__()
-        self._axis = axis
-        tick = axis.majorTicks[0]  # made with the axes: it carries the rcParams' style
+        self._axis, self._which = axis, which
+        tick = (axis.majorTicks if which == "major" else axis.minorTicks)[0]  # its style
         self._grid, self._mark = Line2D([], []), Line2D([], [])
         self._grid.update_from(tick.gridline)
         self._mark.update_from(tick.tick1line)
@@ -128,20 +122,20 @@ class TickMarks(Artist):
         axis.axes.add_artist(self)
         self._grid.set_figure(self.get_figure(root=False))
         self._mark.set_figure(self.get_figure(root=False))
-        # from here matplotlib makes no Tick for this axis' major ticks
-        axis.set_tick_params(which="major", tick1On=False, tick2On=False, label1On=False,
+        # from here matplotlib makes no Tick for these ticks
+        axis.set_tick_params(which=which, tick1On=False, tick2On=False, label1On=False,
                              label2On=False, gridOn=False)
 
     def draw(self, renderer) -> None:
         if not self.get_visible():
             return
-        locs = np.asarray(self._axis.get_majorticklocs(), dtype=float)
-        low, high = sorted(self._axis.get_view_interval())
-        locs = locs[(locs >= low - 1e-10 * (high - low)) & (locs <= high + 1e-10 * (high -
-                                                                                   low))]
+        axis = self._axis
+        locs = np.asarray(axis.get_majorticklocs() if self._which == "major"
+                          else axis.get_minorticklocs(), dtype=float)
+        locs = locs[_in_view(axis, locs)]
         across = np.tile([0.0, 1.0, np.nan], len(locs))  # one segment per tick
         along = np.repeat(locs, 3)
-        if self._axis.axis_name == "x":
+        if axis.axis_name == "x":
             self._grid.set_data(along, across)
             self._mark.set_data(locs, np.zeros(len(locs)))
         else:
@@ -152,18 +146,41 @@ class TickMarks(Artist):
         self.stale = False
 
 
+def _in_view(axis, locs: np.ndarray) -> np.ndarray:
+    """Which of ``locs`` matplotlib draws: inside the view limits, compared in the scale's
+    coordinates (log10 on a log axis), a little wider than its 1e-10 of the span."""
+    transform = axis.get_transform()
+    low, high = sorted(transform.transform(np.asarray(axis.get_view_interval(), dtype=float)))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = transform.transform(locs)
+    slack = 1e-9 * (high - low)
+    return (t >= low - slack) & (t <= high + slack)
+
+
 def unlabelled_ticks(fig: Figure) -> None:
-    """Draw the major ticks of every axis of ``fig`` whose tick labels are all hidden (the
-    upper panels of a shared x column) with :class:`TickMarks`."""
+    """Draw with :class:`TickMarks` the major ticks of every axis of ``fig`` whose tick
+    labels are hidden (the upper panels of a shared x column), and the minor ticks whose
+    labels are all empty in the current view (a log axis over two decades or more; the view
+    of these figures is final when they are built)."""
     for ax in fig.axes:
         for axis, (label1, label2, tick1, tick2) in (
                 (ax.xaxis, ("labelbottom", "labeltop", "bottom", "top")),
                 (ax.yaxis, ("labelleft", "labelright", "left", "right"))):
-            params = axis.get_tick_params()  # a missing key: assume shown, leave the axis
-            if (not params.get(label1, True) and not params.get(label2, True)
-                    and not params.get(tick2, True)
-                    and (params.get(tick1, True) or params.get("gridOn", False))):
-                TickMarks(axis)
+            for which in ("major", "minor"):
+                params = axis.get_tick_params(which=which)  # missing: assume shown
+                if params.get(tick2, True) or not (params.get(tick1, True)
+                                                   or params.get("gridOn", False)):
+                    continue
+                hidden = not params.get(label1, True) and not params.get(label2, True)
+                if which == "minor" and not hidden:
+                    locs = np.asarray(axis.get_minorticklocs(), dtype=float)
+                    locs = locs[_in_view(axis, locs)]
+                    formatter = axis.get_minor_formatter()
+                    formatter.set_locs(locs)
+                    hidden = len(locs) > 0 and not any(formatter(v, k)
+                                                       for k, v in enumerate(locs))
+                if hidden:
+                    TickMarks(axis, which)
 
 
 def log_ticks(axis, minor: bool = True) -> None:
