@@ -135,7 +135,11 @@ def save(fig: Figure, path: Path, crop: bool = True) -> Path:
         fig.savefig(buf, format="png", bbox_inches="tight")
     else:
         canvas = FigureCanvasAgg(fig)  # its own canvas: no backend is chosen or changed
-        canvas.draw()
+        # unhinted glyphs: FreeType's TrueType hinting interpreter was a tenth of a run
+        # figure's instructions, for antialiasing differences only (fit_margins' widths
+        # are the font's own unhinted advances, rounded up)
+        with matplotlib.rc_context({"text.hinting": "no_hinting"}):
+            canvas.draw()
         rgba = np.asarray(canvas.buffer_rgba())
         image = PIL.Image.fromarray(rgba)  # (h, w, 4) uint8: RGBA
         # an opaque page loses nothing as RGB, and encodes in a third of the time; zlib
