@@ -9,6 +9,10 @@ text as it will be drawn; nothing is measured on a renderer.
 
 :class:`PowerOfTen` labels log axes "10⁻³" with Unicode superscripts: the same text as
 matplotlib's default, without its mathtext parser (a tenth of a second per figure).
+
+Ticks cost most of what is left: :class:`InView` keeps a locator's ticks to those drawn, and
+:func:`unlabelled_ticks` draws the ticks that show no label (marks and grid lines only) with
+one :class:`TickMarks` artist instead of a Tick per location.
 """
 
 from __future__ import annotations
@@ -73,7 +77,7 @@ class PowerOfTen(Formatter):
 class InView(Locator):
     """``base``'s ticks inside the view limits only. Matplotlib makes a Tick (three lines,
     two texts) for every location a locator returns, and MaxNLocator and LogLocator return
-    one or more past each end that are never drawn: a third of a figure's ticks."""
+    one or more past each end that are never drawn (on panda, 150 of a run's 700 Ticks)."""
 
     def __init__(self, base: Locator):
         self.base = base
@@ -104,9 +108,9 @@ class TickMarks(Artist):
     locator puts them at draw time.
 
     Matplotlib makes, updates and draws a Tick (three lines, two texts) per location: in a
-    column of panels sharing x, the unlabelled x ticks of the upper panels were a sixth of
-    the figure's cost. These two lines copy the style, transforms and clipping of the
-    axis' own tick lines, and draw the same pixels.
+    column of panels sharing x, the unlabelled x ticks of the upper panels were 5 to 7 % of
+    the figure's instructions. These two lines copy the style, transforms and clipping of
+    the axis' own tick lines, and draw the same pixels.
     """
 
     def __init__(self, axis, which: str = "major"):
