@@ -124,8 +124,8 @@ class TickMarks(Artist):
         self._grid.set_visible(tick.gridline.get_visible())
         self.set_zorder(axis.get_zorder())
         axis.axes.add_artist(self)
-        self._grid.set_figure(self.get_figure(root=False))
-        self._mark.set_figure(self.get_figure(root=False))
+        self._grid.set_figure(axis.axes.figure)
+        self._mark.set_figure(axis.axes.figure)
         # from here matplotlib makes no Tick for these ticks
         axis.set_tick_params(which=which, tick1On=False, tick2On=False, label1On=False,
                              label2On=False, gridOn=False)
