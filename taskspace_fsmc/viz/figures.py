@@ -41,7 +41,14 @@ from matplotlib.ticker import MaxNLocator, ScalarFormatter
 from taskspace_fsmc.io import atomic_write_bytes, atomic_write_text
 from taskspace_fsmc.simulation import SimulationResult
 from taskspace_fsmc.viz.decimate import decimated, pixel_columns
-from taskspace_fsmc.viz.layout import fit_margins, legend_height_pt, log_ticks, room_below_pt
+from taskspace_fsmc.viz.layout import (
+    InView,
+    fit_margins,
+    legend_height_pt,
+    log_ticks,
+    room_below_pt,
+    unlabelled_ticks,
+)
 
 STYLE: dict[str, Any] = {
     "figure.figsize": (7.0, 4.2),
@@ -128,7 +135,11 @@ def save(fig: Figure, path: Path, crop: bool = True) -> Path:
         fig.savefig(buf, format="png", bbox_inches="tight")
     else:
         canvas = FigureCanvasAgg(fig)  # its own canvas: no backend is chosen or changed
-        canvas.draw()
+        # unhinted glyphs: FreeType's TrueType hinting interpreter was a tenth of a run
+        # figure's instructions, for antialiasing differences only (fit_margins' widths
+        # are the font's own unhinted advances, rounded up)
+        with matplotlib.rc_context({"text.hinting": "no_hinting"}):
+            canvas.draw()
         rgba = np.asarray(canvas.buffer_rgba())
         image = PIL.Image.fromarray(rgba)  # (h, w, 4) uint8: RGBA
         # an opaque page loses nothing as RGB, and encodes in a third of the time; zlib
@@ -144,7 +155,7 @@ def plain_ticks(ax, nbins: int = 5) -> None:
     for axis in (ax.xaxis, ax.yaxis):
         if axis.get_scale() != "linear":
             continue
-        axis.set_major_locator(MaxNLocator(nbins=nbins))
+        axis.set_major_locator(InView(MaxNLocator(nbins=nbins)))
         formatter = ScalarFormatter(useOffset=False)
         formatter.set_scientific(False)
         axis.set_major_formatter(formatter)
@@ -217,6 +228,7 @@ def per_axis_figure(t, values, labels, ylabel, title, zoom_after: float | None =
                                   if ax.get_legend_handles_labels()[1])
             fig.legend(handles[:1], names[:1], loc="upper right", fontsize=8, frameon=False)
         fit_margins(fig)
+        unlabelled_ticks(fig)
     return fig
 
 
@@ -304,6 +316,7 @@ def error_norm_figure(result: SimulationResult, title: str, settle: float | None
         plain_ticks(ax)
         log_ticks(ax.yaxis)
         fit_margins(fig)
+        unlabelled_ticks(fig)
     return fig
 
 
@@ -402,6 +415,7 @@ def torque_spectrum_figure(result: SimulationResult, title: str, settle: float =
         log_ticks(axes[-1, 0].xaxis, minor=False)
         fig.suptitle(title)
         fit_margins(fig)
+        unlabelled_ticks(fig)
     return fig
 
 
@@ -490,6 +504,8 @@ def stability_figure(traces: dict, gains: dict, axes_names: list[str] | tuple[st
         axes[0, 1].set_title("(33): |dD_x,ii/dt| / 2 must stay below A_ii", fontsize=9, y=1.0)
         for ax in axes.flat:
             log_ticks(ax.yaxis)
+        time_axis = axes[0, 0].xaxis  # shared by all panels
+        time_axis.set_major_locator(InView(time_axis.get_major_locator()))
         for c in range(2):
             axes[-1, c].set_xlabel("time (s)")
         # legends under the panels, off the data
@@ -509,6 +525,7 @@ def stability_figure(traces: dict, gains: dict, axes_names: list[str] | tuple[st
             legend_rows = max(legend_rows, -(-len(labels) // 2))
         fig.suptitle(title)
         fit_margins(fig, below_pt=legend_height_pt(legend_rows, 7.0))
+        unlabelled_ticks(fig)
     return fig
 
 

@@ -9,6 +9,10 @@ text as it will be drawn; nothing is measured on a renderer.
 
 :class:`PowerOfTen` labels log axes "10⁻³" with Unicode superscripts: the same text as
 matplotlib's default, without its mathtext parser (a tenth of a second per figure).
+
+Ticks cost most of what is left: :class:`InView` keeps a locator's ticks to those drawn, and
+:func:`unlabelled_ticks` draws the ticks that show no label (marks and grid lines only) with
+one :class:`TickMarks` artist instead of a Tick per location.
 """
 
 from __future__ import annotations
@@ -17,9 +21,11 @@ import math
 
 import matplotlib
 import numpy as np
+from matplotlib.artist import Artist
 from matplotlib.figure import Figure
 from matplotlib.font_manager import FontProperties
-from matplotlib.ticker import Formatter, LogLocator, NullLocator
+from matplotlib.lines import Line2D
+from matplotlib.ticker import Formatter, Locator, LogLocator, NullLocator
 
 #: DejaVu Sans advance widths in em, rounded up; other characters by their class below
 _ADVANCE = {**dict.fromkeys("0123456789", 0.66), ".": 0.33, ",": 0.33, " ": 0.33,
@@ -68,17 +74,130 @@ class PowerOfTen(Formatter):
         return power if abs(mantissa - 1.0) < 1e-6 else f"{mantissa:.2g}×{power}"
 
 
+class InView(Locator):
+    """``base``'s ticks inside the view limits only. Matplotlib makes a Tick (three lines,
+    two texts) for every location a locator returns, and MaxNLocator and LogLocator return
+    one or more past each end that are never drawn (on panda, 150 of a run's 700 Ticks)."""
+
+    def __init__(self, base: Locator):
+        self.base = base
+
+    def set_axis(self, axis) -> None:
+        super().set_axis(axis)
+        self.base.set_axis(axis)
+
+    def __call__(self):
+        locs = np.asarray(self.base(), dtype=float)
+        if self.axis is None or locs.size == 0:
+            return locs
+        return locs[_in_view(self.axis, locs)]
+
+    def tick_values(self, vmin, vmax):
+        return self.base.tick_values(vmin, vmax)
+
+    def nonsingular(self, v0, v1):
+        return self.base.nonsingular(v0, v1)
+
+    def view_limits(self, vmin, vmax):
+        return self.base.view_limits(vmin, vmax)
+
+
+class TickMarks(Artist):
+    """The tick marks and grid lines of an axis that shows no tick labels (``which``: its
+    major or minor ticks), drawn as one line each through all its ticks, where the axis'
+    locator puts them at draw time.
+
+    Matplotlib makes, updates and draws a Tick (three lines, two texts) per location: in a
+    column of panels sharing x, the unlabelled x ticks of the upper panels were 5 to 7 % of
+    the figure's instructions. These two lines copy the style, transforms and clipping of
+    the axis' own tick lines, and draw the same pixels.
+    """
+
+    def __init__(self, axis, which: str = "major"):
+        super().__init__()
+        self._axis, self._which = axis, which
+        tick = (axis.majorTicks if which == "major" else axis.minorTicks)[0]  # its style
+        self._grid, self._mark = Line2D([], []), Line2D([], [])
+        self._grid.update_from(tick.gridline)
+        self._mark.update_from(tick.tick1line)
+        self._mark.set_visible(tick.tick1line.get_visible())
+        self._grid.set_visible(tick.gridline.get_visible())
+        self.set_zorder(axis.get_zorder())
+        axis.axes.add_artist(self)
+        self._grid.set_figure(axis.axes.figure)
+        self._mark.set_figure(axis.axes.figure)
+        # from here matplotlib makes no Tick for these ticks
+        axis.set_tick_params(which=which, tick1On=False, tick2On=False, label1On=False,
+                             label2On=False, gridOn=False)
+
+    def draw(self, renderer) -> None:
+        if not self.get_visible():
+            return
+        axis = self._axis
+        locs = np.asarray(axis.get_majorticklocs() if self._which == "major"
+                          else axis.get_minorticklocs(), dtype=float)
+        locs = locs[_in_view(axis, locs)]
+        across = np.tile([0.0, 1.0, np.nan], len(locs))  # one segment per tick
+        along = np.repeat(locs, 3)
+        if axis.axis_name == "x":
+            self._grid.set_data(along, across)
+            self._mark.set_data(locs, np.zeros(len(locs)))
+        else:
+            self._grid.set_data(across, along)
+            self._mark.set_data(np.zeros(len(locs)), locs)
+        self._grid.draw(renderer)
+        self._mark.draw(renderer)
+        self.stale = False
+
+
+def _in_view(axis, locs: np.ndarray) -> np.ndarray:
+    """Which of ``locs`` matplotlib draws: inside the view limits, compared in the scale's
+    coordinates (log10 on a log axis), a little wider than its 1e-10 of the span."""
+    transform = axis.get_transform()
+    low, high = sorted(transform.transform(np.asarray(axis.get_view_interval(), dtype=float)))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = transform.transform(locs)
+    slack = 1e-9 * (high - low)
+    return (t >= low - slack) & (t <= high + slack)
+
+
+def unlabelled_ticks(fig: Figure) -> None:
+    """Draw with :class:`TickMarks` the major ticks of every axis of ``fig`` whose tick
+    labels are hidden (the upper panels of a shared x column), and the minor ticks whose
+    labels are all empty in the current view (a log axis over two decades or more; the view
+    of these figures is final when they are built)."""
+    for ax in fig.axes:
+        for axis, (label1, label2, tick1, tick2) in (
+                (ax.xaxis, ("labelbottom", "labeltop", "bottom", "top")),
+                (ax.yaxis, ("labelleft", "labelright", "left", "right"))):
+            for which in ("major", "minor"):
+                params = axis.get_tick_params(which=which)  # missing: assume shown
+                if params.get(tick2, True) or not (params.get(tick1, True)
+                                                   or params.get("gridOn", False)):
+                    continue
+                hidden = not params.get(label1, True) and not params.get(label2, True)
+                if which == "minor" and not hidden:
+                    locs = np.asarray(axis.get_minorticklocs(), dtype=float)
+                    locs = locs[_in_view(axis, locs)]
+                    formatter = axis.get_minor_formatter()
+                    formatter.set_locs(locs)
+                    hidden = len(locs) > 0 and not any(formatter(v, k)
+                                                       for k, v in enumerate(locs))
+                if hidden:
+                    TickMarks(axis, which)
+
+
 def log_ticks(axis, minor: bool = True) -> None:
     """Decades as major ticks, 2 and 5 as minor ones (labelled on a short axis), in
     :class:`PowerOfTen`; the default eight minor ticks a decade cost more than they say.
     ``minor`` False: none (an axis shared by many panels, whose values are annotated)."""
-    axis.set_major_locator(LogLocator(base=10.0, numticks=7))
+    axis.set_major_locator(InView(LogLocator(base=10.0, numticks=7)))
     axis.set_major_formatter(PowerOfTen())
     low, high = sorted(axis.get_view_interval())
     if not minor or (low > 0 and high / low > 1e6):  # many decades: a solid comb
         axis.set_minor_locator(NullLocator())
     else:
-        axis.set_minor_locator(LogLocator(base=10.0, subs=(2.0, 5.0), numticks=12))
+        axis.set_minor_locator(InView(LogLocator(base=10.0, subs=(2.0, 5.0), numticks=12)))
     axis.set_minor_formatter(PowerOfTen(minor=True))
 
 
