@@ -33,6 +33,7 @@ import os
 import shutil
 import subprocess
 import sys
+import sysconfig
 import tempfile
 import time
 from pathlib import Path
@@ -111,8 +112,12 @@ def export_baseline(rev: str, into: Path) -> Path:
                               "robots"],
                              check=True, capture_output=True).stdout
     subprocess.run(["tar", "-x", "-C", str(into)], input=archive, check=True)
-    for kernel in (ROOT / "taskspace_fsmc").glob("_kernel*.so"):
-        shutil.copy2(kernel, into / "taskspace_fsmc" / kernel.name)
+    # in the checkout, or in site-packages where an editable install builds it
+    places = (ROOT / "taskspace_fsmc", Path(sysconfig.get_paths()["platlib"]) / "taskspace_fsmc")
+    kernels = [k for place in places for k in sorted(place.glob("_kernel*.so"))]
+    if not kernels:
+        raise SystemExit("the compiled kernel is not built: the baseline would run without it")
+    shutil.copy2(kernels[0], into / "taskspace_fsmc" / kernels[0].name)
     return into
 
 

@@ -134,9 +134,7 @@ class TickMarks(Artist):
         if not self.get_visible():
             return
         axis = self._axis
-        locs = np.asarray(axis.get_majorticklocs() if self._which == "major"
-                          else axis.get_minorticklocs(), dtype=float)
-        locs = locs[_in_view(axis, locs)]
+        locs = _ticklocs_in_view(axis, self._which)
         across = np.tile([0.0, 1.0, np.nan], len(locs))  # one segment per tick
         along = np.repeat(locs, 3)
         if axis.axis_name == "x":
@@ -148,6 +146,13 @@ class TickMarks(Artist):
         self._grid.draw(renderer)
         self._mark.draw(renderer)
         self.stale = False
+
+
+def _ticklocs_in_view(axis, which: str) -> np.ndarray:
+    """The ``which`` ("major" or "minor") tick locations of ``axis`` that are drawn."""
+    locs = np.asarray(axis.get_majorticklocs() if which == "major"
+                      else axis.get_minorticklocs(), dtype=float)
+    return locs[_in_view(axis, locs)]
 
 
 def _in_view(axis, locs: np.ndarray) -> np.ndarray:
@@ -177,10 +182,9 @@ def unlabelled_ticks(fig: Figure) -> None:
                     continue
                 hidden = not params.get(label1, True) and not params.get(label2, True)
                 if which == "minor" and not hidden:
-                    locs = np.asarray(axis.get_minorticklocs(), dtype=float)
-                    locs = locs[_in_view(axis, locs)]
+                    locs = _ticklocs_in_view(axis, "minor")
                     formatter = axis.get_minor_formatter()
-                    formatter.set_locs(locs)
+                    formatter.set_locs(locs)  # type: ignore[arg-type]  # stub says list; arrays work
                     hidden = len(locs) > 0 and not any(formatter(v, k)
                                                        for k, v in enumerate(locs))
                 if hidden:
