@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import re
 import sys
 import warnings
@@ -1200,7 +1201,25 @@ def _given_options(parser: argparse.ArgumentParser, argv: list[str]) -> set[str]
     return given
 
 
+#: the variables with which a user chooses OpenBLAS' thread count; any one set is respected
+BLAS_THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "GOTO_NUM_THREADS", "OMP_NUM_THREADS")
+
+
+def one_blas_thread() -> None:
+    """Let NumPy's and SciPy's OpenBLAS run on the calling thread only (unless the user chose).
+
+    Every matrix of a command is at most nv x nv, far below the size at which BLAS threads pay;
+    but each of the two OpenBLAS copies (NumPy's, SciPy's) starts a worker per core that
+    spins after each call, on the core the compiled run, the imports and the second figure
+    process need: 0.2-0.45 s of a 60 s Panda ``simulate`` (3 alternating rounds). Takes
+    effect only before NumPy is first imported, as at the start of :func:`main`.
+    """
+    if not any(name in os.environ for name in BLAS_THREAD_VARIABLES):
+        os.environ["OPENBLAS_NUM_THREADS"] = "1"
+
+
 def main(argv: list[str] | None = None) -> int:
+    one_blas_thread()
     from taskspace_fsmc.lifecycle import forget_handled_interrupt
 
     status = _run_command(argv)

@@ -17,9 +17,10 @@ HEAVY = ("numpy", "scipy", "matplotlib", "pinocchio", "dask", "distributed", "me
 REPO = Path(taskspace_fsmc.__file__).resolve().parent.parent
 
 
-def run_python(script: str) -> None:
-    """Run ``script`` in a new interpreter on this checkout; it must succeed."""
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join(
+def run_python(script: str, env: dict[str, str] | None = None) -> None:
+    """Run ``script`` in a new interpreter on this checkout (in ``env``, default this
+    process's environment); it must succeed."""
+    env = dict(os.environ if env is None else env, PYTHONPATH=os.pathsep.join(
         [str(REPO), *filter(None, [os.environ.get("PYTHONPATH")])]))
     done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
                           env=env, timeout=300)
@@ -145,3 +146,25 @@ def test_simulate_without_figures_writes_the_data_and_loads_no_matplotlib(tmp_pa
         "assert heavy == [], heavy[:5]\n")
     run_python(script)
     assert sorted(p.name for p in out.iterdir()) == ["metrics.json", "timeseries.npz"]
+
+
+#: a BLAS call big enough for OpenBLAS to use its threads, then the process' OS threads
+_COUNT_THREADS_AFTER_BLAS = (
+    "import numpy, os\n"
+    "a = numpy.ones((400, 400))\n"
+    "a @ a\n"
+    "threads = len(os.listdir('/proc/self/task'))\n")
+
+
+@pytest.mark.skipif(not Path("/proc/self/task").is_dir(), reason="needs Linux's /proc")
+def test_the_command_line_keeps_blas_on_one_thread_unless_the_user_chose():
+    from taskspace_fsmc.cli import BLAS_THREAD_VARIABLES
+
+    env = {k: v for k, v in os.environ.items() if k not in BLAS_THREAD_VARIABLES}
+    run_python("from taskspace_fsmc import cli\ncli.one_blas_thread()\n"
+               + _COUNT_THREADS_AFTER_BLAS + "assert threads == 1, threads\n", env)
+    if (os.cpu_count() or 1) > 1:  # the check above can fail: OpenBLAS alone starts workers
+        run_python(_COUNT_THREADS_AFTER_BLAS + "assert threads > 1, threads\n", env)
+    run_python("import os\nfrom taskspace_fsmc import cli\ncli.one_blas_thread()\n"
+               "assert 'OPENBLAS_NUM_THREADS' not in os.environ\n",
+               dict(env, OMP_NUM_THREADS="2"))
