@@ -55,6 +55,7 @@ using In2 = nb::ndarray<const double, nb::ndim<2>, nb::c_contig, nb::device::cpu
 using Out2 = nb::ndarray<double, nb::ndim<2>, nb::c_contig, nb::device::cpu>;
 using Out3 = nb::ndarray<double, nb::ndim<3>, nb::c_contig, nb::device::cpu>;
 using OutI2 = nb::ndarray<int64_t, nb::ndim<2>, nb::c_contig, nb::device::cpu>;
+using InI1 = nb::ndarray<const int64_t, nb::ndim<1>, nb::c_contig, nb::device::cpu>;
 
 namespace {
 
@@ -79,7 +80,9 @@ const char * const kLawNames[] = {
 };
 
 // Why a rollout stopped (status[b, 0]); the tick is status[b, 1].
-#define TF_STATUS(X) X(ok) X(not_finite) X(joint_velocity) X(error_bound) X(singular)
+// `cancelled`: the caller set the stop flag (interrupted, or its check beside the run failed).
+#define TF_STATUS(X) \
+  X(ok) X(not_finite) X(joint_velocity) X(error_bound) X(singular) X(cancelled)
 enum Status {
 #define TF_ENUM(name) ST_##name,
   TF_STATUS(TF_ENUM)
@@ -296,6 +299,7 @@ struct Inputs {
   double * metrics;             // (B, MW): kMetricFields
   int64_t * status;             // (B, 2): status, tick
   double * snapshot;            // (B, SW): kSnapshotFields, at the failing tick
+  const int64_t * stop;         // nonzero: stop every rollout (written by a Python thread)
   GainLayout gl;
   SeriesLayout sl;
   MetricLayout ml;
@@ -686,6 +690,12 @@ void run_one(const Problem & p, const Inputs & in, int b) {
       in.series ? in.series + static_cast<size_t>(b) * (N + 1) * sl.width() : nullptr;
 
   for (long k = 0; k <= N; ++k) {
+    // the flag is set by another thread: an atomic read, every 256 ticks (a fraction of a ms)
+    if ((k & 255) == 0 && __atomic_load_n(in.stop, __ATOMIC_RELAXED) != 0) {
+      st[0] = ST_cancelled;
+      st[1] = k;
+      return;
+    }
     const double t = static_cast<double>(k) * dt;
     // truth: the plant's task-space sensor (model.measure)
     pinocchio::forwardKinematics(p.plant, w.dp, CRef(w.q), CRef(w.qd));
@@ -854,7 +864,7 @@ const T * opt_ptr(const A & a) {
 void run(const Problem & p, int law, In2 gains, In1 settings, In1 q0, In1 qd0, In2 xr,
          In2 xdr, In2 xddr, In2 Rr, In2 dist, In1 torque_limit, In1 force_limit, In1 posture,
          In2 noise, In2 plant_limits, In2 controller_limits, In1 torque_rate_limit,
-         Out3 series, Out2 metrics, OutI2 status, Out2 snapshot, int threads) {
+         Out3 series, Out2 metrics, OutI2 status, Out2 snapshot, int threads, InI1 stop) {
   if (settings.shape(0) != S_COUNT) throw std::invalid_argument("settings has the wrong length");
   if (law < 0 || law >= LAW_COUNT) throw std::invalid_argument("unknown control law");
   const GainLayout gl(kGainFields, p.nq, p.nv, p.n);
@@ -890,6 +900,7 @@ void run(const Problem & p, int law, In2 gains, In1 settings, In1 q0, In1 qd0, I
   need(status.shape(0) == B && status.shape(1) == 2, "status");
   need(snapshot.shape(0) == B && snapshot.shape(1) == static_cast<size_t>(pl.width()),
        "snapshot");
+  need(stop.shape(0) == 1, "stop");
 
   Inputs in{law, gains.data(), static_cast<int>(gains.shape(1)), settings.data(), q0.data(),
             qd0.data(), xr.data(), xdr.data(), xddr.data(),
@@ -898,7 +909,7 @@ void run(const Problem & p, int law, In2 gains, In1 settings, In1 q0, In1 qd0, I
             opt_ptr<double>(posture), opt_ptr<double>(noise), plant_limits.data(),
             controller_limits.data(), opt_ptr<double>(torque_rate_limit),
             keep ? series.data() : nullptr, metrics.data(), status.data(), snapshot.data(),
-            gl, sl, ml, pl, jl};
+            stop.data(), gl, sl, ml, pl, jl};
   const int T = std::max(1, std::min<int>(threads, static_cast<int>(B)));
   nb::gil_scoped_release release;
   std::atomic<size_t> next{0};

@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import os
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -50,6 +50,7 @@ from taskspace_fsmc.limits import JointLimits
 from taskspace_fsmc.metrics import Metrics, by_unit, is_orientation, limit_metrics
 from taskspace_fsmc.model import TaskSpaceModel
 from taskspace_fsmc.references import Reference
+from taskspace_fsmc.simulation.beside import run_beside
 from taskspace_fsmc.simulation.settings import (
     SimulationResult,
     SimulationSettings,
@@ -476,8 +477,12 @@ class RolloutPlan:
         return self.torque_rate_limit if self.torque_rate_limit.size else None
 
     def run(self, gains_list: Sequence, keep_series: bool = False,
-            threads: int | None = None) -> list:
-        """Roll out every gain set; entries as documented in :func:`rollout_batch`."""
+            threads: int | None = None, beside: Callable[[], None] | None = None) -> list:
+        """Roll out every gain set; entries as documented in :func:`rollout_batch`.
+
+        The kernel runs on a worker thread (:func:`~.beside.run_beside`): ``beside`` (if
+        given) runs on this one meanwhile, and an interruption stops the rollouts at once.
+        """
         settings, plant_model = self.settings, self.plant_model
         if not keep_series and not (0 <= self.settling_window < settings.n_steps * settings.dt_s):
             raise InvalidParameterError(
@@ -487,23 +492,28 @@ class RolloutPlan:
         gains_objs = [_gains_object(cls, g) for g in gains_list]
         if not gains_objs:
             return []
-        start = time.perf_counter()
         B, N, W = len(gains_objs), settings.n_steps, layouts["series"].width
         series = np.empty((B, N + 1, W) if keep_series else (0, 1, W))
         metrics = np.empty((B, layouts["metric"].width))
         status = np.zeros((B, 2), dtype=np.int64)
         snapshot = np.zeros((B, layouts["snapshot"].width))
         refs = self.refs
-        self.problem.run(
-            _law_code(cls), _pack_gains(cls, gains_objs, layouts["gain"], settings.dt_s,
-                                        plant_model.n_axes),
-            self.settings_vector,
-            self.q0, self.qd0, refs["x_d"], refs["xdot_d"], refs["xddot_d"], refs["rotation"],
-            self.dist, self.torque_limit, self.force_limit, self.posture, self.noise,
-            self.plant_limits, self.controller_limits, self.torque_rate_limit, series,
-            metrics, status, snapshot,
-            int(threads) if threads is not None else default_threads())
-        wall = (time.perf_counter() - start) / B
+        gains = _pack_gains(cls, gains_objs, layouts["gain"], settings.dt_s, plant_model.n_axes)
+        kernel_s = [0.0]
+
+        def run(stop: np.ndarray) -> None:
+            start = time.perf_counter()
+            self.problem.run(
+                _law_code(cls), gains, self.settings_vector,
+                self.q0, self.qd0, refs["x_d"], refs["xdot_d"], refs["xddot_d"],
+                refs["rotation"], self.dist, self.torque_limit, self.force_limit, self.posture,
+                self.noise, self.plant_limits, self.controller_limits, self.torque_rate_limit,
+                series, metrics, status, snapshot,
+                int(threads) if threads is not None else default_threads(), stop)
+            kernel_s[0] = time.perf_counter() - start
+
+        run_beside(run, beside)
+        wall = kernel_s[0] / B
         out: list = []
         for b, g in enumerate(gains_objs):
             code, k = int(status[b, 0]), int(status[b, 1])
@@ -544,6 +554,7 @@ def rollout_batch(
     settings: SimulationSettings | None,
     keep_series: bool = False,
     threads: int | None = None,
+    beside: Callable[[], None] | None = None,
     **options: Any,
 ) -> list:
     """Closed-loop rollouts of one scenario for a batch of gain sets, in compiled code.
@@ -556,6 +567,8 @@ def rollout_batch(
         reference, disturbance, q0, qd0, settings, plant_effects: as for simulate().
         keep_series: return SimulationResults (full time series) instead of metrics.
         threads: worker threads (default: the cores available); the GIL is released.
+        beside: Python work to do on this thread while the kernel runs (see
+            :meth:`RolloutPlan.run`); its exception wins over the rollouts.
         options: :class:`RolloutPlan`'s keyword options: ``torque_limit``, ``force_limit``,
             ``posture``, ``torque_rate_limit``, ``anti_windup`` (the controller options of
             TaskSpaceController), ``plant_effects`` (as for simulate()), ``settling_window``
@@ -573,7 +586,7 @@ def rollout_batch(
     """
     plan = RolloutPlan(plant_model, estimated_model, controller, reference, disturbance,
                        q0, qd0, settings, **options)
-    return plan.run(gains_list, keep_series=keep_series, threads=threads)
+    return plan.run(gains_list, keep_series=keep_series, threads=threads, beside=beside)
 
 
 def _result(rows: np.ndarray, layout: Layout, refs, dist, disturbance, reference, plant_model,
@@ -610,10 +623,13 @@ def simulate_compiled(
     settings: SimulationSettings | None = None,
     plant_effects: PlantEffects | None = None,
     progress: bool = False,
+    beside: Callable[[], None] | None = None,
 ) -> SimulationResult:
     """:func:`~taskspace_fsmc.simulation.simulate` in compiled code: same arguments, result, errors.
 
     ``progress`` is accepted for the same signature and ignored (a run takes milliseconds).
+    ``beside``: Python work done while the kernel runs (simulate's reference check); its
+    exception is raised instead of the run's result.
     Raises EngineUnavailableError when :func:`supports` is False for this set-up.
     """
     del progress
@@ -629,7 +645,8 @@ def simulate_compiled(
         disturbance, q0, qd0, settings, keep_series=True, threads=1,
         torque_limit=controller.torque_limit, force_limit=controller.force_limit,
         posture=controller.posture, plant_effects=plant_effects,
-        torque_rate_limit=controller.torque_rate_limit, anti_windup=controller.anti_windup)
+        torque_rate_limit=controller.torque_rate_limit, anti_windup=controller.anti_windup,
+        beside=beside)
     if isinstance(entry, SimulationError):
         raise entry
     return entry
