@@ -1468,6 +1468,122 @@ void stability_terms(const Problem & p, In2 q, In2 qd, In2 u, double threshold, 
   }
 }
 
+// -- the reference check's inverse-kinematics path -------------------------------------------
+
+// workspace.py's check_singularities in compiled code; its Python loop is the reference, with
+// the same steps in the same order (tests/test_workspace_ik.py holds the two equal). From q0,
+// damped Gauss-Newton steps toward each reference sample in turn, warm-started from the last
+// solution extrapolated along the last step (_track_ahead).
+struct ReferenceTracker {
+  const Problem & p;
+  Data d;
+  Matrix6x J6;
+  MatrixXd J, JJt;
+  VectorXd e, dq, step;
+  Eigen::JacobiSVD<MatrixXd> svd;
+
+  explicit ReferenceTracker(const Problem & prob)
+      : p(prob), d(prob.plant), J6(Matrix6x::Zero(6, prob.nv)), J(prob.n, prob.nv),
+        JJt(prob.n, prob.n), e(prob.n), dq(prob.nv), step(prob.nv) {}
+
+  // |e| of TaskSpaceModel.error(measure(q)): position rows x - x_d, orientation rows
+  // log3(R R_d^T)
+  double error_norm(const VectorXd & q, const double * x, const double * R) {
+    pinocchio::forwardKinematics(p.plant, d, CRef(q));
+    const pinocchio::SE3 & oMf = pinocchio::updateFramePlacement(p.plant, d, p.fid_plant);
+    for (int i : p.lin) e[i] = oMf.translation()[p.rows[i]] - x[i];
+    if (!p.rot.empty()) {
+      const Eigen::Matrix3d Rd = Map<const Eigen::Matrix<double, 3, 3, Eigen::RowMajor>>(R);
+      const Eigen::Vector3d er = pinocchio::log3(Eigen::Matrix3d(oMf.rotation() * Rd.transpose()));
+      for (int i : p.rot) e[i] = er[p.rows[i] - 3];
+    }
+    return e.norm();
+  }
+
+  void jacobian(const VectorXd & q) {
+    J6.setZero();
+    pinocchio::computeFrameJacobian(p.plant, d, CRef(q), p.fid_plant, kWorld, J6);
+    for (int i = 0; i < p.n; ++i) J.row(i) = J6.row(p.rows[i]);
+  }
+
+  double sigma_min(const VectorXd & q) {
+    jacobian(q);
+    svd.compute(J);
+    return svd.singularValues().minCoeff();
+  }
+
+  // _track: q moves toward the sample; converged within tol, or within accept after the last
+  bool track(VectorXd & q, const double * x, const double * R, int iterations, double tol,
+             double accept) {
+    for (int it = 0; it < iterations; ++it) {
+      if (error_norm(q, x, R) < tol) return true;
+      jacobian(q);
+      JJt.noalias() = J * J.transpose();
+      JJt.diagonal().array() += 1e-8;
+      dq.noalias() = -(J.transpose() * JJt.partialPivLu().solve(e));
+      const double norm = dq.norm();
+      if (norm > 0.3) dq *= 0.3 / norm;  // small steps keep the iteration on the arm's branch
+      pinocchio::integrate(p.plant, q, dq, step);
+      q = step;
+    }
+    return error_norm(q, x, R) < accept;
+  }
+};
+
+// Returns (status, k, q, sigma_min, stop): status 0 the whole path was followed, 1 the
+// tracking lost the path at sample k (nothing more to say), 2 the stop `stop` (a row of
+// `stops`: velocity index, configuration index, lower, upper) is passed at k, 3 sigma_min(J)
+// < min_sigma at k (min_sigma <= 0: no such check). q and sigma_min at k.
+nb::tuple track_reference(const Problem & p, In1 q0, In2 x, In2 R, double min_sigma, In2 stops) {
+  const size_t K = x.shape(0);
+  const int n = p.n;
+  if (x.shape(1) != static_cast<size_t>(n) || q0.shape(0) != static_cast<size_t>(p.nq) ||
+      (!p.rot.empty() && (R.shape(0) != K || R.shape(1) != 9)) ||
+      (stops.shape(0) != 0 && stops.shape(1) != 4))
+    throw std::invalid_argument("track_reference: array shapes do not match the problem");
+  ReferenceTracker tr(p);
+  VectorXd q = Map<const VectorXd>(q0.data(), p.nq), before(p.nq), previous(p.nq), ahead(p.nq);
+  bool has_previous = false;
+  int status = 0, stop = -1;
+  size_t k = 0;
+  double sigma = std::numeric_limits<double>::quiet_NaN();
+  {
+    nb::gil_scoped_release release;
+    for (; k < K; ++k) {
+      const double * xk = x.data() + k * n;
+      const double * Rk = p.rot.empty() ? nullptr : R.data() + k * 9;
+      const int iterations = k == 0 ? 100 : 20;
+      before = q;
+      bool converged = false;
+      if (has_previous) {  // _track_ahead
+        ahead = 2.0 * q - previous;
+        converged = tr.track(ahead, xk, Rk, iterations, 1e-7, 1e-7);
+        if (converged && (ahead - q).norm() <= 2.0 * (q - previous).norm() + 1e-9)
+          q = ahead;
+        else
+          converged = tr.track(q, xk, Rk, iterations, 1e-7, 1e-5);
+      } else {
+        converged = tr.track(q, xk, Rk, iterations, 1e-7, 1e-5);
+      }
+      previous = before;
+      has_previous = k > 0;  // the first step may be a long way from q0
+      if (k == 0 && !converged) { status = 1; break; }
+      sigma = tr.sigma_min(q);
+      if (converged) {
+        for (size_t s = 0; s < stops.shape(0) && stop < 0; ++s) {
+          const double value = q[static_cast<int>(stops(s, 1))];
+          if (value < stops(s, 2) || value > stops(s, 3)) stop = static_cast<int>(s);
+        }
+        if (stop >= 0) { status = 2; break; }
+      }
+      if (min_sigma > 0 && sigma < min_sigma) { status = 3; break; }
+      if (!converged) { status = 1; break; }
+    }
+  }
+  return nb::make_tuple(status, static_cast<long>(std::min(k, K)),
+                        std::vector<double>(q.data(), q.data() + q.size()), sigma, stop);
+}
+
 nb::list names(const char * const * table, int count) {
   nb::list out;
   for (int i = 0; i < count; ++i) out.append(nb::str(table[i]));
@@ -1526,5 +1642,6 @@ NB_MODULE(_kernel, m) {
       .def("floor_us", &floor_us)
       .def("floor_full_us", &floor_full_us)
       .def("aba", &aba_plant)
-      .def("stability_terms", &stability_terms);
+      .def("stability_terms", &stability_terms)
+      .def("track_reference", &track_reference);
 }

@@ -31,13 +31,20 @@ the null space (controllers.gains.PostureGains).
 
 from __future__ import annotations
 
+import enum
 import math
 from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
 
-from taskspace_fsmc.errors import JointLimitError, TrajectorySingularError, WorkspaceError
+from taskspace_fsmc.errors import (
+    EngineUnavailableError,
+    InvalidParameterError,
+    JointLimitError,
+    TrajectorySingularError,
+    WorkspaceError,
+)
 from taskspace_fsmc.limits import JointLimits
 from taskspace_fsmc.model import TaskSpaceModel
 from taskspace_fsmc.references import PoseReference, Reference
@@ -161,7 +168,7 @@ def check_reach(task: TaskSpaceModel, reference: Reference, t: np.ndarray) -> No
 
 def check_singularities(task: TaskSpaceModel, reference: Reference, q0: np.ndarray,
                         duration: float, dt: float, min_singular_value: float | None,
-                        joint_limits: bool = False) -> None:
+                        joint_limits: bool = False, engine: str = "auto") -> None:
     """Track the reference by inverse kinematics from q0; raise where sigma_min(J) is too small
     (unless ``min_singular_value`` is None) or, with ``joint_limits``, where a joint leaves
     its position limits.
@@ -169,6 +176,10 @@ def check_singularities(task: TaskSpaceModel, reference: Reference, q0: np.ndarr
     Only for square tasks (as many axes as joints) on arms whose configuration is a plain
     vector (nq == nv). Stops silently where the tracking loses the path (no convergence with
     sigma_min still large), since from there on it says nothing about the arm.
+
+    ``engine``: "python" follows the path in :func:`follow_path_python` (the reference);
+    "compiled" in the kernel's ``track_reference``, the same steps in C++ (2,001 samples of
+    the paper's circle: 13 ms instead of 0.5 s); "auto" (default) the kernel when it is built.
     """
     if task.n_axes != task.nv or task.nq != task.nv:
         return
@@ -177,43 +188,151 @@ def check_singularities(task: TaskSpaceModel, reference: Reference, q0: np.ndarr
         return
     step = max(dt, IK_MIN_STEP_S, duration / IK_MAX_SAMPLES)
     times = np.append(np.arange(0.0, duration, step), duration)
+    follow = follow_path_compiled if _use_kernel(engine) else follow_path_python
+    path = follow(task, reference, q0, times, min_singular_value, limits)
+    if path.status == PathEnd.JOINT_LIMIT and limits is not None and path.stop is not None:
+        v, _, lo, hi = limits.stops[path.stop]
+        side, limit = ("lower", lo) if limits.positions(path.q)[v] < lo else ("upper", hi)
+        raise _limit_error(task, limits, v, side, limit, float(times[path.k]), path.q,
+                           path.x)
+    if path.status == PathEnd.SINGULAR and min_singular_value is not None:
+        raise _singular_error(task, float(times[path.k]), path.q, path.x, path.sigma_min,
+                              min_singular_value)
+
+
+class PathEnd(enum.IntEnum):
+    """How the inverse-kinematics path of :func:`check_singularities` ended (the kernel's
+    ``track_reference`` returns the same codes)."""
+
+    FOLLOWED = 0  #: to the last sample
+    LOST = 1  #: the tracking lost the reference (or never found it from q0): nothing to say
+    JOINT_LIMIT = 2  #: a joint passed a stop
+    SINGULAR = 3  #: sigma_min(J) fell below the bound
+
+
+@dataclass(frozen=True)
+class PathOutcome:
+    """Where the path ended: its sample k, configuration q, sigma_min(J) there, the
+    reference point x, and (``JOINT_LIMIT``) the index of the passed stop in
+    ``JointLimits.stops``."""
+
+    status: PathEnd
+    k: int
+    q: np.ndarray
+    sigma_min: float
+    x: np.ndarray
+    stop: int | None = None
+
+
+def follow_path_python(task: TaskSpaceModel, reference: Reference, q0: np.ndarray,
+                       times: np.ndarray, min_singular_value: float | None,
+                       limits: JointLimits | None) -> PathOutcome:
+    """The path of :func:`check_singularities` over ``times``, in Python (the reference)."""
     q = np.array(q0, dtype=float)
     rest = np.zeros(task.nv)
     previous = None
+    sigma = math.nan
+    x = np.zeros(task.n_axes)
     for k, t in enumerate(times.tolist()):
         ref = reference.sample(t)
+        x = np.asarray(ref.x, dtype=float)
         before = q
         q, converged = _track_ahead(task, q, previous, ref, rest,
                                     iterations=100 if k == 0 else 20)
         previous = before if k > 0 else None  # the first step may be a long way from q0
         if k == 0 and not converged:
-            return  # the start is too far from the reference to pin down the arm's branch
+            # the start is too far from the reference to pin down the arm's branch
+            return PathOutcome(PathEnd.LOST, k, q, sigma, x)
         sigma = task.smallest_singular_value(task.jacobian(q))
         if limits is not None and converged:
-            bad = limits.first_violation(q)
+            bad = _first_stop_passed(limits, q)
             if bad is not None:
-                v, side, limit = bad
-                value = limits.positions(q)[v]
-                raise JointLimitError(
-                    f"the reference drives joint {limits.names[v]!r} (joint {v + 1}) beyond "
-                    f"its {side} position limit at t = {t:.4f} s: following it from q0 the "
-                    f"arm needs q{v + 1} = {value:.4g} there, and the limit is {limit:.4g} "
-                    f"(point {_point(task.axes, ref.x)}); this arm has no joint to spare, so "
-                    "move or shrink the trajectory, or pass SimulationSettings("
-                    "check_reference=False) (command line: --no-reference-check) to run "
-                    "into the stop", time=float(t), point=np.asarray(ref.x).copy(),
-                    joint=limits.names[v], limit=float(limit))
+                return PathOutcome(PathEnd.JOINT_LIMIT, k, q, sigma, x, bad)
         if min_singular_value is not None and sigma < min_singular_value:
-            raise TrajectorySingularError(
-                f"the reference passes a singular configuration at t = {t:.4f} s: following "
-                f"it from q0 the arm reaches q = {np.round(q, 4).tolist()} at point "
-                f"{_point(task.axes, ref.x)} where sigma_min(J) = {sigma:.3g} < "
-                f"min_singular_value = {min_singular_value:g}; keep the reference away from "
-                "there, or pass SimulationSettings(check_reference=False) (command line: "
-                "--no-reference-check) to skip this check",
-                time=float(t), point=np.asarray(ref.x).copy())
+            return PathOutcome(PathEnd.SINGULAR, k, q, sigma, x)
         if not converged:
-            return
+            return PathOutcome(PathEnd.LOST, k, q, sigma, x)
+    return PathOutcome(PathEnd.FOLLOWED, len(times), q, sigma, x)
+
+
+def _first_stop_passed(limits: JointLimits, q: np.ndarray) -> int | None:
+    """The index in ``limits.stops`` of the first stop q is beyond (JointLimits.first_violation's
+    joint)."""
+    for index, (_, i, lo, hi) in enumerate(limits.stops):
+        if q[i] < lo or q[i] > hi:
+            return index
+    return None
+
+
+def follow_path_compiled(task: TaskSpaceModel, reference: Reference, q0: np.ndarray,
+                         times: np.ndarray, min_singular_value: float | None,
+                         limits: JointLimits | None) -> PathOutcome:
+    """:func:`follow_path_python` in the kernel (``Problem.track_reference``)."""
+    from taskspace_fsmc.simulation import compiled
+
+    x, rotation = _reference_at(reference, times, task.has_orientation)
+    stops = np.array([[v, i, lo, hi] for v, i, lo, hi in (limits.stops if limits else [])],
+                     dtype=float).reshape(-1, 4)
+    status, k, q, sigma, stop = compiled.stability_problem(task).track_reference(
+        np.asarray(q0, dtype=float), x, rotation,
+        -1.0 if min_singular_value is None else float(min_singular_value), stops)
+    return PathOutcome(PathEnd(status), int(k), np.asarray(q), float(sigma),
+                       x[min(k, len(times) - 1)].copy(), None if stop < 0 else int(stop))
+
+
+def _limit_error(task: TaskSpaceModel, limits: JointLimits, v: int, side: str, limit: float,
+                 t: float, q: np.ndarray, x: np.ndarray) -> JointLimitError:
+    value = limits.positions(q)[v]
+    return JointLimitError(
+        f"the reference drives joint {limits.names[v]!r} (joint {v + 1}) beyond "
+        f"its {side} position limit at t = {t:.4f} s: following it from q0 the "
+        f"arm needs q{v + 1} = {value:.4g} there, and the limit is {limit:.4g} "
+        f"(point {_point(task.axes, x)}); this arm has no joint to spare, so "
+        "move or shrink the trajectory, or pass SimulationSettings("
+        "check_reference=False) (command line: --no-reference-check) to run "
+        "into the stop", time=float(t), point=x.copy(),
+        joint=limits.names[v], limit=float(limit))
+
+
+def _singular_error(task: TaskSpaceModel, t: float, q: np.ndarray, x: np.ndarray, sigma: float,
+                    min_singular_value: float) -> TrajectorySingularError:
+    return TrajectorySingularError(
+        f"the reference passes a singular configuration at t = {t:.4f} s: following "
+        f"it from q0 the arm reaches q = {np.round(q, 4).tolist()} at point "
+        f"{_point(task.axes, x)} where sigma_min(J) = {sigma:.3g} < "
+        f"min_singular_value = {min_singular_value:g}; keep the reference away from "
+        "there, or pass SimulationSettings(check_reference=False) (command line: "
+        "--no-reference-check) to skip this check", time=float(t), point=x.copy())
+
+
+def _use_kernel(engine: str) -> bool:
+    """True to follow the path in the kernel (``engine`` as for check_singularities)."""
+    from taskspace_fsmc.simulation import compiled
+
+    if engine not in ("auto", "python", "compiled"):
+        raise InvalidParameterError(
+            f"engine {engine!r} is not known; choose one of ('auto', 'python', 'compiled')")
+    built = compiled.available() and hasattr(compiled._kernel.Problem, "track_reference")
+    if engine == "compiled" and not built:
+        raise EngineUnavailableError(
+            "engine='compiled' needs a compiled kernel with track_reference "
+            f"({compiled.IMPORT_ERROR or 'this build is older: rebuild the package'})")
+    return engine != "python" and built
+
+
+def _reference_at(reference: Reference, times: np.ndarray, has_orientation: bool
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """(x_d (K, dim), R_d row-major (K, 9), or (0, 9) without orientation) at ``times``."""
+    if not has_orientation:
+        x, _, _ = reference.sample_grid(times)
+        return np.ascontiguousarray(x, dtype=float), np.empty((0, 9))
+    samples = [reference.sample(t) for t in times.tolist()]
+    if any(s.rotation is None for s in samples):
+        raise InvalidParameterError(
+            "task axes include orientation, so the reference must give a rotation "
+            "(use PoseReference)")
+    return (np.array([s.x for s in samples], dtype=float).reshape(len(times), -1),
+            np.array([np.asarray(s.rotation, dtype=float).reshape(-1) for s in samples]))
 
 
 def follow_reference(task: TaskSpaceModel, reference: Reference, q0: np.ndarray,
@@ -275,7 +394,7 @@ def _track(task: TaskSpaceModel, q: np.ndarray, ref, rest: np.ndarray, iteration
 
 def check_reference(task: TaskSpaceModel, reference: Reference, q0: np.ndarray,
                     duration: float, dt: float, min_singular_value: float | None,
-                    joint_limits: bool = True) -> None:
+                    joint_limits: bool = True, engine: str = "auto") -> None:
     """The checks of the module text, at the run's control ticks (reach) and along an IK path.
 
     Raises:
@@ -284,9 +403,11 @@ def check_reference(task: TaskSpaceModel, reference: Reference, q0: np.ndarray,
         TrajectorySingularError: following it passes sigma_min(J) < min_singular_value.
         JointLimitError: (``joint_limits``) following it takes a joint of a non-redundant
             arm beyond its position limit; the message gives the time, the joint and the limit.
+
+    ``engine`` chooses how the path is followed (:func:`check_singularities`).
     """
     n = int(round(duration / dt))
     check_reach(task, reference, np.arange(n + 1) * dt)
     if min_singular_value is not None or joint_limits:
         check_singularities(task, reference, q0, duration, dt, min_singular_value,
-                            joint_limits=joint_limits)
+                            joint_limits=joint_limits, engine=engine)
