@@ -12,11 +12,14 @@ dt lambda_max(D_x^-1 G) reach 2 (a sign-alternating divergence).
 The preview runs the reference on the controller's own model with the computed-torque PD
 and the default posture (controllers.baselines, controllers.base): its task error stays
 below a millimetre, so its null-space motion is that of any task-space controller tracking
-the same reference with the same posture. An earlier measurement on the xArm7 had it within
-6 mrad of the FSMC run's joints over 4 s; checked again on today's default 4 s xArm7 run
-(FSMC, challenging disturbance), the run's joints leave the preview's by up to 2.6 rad mid-run
-(t = 2.1 s; 27 mrad at 0.1 s) and come back within 0.08 rad by 3.7 s, with or without the
-disturbance, at either of the preview's integrators: an open question, not yet explained.
+the same reference with the same posture, *when the controller's model is the plant*: on
+the xArm7's default 4 s FSMC run with a perfect estimate, the run's joints stay within
+17 mrad of the preview's (2 mrad at the end). With the command line's default estimate
+(link masses x 1.1) they leave it by up to 2.7 rad mid-run (t = 2.0 s) and come back within
+0.11 rad by the end: the estimate's dynamically consistent projector is not the plant's, so
+part of the task force moves the plant's null space, which the posture pulls back only
+slowly. The preview is the motion the gains are sized on, not a prediction of a mismatched
+run's joints.
 """
 
 from __future__ import annotations
