@@ -11,7 +11,7 @@ from __future__ import annotations
 import functools
 import json
 import os
-import tempfile
+import secrets
 from pathlib import Path
 
 
@@ -19,14 +19,20 @@ def atomic_write_bytes(path: str | Path, data: bytes) -> Path:
     """Write ``data`` to a temporary file beside ``path``, fsync it, then rename over ``path``."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    # the name is chosen before the file exists and the file made inside the try: a signal
+    # landing just after it is made (tempfile.mkstemp runs Python code there, where a
+    # handler can raise) then still removes it
+    tmp = path.parent / f".{path.name}.{secrets.token_hex(6)}.tmp"
     try:
+        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)
             fh.flush()
             os.fsync(fh.fileno())
-        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; give the usual file mode
+        os.chmod(tmp, 0o666 & ~_umask())  # made 0600 (private until complete); the usual mode
         os.replace(tmp, path)
+    except FileExistsError:  # os.open met another file of this name (48 random bits): not ours
+        raise
     except BaseException:  # KeyboardInterrupt included: never leave the temporary file
         Path(tmp).unlink(missing_ok=True)
         raise

@@ -81,6 +81,31 @@ def test_an_interrupt_before_the_rename_leaves_the_old_file(tmp_path, monkeypatc
     assert [p.name for p in tmp_path.iterdir()] == ["report.html"]
 
 
+def test_an_interrupt_just_after_the_temporary_is_made_removes_it(tmp_path, monkeypatch):
+    """A signal handler can raise right after the file is created, before the write starts
+    (tempfile.mkstemp ran Python code there, outside the write's clean-up): still none left."""
+    real_open = os.open
+
+    def made_then_interrupted(path, flags, mode=0o777):
+        os.close(real_open(path, flags, mode))
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(io.os, "open", made_then_interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        io.atomic_write_text(tmp_path / "metrics.json", "{}")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_temporary_name_already_taken_is_left_alone(tmp_path, monkeypatch):
+    monkeypatch.setattr(io.secrets, "token_hex", lambda n: "a" * (2 * n))
+    theirs = tmp_path / ".metrics.json.aaaaaaaaaaaa.tmp"
+    theirs.write_text("another writer's")
+    with pytest.raises(FileExistsError):
+        io.atomic_write_text(tmp_path / "metrics.json", "{}")
+    assert theirs.read_text() == "another writer's"
+    assert not (tmp_path / "metrics.json").exists()
+
+
 @pytest.fixture(autouse=True)
 def figures_in_this_process(monkeypatch):
     """Draw every figure in this process, as on a one-core machine, where the recorders

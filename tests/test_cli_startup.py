@@ -163,7 +163,8 @@ def test_the_command_line_keeps_blas_on_one_thread_unless_the_user_chose():
     env = {k: v for k, v in os.environ.items() if k not in BLAS_THREAD_VARIABLES}
     run_python("from taskspace_fsmc import cli\ncli.one_blas_thread()\n"
                + _COUNT_THREADS_AFTER_BLAS + "assert threads == 1, threads\n", env)
-    if (os.cpu_count() or 1) > 1:  # the check above can fail: OpenBLAS alone starts workers
+    if len(os.sched_getaffinity(0)) > 1:  # the check above can fail: OpenBLAS alone starts
+        # workers (one per core this process may run on)
         run_python(_COUNT_THREADS_AFTER_BLAS + "assert threads > 1, threads\n", env)
     run_python("import os\nfrom taskspace_fsmc import cli\ncli.one_blas_thread()\n"
                "assert 'OPENBLAS_NUM_THREADS' not in os.environ\n",
