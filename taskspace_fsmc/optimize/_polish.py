@@ -125,7 +125,7 @@ class _Stencil:
 
 def polish_lbfgsb(ev: Evaluator, x0: np.ndarray,
                   on_iteration: Callable[[], bool] | None = None, maxcor: int = 10,
-                  refine: int = 0) -> int:
+                  refine: int = 0, forward: bool = True, central: bool = True) -> int:
     """Polish from ``x0`` with the evaluations ``ev`` has left; return the iterations made.
 
     ``on_iteration()`` runs after every L-BFGS-B iteration; returning True stops the polish.
@@ -134,6 +134,8 @@ def polish_lbfgsb(ev: Evaluator, x0: np.ndarray,
     ``refine``: phases after the two above, each central, from the best point, with a step
     ``REFINE_SHRINK`` times the one before (see :data:`REFINE_SHRINK`); the first of them
     that does not lower the value ends the polish.
+    ``forward``, ``central``: run phase 1, and phase 2 with the refinements (SAMBA's rounds
+    run the whitened end-game of :mod:`._whitened` between the two).
     """
     iterations = 0
     stopped = False
@@ -151,11 +153,12 @@ def polish_lbfgsb(ev: Evaluator, x0: np.ndarray,
     unit_box = Bounds(np.zeros_like(low), np.ones_like(low))
     options = {"maxiter": 10**9, "maxfun": 10**9, "ftol": 0.0, "gtol": 0.0, "maxcor": maxcor}
     start = np.asarray(x0, dtype=float)
-    phases = [(False, 1.0), (True, 1.0)]
-    phases += [(True, REFINE_SHRINK ** (k + 1)) for k in range(refine)]
+    phases = [(False, 1.0)] if forward else []
+    if central:
+        phases += [(True, 1.0)] + [(True, REFINE_SHRINK ** (k + 1)) for k in range(refine)]
     reached = np.inf
-    for central, shrink in phases:
-        stencil = _Stencil(ev, central, shrink)
+    for is_central, shrink in phases:
+        stencil = _Stencil(ev, is_central, shrink)
 
         def in_box_units(u: np.ndarray, stencil: _Stencil = stencil) -> tuple[float, np.ndarray]:
             f, g = stencil(low + u * width)

@@ -147,6 +147,7 @@ from taskspace_fsmc.optimize._bat import (
     run_loop,
 )
 from taskspace_fsmc.optimize._polish import polish_lbfgsb
+from taskspace_fsmc.optimize._whitened import polish_whitened
 from taskspace_fsmc.optimize._problem import (
     Evaluator,
     Executor,
@@ -183,9 +184,9 @@ VARIANTS = ("default", "paper")
 #: what ``variant`` sets for the options left at None (see samba's docstring)
 VARIANT_DEFAULTS: dict[str, dict[str, Any]] = {
     "paper": {"walk": "spread", "polish": 0.2, "restarts": False,
-              "polish_memory": lambda dim: 10},
+              "polish_memory": lambda dim: 10, "whiten": False},
     "default": {"walk": "covariance", "polish": 0.6, "restarts": True,
-                "polish_memory": lambda dim: max(10, 4 * dim)},
+                "polish_memory": lambda dim: max(10, 4 * dim), "whiten": True},
 }
 
 
@@ -298,6 +299,7 @@ def samba(
     variant: Literal["default", "paper"] = "default",
     restarts: bool | None = None,
     polish_memory: int | None = None,
+    whiten: bool | None = None,
     tol: float | None = None,
     tol_window: int = 20,
 ) -> OptimizeResult:
@@ -398,6 +400,9 @@ def samba(
     walk = chosen["walk"] if walk is None else walk
     polish = chosen["polish"] if polish is None else polish
     restarts = chosen["restarts"] if restarts is None else restarts
+    whiten = chosen["whiten"] if whiten is None else whiten
+    if not isinstance(whiten, bool):
+        raise InvalidParameterError(f"whiten must be True or False, got {whiten!r}")
     if polish_memory is None:
         polish_memory = chosen["polish_memory"](dim)
     polish_memory = check_int("polish_memory", polish_memory, 1)
@@ -426,7 +431,8 @@ def samba(
     result = _samba(ev, rng, params, population, x0, max_iter, callback, dim=dim,
                     alpha_schedule=alpha_schedule, prob_floor=prob_floor, walk=walk,
                     velocity=velocity, mod1_selection=mod1_selection, polish=polish,
-                    restarts=restarts, polish_memory=polish_memory, max_evals=max_evals)
+                    restarts=restarts, polish_memory=polish_memory, max_evals=max_evals,
+                    whiten=whiten)
     return result if stop is None else stop.finish(result)
 
 
@@ -453,13 +459,13 @@ def _samba(ev: Evaluator, rng: np.random.Generator, params: BatParameters, popul
            x0: np.ndarray | None, max_iter: int | None, callback: Callback | None, *,
            dim: int, alpha_schedule: str, prob_floor: float, walk: str, velocity: str,
            mod1_selection: str, polish: float, restarts: bool, polish_memory: int,
-           max_evals: int) -> OptimizeResult:
+           max_evals: int, whiten: bool = False) -> OptimizeResult:
     """SAMBA's run once its options are checked (see :func:`samba`)."""
     if restarts:
         return _samba_restarts(ev, rng, params, population, x0, max_iter, callback,
                                alpha_schedule=alpha_schedule, prob_floor=prob_floor, walk=walk,
                                velocity=velocity, greedy=mod1_selection == "greedy",
-                               polish=polish, memory=polish_memory)
+                               polish=polish, memory=polish_memory, whiten=whiten)
     reserve = int(round(polish * max_evals))
     if reserve < 3 * (dim + 1) or max_evals - reserve < population:
         reserve = 0  # too small to pay for a few gradients, or to leave a whole swarm
@@ -667,7 +673,7 @@ def _samba_restarts(ev: Evaluator, rng: np.random.Generator, params: BatParamete
                     population: int, x0: np.ndarray | None, max_iter: int | None,
                     callback: Callback | None, *, alpha_schedule: str, prob_floor: float,
                     walk: str, velocity: str, greedy: bool, polish: float,
-                    memory: int) -> OptimizeResult:
+                    memory: int, whiten: bool = False) -> OptimizeResult:
     """SAMBA with IPOP-style restarts: swarm, polish, then a new swarm of twice the bats.
 
     Each round k: a fresh swarm of ``N_k = 2^k N`` bats (positions uniform in the box,
@@ -729,7 +735,7 @@ def _samba_restarts(ev: Evaluator, rng: np.random.Generator, params: BatParamete
         ev.max_evals = max_evals if max_iter is None else min(max_evals, ev.nfev + reserve)
         if polish > 0 and ev.remaining >= 3 * (dim + 1):
             before = ev.nfev
-            stopped, nit = _round_polish(sw, ev, hist, probs, callback, nit, memory)
+            stopped, nit = _round_polish(sw, ev, hist, probs, callback, nit, memory, whiten)
             n_polish += ev.nfev - before
             if stopped:
                 message = "stopped by the callback (it returned True)"
@@ -747,8 +753,13 @@ def _samba_restarts(ev: Evaluator, rng: np.random.Generator, params: BatParamete
 
 
 def _round_polish(sw: _Swarm, ev: Evaluator, hist: History, probs: np.ndarray,
-                  callback: Callback | None, nit: int, memory: int) -> tuple[bool, int]:
-    """Polish a round's best point (the swarm's own); (stopped by the callback, nit)."""
+                  callback: Callback | None, nit: int, memory: int,
+                  whiten: bool = False) -> tuple[bool, int]:
+    """Polish a round's best point (the swarm's own); (stopped by the callback, nit).
+
+    ``whiten``: when the polished point is the run's best, the whitened end-game
+    (:mod:`._whitened`) goes on from it; a round that ended in a worse basin does not pay
+    for it."""
     stopped = False
 
     def on_iteration() -> bool:
@@ -759,9 +770,24 @@ def _round_polish(sw: _Swarm, ev: Evaluator, hist: History, probs: np.ndarray,
             stopped = True
         return stopped
 
-    polish_lbfgsb(sw.ev, sw.ev.best_x.copy(), on_iteration, maxcor=memory,  # type: ignore[arg-type]
-                  refine=ROUND_POLISH_REFINE)
+    x0 = sw.ev.best_x.copy()
+    if not whiten:
+        polish_lbfgsb(sw.ev, x0, on_iteration, maxcor=memory,  # type: ignore[arg-type]
+                      refine=ROUND_POLISH_REFINE)
+        return stopped, nit
+    polish_lbfgsb(sw.ev, x0, on_iteration, maxcor=memory, central=False)  # type: ignore[arg-type]
+    if not stopped and _holds_run_best(sw.ev, ev):
+        polish_whitened(sw.ev, sw.ev.best_x.copy(), on_iteration,  # type: ignore[arg-type]
+                        maxcor=memory)
+    if not stopped:
+        polish_lbfgsb(sw.ev, sw.ev.best_x.copy(), on_iteration,  # type: ignore[arg-type]
+                      maxcor=memory, refine=ROUND_POLISH_REFINE, forward=False)
     return stopped, nit
+
+
+def _holds_run_best(view: Evaluator | _OwnBest, ev: Evaluator) -> bool:
+    """Whether a round's own best point is the run's best (the first round's always is)."""
+    return view is ev or (isinstance(view, _OwnBest) and view.own_cost <= ev.best_cost)
 
 
 def _stalled(sw: _Swarm, own_best: list[float]) -> bool:
