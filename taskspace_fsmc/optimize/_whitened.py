@@ -1,38 +1,43 @@
-"""The end-game of the polish: L-BFGS-B again, in coordinates whitened by a local Hessian.
+"""The polish's end-game: L-BFGS-B in coordinates whitened by a finite-difference Hessian.
 
-Why: near the minimum of an ill-conditioned function the polish of :mod:`._polish` takes
-finite-difference steps of one size in every coordinate, so in the flat directions its
-gradients are rounding noise while in the stiff ones the step is wider than the scale the
-minimum must be resolved on; and on a distorted quadratic (bbob's T_osz) L-BFGS-B's own
-curvature pairs stay poor, so it converges only linearly and stalls near 1e-6..1e-7
-(rotated ellipsoid f10, discus f11 in 10-D). Whitening fixes the scale: with ``H`` the
-Hessian at the stall and ``x = x_s + L y``, ``L L^T = H^-1``, the function is about
+Why: near the minimum of an ill-conditioned function the L-BFGS-B polish of :mod:`._polish`
+takes finite-difference steps of one size (relative to x) in every coordinate, and on a
+distorted quadratic (bbob's T_osz) its curvature pairs stay poor, so it converges only
+linearly and stalls near f - f* = 1e-6..1e-7 (rotated ellipsoid f10 and discus f11 in
+10-D; docs/optimizers.md). Whitening takes the scale out: with ``H`` a Hessian estimate at
+the point ``x_s`` and ``x = x_s + L y``, ``L L^T = H^-1``, the function is about
 ``f_s + g.y + |y|^2 / 2`` in ``y``; one step size fits every direction and L-BFGS-B sees a
 well-conditioned problem.
 
-One cycle:
+One cycle, from the best point ``x_s``:
 
-1. The Hessian in the current coordinates ``y`` (:func:`hessian_points`,
-   :func:`hessian_from_values`): one batch of ``1 + 2 dim + dim (dim - 1) / 2`` points,
-   ``x``, ``x +- h L e_i`` and ``x + h L (e_i + e_j)``; central second differences on the
-   diagonal, forward mixed differences off it. The step ``h`` is the distance the cycle
-   before moved (in its whitened units), so the curvature is taken on the scale that is
-   left to resolve; the first cycle, in box units, uses :data:`FIRST_STEP`.
-2. New coordinates (:func:`whitening`): ``L <- L V |Lambda|^(-1/2)`` from the
-   eigendecomposition of that Hessian (absolute eigenvalues, floored: a saddle or noise in
-   one direction must not give an infinite step).
-3. L-BFGS-B on ``y -> f(x_s + L y)`` (unbounded; a point outside the box is clipped into
-   it) with central-difference gradients of step :data:`GRADIENT_SHARE` times ``h`` (one
-   batch of ``2 dim + 1`` points each), until its line search fails.
+1. The Hessian in the current coordinates (:func:`hessian_points`,
+   :func:`hessian_from_values`): one batch of ``1 + 2 dim + dim (dim - 1) / 2`` points
+   (``x_s``, ``x_s +- h L e_i``, ``x_s + h L (e_i + e_j)``): central second differences on
+   the diagonal, forward mixed differences off it.
+2. New coordinates (:func:`whitening`): ``L <- L V |Lambda|^(-1/2)`` for that Hessian's
+   eigendecomposition (absolute eigenvalues, floored: a saddle or noise in one direction
+   must not give an infinite step).
+3. At most :data:`CYCLE_ITERATIONS` L-BFGS-B iterations on ``y -> f(x_s + L y)``
+   (unbounded in y; a point outside the box is clipped into it), central-difference
+   gradients of step :data:`GRADIENT_SHARE` ``h``, one batch of ``2 dim + 1`` points each.
+   Few iterations because the distortion changes the curvature as the iterate approaches
+   the minimum: a fresh Hessian on the new scale is worth more than L-BFGS-B's memory
+   (bbob 10-D f10, 6,000 evaluations of polish then 4,000 more: 3 iterations per cycle
+   reached 0 to 7e-15 in 1,600-2,300 evaluations, uncapped cycles 3.5e-12 in 3,900).
 
-Cycles repeat from the best point until one does not lower the value by more than
-:data:`MIN_GAIN` relative (or the budget cannot pay for a Hessian). Nothing is random.
+The step ``h`` of the next cycle is the distance the cycle moved, in its whitened units:
+the curvature is taken on the scale that is left to resolve. The first cycle starts in box
+units (``L = diag(high - low)``, as the polish before it) with :data:`FIRST_STEP`. A
+cycle that does not lower the value (by more than :data:`MIN_GAIN` relative) is retried
+once with a step ten times smaller, from the same point and coordinates; a second such
+cycle, a flat Hessian stencil (a plateau: nothing to whiten by) or a budget that cannot
+pay for the next batch ends the end-game. Nothing is random.
 """
 
 from __future__ import annotations
 
 import math
-import os
 import warnings
 from collections.abc import Callable
 
@@ -43,18 +48,18 @@ from taskspace_fsmc.optimize._problem import Evaluator, into_box
 
 __all__ = ["hessian_from_values", "hessian_points", "polish_whitened", "whitening"]
 
-#: the first cycle's Hessian step, in box units (the polish stalls at f - f* ~ 1e-6)
-FIRST_STEP = float(__import__("os").environ.get("WFIRST", "1e-4"))
-#: the gradient's step against the Hessian's (central differences: error (h/r)^2)
+#: the first cycle's Hessian step, in box units (the polish stops near f - f* ~ 1e-6..1e-4)
+FIRST_STEP = 1e-4
+#: the gradient's step against the Hessian's (central differences: error ~ (h / distance)^2)
 GRADIENT_SHARE = 1e-2
+#: L-BFGS-B iterations per cycle (module docstring, 3.)
+CYCLE_ITERATIONS = 3
 #: an eigenvalue below this share of the largest is taken as this share (noise, saddles)
 EIGEN_FLOOR = 1e-12
-#: a cycle must lower the value by more than this relative to |f| for the next one to run
+#: a cycle improves when it lowers the value by more than this times max(1, |f|)
 MIN_GAIN = 1e-13
-
-
-import os
-_DEBUG = bool(os.environ.get('WDEBUG'))
+#: non-improving cycles in a row (each with a ten times smaller step) that end the end-game
+PATIENCE = 2
 
 
 class _Stop(Exception):
@@ -63,10 +68,9 @@ class _Stop(Exception):
 
 def hessian_points(x: np.ndarray, L: np.ndarray, h: float) -> np.ndarray:
     """Rows: ``x``, ``x + h L e_i`` (i = 1..dim), ``x - h L e_i``, then ``x + h L (e_i +
-    e_j)`` for i < j in row-major order."""
-    dim = x.size
+    e_j)`` for i < j in row-major order (``numpy.triu_indices``)."""
     steps = h * L.T  # row i: the step along coordinate i of y
-    i, j = np.triu_indices(dim, 1)
+    i, j = np.triu_indices(x.size, 1)
     return np.vstack([x[None, :], x + steps, x - steps, x + steps[i] + steps[j]])
 
 
@@ -84,40 +88,41 @@ def hessian_from_values(f: np.ndarray, dim: int, h: float) -> tuple[np.ndarray, 
 
 
 def whitening(L: np.ndarray, H: np.ndarray) -> np.ndarray:
-    """``L V |Lambda|^(-1/2)`` for ``H = V Lambda V^T`` (eigenvalues floored, see
-    :data:`EIGEN_FLOOR`): coordinates in which ``H`` becomes the identity."""
+    """``L V |Lambda|^(-1/2)`` for ``H = V Lambda V^T`` (eigenvalues floored at
+    :data:`EIGEN_FLOOR` times the largest): coordinates in which ``H`` is the identity.
+    ``L`` itself when ``H`` has no finite positive curvature."""
     lam, V = np.linalg.eigh(0.5 * (H + H.T))
     lam = np.abs(lam)
-    top = float(lam.max()) if lam.size else 0.0
+    top = float(lam.max())
     if not math.isfinite(top) or top <= 0.0:
-        return L  # no curvature to whiten by: keep the coordinates
-    lam = np.maximum(lam, EIGEN_FLOOR * top)
-    return (L @ V) / np.sqrt(lam)
+        return L
+    return (L @ V) / np.sqrt(np.maximum(lam, EIGEN_FLOOR * top))
 
 
 def _evaluate(ev: Evaluator, P: np.ndarray) -> np.ndarray:
+    """One batch, clipped into the box; :class:`_Stop` when the budget cannot pay for it."""
     if ev.remaining < P.shape[0]:
         raise _Stop
-    P = into_box(P, ev.low, ev.high)
-    cost, _ = ev.evaluate(P)
+    cost, _ = ev.evaluate(into_box(P, ev.low, ev.high))
     return cost
 
 
-def _cycle_lbfgsb(ev: Evaluator, x0: np.ndarray, L: np.ndarray, h: float, maxcor: int,
-                  after_iteration: Callable[[np.ndarray], None]) -> None:
+def _cycle(ev: Evaluator, x0: np.ndarray, L: np.ndarray, h: float, maxcor: int,
+           after_iteration: Callable[[np.ndarray], None]) -> None:
     """L-BFGS-B on ``y -> f(x0 + L y)`` from y = 0, central gradients of step ``h``."""
     dim = x0.size
 
     def value_and_gradient(y: np.ndarray) -> tuple[float, np.ndarray]:
-        x = x0 + L @ y
-        f = _evaluate(ev, hessian_points(x, L, h)[:2 * dim + 1])
+        f = _evaluate(ev, hessian_points(x0 + L @ y, L, h)[:2 * dim + 1])
         if not math.isfinite(f[0]):
             raise _Stop
-        g = (f[1:dim + 1] - f[dim + 1:]) / (2.0 * h)
-        g[~np.isfinite(g)] = 0.0
+        with np.errstate(invalid="ignore"):
+            g = (f[1:dim + 1] - f[dim + 1:]) / (2.0 * h)
+        g[~np.isfinite(g)] = 0.0  # a neighbour that failed (inf)
         return float(f[0]), g
 
-    options = {"maxiter": int(os.environ.get("WITER", 10**9)), "maxfun": 10**9, "ftol": 0.0, "gtol": 0.0, "maxcor": maxcor}
+    options = {"maxiter": CYCLE_ITERATIONS, "maxfun": 10**9, "ftol": 0.0, "gtol": 0.0,
+               "maxcor": maxcor}
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
         minimize(value_and_gradient, np.zeros(dim), jac=True, method="L-BFGS-B",
@@ -125,45 +130,39 @@ def _cycle_lbfgsb(ev: Evaluator, x0: np.ndarray, L: np.ndarray, h: float, maxcor
 
 
 def polish_whitened(ev: Evaluator, x0: np.ndarray,
-                    on_iteration: Callable[[], bool] | None = None, maxcor: int = 10,
-                    patience: int = int(os.environ.get("WPAT", 2))) -> int:
+                    on_iteration: Callable[[], bool] | None = None, maxcor: int = 10) -> int:
     """Whitened cycles from ``x0`` (module docstring) with what ``ev`` has left; return the
-    L-BFGS-B iterations made. ``on_iteration()`` as for
-    :func:`~taskspace_fsmc.optimize._polish.polish_lbfgsb` (True stops)."""
+    L-BFGS-B iterations made. ``on_iteration()`` runs after every iteration, as for
+    :func:`~taskspace_fsmc.optimize._polish.polish_lbfgsb`; returning True stops."""
     dim = x0.size
     iterations = 0
-    stopped = False
 
     def after_iteration(_yk: np.ndarray) -> None:
-        nonlocal iterations, stopped
+        nonlocal iterations
         iterations += 1
         if on_iteration is not None and on_iteration():
-            stopped = True
             raise _Stop
 
-    L = np.diag(ev.high - ev.low)  # box units to start with, as the polish before
+    L = np.diag(ev.high - ev.low)
     h = FIRST_STEP
     x = np.asarray(x0, dtype=float).copy()
     failures = 0
-    while True:
-        before = ev.best_cost
-        try:
+    try:
+        while failures < PATIENCE:
+            before = ev.best_cost
             f = _evaluate(ev, hessian_points(x, L, h))
-            if not np.all(np.isfinite(f)):
-                break
+            if not np.all(np.isfinite(f)) or np.all(f == f[0]):
+                break  # a failed point, or a plateau: no curvature to whiten by
             L_new = whitening(L, hessian_from_values(f, dim, h)[1])
-            _cycle_lbfgsb(ev, x, L_new, GRADIENT_SHARE * h, maxcor, after_iteration)
-        except _Stop:
-            break
-        if before - ev.best_cost > MIN_GAIN * max(1.0, abs(before)):
-            failures = 0
-            L = L_new
-            h = max(float(np.linalg.norm(np.linalg.solve(L, ev.best_x - x))), 1e-12)
-            x = ev.best_x.copy()
-        else:
-            failures += 1
-            if failures > patience:
-                break
-            h *= 0.1
-        if _DEBUG: print('cycle', ev.nfev, ev.best_cost, h, iterations, failures)
+            _cycle(ev, x, L_new, GRADIENT_SHARE * h, maxcor, after_iteration)
+            if before - ev.best_cost > MIN_GAIN * max(1.0, abs(before)):
+                failures = 0
+                L = L_new
+                h = max(float(np.linalg.norm(np.linalg.solve(L, ev.best_x - x))), 1e-12)
+                x = ev.best_x.copy()
+            else:
+                failures += 1
+                h *= 0.1
+    except _Stop:
+        pass
     return iterations
