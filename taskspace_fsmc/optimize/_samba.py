@@ -113,6 +113,13 @@ iterations: an iteration costs ``N + 2 n_1`` evaluations (n_1: bats on modificat
      9.3e-09, different powers f14 4.6e-06 -> 4.4e-07, bent cigar f12 1.3e-06 -> 2.8e-11;
      the ill-conditioned group's geometric mean 5.8e-05 -> 2.2e-06 in 20-D and 2.7e-05 ->
      7.7e-06 in 10-D; 15 functions better, 29 equal, 4 worse of 48 in 10-D and 20-D).
+   - ``whiten=True``: between a round polish's forward phase and its central phases, when
+     the round's point is the run's best, an end-game in coordinates whitened by a
+     finite-difference Hessian (:mod:`._whitened`): a few L-BFGS-B iterations per fresh
+     Hessian, each Hessian one batch. L-BFGS-B in box units converges only linearly on the
+     T_osz-distorted ellipsoids and stopped at 1e-6..1e-7 (bbob 10-D, 15 runs, medians:
+     rotated ellipsoid f10 1.8e-06 -> 0, discus f11 1.9e-07 -> 0, different powers f14
+     1.8e-07 -> 9.8e-12; docs/optimizers.md).
 
 Defaults that differ from :func:`~taskspace_fsmc.optimize.bat` (all chosen on the benchmark,
 all within the literature's ranges): ``pulse_rate`` r0 = 0.1 (Yang 2010: "r_i^0 can be
@@ -147,7 +154,6 @@ from taskspace_fsmc.optimize._bat import (
     run_loop,
 )
 from taskspace_fsmc.optimize._polish import polish_lbfgsb
-from taskspace_fsmc.optimize._whitened import polish_whitened
 from taskspace_fsmc.optimize._problem import (
     Evaluator,
     Executor,
@@ -158,6 +164,7 @@ from taskspace_fsmc.optimize._problem import (
     check_real,
     reflect_into_bounds,
 )
+from taskspace_fsmc.optimize._whitened import polish_whitened
 
 __all__ = [
     "ALPHA_SCHEDULES",
@@ -361,6 +368,9 @@ def samba(
             the variant's (default True, paper False).
         polish_memory: L-BFGS-B's number of stored pairs (``maxcor``). None: the
             variant's (default ``max(10, 4 dim)``, paper 10).
+        whiten: With ``restarts=True``, a round's polish runs the whitened end-game of
+            :mod:`taskspace_fsmc.optimize._whitened` after its forward phase (module
+            docstring, 7.). None: the variant's (default True, paper False).
         tol: Optional relative tolerance for an early stop: the run ends (swarm, polish
             and restarts alike) after an iteration at which the best cost has improved by
             no more than ``tol * max(|f_old|, 1e-300)`` over the last ``tol_window``
@@ -757,9 +767,9 @@ def _round_polish(sw: _Swarm, ev: Evaluator, hist: History, probs: np.ndarray,
                   whiten: bool = False) -> tuple[bool, int]:
     """Polish a round's best point (the swarm's own); (stopped by the callback, nit).
 
-    ``whiten``: when the polished point is the run's best, the whitened end-game
-    (:mod:`._whitened`) goes on from it; a round that ended in a worse basin does not pay
-    for it."""
+    ``whiten``: the forward phase, then, if the point is the run's best, the whitened
+    end-game (:mod:`._whitened`; a round that ended in a worse basin does not pay for its
+    Hessians), then the central and refinement phases from the best point."""
     stopped = False
 
     def on_iteration() -> bool:

@@ -1,0 +1,137 @@
+"""The whitened end-game of the polish (taskspace_fsmc.optimize._whitened)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from taskspace_fsmc.errors import InvalidParameterError
+from taskspace_fsmc.optimize import samba
+from taskspace_fsmc.optimize._polish import polish_lbfgsb
+from taskspace_fsmc.optimize._problem import Evaluator
+from taskspace_fsmc.optimize._whitened import (
+    hessian_from_values,
+    hessian_points,
+    polish_whitened,
+    whitening,
+)
+
+DIM = 10
+ROTATION = np.linalg.qr(np.random.default_rng(3).standard_normal((DIM, DIM)))[0]
+WEIGHTS = 10.0 ** (6.0 * np.arange(DIM) / (DIM - 1))  # condition 1e6
+X_OPT = np.linspace(-2.0, 3.0, DIM)
+F_OPT = 37.5  # an offset, as bbob's f_opt: rounding error grows with |f|
+
+
+def t_osz(z: np.ndarray) -> np.ndarray:
+    """bbob's oscillation of the coordinates (Hansen et al. 2009)."""
+    with np.errstate(divide="ignore"):
+        zh = np.where(z != 0.0, np.log(np.abs(z)), 0.0)
+    c1 = np.where(z > 0.0, 10.0, 5.5)
+    c2 = np.where(z > 0.0, 7.9, 3.1)
+    return np.sign(z) * np.exp(zh + 0.049 * (np.sin(c1 * zh) + np.sin(c2 * zh)))
+
+
+def distorted_ellipsoid(X: np.ndarray) -> np.ndarray:
+    """bbob's rotated ellipsoid f10: a T_osz-distorted quadratic of condition 1e6."""
+    z = t_osz((np.atleast_2d(X) - X_OPT) @ ROTATION.T)
+    return F_OPT + np.sum(WEIGHTS * z * z, axis=-1)
+
+
+def evaluator(fun, budget: int, calls: list | None = None) -> Evaluator:
+    def counted(X):
+        if calls is not None:
+            calls.append(np.array(X))
+        return fun(X)
+
+    low, high = np.full(DIM, -5.0), np.full(DIM, 5.0)
+    return Evaluator(counted, low, high, budget, vectorized=True, executor=None)
+
+
+def near_optimum(gap: float) -> np.ndarray:
+    """A point where the undistorted ellipsoid is ``gap`` above its minimum (flat side)."""
+    step = ROTATION.T @ (np.ones(DIM) / np.sqrt(WEIGHTS))
+    step *= np.sqrt(gap / float(np.sum(WEIGHTS * (ROTATION @ step) ** 2)))
+    return X_OPT + step
+
+
+def test_hessian_stencil_is_exact_on_a_quadratic_in_any_coordinates():
+    rng = np.random.default_rng(0)
+    A = rng.standard_normal((4, 4))
+    H = A @ A.T + np.eye(4)
+    b = rng.standard_normal(4)
+
+    def quadratic(X):
+        return 0.5 * np.einsum("ni,ij,nj->n", X, H, X) + X @ b
+
+    x = rng.standard_normal(4)
+    L = rng.standard_normal((4, 4))
+    h = 1e-3
+    P = hessian_points(x, L, h)
+    assert P.shape == (1 + 2 * 4 + 6, 4)
+    g, Hy = hessian_from_values(quadratic(P), 4, h)
+    np.testing.assert_allclose(Hy, L.T @ H @ L, rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(g, L.T @ (H @ x + b), rtol=1e-6, atol=1e-6)
+
+
+def test_whitening_turns_the_hessian_into_the_identity():
+    rng = np.random.default_rng(1)
+    V = np.linalg.qr(rng.standard_normal((5, 5)))[0]
+    H = V @ np.diag([1e-4, 1.0, 3.0, 1e2, 1e6]) @ V.T
+    L = np.diag([2.0, 1.0, 0.5, 1.0, 3.0])
+    W = whitening(L, np.linalg.inv(L).T @ H @ np.linalg.inv(L))  # H in L's coordinates
+    np.testing.assert_allclose(W.T @ H @ W, np.eye(5), atol=1e-8)
+    # a saddle is whitened by the absolute curvature; no curvature keeps the coordinates
+    S = whitening(np.eye(2), np.diag([4.0, -1.0]))
+    np.testing.assert_allclose(np.abs(S), np.diag([0.5, 1.0]))
+    assert whitening(L, np.zeros((5, 5))) is L
+
+
+def test_end_game_reaches_the_minimum_of_a_distorted_ill_conditioned_quadratic():
+    # where the L-BFGS-B polish in box units stops: 2,500 evaluations from f - f* = 1e-4
+    x0 = near_optimum(1e-4)
+    ev = evaluator(distorted_ellipsoid, 2_500)
+    polish_whitened(ev, x0, maxcor=40)
+    assert ev.best_cost - F_OPT < 1e-10
+    plain = evaluator(distorted_ellipsoid, 2_500)
+    polish_lbfgsb(plain, x0, maxcor=40, refine=3)
+    assert plain.best_cost - F_OPT > 1e-8  # the problem the end-game solves
+
+
+def test_every_batch_is_one_whole_stencil_inside_the_box():
+    calls: list = []
+    ev = evaluator(distorted_ellipsoid, 3_000, calls)
+    iterations = polish_whitened(ev, near_optimum(1e-3), maxcor=40)
+    assert iterations > 0
+    sizes = {c.shape[0] for c in calls}
+    assert sizes <= {1 + 2 * DIM + DIM * (DIM - 1) // 2, 2 * DIM + 1}
+    assert all(np.all((c >= -5.0) & (c <= 5.0)) for c in calls)
+    assert sum(c.shape[0] for c in calls) == ev.nfev <= 3_000
+
+
+def test_a_plateau_ends_the_end_game_at_once_and_the_callback_stops_it():
+    calls: list = []
+    ev = evaluator(lambda X: np.full(len(X), 2.0), 5_000, calls)
+    assert polish_whitened(ev, np.zeros(DIM)) == 0
+    assert len(calls) == 1  # the Hessian stencil only
+    ev = evaluator(distorted_ellipsoid, 5_000)
+    seen = []
+    polish_whitened(ev, near_optimum(1e-3), lambda: seen.append(1) or len(seen) >= 2)
+    assert len(seen) == 2
+
+
+def test_samba_default_reaches_the_target_on_the_distorted_ellipsoid():
+    box = [(-5.0, 5.0)] * DIM
+    errors = {}
+    for whiten in (True, False):
+        r = samba(distorted_ellipsoid, box, max_evals=10_000, seed=2, vectorized=True,
+                  whiten=whiten)
+        errors[whiten] = r.fun - F_OPT
+    assert errors[True] < 1e-8
+    assert errors[False] > 1e-8  # without the end-game it stops short (the issue's near miss)
+
+
+def test_whiten_is_validated():
+    with pytest.raises(InvalidParameterError, match="whiten"):
+        samba(distorted_ellipsoid, [(-5.0, 5.0)] * DIM, max_evals=500, vectorized=True,
+              whiten="yes")  # type: ignore[arg-type]
