@@ -54,16 +54,27 @@ FIRST_STEP = 1e-4
 GRADIENT_SHARE = 1e-2
 #: L-BFGS-B iterations per cycle (module docstring, 3.)
 CYCLE_ITERATIONS = 3
+#: gradients per cycle at most: a line search that keeps backtracking (a rugged function,
+#: whose Hessian whitens nothing) ends the cycle instead of the budget
+CYCLE_GRADIENTS = 3 * CYCLE_ITERATIONS
 #: an eigenvalue below this share of the largest is taken as this share (noise, saddles)
 EIGEN_FLOOR = 1e-12
 #: a cycle improves when it lowers the value by more than this times max(1, |f|)
 MIN_GAIN = 1e-13
+#: a cycle crawls when it moves less than this share of the Newton step of its Hessian
+CRAWL = 0.1
+#: crawling cycles in a row that end the end-game
+CRAWL_PATIENCE = 3
 #: non-improving cycles in a row (each with a ten times smaller step) that end the end-game
 PATIENCE = 2
 
 
 class _Stop(Exception):
     """Internal: the budget cannot pay for the next batch, or the callback asked to stop."""
+
+
+class _CycleEnd(Exception):
+    """Internal: a cycle used its gradients (:data:`CYCLE_GRADIENTS`)."""
 
 
 def hessian_points(x: np.ndarray, L: np.ndarray, h: float) -> np.ndarray:
@@ -99,6 +110,12 @@ def whitening(L: np.ndarray, H: np.ndarray) -> np.ndarray:
     return (L @ V) / np.sqrt(np.maximum(lam, EIGEN_FLOOR * top))
 
 
+def _newton_length(L: np.ndarray, L_new: np.ndarray, g: np.ndarray) -> float:
+    """The length of the Newton step in the whitened coordinates of ``L_new`` (where the
+    Hessian is the identity): the gradient ``g``, taken in ``L``'s coordinates, there."""
+    return float(np.linalg.norm(np.linalg.solve(L, L_new).T @ g))
+
+
 def _evaluate(ev: Evaluator, P: np.ndarray) -> np.ndarray:
     """One batch, clipped into the box; :class:`_Stop` when the budget cannot pay for it."""
     if ev.remaining < P.shape[0]:
@@ -108,14 +125,25 @@ def _evaluate(ev: Evaluator, P: np.ndarray) -> np.ndarray:
 
 
 def _cycle(ev: Evaluator, x0: np.ndarray, L: np.ndarray, h: float, maxcor: int,
-           after_iteration: Callable[[np.ndarray], None]) -> None:
-    """L-BFGS-B on ``y -> f(x0 + L y)`` from y = 0, central gradients of step ``h``."""
+           after_iteration: Callable[[np.ndarray], None]) -> tuple[float, np.ndarray]:
+    """L-BFGS-B on ``y -> f(x0 + L y)`` from y = 0, central gradients of step ``h``; the
+    lowest value at one of its iterates and that iterate (a stencil's neighbours do not
+    count: on a rugged function they are lower by chance, not by progress)."""
     dim = x0.size
+    lowest = (math.inf, x0)
+    calls = 0
 
     def value_and_gradient(y: np.ndarray) -> tuple[float, np.ndarray]:
-        f = _evaluate(ev, hessian_points(x0 + L @ y, L, h)[:2 * dim + 1])
+        nonlocal lowest, calls
+        if calls == CYCLE_GRADIENTS:
+            raise _CycleEnd
+        calls += 1
+        x = x0 + L @ y
+        f = _evaluate(ev, hessian_points(x, L, h)[:2 * dim + 1])
         if not math.isfinite(f[0]):
             raise _Stop
+        if f[0] < lowest[0]:
+            lowest = (float(f[0]), into_box(x, ev.low, ev.high))
         with np.errstate(invalid="ignore"):
             g = (f[1:dim + 1] - f[dim + 1:]) / (2.0 * h)
         g[~np.isfinite(g)] = 0.0  # a neighbour that failed (inf)
@@ -123,10 +151,18 @@ def _cycle(ev: Evaluator, x0: np.ndarray, L: np.ndarray, h: float, maxcor: int,
 
     options = {"maxiter": CYCLE_ITERATIONS, "maxfun": 10**9, "ftol": 0.0, "gtol": 0.0,
                "maxcor": maxcor}
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)
-        minimize(value_and_gradient, np.zeros(dim), jac=True, method="L-BFGS-B",
-                 callback=after_iteration, options=options)
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            minimize(value_and_gradient, np.zeros(dim), jac=True, method="L-BFGS-B",
+                     callback=after_iteration, options=options)
+    except _CycleEnd:
+        pass
+    except _Stop:
+        if lowest[0] < math.inf:
+            return lowest  # the budget ended in the cycle: what it reached still counts
+        raise
+    return lowest
 
 
 def polish_whitened(ev: Evaluator, x0: np.ndarray,
@@ -146,20 +182,23 @@ def polish_whitened(ev: Evaluator, x0: np.ndarray,
     L = np.diag(ev.high - ev.low)
     h = FIRST_STEP
     x = np.asarray(x0, dtype=float).copy()
-    failures = 0
+    failures = crawls = 0
     try:
         while failures < PATIENCE:
-            before = ev.best_cost
             f = _evaluate(ev, hessian_points(x, L, h))
             if not np.all(np.isfinite(f)) or np.all(f == f[0]):
                 break  # a failed point, or a plateau: no curvature to whiten by
-            L_new = whitening(L, hessian_from_values(f, dim, h)[1])
-            _cycle(ev, x, L_new, GRADIENT_SHARE * h, maxcor, after_iteration)
-            if before - ev.best_cost > MIN_GAIN * max(1.0, abs(before)):
+            g, H = hessian_from_values(f, dim, h)
+            L_new = whitening(L, H)
+            reached, x_new = _cycle(ev, x, L_new, GRADIENT_SHARE * h, maxcor, after_iteration)
+            moved = float(np.linalg.norm(np.linalg.solve(L_new, x_new - x)))
+            crawls = crawls + 1 if moved < CRAWL * _newton_length(L, L_new, g) else 0
+            if crawls == CRAWL_PATIENCE:
+                break  # the quadratic model does not hold (a kink): the central phases go on
+            if f[0] - reached > MIN_GAIN * max(1.0, abs(f[0])):
                 failures = 0
-                L = L_new
-                h = max(float(np.linalg.norm(np.linalg.solve(L, ev.best_x - x))), 1e-12)
-                x = ev.best_x.copy()
+                h = max(moved, 1e-12)
+                L, x = L_new, x_new
             else:
                 failures += 1
                 h *= 0.1
