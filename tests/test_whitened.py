@@ -12,6 +12,7 @@ from taskspace_fsmc.optimize._problem import Evaluator
 from taskspace_fsmc.optimize._whitened import (
     hessian_from_values,
     hessian_points,
+    newton_length,
     polish_whitened,
     whitening,
 )
@@ -79,12 +80,29 @@ def test_whitening_turns_the_hessian_into_the_identity():
     V = np.linalg.qr(rng.standard_normal((5, 5)))[0]
     H = V @ np.diag([1e-4, 1.0, 3.0, 1e2, 1e6]) @ V.T
     L = np.diag([2.0, 1.0, 0.5, 1.0, 3.0])
-    W = whitening(L, np.linalg.inv(L).T @ H @ np.linalg.inv(L))  # H in L's coordinates
-    np.testing.assert_allclose(W.T @ H @ W, np.eye(5), atol=1e-8)
+    W = whitening(L, L.T @ H @ L)  # the Hessian in y, for x = x_s + L y
+    np.testing.assert_allclose(W.T @ H @ W, np.eye(5), atol=1e-5)  # condition 1e10: rounding
     # a saddle is whitened by the absolute curvature; no curvature keeps the coordinates
     S = whitening(np.eye(2), np.diag([4.0, -1.0]))
-    np.testing.assert_allclose(np.abs(S), np.diag([0.5, 1.0]))
+    np.testing.assert_allclose(S @ S.T, np.diag([0.25, 1.0]), atol=1e-15)
     assert whitening(L, np.zeros((5, 5))) is L
+
+
+def test_newton_length_is_the_whitened_distance_to_a_quadratic_minimum():
+    rng = np.random.default_rng(2)
+    V = np.linalg.qr(rng.standard_normal((4, 4)))[0]
+    H = V @ np.diag([1e-2, 1.0, 1e2, 1e4]) @ V.T
+    c = rng.standard_normal(4)
+
+    def quadratic(X):
+        D = X - c
+        return 0.5 * np.einsum("ni,ij,nj->n", D, H, D)
+
+    x, L, h = c + rng.standard_normal(4), np.diag([3.0, 1.0, 2.0, 0.5]), 1e-2
+    g, Hy = hessian_from_values(quadratic(hessian_points(x, L, h)), 4, h)
+    W = whitening(L, Hy)
+    distance = np.linalg.norm(np.linalg.solve(W, x - c))
+    assert newton_length(L, W, g) == pytest.approx(distance, rel=1e-5)
 
 
 def test_end_game_reaches_the_minimum_of_a_distorted_ill_conditioned_quadratic():

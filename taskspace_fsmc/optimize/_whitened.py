@@ -18,21 +18,28 @@ One cycle, from the best point ``x_s``:
 2. New coordinates (:func:`whitening`): ``L <- L V |Lambda|^(-1/2)`` for that Hessian's
    eigendecomposition (absolute eigenvalues, floored: a saddle or noise in one direction
    must not give an infinite step).
-3. At most :data:`CYCLE_ITERATIONS` L-BFGS-B iterations on ``y -> f(x_s + L y)``
-   (unbounded in y; a point outside the box is clipped into it), central-difference
-   gradients of step :data:`GRADIENT_SHARE` ``h``, one batch of ``2 dim + 1`` points each.
-   Few iterations because the distortion changes the curvature as the iterate approaches
-   the minimum: a fresh Hessian on the new scale is worth more than L-BFGS-B's memory
-   (bbob 10-D f10, 6,000 evaluations of polish then 4,000 more: 3 iterations per cycle
-   reached 0 to 7e-15 in 1,600-2,300 evaluations, uncapped cycles 3.5e-12 in 3,900).
+3. At most :data:`CYCLE_ITERATIONS` L-BFGS-B iterations (and :data:`CYCLE_GRADIENTS`
+   gradients) on ``y -> f(x_s + L y)`` (unbounded in y; a point outside the box is clipped
+   into it), central-difference gradients of step :data:`GRADIENT_SHARE` ``h``, one batch
+   of ``2 dim + 1`` points each. Few iterations because the distortion changes the
+   curvature as the iterate approaches the minimum: a fresh Hessian on the new scale is
+   worth more than L-BFGS-B's memory (a prototype on bbob 10-D f10, instance 1, from where
+   6,000 evaluations of the polish stopped, 4,000 more: 3 iterations per cycle reached 0
+   to 7e-15 in 1,600-2,300 evaluations; uncapped cycles 3.5e-12 in 3,900).
 
 The step ``h`` of the next cycle is the distance the cycle moved, in its whitened units:
 the curvature is taken on the scale that is left to resolve. The first cycle starts in box
-units (``L = diag(high - low)``, as the polish before it) with :data:`FIRST_STEP`. A
-cycle that does not lower the value (by more than :data:`MIN_GAIN` relative) is retried
-once with a step ten times smaller, from the same point and coordinates; a second such
-cycle, a flat Hessian stencil (a plateau: nothing to whiten by) or a budget that cannot
-pay for the next batch ends the end-game. Nothing is random.
+units (``L = diag(high - low)``, as the polish before it) with :data:`FIRST_STEP`.
+
+A cycle improves when the lowest value at its iterates (not at a stencil's neighbours,
+which on a rugged function are lower by chance) is below the cycle's start by more than
+:data:`MIN_GAIN` relative. One that does not is retried with a step ten times smaller,
+from the same point and coordinates; :data:`PATIENCE` such cycles in a row end the
+end-game. So do :data:`CRAWL_PATIENCE` cycles in a row that move less than
+:data:`CRAWL` times the length of their Hessian's Newton step (the quadratic model does
+not hold there: the kinks of bbob's attractive sector f6), a flat Hessian stencil (a
+plateau: nothing to whiten by) and a budget that cannot pay for the next batch. Nothing
+is random.
 """
 
 from __future__ import annotations
@@ -46,7 +53,8 @@ from scipy.optimize import minimize
 
 from taskspace_fsmc.optimize._problem import Evaluator, into_box
 
-__all__ = ["hessian_from_values", "hessian_points", "polish_whitened", "whitening"]
+__all__ = ["hessian_from_values", "hessian_points", "newton_length", "polish_whitened",
+           "whitening"]
 
 #: the first cycle's Hessian step, in box units (the polish stops near f - f* ~ 1e-6..1e-4)
 FIRST_STEP = 1e-4
@@ -110,7 +118,7 @@ def whitening(L: np.ndarray, H: np.ndarray) -> np.ndarray:
     return (L @ V) / np.sqrt(np.maximum(lam, EIGEN_FLOOR * top))
 
 
-def _newton_length(L: np.ndarray, L_new: np.ndarray, g: np.ndarray) -> float:
+def newton_length(L: np.ndarray, L_new: np.ndarray, g: np.ndarray) -> float:
     """The length of the Newton step in the whitened coordinates of ``L_new`` (where the
     Hessian is the identity): the gradient ``g``, taken in ``L``'s coordinates, there."""
     return float(np.linalg.norm(np.linalg.solve(L, L_new).T @ g))
@@ -158,10 +166,6 @@ def _cycle(ev: Evaluator, x0: np.ndarray, L: np.ndarray, h: float, maxcor: int,
                      callback=after_iteration, options=options)
     except _CycleEnd:
         pass
-    except _Stop:
-        if lowest[0] < math.inf:
-            return lowest  # the budget ended in the cycle: what it reached still counts
-        raise
     return lowest
 
 
@@ -192,7 +196,7 @@ def polish_whitened(ev: Evaluator, x0: np.ndarray,
             L_new = whitening(L, H)
             reached, x_new = _cycle(ev, x, L_new, GRADIENT_SHARE * h, maxcor, after_iteration)
             moved = float(np.linalg.norm(np.linalg.solve(L_new, x_new - x)))
-            crawls = crawls + 1 if moved < CRAWL * _newton_length(L, L_new, g) else 0
+            crawls = crawls + 1 if moved < CRAWL * newton_length(L, L_new, g) else 0
             if crawls == CRAWL_PATIENCE:
                 break  # the quadratic model does not hold (a kink): the central phases go on
             if f[0] - reached > MIN_GAIN * max(1.0, abs(f[0])):
