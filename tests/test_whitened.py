@@ -153,3 +153,25 @@ def test_whiten_is_validated():
     with pytest.raises(InvalidParameterError, match="whiten"):
         samba(distorted_ellipsoid, [(-5.0, 5.0)] * DIM, max_evals=500, vectorized=True,
               whiten="yes")  # type: ignore[arg-type]
+
+
+def test_cycles_that_crawl_at_a_kink_hand_the_budget_back(monkeypatch):
+    # an attractive sector (bbob f6 without T_osz): curvature 1e4 times larger on one side
+    # of every axis through the minimum; the quadratic model fails at the kinks
+    rotation = np.linalg.qr(np.random.default_rng(5).standard_normal((DIM, DIM)))[0]
+    x_opt = np.linspace(-1.0, 1.0, DIM)
+
+    def sector(X):
+        z = (np.atleast_2d(X) - x_opt) @ rotation.T
+        s = np.where(z * x_opt > 0.0, 100.0, 1.0)
+        return np.sum((s * z) ** 2, axis=-1) ** 0.9
+
+    x0 = x_opt + np.random.default_rng(1).standard_normal(DIM)
+    used = {}
+    for crawl in (0.1, 0.0):  # the default, and the rule off
+        monkeypatch.setattr("taskspace_fsmc.optimize._whitened.CRAWL", crawl)
+        ev = evaluator(sector, 20_000)
+        polish_whitened(ev, x0, maxcor=40)
+        assert ev.best_cost < sector(x0)[0]
+        used[crawl] = ev.nfev
+    assert used[0.1] < 5_000 < 10_000 < used[0.0]

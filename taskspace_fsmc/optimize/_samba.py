@@ -119,7 +119,8 @@ iterations: an iteration costs ``N + 2 n_1`` evaluations (n_1: bats on modificat
      Hessian, each Hessian one batch. L-BFGS-B in box units converges only linearly on the
      T_osz-distorted ellipsoids and stopped at 1e-6..1e-7 (bbob 10-D, 15 runs, medians:
      rotated ellipsoid f10 1.8e-06 -> 0, discus f11 1.9e-07 -> 0, different powers f14
-     1.8e-07 -> 9.8e-12; docs/optimizers.md).
+     1.7e-07 -> 2.8e-11, sharp ridge f13 1.4 -> 7.6e-04; 20-D f10 1.5e-05 -> 5.7e-12; a few
+     multimodal medians slightly worse: docs/optimizers.md).
 
 Defaults that differ from :func:`~taskspace_fsmc.optimize.bat` (all chosen on the benchmark,
 all within the literature's ranges): ``pulse_rate`` r0 = 0.1 (Yang 2010: "r_i^0 can be
