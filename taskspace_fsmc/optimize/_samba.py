@@ -113,6 +113,14 @@ iterations: an iteration costs ``N + 2 n_1`` evaluations (n_1: bats on modificat
      9.3e-09, different powers f14 4.6e-06 -> 4.4e-07, bent cigar f12 1.3e-06 -> 2.8e-11;
      the ill-conditioned group's geometric mean 5.8e-05 -> 2.2e-06 in 20-D and 2.7e-05 ->
      7.7e-06 in 10-D; 15 functions better, 29 equal, 4 worse of 48 in 10-D and 20-D).
+   - ``whiten=True``: between a round polish's forward phase and its central phases, when
+     the round's point is the run's best, an end-game in coordinates whitened by a
+     finite-difference Hessian (:mod:`._whitened`): a few L-BFGS-B iterations per fresh
+     Hessian, each Hessian one batch. L-BFGS-B in box units converges only linearly on the
+     T_osz-distorted ellipsoids and stopped at 1e-6..1e-7 (bbob 10-D, 15 runs, medians:
+     rotated ellipsoid f10 1.8e-06 -> 0, discus f11 1.9e-07 -> 0, different powers f14
+     1.7e-07 -> 2.8e-11, sharp ridge f13 1.4 -> 7.6e-04; 20-D f10 1.5e-05 -> 5.7e-12; a few
+     multimodal medians slightly worse: docs/optimizers.md).
 
 Defaults that differ from :func:`~taskspace_fsmc.optimize.bat` (all chosen on the benchmark,
 all within the literature's ranges): ``pulse_rate`` r0 = 0.1 (Yang 2010: "r_i^0 can be
@@ -157,6 +165,7 @@ from taskspace_fsmc.optimize._problem import (
     check_real,
     reflect_into_bounds,
 )
+from taskspace_fsmc.optimize._whitened import polish_whitened
 
 __all__ = [
     "ALPHA_SCHEDULES",
@@ -183,9 +192,9 @@ VARIANTS = ("default", "paper")
 #: what ``variant`` sets for the options left at None (see samba's docstring)
 VARIANT_DEFAULTS: dict[str, dict[str, Any]] = {
     "paper": {"walk": "spread", "polish": 0.2, "restarts": False,
-              "polish_memory": lambda dim: 10},
+              "polish_memory": lambda dim: 10, "whiten": False},
     "default": {"walk": "covariance", "polish": 0.6, "restarts": True,
-                "polish_memory": lambda dim: max(10, 4 * dim)},
+                "polish_memory": lambda dim: max(10, 4 * dim), "whiten": True},
 }
 
 
@@ -298,6 +307,7 @@ def samba(
     variant: Literal["default", "paper"] = "default",
     restarts: bool | None = None,
     polish_memory: int | None = None,
+    whiten: bool | None = None,
     tol: float | None = None,
     tol_window: int = 20,
 ) -> OptimizeResult:
@@ -359,6 +369,9 @@ def samba(
             the variant's (default True, paper False).
         polish_memory: L-BFGS-B's number of stored pairs (``maxcor``). None: the
             variant's (default ``max(10, 4 dim)``, paper 10).
+        whiten: With ``restarts=True``, a round's polish runs the whitened end-game of
+            :mod:`taskspace_fsmc.optimize._whitened` after its forward phase (module
+            docstring, 7.). None: the variant's (default True, paper False).
         tol: Optional relative tolerance for an early stop: the run ends (swarm, polish
             and restarts alike) after an iteration at which the best cost has improved by
             no more than ``tol * max(|f_old|, 1e-300)`` over the last ``tol_window``
@@ -398,6 +411,9 @@ def samba(
     walk = chosen["walk"] if walk is None else walk
     polish = chosen["polish"] if polish is None else polish
     restarts = chosen["restarts"] if restarts is None else restarts
+    whiten = chosen["whiten"] if whiten is None else whiten
+    if not isinstance(whiten, bool):
+        raise InvalidParameterError(f"whiten must be True or False, got {whiten!r}")
     if polish_memory is None:
         polish_memory = chosen["polish_memory"](dim)
     polish_memory = check_int("polish_memory", polish_memory, 1)
@@ -426,7 +442,8 @@ def samba(
     result = _samba(ev, rng, params, population, x0, max_iter, callback, dim=dim,
                     alpha_schedule=alpha_schedule, prob_floor=prob_floor, walk=walk,
                     velocity=velocity, mod1_selection=mod1_selection, polish=polish,
-                    restarts=restarts, polish_memory=polish_memory, max_evals=max_evals)
+                    restarts=restarts, polish_memory=polish_memory, max_evals=max_evals,
+                    whiten=whiten)
     return result if stop is None else stop.finish(result)
 
 
@@ -453,13 +470,13 @@ def _samba(ev: Evaluator, rng: np.random.Generator, params: BatParameters, popul
            x0: np.ndarray | None, max_iter: int | None, callback: Callback | None, *,
            dim: int, alpha_schedule: str, prob_floor: float, walk: str, velocity: str,
            mod1_selection: str, polish: float, restarts: bool, polish_memory: int,
-           max_evals: int) -> OptimizeResult:
+           max_evals: int, whiten: bool = False) -> OptimizeResult:
     """SAMBA's run once its options are checked (see :func:`samba`)."""
     if restarts:
         return _samba_restarts(ev, rng, params, population, x0, max_iter, callback,
                                alpha_schedule=alpha_schedule, prob_floor=prob_floor, walk=walk,
                                velocity=velocity, greedy=mod1_selection == "greedy",
-                               polish=polish, memory=polish_memory)
+                               polish=polish, memory=polish_memory, whiten=whiten)
     reserve = int(round(polish * max_evals))
     if reserve < 3 * (dim + 1) or max_evals - reserve < population:
         reserve = 0  # too small to pay for a few gradients, or to leave a whole swarm
@@ -667,7 +684,7 @@ def _samba_restarts(ev: Evaluator, rng: np.random.Generator, params: BatParamete
                     population: int, x0: np.ndarray | None, max_iter: int | None,
                     callback: Callback | None, *, alpha_schedule: str, prob_floor: float,
                     walk: str, velocity: str, greedy: bool, polish: float,
-                    memory: int) -> OptimizeResult:
+                    memory: int, whiten: bool = False) -> OptimizeResult:
     """SAMBA with IPOP-style restarts: swarm, polish, then a new swarm of twice the bats.
 
     Each round k: a fresh swarm of ``N_k = 2^k N`` bats (positions uniform in the box,
@@ -729,7 +746,7 @@ def _samba_restarts(ev: Evaluator, rng: np.random.Generator, params: BatParamete
         ev.max_evals = max_evals if max_iter is None else min(max_evals, ev.nfev + reserve)
         if polish > 0 and ev.remaining >= 3 * (dim + 1):
             before = ev.nfev
-            stopped, nit = _round_polish(sw, ev, hist, probs, callback, nit, memory)
+            stopped, nit = _round_polish(sw, ev, hist, probs, callback, nit, memory, whiten)
             n_polish += ev.nfev - before
             if stopped:
                 message = "stopped by the callback (it returned True)"
@@ -747,8 +764,13 @@ def _samba_restarts(ev: Evaluator, rng: np.random.Generator, params: BatParamete
 
 
 def _round_polish(sw: _Swarm, ev: Evaluator, hist: History, probs: np.ndarray,
-                  callback: Callback | None, nit: int, memory: int) -> tuple[bool, int]:
-    """Polish a round's best point (the swarm's own); (stopped by the callback, nit)."""
+                  callback: Callback | None, nit: int, memory: int,
+                  whiten: bool = False) -> tuple[bool, int]:
+    """Polish a round's best point (the swarm's own); (stopped by the callback, nit).
+
+    ``whiten``: the forward phase, then, if the point is the run's best, the whitened
+    end-game (:mod:`._whitened`; a round that ended in a worse basin does not pay for its
+    Hessians), then the central and refinement phases from the best point."""
     stopped = False
 
     def on_iteration() -> bool:
@@ -759,9 +781,24 @@ def _round_polish(sw: _Swarm, ev: Evaluator, hist: History, probs: np.ndarray,
             stopped = True
         return stopped
 
-    polish_lbfgsb(sw.ev, sw.ev.best_x.copy(), on_iteration, maxcor=memory,  # type: ignore[arg-type]
-                  refine=ROUND_POLISH_REFINE)
+    x0 = sw.ev.best_x.copy()
+    if not whiten:
+        polish_lbfgsb(sw.ev, x0, on_iteration, maxcor=memory,  # type: ignore[arg-type]
+                      refine=ROUND_POLISH_REFINE)
+        return stopped, nit
+    polish_lbfgsb(sw.ev, x0, on_iteration, maxcor=memory, central=False)  # type: ignore[arg-type]
+    if not stopped and _holds_run_best(sw.ev, ev):
+        polish_whitened(sw.ev, sw.ev.best_x.copy(), on_iteration,  # type: ignore[arg-type]
+                        maxcor=memory)
+    if not stopped:
+        polish_lbfgsb(sw.ev, sw.ev.best_x.copy(), on_iteration,  # type: ignore[arg-type]
+                      maxcor=memory, refine=ROUND_POLISH_REFINE, forward=False)
     return stopped, nit
+
+
+def _holds_run_best(view: Evaluator | _OwnBest, ev: Evaluator) -> bool:
+    """Whether a round's own best point is the run's best (the first round's always is)."""
+    return view is ev or (isinstance(view, _OwnBest) and view.own_cost <= ev.best_cost)
 
 
 def _stalled(sw: _Swarm, own_best: list[float]) -> bool:
