@@ -352,11 +352,30 @@ struct Measurement {
   Eigen::Matrix<double, 6, 1> vel;
 };
 
-// J of the plant at q: selected rows of the world-aligned frame Jacobian (model.jacobian).
+// J of the plant at q into J: selected rows of the world-aligned frame Jacobian
+// (model.jacobian); J6 and d are the caller's workspace.
+void task_jacobian(const Problem & p, Data & d, Matrix6x & J6, const VectorXd & q,
+                   MatrixXd & J) {
+  J6.setZero();
+  pinocchio::computeFrameJacobian(p.plant, d, q, p.fid_plant, kWorld, J6);  // VectorXs
+  for (int i = 0; i < p.n; ++i) J.row(i) = J6.row(p.rows[i]);
+}
+
 void plant_jacobian(const Problem & p, Work & w, const VectorXd & q) {
-  w.J6.setZero();
-  pinocchio::computeFrameJacobian(p.plant, w.dp, q, p.fid_plant, kWorld, w.J6);  // VectorXs
-  for (int i = 0; i < p.n; ++i) w.Jp.row(i) = w.J6.row(p.rows[i]);
+  task_jacobian(p, w.dp, w.J6, q, w.Jp);
+}
+
+// The tracking error of TaskSpaceModel.error into e: position rows x - x_d, orientation
+// rows log3(R R_d^T) (Rd row-major; unused without orientation rows).
+void task_error(const Problem & p, const Eigen::Vector3d & pos, const Eigen::Matrix3d & R,
+                const double * xd, const double * Rd_row_major, VectorXd & e) {
+  for (int i : p.lin) e[i] = pos[p.rows[i]] - xd[i];
+  if (!p.rot.empty()) {
+    const Eigen::Matrix3d Rd = Map<const Eigen::Matrix<double, 3, 3, Eigen::RowMajor>>(Rd_row_major);
+    const Eigen::Matrix3d RRdT = R * Rd.transpose();
+    const Eigen::Vector3d er = pinocchio::log3(RRdT);
+    for (int i : p.rot) e[i] = er[p.rows[i] - 3];
+  }
 }
 
 // Plant.acceleration: ABA with tau - J^T T_dx (+ friction), tau the torque that reaches the
@@ -529,13 +548,7 @@ void control_step(const Problem & p, Work & w, const LawParams & c, LawState & s
   const VectorXd & Hx = w.Hx;
 
   // error from the measurement (TaskSpaceModel.error)
-    for (int i : p.lin) w.e[i] = meas.pos[p.rows[i]] - xr[i];
-  if (!p.rot.empty()) {
-    const Eigen::Matrix3d Rd = Map<const Eigen::Matrix<double, 3, 3, Eigen::RowMajor>>(Rr);
-    const Eigen::Matrix3d RRdT = meas.R * Rd.transpose();
-    const Eigen::Vector3d er = pinocchio::log3(RRdT);
-    for (int i : p.rot) w.e[i] = er[p.rows[i] - 3];
-  }
+  task_error(p, meas.pos, meas.R, xr, Rr, w.e);
   for (int i = 0; i < n; ++i) w.edot[i] = meas.vel[p.rows[i]] - xdr[i];
   // saturation-aware switching (TaskSpaceController.compute): the error offset z
   if (anti_windup) {
@@ -1478,38 +1491,28 @@ struct ReferenceTracker {
   const Problem & p;
   Data d;
   Matrix6x J6;
-  MatrixXd J, JJt;
+  MatrixXd J, JJt, gram;
   VectorXd e, dq, step;
-  Eigen::JacobiSVD<MatrixXd> svd;
+  Eigen::SelfAdjointEigenSolver<MatrixXd> eig;
 
   explicit ReferenceTracker(const Problem & prob)
       : p(prob), d(prob.plant), J6(Matrix6x::Zero(6, prob.nv)), J(prob.n, prob.nv),
-        JJt(prob.n, prob.n), e(prob.n), dq(prob.nv), step(prob.nv) {}
+        JJt(prob.n, prob.n), gram(prob.n, prob.n), e(prob.n), dq(prob.nv), step(prob.nv),
+        eig(prob.n) {}
 
-  // |e| of TaskSpaceModel.error(measure(q)): position rows x - x_d, orientation rows
-  // log3(R R_d^T)
+  // |e| of TaskSpaceModel.error(measure(q))
   double error_norm(const VectorXd & q, const double * x, const double * R) {
     pinocchio::forwardKinematics(p.plant, d, CRef(q));
     const pinocchio::SE3 & oMf = pinocchio::updateFramePlacement(p.plant, d, p.fid_plant);
-    for (int i : p.lin) e[i] = oMf.translation()[p.rows[i]] - x[i];
-    if (!p.rot.empty()) {
-      const Eigen::Matrix3d Rd = Map<const Eigen::Matrix<double, 3, 3, Eigen::RowMajor>>(R);
-      const Eigen::Vector3d er = pinocchio::log3(Eigen::Matrix3d(oMf.rotation() * Rd.transpose()));
-      for (int i : p.rot) e[i] = er[p.rows[i] - 3];
-    }
+    task_error(p, oMf.translation(), oMf.rotation(), x, R, e);
     return e.norm();
   }
 
-  void jacobian(const VectorXd & q) {
-    J6.setZero();
-    pinocchio::computeFrameJacobian(p.plant, d, CRef(q), p.fid_plant, kWorld, J6);
-    for (int i = 0; i < p.n; ++i) J.row(i) = J6.row(p.rows[i]);
-  }
+  void jacobian(const VectorXd & q) { task_jacobian(p, d, J6, q, J); }
 
-  double sigma_min(const VectorXd & q) {
+  double sigma_min_at(const VectorXd & q) {
     jacobian(q);
-    svd.compute(J);
-    return svd.singularValues().minCoeff();
+    return sigma_min(eig, gram, J);
   }
 
   // _track: q moves toward the sample; converged within tol, or within accept after the last
@@ -1568,7 +1571,7 @@ nb::tuple track_reference(const Problem & p, In1 q0, In2 x, In2 R, double min_si
       previous = before;
       has_previous = k > 0;  // the first step may be a long way from q0
       if (k == 0 && !converged) { status = 1; break; }
-      sigma = tr.sigma_min(q);
+      sigma = tr.sigma_min_at(q);
       if (converged) {
         for (size_t s = 0; s < stops.shape(0) && stop < 0; ++s) {
           const double value = q[static_cast<int>(stops(s, 1))];

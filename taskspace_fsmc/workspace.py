@@ -190,9 +190,9 @@ def check_singularities(task: TaskSpaceModel, reference: Reference, q0: np.ndarr
     times = np.append(np.arange(0.0, duration, step), duration)
     follow = follow_path_compiled if _use_kernel(engine) else follow_path_python
     path = follow(task, reference, q0, times, min_singular_value, limits)
-    if path.status == PathEnd.JOINT_LIMIT and limits is not None and path.stop is not None:
-        v, _, lo, hi = limits.stops[path.stop]
-        side, limit = ("lower", lo) if limits.positions(path.q)[v] < lo else ("upper", hi)
+    bad = limits.first_violation(path.q) if limits is not None else None
+    if path.status == PathEnd.JOINT_LIMIT and limits is not None and bad is not None:
+        v, side, limit = bad  # the stop the path passed: the first that q is beyond
         raise _limit_error(task, limits, v, side, limit, float(times[path.k]), path.q,
                            path.x)
     if path.status == PathEnd.SINGULAR and min_singular_value is not None:
@@ -270,7 +270,8 @@ def follow_path_compiled(task: TaskSpaceModel, reference: Reference, q0: np.ndar
     """:func:`follow_path_python` in the kernel (``Problem.track_reference``)."""
     from taskspace_fsmc.simulation import compiled
 
-    x, rotation = _reference_at(reference, times, task.has_orientation)
+    samples = compiled.sample_reference_at(reference, times, task.has_orientation)
+    x, rotation = samples["x_d"], samples["rotation"]
     stops = np.array([[v, i, lo, hi] for v, i, lo, hi in (limits.stops if limits else [])],
                      dtype=float).reshape(-1, 4)
     status, k, q, sigma, stop = compiled.stability_problem(task).track_reference(
@@ -318,21 +319,6 @@ def _use_kernel(engine: str) -> bool:
             "engine='compiled' needs a compiled kernel with track_reference "
             f"({compiled.IMPORT_ERROR or 'this build is older: rebuild the package'})")
     return engine != "python" and built
-
-
-def _reference_at(reference: Reference, times: np.ndarray, has_orientation: bool
-                  ) -> tuple[np.ndarray, np.ndarray]:
-    """(x_d (K, dim), R_d row-major (K, 9), or (0, 9) without orientation) at ``times``."""
-    if not has_orientation:
-        x, _, _ = reference.sample_grid(times)
-        return np.ascontiguousarray(x, dtype=float), np.empty((0, 9))
-    samples = [reference.sample(t) for t in times.tolist()]
-    if any(s.rotation is None for s in samples):
-        raise InvalidParameterError(
-            "task axes include orientation, so the reference must give a rotation "
-            "(use PoseReference)")
-    return (np.array([s.x for s in samples], dtype=float).reshape(len(times), -1),
-            np.array([np.asarray(s.rotation, dtype=float).reshape(-1) for s in samples]))
 
 
 def follow_reference(task: TaskSpaceModel, reference: Reference, q0: np.ndarray,

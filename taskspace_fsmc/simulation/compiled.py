@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import os
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -50,7 +50,7 @@ from taskspace_fsmc.limits import JointLimits
 from taskspace_fsmc.metrics import Metrics, by_unit, is_orientation, limit_metrics
 from taskspace_fsmc.model import TaskSpaceModel
 from taskspace_fsmc.references import Reference
-from taskspace_fsmc.simulation.beside import run_beside
+from taskspace_fsmc.simulation.interruptible import run_interruptibly
 from taskspace_fsmc.simulation.settings import (
     SimulationResult,
     SimulationSettings,
@@ -253,14 +253,21 @@ def _check_dim(value: np.ndarray, n_axes: int) -> None:
 def sample_reference(reference: Reference, settings: SimulationSettings,
                      has_orientation: bool) -> dict[str, np.ndarray]:
     """x_d, xdot_d, xddot_d (and R_d, row-major) at the control ticks."""
-    N = settings.n_steps
-    t_axis = np.arange(N + 1) * settings.dt_s
+    return sample_reference_at(reference, np.arange(settings.n_steps + 1) * settings.dt_s,
+                               has_orientation)
+
+
+def sample_reference_at(reference: Reference, t_axis: np.ndarray,
+                        has_orientation: bool) -> dict[str, np.ndarray]:
+    """x_d, xdot_d, xddot_d (each (len(t_axis), dim)) and "rotation" (R_d row-major,
+    (len(t_axis), 9), or (0, 9) without orientation) at the times ``t_axis``."""
+    K = len(t_axis)
     n = reference.dim
-    out = {k: np.empty((N + 1, n)) for k in ("x_d", "xdot_d", "xddot_d")}
-    rot = np.empty((N + 1 if has_orientation else 0, 9))
+    out = {k: np.empty((K, n)) for k in ("x_d", "xdot_d", "xddot_d")}
+    rot = np.empty((K if has_orientation else 0, 9))
     if not has_orientation:  # one vectorised call (Reference.sample_grid)
         x, v, a = reference.sample_grid(t_axis)
-        if x.shape != (N + 1, n):
+        if x.shape != (K, n):
             raise ShapeError(f"reference gives shape {x.shape[1:]}, the task has {n} axes")
         out["x_d"][:], out["xdot_d"][:], out["xddot_d"][:] = x, v, a
         out["rotation"] = rot
@@ -477,11 +484,11 @@ class RolloutPlan:
         return self.torque_rate_limit if self.torque_rate_limit.size else None
 
     def run(self, gains_list: Sequence, keep_series: bool = False,
-            threads: int | None = None, beside: Callable[[], None] | None = None) -> list:
+            threads: int | None = None) -> list:
         """Roll out every gain set; entries as documented in :func:`rollout_batch`.
 
-        The kernel runs on a worker thread (:func:`~.beside.run_beside`): ``beside`` (if
-        given) runs on this one meanwhile, and an interruption stops the rollouts at once.
+        The kernel runs on a worker thread (:func:`~.interruptible.run_interruptibly`), so
+        that an interruption stops the rollouts within 256 ticks.
         """
         settings, plant_model = self.settings, self.plant_model
         if not keep_series and not (0 <= self.settling_window < settings.n_steps * settings.dt_s):
@@ -512,7 +519,7 @@ class RolloutPlan:
                 int(threads) if threads is not None else default_threads(), stop)
             kernel_s[0] = time.perf_counter() - start
 
-        run_beside(run, beside)
+        run_interruptibly(run)
         wall = kernel_s[0] / B
         out: list = []
         for b, g in enumerate(gains_objs):
@@ -554,7 +561,6 @@ def rollout_batch(
     settings: SimulationSettings | None,
     keep_series: bool = False,
     threads: int | None = None,
-    beside: Callable[[], None] | None = None,
     **options: Any,
 ) -> list:
     """Closed-loop rollouts of one scenario for a batch of gain sets, in compiled code.
@@ -567,8 +573,6 @@ def rollout_batch(
         reference, disturbance, q0, qd0, settings, plant_effects: as for simulate().
         keep_series: return SimulationResults (full time series) instead of metrics.
         threads: worker threads (default: the cores available); the GIL is released.
-        beside: Python work to do on this thread while the kernel runs (see
-            :meth:`RolloutPlan.run`); its exception wins over the rollouts.
         options: :class:`RolloutPlan`'s keyword options: ``torque_limit``, ``force_limit``,
             ``posture``, ``torque_rate_limit``, ``anti_windup`` (the controller options of
             TaskSpaceController), ``plant_effects`` (as for simulate()), ``settling_window``
@@ -586,7 +590,7 @@ def rollout_batch(
     """
     plan = RolloutPlan(plant_model, estimated_model, controller, reference, disturbance,
                        q0, qd0, settings, **options)
-    return plan.run(gains_list, keep_series=keep_series, threads=threads, beside=beside)
+    return plan.run(gains_list, keep_series=keep_series, threads=threads)
 
 
 def _result(rows: np.ndarray, layout: Layout, refs, dist, disturbance, reference, plant_model,
@@ -623,13 +627,10 @@ def simulate_compiled(
     settings: SimulationSettings | None = None,
     plant_effects: PlantEffects | None = None,
     progress: bool = False,
-    beside: Callable[[], None] | None = None,
 ) -> SimulationResult:
     """:func:`~taskspace_fsmc.simulation.simulate` in compiled code: same arguments, result, errors.
 
     ``progress`` is accepted for the same signature and ignored (a run takes milliseconds).
-    ``beside``: Python work done while the kernel runs (simulate's reference check); its
-    exception is raised instead of the run's result.
     Raises EngineUnavailableError when :func:`supports` is False for this set-up.
     """
     del progress
@@ -645,8 +646,7 @@ def simulate_compiled(
         disturbance, q0, qd0, settings, keep_series=True, threads=1,
         torque_limit=controller.torque_limit, force_limit=controller.force_limit,
         posture=controller.posture, plant_effects=plant_effects,
-        torque_rate_limit=controller.torque_rate_limit, anti_windup=controller.anti_windup,
-        beside=beside)
+        torque_rate_limit=controller.torque_rate_limit, anti_windup=controller.anti_windup)
     if isinstance(entry, SimulationError):
         raise entry
     return entry

@@ -86,29 +86,23 @@ def simulate(
     if not settings.ideal_plant:
         check_start_within_limits(JointLimits.from_model(plant_model.model),
                                   np.asarray(q0, dtype=float))
-    check = None
     if settings.check_reference:
         from taskspace_fsmc.workspace import check_reference
 
-        def check() -> None:
-            check_reference(plant_model, reference, np.asarray(q0, dtype=float),
-                            settings.duration_s, settings.dt_s, settings.min_singular_value,
-                            joint_limits=not settings.ideal_plant)
-
+        check_reference(plant_model, reference, np.asarray(q0, dtype=float), settings.duration_s,
+                        settings.dt_s, settings.min_singular_value,
+                        joint_limits=not settings.ideal_plant)
     if plant is not None and engine == "compiled":
         raise InvalidParameterError("engine='compiled' integrates our own plant only; another "
                                     "plant runs on engine='python' or 'auto'")
     if engine != "python" and plant is None:
         reason = compiled.unsupported_reason(plant_model, controller, plant_effects)
         if reason is None:
-            # the check runs while the kernel does (it releases the GIL); its error still wins
             return compiled.simulate_compiled(plant_model, controller, reference, disturbance,
                                               q0=q0, qd0=qd0, settings=settings,
-                                              plant_effects=plant_effects, beside=check)
+                                              plant_effects=plant_effects)
         if engine == "compiled":
             raise InvalidParameterError(f"engine='compiled' cannot run this set-up: {reason}")
-    if check is not None:
-        check()
     if controller.model.n_axes != n_axes:
         raise ShapeError(f"controller's task has {controller.model.n_axes} axes, the plant's "
                          f"{n_axes}")

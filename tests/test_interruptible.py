@@ -1,9 +1,9 @@
-"""The compiled run on a worker thread: work beside it, its errors, and stopping it.
+"""The compiled run on a worker thread: its result, its errors, and stopping it.
 
-simulation/beside.py runs the kernel on a thread so that the reference check runs meanwhile
-and a signal reaches the caller during a long run. These tests hold its promises: the
-sequential order of errors (the work beside the run wins), and a run told to stop ends early
-with the status ``cancelled``, from an exception beside it and from Ctrl-C while waiting.
+simulation/interruptible.py runs the kernel on a thread so that a signal reaches the caller
+during a long run. These tests hold its promises: the run's result and exception come back,
+and a run told to stop (an exception while the caller waits: Ctrl-C, the command line's
+SIGTERM) ends early with the status ``cancelled``.
 """
 
 from __future__ import annotations
@@ -17,10 +17,11 @@ import numpy as np
 import pytest
 
 import taskspace_fsmc as tf
+from taskspace_fsmc.lifecycle import Terminated, termination_as_interrupt
 from taskspace_fsmc.paper import arm as paper
 from taskspace_fsmc.paper.scenario import PaperScenario, table_gains
 from taskspace_fsmc.simulation import compiled as kernel
-from taskspace_fsmc.simulation.beside import run_beside
+from taskspace_fsmc.simulation.interruptible import run_interruptibly
 
 needs_kernel = pytest.mark.skipif(not kernel.available(),
                                   reason=f"compiled kernel not built: {kernel.IMPORT_ERROR}")
@@ -34,12 +35,9 @@ def wait_for_stop(stop: np.ndarray) -> str:
     return "stopped" if stop[0] else "not stopped"
 
 
-def test_the_result_of_the_run_comes_back_after_the_work_beside_it():
-    seen = []
-    assert run_beside(lambda stop: ("ran", int(stop[0])), lambda: seen.append("beside")) == (
-        "ran", 0)
-    assert seen == ["beside"]
-    assert run_beside(lambda stop: 7) == 7
+def test_the_result_of_the_run_comes_back():
+    assert run_interruptibly(lambda stop: ("ran", int(stop[0]))) == ("ran", 0)
+    assert run_interruptibly(lambda stop: 7) == 7
 
 
 def test_an_error_of_the_run_reaches_the_caller():
@@ -47,22 +45,29 @@ def test_an_error_of_the_run_reaches_the_caller():
         raise ValueError("the run's own error")
 
     with pytest.raises(ValueError, match="the run's own error"):
-        run_beside(fails, lambda: None)
+        run_interruptibly(fails)
 
 
-def test_the_error_beside_the_run_wins_and_stops_it():
+def interrupt_soon(how: signal.Signals = signal.SIGINT) -> threading.Timer:
+    """A timer that sends ``how`` to this process 0.2 s after it is started."""
+    return threading.Timer(0.2, os.kill, (os.getpid(), how))
+
+
+def test_an_interrupt_while_waiting_wins_and_stops_the_run():
     outcome = []
 
     def run(stop):
         outcome.append(wait_for_stop(stop))
-        raise RuntimeError("the run's error, which the check's must hide")
+        raise RuntimeError("the run's error, which the interrupt must hide")
 
-    def check():
-        raise tf.WorkspaceError("the check's error")
-
-    with pytest.raises(tf.WorkspaceError, match="the check's error"):
-        run_beside(run, check)
-    assert outcome == ["stopped"]  # and run_beside waited for the run to end
+    timer = interrupt_soon()
+    timer.start()
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            run_interruptibly(run)
+    finally:
+        timer.join()
+    assert outcome == ["stopped"]  # and run_interruptibly waited for the run to end
 
 
 class RecordingProblem:
@@ -98,33 +103,31 @@ def assert_cancelled_early(spy: RecordingProblem, n_steps: int) -> None:
 
 
 @needs_kernel
-def test_a_failing_check_stops_the_compiled_run():
+def test_sigterm_in_the_command_line_stops_the_compiled_run():
     plan, spy = long_plan()
-
-    def check():
-        raise tf.WorkspaceError("the reference leaves the workspace")
-
-    with pytest.raises(tf.WorkspaceError, match="leaves the workspace"):
-        plan.run([table_gains(paper.TABLE_III, fuzzy=True)], beside=check)
+    timer = interrupt_soon(signal.SIGTERM)
+    with termination_as_interrupt():  # as the command line runs: SIGTERM raises Terminated
+        timer.start()
+        try:
+            with pytest.raises(Terminated):
+                plan.run([table_gains(paper.TABLE_III, fuzzy=True)])
+                time.sleep(10)  # the run ended first: the signal lands here, the assert fails
+        finally:
+            timer.cancel()
+            timer.join()
     assert_cancelled_early(spy, plan.settings.n_steps)
 
 
 @needs_kernel
 def test_the_compiled_run_stops_on_ctrl_c():
     plan, spy = long_plan()
-    timer = threading.Timer(0.2, os.kill, (os.getpid(), signal.SIGINT))
+    timer = interrupt_soon()
+    timer.start()
     try:
         with pytest.raises(KeyboardInterrupt):
-            plan.run([table_gains(paper.TABLE_III, fuzzy=True)], beside=timer.start)
+            plan.run([table_gains(paper.TABLE_III, fuzzy=True)])
             time.sleep(10)  # the run ended first: the signal lands here, and the assert fails
     finally:
         timer.cancel()
         timer.join()
     assert_cancelled_early(spy, plan.settings.n_steps)
-
-
-@needs_kernel
-def test_a_run_beside_nothing_is_the_run_alone():
-    plan, _ = long_plan(duration_s=2.0)
-    gains = [table_gains(paper.TABLE_III, fuzzy=True)]
-    assert plan.run(gains, beside=lambda: None) == plan.run(gains)

@@ -1,15 +1,11 @@
-"""The compiled kernel on a worker thread, with Python work beside it and Ctrl-C honoured.
+"""The compiled kernel on a worker thread, so that a signal stops it.
 
-The kernel releases the GIL, so while it runs on a worker thread the calling thread can do
-Python work that does not need its result: ``simulate`` checks the reference along an
-inverse-kinematics path there (0.6 s of a 60 s run of the paper's arm, before this ran
-beside the run). The calling thread also stays able to take a signal, which a thread inside
-C++ is not: on Ctrl-C or SIGTERM the kernel is told to stop through a flag it reads every
-256 ticks, and the exception goes on once the kernel has returned.
-
-Errors keep the order of the sequential code: an exception of the work beside the run wins
-(the run is stopped and its result dropped, as if it had never started); otherwise the run's
-own result or exception is returned or raised.
+A thread inside C++ cannot take a signal: Python runs its handlers on the main thread, between
+bytecodes, so Ctrl-C or SIGTERM during a long compiled run used to wait for the run's end.
+Here the calling thread waits while a worker thread runs the kernel (which releases the GIL);
+on an exception while waiting (KeyboardInterrupt, the command line's termination) the kernel
+is told to stop through a flag it reads every 256 ticks, and the exception goes on once the
+kernel has returned.
 """
 
 from __future__ import annotations
@@ -27,13 +23,12 @@ T = TypeVar("T")
 _WAKE_S = 0.05
 
 
-def run_beside(run: Callable[[np.ndarray], T], beside: Callable[[], None] | None = None) -> T:
-    """``run(stop)`` on a worker thread and ``beside()`` on this one; ``run``'s result.
+def run_interruptibly(run: Callable[[np.ndarray], T]) -> T:
+    """``run(stop)`` on a worker thread while this one waits; ``run``'s result or exception.
 
-    ``stop`` is a one-element int64 array, zero until this thread wants the run to end: on
-    an exception of ``beside`` and on any exception while waiting (KeyboardInterrupt, the
-    command line's termination). ``run`` hands it to the kernel, which then stops every
-    rollout with the status ``cancelled``; the exception propagates after the thread ends.
+    ``stop`` is a one-element int64 array, zero until an exception reaches this thread while
+    it waits; ``run`` hands it to the kernel, which then stops every rollout with the status
+    ``cancelled``, and the exception propagates after the worker has ended.
     """
     stop = np.zeros(1, dtype=np.int64)
     outcome: dict[str, object] = {}
@@ -51,8 +46,6 @@ def run_beside(run: Callable[[np.ndarray], T], beside: Callable[[], None] | None
 
     threading.Thread(target=work, name="compiled-run", daemon=True).start()
     try:
-        if beside is not None:
-            beside()
         while not done.wait(_WAKE_S):
             pass
     except BaseException:
