@@ -12,7 +12,9 @@ Rows (all timed on this machine, in this run, so the ratios hold for its load at
   imports, the run, metrics.json and timeseries.npz), as a fraction of the whole.
 - ``python engine ARM``: ``simulate(..., engine="python")`` per 1 ms step against the same
   idiomatic loop per step, on benchmarks/rollout.py's FSMC scenarios. Ratio: measured /
-  baseline (target at most 1).
+  baseline (target at most 1). On a redundant arm (UR5, Panda) a second line: against the
+  same loop with the textbook null-space posture term, which the engine's controller has
+  there and the textbook loop has not (the same control work).
 - ``tune --budget N``: ``taskspace-fsmc tune --budget N`` on the paper's arm (its Step 3
   scenario, 10 s rollouts at 1 kHz) as a subprocess, against the compiled batch floor: N
   times the per-rollout cost of ``RolloutPlan.run`` of one population (20 rollouts of the
@@ -129,6 +131,13 @@ def python_engine_rows(duration: float) -> list[Row]:
                              True, ref, dist, q0, duration)) / steps
         rows.append(Row(f"python engine {name}: per step <= idiomatic",
                         f"{py * 1e6:.0f} us", f"{base * 1e6:.0f} us", py / base, py <= base))
+        if est.is_redundant:  # the engine's controller has a null-space term there
+            null = timed(partial(baseline_loop, plant.model, est.model, plant.frame,
+                                 plant.rows, g, True, ref, dist, q0, duration,
+                                 null_space=True)) / steps
+            rows.append(Row("  against the loop with a textbook null-space term",
+                            f"{py * 1e6:.0f} us", f"{null * 1e6:.0f} us", py / null,
+                            py <= null))
     return rows
 
 

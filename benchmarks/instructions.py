@@ -13,7 +13,10 @@ the timed benchmarks, not a replacement. Rows, per arm:
   first), on the same states of a closed-loop run; and ``Circle.sample``.
 - ``Python engine`` / ``idiomatic loop``: ``simulate(engine="python")`` per 1 ms step
   against ``benchmarks/rollout.py``'s ``baseline_loop``, on its FSMC scenarios (the
-  ``python engine`` rows of ``benchmarks/commands.py``).
+  ``python engine`` rows of ``benchmarks/commands.py``). ``+ null space``: the same loop with
+  the textbook null-space posture term that the toolkit's controllers have on a redundant arm
+  (UR5 and Panda with a position task; on two_link it is the loop itself), so the engine's
+  ratio to it compares the same control work.
 
 Each count is ``(I(2n) - I(n)) / n``: a worker process runs n calls, another 2n, with the
 instrumentation switched on only around the calls (``callgrind_control``), so start-up and
@@ -35,7 +38,8 @@ from concurrent.futures import ThreadPoolExecutor
 
 #: the measured kinds: (label, what one call is)
 KINDS = {"tick": "Python tick", "step": "idiomatic step", "sample": "Circle.sample",
-         "engine": "Python engine", "loop": "idiomatic loop"}
+         "engine": "Python engine", "loop": "idiomatic loop",
+         "loop+null": "+ null space"}
 _COLLECTED = re.compile(r"Collected\s*:\s*(\d+)")
 
 
@@ -83,7 +87,7 @@ def worker(kind: str, arm: str, n: int) -> None:
                         settings=tf.SimulationSettings(duration_s=duration))
         else:
             baseline_loop(plant.model, est.model, plant.frame, plant.rows, g, True, ref, dist,
-                          np.asarray(q0), duration)
+                          np.asarray(q0), duration, null_space=kind == "loop+null")
 
     run(20)
     _instrument(True)
@@ -125,7 +129,7 @@ def main(argv: list[str] | None = None) -> int:
     jobs = [(k, a, args.calls) for a in args.tick_arms.split(",") if a
             for k in ("tick", "step", "sample")]
     jobs += [(k, a, max(args.calls // 4, 10)) for a in args.engine_arms.split(",") if a
-             for k in ("engine", "loop")]
+             for k in ("engine", "loop", "loop+null")]
     print(f"instructions per call (callgrind; n and 2n calls, n = {args.calls}, engine "
           f"rows n / 4 steps of 1 ms); {len(jobs) * 2} valgrind runs", flush=True)
     with ThreadPoolExecutor(args.jobs) as pool:
@@ -139,6 +143,9 @@ def main(argv: list[str] | None = None) -> int:
         if base is not None:
             print(f"{arm:9s} {KINDS[kind]} / {KINDS[base]} = {value / results[(base, arm)]:.3f} "
                   "(target <= 1)")
+        if kind == "engine" and ("loop+null", arm) in results:
+            print(f"{arm:9s} {KINDS[kind]} / {KINDS['loop']} {KINDS['loop+null']} = "
+                  f"{value / results[('loop+null', arm)]:.3f} (the same control work)")
     return 0
 
 

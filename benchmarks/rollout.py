@@ -33,19 +33,27 @@ import pinocchio as pin
 
 import taskspace_fsmc as tf
 from taskspace_fsmc.controllers import default_gains
+from taskspace_fsmc.controllers.gains import PostureGains
 from taskspace_fsmc.paper import arm as paper
 from taskspace_fsmc.paper.scenario import PaperScenario, table_gains
 from taskspace_fsmc.simulation import compiled as kernel
 
 
-def textbook_control(est: pin.Model, frame: str, rows, gains, fuzzy: bool):
+def textbook_control(est: pin.Model, frame: str, rows, gains, fuzzy: bool,
+                     posture: np.ndarray | None = None):
     """The control step a user writes first: the estimate's task-space terms, then the
     textbook SMC/FSMC law. Returns ``control(q, qd, ref, x=None, xdot=None) -> u``; without
-    x and xdot the end effector is read from the estimate itself (a tick with no plant)."""
+    x and xdot the end effector is read from the estimate itself (a tick with no plant).
+
+    ``posture`` (a redundant arm): also the textbook null-space term a user adds once the
+    self-motion drifts, a joint PD toward ``posture`` with h, projected by the dynamically
+    consistent N^T = I - J^T Jbar^T (Jbar = M^-1 J^T D_x), with the toolkit's default
+    PostureGains (kp 25, kd 10) and without its joint-limit avoidance."""
     de, fe = est.createData(), est.getFrameId(frame)
     W = pin.LOCAL_WORLD_ALIGNED
     lam, K, A = np.asarray(gains.lam), np.asarray(gains.K), np.asarray(gains.A)
     zero = np.zeros(est.nv)
+    kp, kd = PostureGains().kp, PostureGains().kd
 
     def control(q, qd, ref, x=None, xdot=None):
         pin.forwardKinematics(est, de, q, qd, zero)
@@ -65,17 +73,27 @@ def textbook_control(est: pin.Model, frame: str, rows, gains, fuzzy: bool):
         s = edot + lam * e
         sw = tf.fuzzy.switching_function(s, gains.gamma1, gains.gamma2) if fuzzy else np.sign(s)
         F = D @ (ref.xddot - lam * edot) + H - K * sw - A @ s
-        return J.T @ F
+        if posture is None:
+            return J.T @ F
+        tau0 = M @ (-kp * (q - posture) - kd * qd) + h
+        Jbar = MinvJT @ D
+        return J.T @ F + tau0 - J.T @ (Jbar.T @ tau0)
 
     return control
 
 
 def baseline_loop(plant: pin.Model, est: pin.Model, frame: str, rows, gains, fuzzy: bool,
-                  reference, disturbance, q0, duration: float, dt: float = 1e-3) -> None:
-    """What a user writes first: the textbook task-space SMC/FSMC and an RK4 plant."""
+                  reference, disturbance, q0, duration: float, dt: float = 1e-3,
+                  null_space: bool = False) -> None:
+    """What a user writes first: the textbook task-space SMC/FSMC and an RK4 plant.
+
+    ``null_space``: with textbook_control's null-space posture term toward q0 where the arm
+    is redundant (the toolkit's controllers have one there; on a square task it is None)."""
     dp, fp = plant.createData(), plant.getFrameId(frame)
     W = pin.LOCAL_WORLD_ALIGNED
-    control = textbook_control(est, frame, rows, gains, fuzzy)
+    redundant = est.nv > len(np.arange(6)[rows])
+    control = textbook_control(est, frame, rows, gains, fuzzy,
+                               np.array(q0, dtype=float) if null_space and redundant else None)
     q, qd = np.array(q0, dtype=float), np.zeros(plant.nv)
 
     def accel(q, qd, u, t):
