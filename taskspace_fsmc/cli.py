@@ -312,7 +312,8 @@ def build_parser() -> argparse.ArgumentParser:
                           "(default: none)")
     sim.add_argument("--no-figures", action="store_true",
                      help="write metrics.json and timeseries.npz only, no PNG figures (for "
-                          "scripts that run many simulations: matplotlib is not loaded)")
+                          "scripts that run many simulations: matplotlib is not loaded); "
+                          "`taskspace-fsmc plot DIR` draws them later")
     _add_max_memory(sim)
 
     tun = sub.add_parser(
@@ -410,6 +411,19 @@ def build_parser() -> argparse.ArgumentParser:
                      help="seconds without any result after which worker processes count as "
                           "hung and are replaced, their rollouts rerun (default 300)")
     _add_max_memory(tun)
+
+    plo = sub.add_parser(
+        "plot", help="draw the figures of a saved simulate run",
+        description="Draw the figures (PNG) and figures.md of a run that simulate wrote into "
+                    "RUN_DIR, from its metrics.json and timeseries.npz: the figures of a run "
+                    "made with --no-figures, or the same figures again. Nothing is "
+                    "simulated again.")
+    plo.add_argument("run", type=Path, metavar="RUN_DIR",
+                     help="the --out folder of a simulate run")
+    plo.add_argument("--out", type=Path, default=None, metavar="DIR",
+                     help="output folder for the figures (created; files in it are "
+                          "replaced); default: RUN_DIR")
+    _add_max_memory(plo)
 
     ins = sub.add_parser("inspect", help="print the task-space model terms at a state",
                          description="Print x, J, Jdot qd, M, h, D_x, H_x (world frame) "
@@ -1180,8 +1194,28 @@ def cmd_inspect(args) -> int:
     return 0
 
 
+def cmd_plot(args) -> int:
+    from taskspace_fsmc.outdir import OutputFolder
+    from taskspace_fsmc.saved_run import load_run
+
+    run = load_run(args.run)
+    out = args.run if args.out is None else args.out
+    gains = run.result.gains
+    if run.stability_trace is None and all(k in gains for k in ("lam", "K", "A")):
+        print(f"taskspace-fsmc: note: {args.run / 'timeseries.npz'} holds no stability trace "
+              "(written by an older taskspace-fsmc): no stability figure", file=sys.stderr)
+    from taskspace_fsmc.viz.figures import write_run_figures
+
+    with OutputFolder(out):
+        paths = write_run_figures(run.result, run.robot, out, run.settling_window_s,
+                                  trace=run.stability_trace)
+    print(f"{run.robot} {run.result.controller}: wrote {len(paths)} figures and "
+          f"{out / 'figures.md'}")
+    return 0
+
+
 COMMANDS = {"reproduce": cmd_reproduce, "simulate": cmd_simulate, "tune": cmd_tune,
-            "inspect": cmd_inspect}
+            "plot": cmd_plot, "inspect": cmd_inspect}
 
 
 def _given_options(parser: argparse.ArgumentParser, argv: list[str]) -> set[str]:

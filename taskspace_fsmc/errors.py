@@ -143,6 +143,11 @@ class InputTooLargeError(ResourceLimitError):
     """An input file is larger or deeper than the limit for its kind."""
 
 
+class SavedRunError(TaskspaceFsmcError, ValueError):
+    """A run folder (simulate's metrics.json and timeseries.npz) that cannot be read back:
+    the message names the file and what is missing or wrong in it."""
+
+
 class FolderLockedError(TaskspaceFsmcError, BlockingIOError):
     """Another live command holds the lock on the output folder; ``pid`` names it."""
 

@@ -575,9 +575,14 @@ TIMESERIES_UNITS = {
     "sigma_min": "sigma_min of the true task Jacobian: m/rad",
     "damping": "mu^2 of the damped task-inertia inversion (0: exact)",
     "position_lower": "URDF position limits per joint: rad (m); NaN where none",
+    "position_index": "the column of q that holds each joint's position; -1: no position limit",
+    "position_units": "rad or m, per joint",
     "position_upper": "rad (m); NaN where none", "effort_limit": "N m (N); inf where none",
     "velocity_limit": "rad/s (m/s); inf where none",
     "joint_names": "one per joint (velocity index)", "axes": "task axes, one per column of x",
+    "stability_t": "s: the ticks of the stability trace (every 10th; a sliding-mode law only)",
+    "stability_delta_f": "N, N m: Delta f per axis at those ticks",
+    "stability_dDx_dt": "kg/s: dD_x/dt at those ticks, (samples, n, n)",
 }
 
 
@@ -592,10 +597,16 @@ def write_timeseries(outcome: ExperimentOutcome, out_dir: str | Path) -> Path:
         "t", "q", "qd", "x", "xdot", "x_d", "xdot_d", "xddot_d", "e", "s", "F", "F_hat", "u",
         "tau", "tau_null", "disturbance", "windup_offset", "sigma_min", "damping")}
     arrays.update(position_lower=limits.lower, position_upper=limits.upper,
+                  position_index=limits.q_index,
+                  position_units=np.array(limits.position_units, dtype=str),
                   effort_limit=limits.effort, velocity_limit=limits.velocity,
                   joint_names=np.array(limits.names, dtype=str),
                   axes=np.array(r.axes, dtype=str),
                   units=np.array([f"{k}: {v}" for k, v in TIMESERIES_UNITS.items()], dtype=str))
+    trace = outcome.stability_trace
+    if trace is not None:  # what the stability figure draws: `taskspace-fsmc plot` reads it
+        arrays.update(stability_t=trace.t, stability_delta_f=trace.delta_f,
+                      stability_dDx_dt=trace.dDx_dt)
     return atomic_write_npz(Path(out_dir) / "timeseries.npz", **arrays)
 
 

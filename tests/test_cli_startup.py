@@ -40,7 +40,8 @@ def imported_modules(words: list[str]) -> set[str]:
             if line.startswith("import time:") and line.count("|") == 2}
 
 
-@pytest.mark.parametrize("command", [[], ["reproduce"], ["simulate"], ["tune"], ["inspect"]])
+@pytest.mark.parametrize("command", [[], ["reproduce"], ["simulate"], ["tune"], ["plot"],
+                                     ["inspect"]])
 def test_help_imports_no_heavy_library(command):
     modules = imported_modules([*command, "--help"])
     assert "taskspace_fsmc.errors" in modules  # the parse above saw the imports

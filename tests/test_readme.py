@@ -52,6 +52,7 @@ SHORT = {
     "simulate": ["--duration", "1.0"],
     "tune": ["--duration", "1.0", "--budget", "8", "--population", "4"],
     "inspect": [],
+    "plot": [],
 }
 
 
@@ -104,7 +105,8 @@ def test_every_readme_shell_command_runs(tmp_path, monkeypatch, capsys):
         ran.append(argv[0])
         if argv[0] == "inspect":
             assert json_of(out)["q"] == [-0.3, 1.2]
-    assert ran.count("simulate") == 5 and ran.count("tune") == 2 and "reproduce" in ran
+    assert ran.count("simulate") == 6 and ran.count("tune") == 2 and "reproduce" in ran
+    assert "plot" in ran and os.path.isfile("out/panda_bare/torques.png")
     assert os.path.isfile("out/ur5/animation.html")
     assert os.path.isfile("out/reproduce/report.html")
     assert os.path.isfile("out/tuned/metrics.json")

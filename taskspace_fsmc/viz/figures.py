@@ -10,11 +10,11 @@ Conventions, the same in every figure:
   for orientation rows, "rot x", "rot y", "rot z" (rotation about the world axis);
 - tracking errors are in millimetres (mm) and milliradians (mrad), sliding variables in mm/s
   and mrad/s; ticks never carry an offset or a "1e-5" multiplier;
-- joints are named as in the URDF (``TaskSpaceModel.joint_names``) when the figure is given
-  the model, else "joint 1", "joint 2", ...;
-- torque plots draw the URDF's effort limits and joint plots its position limits (from the
-  Pinocchio model's ``effortLimit``, ``lowerPositionLimit`` and ``upperPositionLimit``); a
-  limit far outside the data is written in the panel instead of squashing the curve;
+- joints are named as in the URDF, and torque plots draw the effort limits and joint plots
+  the position stops that the plant enforced (``SimulationResult.joint_limits``, a
+  :class:`~taskspace_fsmc.limits.JointLimits`; for a result without them, those of the
+  model the figure is given), else "joint 1", "joint 2", ... and no limits; a limit far
+  outside the data is written in the panel instead of squashing the curve;
 - :data:`CAPTIONS` says, per figure, what to look at;
 - curves against time (and the spectrum against frequency) are drawn through their min/max
   envelope per pixel column (:mod:`taskspace_fsmc.viz.decimate`): the same picture as every
@@ -161,8 +161,22 @@ def plain_ticks(ax, nbins: int = 5) -> None:
         axis.set_major_formatter(formatter)
 
 
-def _joint_labels(n: int, model=None) -> list[str]:
-    names = list(model.joint_names) if model is not None else []
+def _run_limits(result: SimulationResult, model=None):
+    """The joints' names and limits of a run: the plant's (``result.joint_limits``, what the
+    plant enforced, also in a run read back from its folder), else ``model``'s, else None."""
+    limits = getattr(result, "joint_limits", None)  # a stand-in result may have none
+    if limits is not None:
+        return limits
+    if model is None:
+        return None
+    from taskspace_fsmc.limits import JointLimits
+
+    return JointLimits.from_model(model.model)
+
+
+def _joint_labels(n: int, limits=None) -> list[str]:
+    """The URDF's joint names (``limits``: a JointLimits) if there are n of them."""
+    names = list(limits.names) if limits is not None else []
     return names if len(names) == n else [f"joint {j + 1}" for j in range(n)]
 
 
@@ -321,15 +335,14 @@ def error_norm_figure(result: SimulationResult, title: str, settle: float | None
 
 
 def torque_figure(result: SimulationResult, title: str, model=None):
-    """Joint torques (N m), named after the URDF's joints, with the effort limits when
-    ``model`` (a TaskSpaceModel) is given."""
+    """Joint torques (N m), named after the URDF's joints, with the effort limits of the run
+    (see :func:`_run_limits`; ``model``: a TaskSpaceModel, for a result without them)."""
     n = result.u.shape[1]
-    labels = [f"τ {name}" for name in _joint_labels(n, model)]
+    run_limits = _run_limits(result, model)
+    labels = [f"τ {name}" for name in _joint_labels(n, run_limits)]
     limits = None
-    if model is not None:
-        effort = np.asarray(model.model.effortLimit, dtype=float)
-        if effort.shape[0] == n:
-            limits = [(-v, v) if v > 0 and np.isfinite(v) else (None, None) for v in effort]
+    if run_limits is not None and run_limits.nv == n:  # effort: inf where none
+        limits = [(-v, v) if np.isfinite(v) else (None, None) for v in run_limits.effort]
     # the torque that reached the joints (after the actuators' saturation), where recorded
     applied = result.tau if getattr(result, "tau", None) is not None else result.u
     return per_axis_figure(result.t, applied, labels, "(N m)", title, limits=limits,
@@ -337,16 +350,15 @@ def torque_figure(result: SimulationResult, title: str, model=None):
 
 
 def joint_figure(result: SimulationResult, title: str, model=None):
-    """Joint positions (rad) with the URDF's position limits (for 1-dof joints)."""
+    """Joint positions (rad) with the position stops of the run (1-dof joints; see
+    :func:`_run_limits`)."""
     n = result.q.shape[1]
-    labels = [f"q {name}" for name in _joint_labels(n, model)]
-    limits = None
-    if model is not None and model.model.nq == model.model.nv == n:
-        lo = np.asarray(model.model.lowerPositionLimit, dtype=float)
-        hi = np.asarray(model.model.upperPositionLimit, dtype=float)
-        limits = [(a if np.isfinite(a) and abs(a) < 1e6 else None,
-                   b if np.isfinite(b) and abs(b) < 1e6 else None) for a, b in zip(lo, hi,
-                                                                                 strict=True)]
+    run_limits = _run_limits(result, model)
+    labels = [f"q {name}" for name in _joint_labels(n, run_limits)]
+    limits: list[tuple[float | None, float | None]] | None = None
+    if run_limits is not None and run_limits.nv == n:  # nq == nv: a column per joint
+        limits = [(float(a), float(b)) if stop else (None, None) for a, b, stop in zip(
+            run_limits.lower, run_limits.upper, run_limits.has_position_limit, strict=True)]
     return per_axis_figure(result.t, result.q, labels, "(rad)", title, limits=limits,
                            limit_name="position", limit_unit="rad")
 
@@ -374,7 +386,7 @@ def torque_spectrum_figure(result: SimulationResult, title: str, settle: float =
     u = np.asarray(result.u[mask], dtype=float)
     dt = float(result.settings.dt_s)
     n = u.shape[1]
-    names = _joint_labels(n, model)
+    names = _joint_labels(n, _run_limits(result, model))
     with styled():
         fig, axes = new_figure(n, 1, sharex=True, squeeze=False,
                                figsize=(7.0, 1.8 * n + 0.9))
