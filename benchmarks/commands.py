@@ -53,7 +53,7 @@ from taskspace_fsmc.simulation import compiled as kernel
 from taskspace_fsmc.tuning import FSMCParameterization, TuningObjective
 
 CLI = [sys.executable, "-m", "taskspace_fsmc.cli"]
-SUBCOMMANDS = ("reproduce", "simulate", "tune", "inspect")
+SUBCOMMANDS = ("reproduce", "simulate", "tune", "plot", "inspect")
 #: the issue's speed-up targets of simulate (baseline / measured)
 SIMULATE_TARGETS = {"two_link": 10.0, "ur5": 5.0, "panda": 5.0}
 POPULATION = 20
