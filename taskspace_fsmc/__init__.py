@@ -35,6 +35,7 @@ _EXPORTS: dict[str, str] = {
     "FuzzySlidingModeController": "taskspace_fsmc.controllers",
     "InvalidParameterError": "taskspace_fsmc.errors",
     "load_robot": "taskspace_fsmc.robots",
+    "load_run": "taskspace_fsmc.saved_run",
     "JointLimitError": "taskspace_fsmc.errors",
     "JointLimits": "taskspace_fsmc.limits",
     "LimitMetrics": "taskspace_fsmc.metrics",
@@ -51,6 +52,8 @@ _EXPORTS: dict[str, str] = {
     "register_controller": "taskspace_fsmc.controllers",
     "Robot": "taskspace_fsmc.robots",
     "RobotNotFoundError": "taskspace_fsmc.errors",
+    "SavedRun": "taskspace_fsmc.saved_run",
+    "SavedRunError": "taskspace_fsmc.errors",
     "ShapeError": "taskspace_fsmc.errors",
     "simulate": "taskspace_fsmc.simulation",
     "SimulationDivergedError": "taskspace_fsmc.errors",
@@ -118,6 +121,7 @@ if TYPE_CHECKING:  # what the names are, for type checkers and editors
         InvalidParameterError,
         NonPhysicalInertiaError,
         RobotNotFoundError,
+        SavedRunError,
         ShapeError,
         SimulationDivergedError,
         SimulationError,
@@ -152,6 +156,7 @@ if TYPE_CHECKING:  # what the names are, for type checkers and editors
         available_robots,
         load_robot,
     )
+    from taskspace_fsmc.saved_run import SavedRun, load_run  # noqa: F401
     from taskspace_fsmc.simulation import (  # noqa: F401
         SimulationResult,
         SimulationSettings,
