@@ -165,7 +165,8 @@ from taskspace_fsmc.optimize._problem import (
     check_real,
     reflect_into_bounds,
 )
-from taskspace_fsmc.optimize._whitened import polish_whitened
+from taskspace_fsmc.optimize._es import polish_es
+from taskspace_fsmc.optimize._whitened import whitened_cycles
 
 __all__ = [
     "ALPHA_SCHEDULES",
@@ -188,13 +189,36 @@ DEFAULT_WALK_SCALE = {"width": 0.1, "spread": 3.0, "distance": 3.0, "covariance"
 MOD1_SELECTIONS = ("acceptance", "greedy")
 #: refinement phases of a restart round's polish (module docstring, 7.; _polish's refine)
 ROUND_POLISH_REFINE = 3
+#: ``es``: whether a round's polish runs the evolution strategy of :mod:`._es` after the
+#: whitened end-game: never, when the end-game stopped on a plateau or crawled, or always
+ES_MODES = ("off", "stuck", "always", "replace")
+#: the whitened end-game's stops after which ``es="stuck"`` runs the strategy
+ES_AFTER = ("plateau", "crawl")
+#: the strategy's initial step: this times the end-game's last step, at least ES_MIN_SIGMA
+ES_SIGMA_FACTOR = 1.0
+ES_MIN_SIGMA = 0.0
+#: the strategy's population against CMA-ES's default 4 + 3 ln(dim)
+ES_POP_FACTOR = 1
+ES_PLATEAU_POP_FACTOR = 2
+#: after a plateau: the strategy restarts with a doubled population until the budget ends
+ES_PLATEAU_RESTARTS = True
+#: with es on: the forward phase's share of what the round's polish has (None: all)
+ES_FORWARD_SHARE: float | None = None
+#: after a plateau: a restart's step in box units
+ES_PLATEAU_RESTART_SIGMA = 0.1
+#: after a plateau: the step in box units
+ES_PLATEAU_SIGMA = 0.1
+#: es="replace": the step against the Newton length / sqrt(dim)
+ES_SHAPE_SIGMA = 1.0
+#: the share of what is left that the strategy may use (None: all; it stops on its own)
+ES_SHARE: float | None = None
 VARIANTS = ("default", "paper")
 #: what ``variant`` sets for the options left at None (see samba's docstring)
 VARIANT_DEFAULTS: dict[str, dict[str, Any]] = {
     "paper": {"walk": "spread", "polish": 0.2, "restarts": False,
-              "polish_memory": lambda dim: 10, "whiten": False},
+              "polish_memory": lambda dim: 10, "whiten": False, "es": "off"},
     "default": {"walk": "covariance", "polish": 0.6, "restarts": True,
-                "polish_memory": lambda dim: max(10, 4 * dim), "whiten": True},
+                "polish_memory": lambda dim: max(10, 4 * dim), "whiten": True, "es": "off"},
 }
 
 
@@ -308,6 +332,7 @@ def samba(
     restarts: bool | None = None,
     polish_memory: int | None = None,
     whiten: bool | None = None,
+    es: Literal["off", "stuck", "always", "replace"] | None = None,
     tol: float | None = None,
     tol_window: int = 20,
 ) -> OptimizeResult:
@@ -414,6 +439,9 @@ def samba(
     whiten = chosen["whiten"] if whiten is None else whiten
     if not isinstance(whiten, bool):
         raise InvalidParameterError(f"whiten must be True or False, got {whiten!r}")
+    es = chosen["es"] if es is None else es
+    if es not in ES_MODES:
+        raise InvalidParameterError(f"es must be one of {ES_MODES}, got {es!r}")
     if polish_memory is None:
         polish_memory = chosen["polish_memory"](dim)
     polish_memory = check_int("polish_memory", polish_memory, 1)
@@ -443,7 +471,7 @@ def samba(
                     alpha_schedule=alpha_schedule, prob_floor=prob_floor, walk=walk,
                     velocity=velocity, mod1_selection=mod1_selection, polish=polish,
                     restarts=restarts, polish_memory=polish_memory, max_evals=max_evals,
-                    whiten=whiten)
+                    whiten=whiten, es=es)
     return result if stop is None else stop.finish(result)
 
 
@@ -470,13 +498,13 @@ def _samba(ev: Evaluator, rng: np.random.Generator, params: BatParameters, popul
            x0: np.ndarray | None, max_iter: int | None, callback: Callback | None, *,
            dim: int, alpha_schedule: str, prob_floor: float, walk: str, velocity: str,
            mod1_selection: str, polish: float, restarts: bool, polish_memory: int,
-           max_evals: int, whiten: bool = False) -> OptimizeResult:
+           max_evals: int, whiten: bool = False, es: str = "off") -> OptimizeResult:
     """SAMBA's run once its options are checked (see :func:`samba`)."""
     if restarts:
         return _samba_restarts(ev, rng, params, population, x0, max_iter, callback,
                                alpha_schedule=alpha_schedule, prob_floor=prob_floor, walk=walk,
                                velocity=velocity, greedy=mod1_selection == "greedy",
-                               polish=polish, memory=polish_memory, whiten=whiten)
+                               polish=polish, memory=polish_memory, whiten=whiten, es=es)
     reserve = int(round(polish * max_evals))
     if reserve < 3 * (dim + 1) or max_evals - reserve < population:
         reserve = 0  # too small to pay for a few gradients, or to leave a whole swarm
@@ -684,7 +712,7 @@ def _samba_restarts(ev: Evaluator, rng: np.random.Generator, params: BatParamete
                     population: int, x0: np.ndarray | None, max_iter: int | None,
                     callback: Callback | None, *, alpha_schedule: str, prob_floor: float,
                     walk: str, velocity: str, greedy: bool, polish: float,
-                    memory: int, whiten: bool = False) -> OptimizeResult:
+                    memory: int, whiten: bool = False, es: str = "off") -> OptimizeResult:
     """SAMBA with IPOP-style restarts: swarm, polish, then a new swarm of twice the bats.
 
     Each round k: a fresh swarm of ``N_k = 2^k N`` bats (positions uniform in the box,
@@ -746,7 +774,8 @@ def _samba_restarts(ev: Evaluator, rng: np.random.Generator, params: BatParamete
         ev.max_evals = max_evals if max_iter is None else min(max_evals, ev.nfev + reserve)
         if polish > 0 and ev.remaining >= 3 * (dim + 1):
             before = ev.nfev
-            stopped, nit = _round_polish(sw, ev, hist, probs, callback, nit, memory, whiten)
+            stopped, nit = _round_polish(sw, ev, hist, probs, callback, nit, memory, whiten,
+                                          es)
             n_polish += ev.nfev - before
             if stopped:
                 message = "stopped by the callback (it returned True)"
@@ -765,7 +794,7 @@ def _samba_restarts(ev: Evaluator, rng: np.random.Generator, params: BatParamete
 
 def _round_polish(sw: _Swarm, ev: Evaluator, hist: History, probs: np.ndarray,
                   callback: Callback | None, nit: int, memory: int,
-                  whiten: bool = False) -> tuple[bool, int]:
+                  whiten: bool = False, es: str = "off") -> tuple[bool, int]:
     """Polish a round's best point (the swarm's own); (stopped by the callback, nit).
 
     ``whiten``: the forward phase, then, if the point is the run's best, the whitened
@@ -786,10 +815,33 @@ def _round_polish(sw: _Swarm, ev: Evaluator, hist: History, probs: np.ndarray,
         polish_lbfgsb(sw.ev, x0, on_iteration, maxcor=memory,  # type: ignore[arg-type]
                       refine=ROUND_POLISH_REFINE)
         return stopped, nit
+    full = ev.max_evals
+    if es != "off" and ES_FORWARD_SHARE is not None:
+        ev.max_evals = min(full, ev.nfev + int(ES_FORWARD_SHARE * ev.remaining))
     polish_lbfgsb(sw.ev, x0, on_iteration, maxcor=memory, central=False)  # type: ignore[arg-type]
+    ev.max_evals = full
     if not stopped and _holds_run_best(sw.ev, ev):
-        polish_whitened(sw.ev, sw.ev.best_x.copy(), on_iteration,  # type: ignore[arg-type]
-                        maxcor=memory)
+        end = whitened_cycles(sw.ev, sw.ev.best_x.copy(), on_iteration,  # type: ignore[arg-type]
+                              maxcor=memory, shape_only=es == "replace")
+        if not stopped and (es in ("always", "replace")
+                            or (es == "stuck" and end.reason in ES_AFTER)):
+            share = None if ES_SHARE is None else int(ES_SHARE * sw.ev.remaining)
+            L, sigma = end.L, ES_SIGMA_FACTOR * end.h
+            if end.reason == "shape":
+                sigma = ES_SHAPE_SIGMA * end.h / math.sqrt(sw.dim)
+            plateau = end.reason == "plateau"
+            if plateau:  # nothing whitened: box units, a wide step
+                L, sigma = np.diag(ev.high - ev.low), ES_PLATEAU_SIGMA
+            lam = ((ES_PLATEAU_POP_FACTOR if plateau else ES_POP_FACTOR)
+                   * (4 + int(3 * math.log(sw.dim))))
+            while not stopped:
+                polish_es(sw.ev, sw.ev.best_x.copy(), L,  # type: ignore[arg-type]
+                          max(sigma, ES_MIN_SIGMA), sw.rng, on_iteration, max_evals=share,
+                          popsize=lam)
+                if not (plateau and ES_PLATEAU_RESTARTS) or sw.ev.remaining < 2 * lam:
+                    break
+                lam *= 2
+                sigma = ES_PLATEAU_RESTART_SIGMA
     if not stopped:
         polish_lbfgsb(sw.ev, sw.ev.best_x.copy(), on_iteration,  # type: ignore[arg-type]
                       maxcor=memory, refine=ROUND_POLISH_REFINE, forward=False)

@@ -47,14 +47,15 @@ from __future__ import annotations
 import math
 import warnings
 from collections.abc import Callable
+from typing import NamedTuple
 
 import numpy as np
 from scipy.optimize import minimize
 
 from taskspace_fsmc.optimize._problem import Evaluator, into_box
 
-__all__ = ["hessian_from_values", "hessian_points", "newton_length", "polish_whitened",
-           "whitening"]
+__all__ = ["Ending", "hessian_from_values", "hessian_points", "newton_length",
+           "polish_whitened", "whitened_cycles", "whitening"]
 
 #: the first cycle's Hessian step, in box units (the polish stops near f - f* ~ 1e-6..1e-4)
 FIRST_STEP = 1e-4
@@ -174,6 +175,26 @@ def polish_whitened(ev: Evaluator, x0: np.ndarray,
     """Whitened cycles from ``x0`` (module docstring) with what ``ev`` has left; return the
     L-BFGS-B iterations made. ``on_iteration()`` runs after every iteration, as for
     :func:`~taskspace_fsmc.optimize._polish.polish_lbfgsb`; returning True stops."""
+    return whitened_cycles(ev, x0, on_iteration, maxcor).iterations
+
+
+class Ending(NamedTuple):
+    """How :func:`whitened_cycles` ended: its iterations, the last accepted coordinates
+    ``L`` (``x = x + L y``) and step ``h`` in them, and why it stopped: "plateau", "crawl",
+    "patience" (cycles that did not improve) or "budget" (the budget or the callback)."""
+
+    iterations: int
+    L: np.ndarray
+    h: float
+    reason: str
+
+
+def whitened_cycles(ev: Evaluator, x0: np.ndarray,
+                    on_iteration: Callable[[], bool] | None = None,
+                    maxcor: int = 10, shape_only: bool = False) -> Ending:
+    """:func:`polish_whitened`, with the coordinates it ended in (:class:`Ending`).
+    ``shape_only``: one Hessian and no cycle; the whitening of that Hessian and its Newton
+    length (the distance to the quadratic model's minimum), reason "shape"."""
     dim = x0.size
     iterations = 0
 
@@ -187,17 +208,23 @@ def polish_whitened(ev: Evaluator, x0: np.ndarray,
     h = FIRST_STEP
     x = np.asarray(x0, dtype=float).copy()
     failures = crawls = 0
+    reason = "patience"
     try:
         while failures < PATIENCE:
             f = _evaluate(ev, hessian_points(x, L, h))
             if not np.all(np.isfinite(f)) or np.all(f == f[0]):
+                reason = "plateau"
                 break  # a failed point, or a plateau: no curvature to whiten by
             g, H = hessian_from_values(f, dim, h)
             L_new = whitening(L, H)
+            if shape_only:
+                return Ending(0, L_new, newton_length(L, L_new, g), "shape")
             reached, x_new = _cycle(ev, x, L_new, GRADIENT_SHARE * h, maxcor, after_iteration)
             moved = float(np.linalg.norm(np.linalg.solve(L_new, x_new - x)))
             crawls = crawls + 1 if moved < CRAWL * newton_length(L, L_new, g) else 0
             if crawls == CRAWL_PATIENCE:
+                reason = "crawl"
+                L, h = L_new, max(moved, 1e-12)
                 break  # the quadratic model does not hold (a kink): the central phases go on
             if f[0] - reached > MIN_GAIN * max(1.0, abs(f[0])):
                 failures = 0
@@ -207,5 +234,5 @@ def polish_whitened(ev: Evaluator, x0: np.ndarray,
                 failures += 1
                 h *= 0.1
     except _Stop:
-        pass
-    return iterations
+        reason = "budget"
+    return Ending(iterations, L, h, reason)

@@ -1,0 +1,110 @@
+"""A derivative-free end-game: a rank-based evolution strategy in whitened coordinates.
+
+Why: the whitened end-game of :mod:`._whitened` is Newton-like and needs a quadratic model;
+at the kinks of bbob's attractive sector f6 and on the sharp ridge f13 its cycles crawl,
+and on a plateau (the step ellipsoid f7) it stops at once. An evolution strategy ranks its
+offspring instead of differentiating, so kinks and plateaus do not stop it.
+
+The strategy is a (mu/mu_w, lambda)-ES with cumulative step-size adaptation and a
+covariance matrix adapted by rank-one and rank-mu updates (the equations of Hansen's CMA-ES
+tutorial, 2016, written here in a few NumPy lines), in the coordinates ``y`` of
+``x = x_s + L y``: ``L`` is the whitening of the end-game before it (``L L^T ~ |H|^-1``),
+so the strategy starts with the finite-difference Hessian's shape and its covariance in
+``y`` starts as the identity. Each generation is one batch of ``lambda`` points through the
+polish's evaluator (clipped into the box; a clipped point's value stands for its sample).
+
+Stops: when the budget cannot pay for a generation, when the callback asks for it, when
+the strategy's best has not improved for ``10 + 30 dim / lambda`` generations (CMA-ES's
+horizon for its flat-fitness and tolerance tests), or when its steps are below the
+resolution of ``x``. A generation whose best quarter has one value (a plateau) widens the
+step by ``exp(0.2 + c_sigma / d_sigma)``, as CMA-ES does.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+
+import numpy as np
+
+from taskspace_fsmc.optimize._problem import Evaluator, into_box
+
+__all__ = ["polish_es"]
+
+#: the strategy's best must improve by more than this times max(1, |f|) to count
+MIN_GAIN = 1e-13
+#: generations without improvement that end the strategy, in units of 10 + 30 dim / lambda
+PATIENCE = 1
+_DEBUG = False
+
+
+def polish_es(ev: Evaluator, x0: np.ndarray, L: np.ndarray, sigma: float,
+              rng: np.random.Generator, on_iteration: Callable[[], bool] | None = None,
+              popsize: int | None = None, max_evals: int | None = None) -> int:
+    """Run the strategy from ``x0`` with shape ``L`` (``x = x0 + L y``) and step ``sigma``
+    (in ``y``) on what ``ev`` has left (at most ``max_evals`` of it); return the
+    generations made. ``on_iteration()`` runs after each generation; True stops."""
+    n = x0.size
+    lam = popsize if popsize is not None else 4 + int(3 * math.log(n))
+    mu = lam // 2
+    w = math.log(mu + 0.5) - np.log(np.arange(1, mu + 1))
+    w /= w.sum()
+    mueff = 1.0 / float(w @ w)
+    cs = (mueff + 2.0) / (n + mueff + 5.0)
+    ds = 1.0 + 2.0 * max(0.0, math.sqrt((mueff - 1.0) / (n + 1.0)) - 1.0) + cs
+    cc = (4.0 + mueff / n) / (n + 4.0 + 2.0 * mueff / n)
+    c1 = 2.0 / ((n + 1.3) ** 2 + mueff)
+    cmu = min(1.0 - c1, 2.0 * (mueff - 2.0 + 1.0 / mueff) / ((n + 2.0) ** 2 + mueff))
+    chi = math.sqrt(n) * (1.0 - 1.0 / (4.0 * n) + 1.0 / (21.0 * n * n))
+    ps_norm = math.sqrt(cs * (2.0 - cs) * mueff)
+    pc_norm = math.sqrt(cc * (2.0 - cc) * mueff)
+    flat_rank = min(lam - 1, int(math.ceil(0.1 + lam / 4.0)))
+    patience = PATIENCE * (10 + math.ceil(30.0 * n / lam))
+    widen = math.exp(0.2 + cs / ds)
+
+    x0 = np.asarray(x0, dtype=float)
+    low, high = ev.low, ev.high
+    stop_at = ev.nfev + (ev.remaining if max_evals is None else min(max_evals, ev.remaining))
+    m = np.zeros(n)
+    C = np.eye(n)
+    B, D = np.eye(n), np.ones(n)  # C = B diag(D^2) B^T
+    ps, pc = np.zeros(n), np.zeros(n)
+    best = math.inf
+    since = 0
+    g = 0
+    resolution = 1e-15 * max(1.0, float(np.abs(x0).max()))
+    while stop_at - ev.nfev >= lam:
+        Z = rng.standard_normal((lam, n))
+        Y = (Z * D) @ B.T
+        X = into_box(x0 + (m + sigma * Y) @ L.T, low, high)
+        f, _ = ev.evaluate(X)
+        g += 1
+        order = np.argsort(f, kind="stable")
+        top = float(f[order[0]])
+        gain = MIN_GAIN * max(1.0, abs(best)) if math.isfinite(best) else 0.0
+        since = 0 if top < best - gain else since + 1
+        best = min(best, top)
+        if on_iteration is not None and on_iteration():
+            break
+        if not math.isfinite(top) or since >= patience:
+            break
+        sel = order[:mu]
+        y_w = w @ Y[sel]
+        m += sigma * y_w
+        ps = (1.0 - cs) * ps + ps_norm * (B @ (w @ Z[sel]))
+        norm_ps = float(np.sqrt(ps @ ps))
+        hsig = norm_ps / math.sqrt(1.0 - (1.0 - cs) ** (2 * g)) / chi < 1.4 + 2.0 / (n + 1.0)
+        pc = (1.0 - cc) * pc + (pc_norm * y_w if hsig else 0.0)
+        Ys = Y[sel]
+        C = ((1.0 - c1 - cmu + (0.0 if hsig else c1 * cc * (2.0 - cc))) * C
+             + c1 * np.outer(pc, pc) + cmu * (Ys.T * w) @ Ys)
+        sigma *= math.exp(min(1.0, (cs / ds) * (norm_ps / chi - 1.0)))
+        if f[order[flat_rank]] == top:
+            sigma *= widen  # a plateau: nothing to rank by, look further
+        D2, B = np.linalg.eigh(C)
+        D = np.sqrt(np.maximum(D2, 1e-300))
+        if sigma * float(D.max()) * float(np.abs(L).max()) < resolution:
+            break
+    if _DEBUG:
+        print(f'  ES end g={g} sigma={sigma:.2e} D={D.min():.2e}..{D.max():.2e} since={since} best={best}')
+    return g
