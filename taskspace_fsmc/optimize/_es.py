@@ -35,7 +35,6 @@ __all__ = ["polish_es"]
 MIN_GAIN = 1e-13
 #: generations without improvement that end the strategy, in units of 10 + 30 dim / lambda
 PATIENCE = 1
-_DEBUG = False
 
 
 def polish_es(ev: Evaluator, x0: np.ndarray, L: np.ndarray, sigma: float,
@@ -59,7 +58,7 @@ def polish_es(ev: Evaluator, x0: np.ndarray, L: np.ndarray, sigma: float,
     ps_norm = math.sqrt(cs * (2.0 - cs) * mueff)
     pc_norm = math.sqrt(cc * (2.0 - cc) * mueff)
     flat_rank = min(lam - 1, int(math.ceil(0.1 + lam / 4.0)))
-    patience = PATIENCE * (10 + math.ceil(30.0 * n / lam))
+    patience = math.ceil(PATIENCE * (10 + math.ceil(30.0 * n / lam)))
     widen = math.exp(0.2 + cs / ds)
 
     x0 = np.asarray(x0, dtype=float)
@@ -105,6 +104,4 @@ def polish_es(ev: Evaluator, x0: np.ndarray, L: np.ndarray, sigma: float,
         D = np.sqrt(np.maximum(D2, 1e-300))
         if sigma * float(D.max()) * float(np.abs(L).max()) < resolution:
             break
-    if _DEBUG:
-        print(f'  ES end g={g} sigma={sigma:.2e} D={D.min():.2e}..{D.max():.2e} since={since} best={best}')
     return g

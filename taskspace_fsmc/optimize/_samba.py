@@ -166,7 +166,7 @@ from taskspace_fsmc.optimize._problem import (
     reflect_into_bounds,
 )
 from taskspace_fsmc.optimize._es import polish_es
-from taskspace_fsmc.optimize._whitened import whitened_cycles
+from taskspace_fsmc.optimize._whitened import Ending, whitened_cycles
 
 __all__ = [
     "ALPHA_SCHEDULES",
@@ -189,36 +189,23 @@ DEFAULT_WALK_SCALE = {"width": 0.1, "spread": 3.0, "distance": 3.0, "covariance"
 MOD1_SELECTIONS = ("acceptance", "greedy")
 #: refinement phases of a restart round's polish (module docstring, 7.; _polish's refine)
 ROUND_POLISH_REFINE = 3
-#: ``es``: whether a round's polish runs the evolution strategy of :mod:`._es` after the
-#: whitened end-game: never, when the end-game stopped on a plateau or crawled, or always
-ES_MODES = ("off", "stuck", "always", "replace")
-#: the whitened end-game's stops after which ``es="stuck"`` runs the strategy
-ES_AFTER = ("plateau", "crawl")
-#: the strategy's initial step: this times the end-game's last step, at least ES_MIN_SIGMA
-ES_SIGMA_FACTOR = 1.0
-ES_MIN_SIGMA = 0.0
-#: the strategy's population against CMA-ES's default 4 + 3 ln(dim)
-ES_POP_FACTOR = 1
+#: ``es=True``: the whitened end-game's stops after which a round's polish runs the
+#: evolution strategy of :mod:`._es` ("plateau"; adding "crawl" was measured and dropped,
+#: docs/optimizers.md)
+ES_AFTER: tuple[str, ...] = ("plateau",)
+#: the strategy's population against CMA-ES's default ``4 + 3 ln(dim)``: after a plateau,
+#: and after a crawl (``ES_AFTER``)
 ES_PLATEAU_POP_FACTOR = 2
-#: after a plateau: the strategy restarts with a doubled population until the budget ends
-ES_PLATEAU_RESTARTS = True
-#: with es on: the forward phase's share of what the round's polish has (None: all)
-ES_FORWARD_SHARE: float | None = None
-#: after a plateau: a restart's step in box units
-ES_PLATEAU_RESTART_SIGMA = 0.1
-#: after a plateau: the step in box units
+ES_CRAWL_POP_FACTOR = 1
+#: after a plateau: the strategy's step in box units (each restart's too)
 ES_PLATEAU_SIGMA = 0.1
-#: es="replace": the step against the Newton length / sqrt(dim)
-ES_SHAPE_SIGMA = 1.0
-#: the share of what is left that the strategy may use (None: all; it stops on its own)
-ES_SHARE: float | None = None
 VARIANTS = ("default", "paper")
 #: what ``variant`` sets for the options left at None (see samba's docstring)
 VARIANT_DEFAULTS: dict[str, dict[str, Any]] = {
     "paper": {"walk": "spread", "polish": 0.2, "restarts": False,
-              "polish_memory": lambda dim: 10, "whiten": False, "es": "off"},
+              "polish_memory": lambda dim: 10, "whiten": False, "es": False},
     "default": {"walk": "covariance", "polish": 0.6, "restarts": True,
-                "polish_memory": lambda dim: max(10, 4 * dim), "whiten": True, "es": "off"},
+                "polish_memory": lambda dim: max(10, 4 * dim), "whiten": True, "es": True},
 }
 
 
@@ -332,7 +319,7 @@ def samba(
     restarts: bool | None = None,
     polish_memory: int | None = None,
     whiten: bool | None = None,
-    es: Literal["off", "stuck", "always", "replace"] | None = None,
+    es: bool | None = None,
     tol: float | None = None,
     tol_window: int = 20,
 ) -> OptimizeResult:
@@ -440,8 +427,8 @@ def samba(
     if not isinstance(whiten, bool):
         raise InvalidParameterError(f"whiten must be True or False, got {whiten!r}")
     es = chosen["es"] if es is None else es
-    if es not in ES_MODES:
-        raise InvalidParameterError(f"es must be one of {ES_MODES}, got {es!r}")
+    if not isinstance(es, bool):
+        raise InvalidParameterError(f"es must be True or False, got {es!r}")
     if polish_memory is None:
         polish_memory = chosen["polish_memory"](dim)
     polish_memory = check_int("polish_memory", polish_memory, 1)
@@ -498,7 +485,7 @@ def _samba(ev: Evaluator, rng: np.random.Generator, params: BatParameters, popul
            x0: np.ndarray | None, max_iter: int | None, callback: Callback | None, *,
            dim: int, alpha_schedule: str, prob_floor: float, walk: str, velocity: str,
            mod1_selection: str, polish: float, restarts: bool, polish_memory: int,
-           max_evals: int, whiten: bool = False, es: str = "off") -> OptimizeResult:
+           max_evals: int, whiten: bool = False, es: bool = False) -> OptimizeResult:
     """SAMBA's run once its options are checked (see :func:`samba`)."""
     if restarts:
         return _samba_restarts(ev, rng, params, population, x0, max_iter, callback,
@@ -712,7 +699,7 @@ def _samba_restarts(ev: Evaluator, rng: np.random.Generator, params: BatParamete
                     population: int, x0: np.ndarray | None, max_iter: int | None,
                     callback: Callback | None, *, alpha_schedule: str, prob_floor: float,
                     walk: str, velocity: str, greedy: bool, polish: float,
-                    memory: int, whiten: bool = False, es: str = "off") -> OptimizeResult:
+                    memory: int, whiten: bool = False, es: bool = False) -> OptimizeResult:
     """SAMBA with IPOP-style restarts: swarm, polish, then a new swarm of twice the bats.
 
     Each round k: a fresh swarm of ``N_k = 2^k N`` bats (positions uniform in the box,
@@ -794,7 +781,7 @@ def _samba_restarts(ev: Evaluator, rng: np.random.Generator, params: BatParamete
 
 def _round_polish(sw: _Swarm, ev: Evaluator, hist: History, probs: np.ndarray,
                   callback: Callback | None, nit: int, memory: int,
-                  whiten: bool = False, es: str = "off") -> tuple[bool, int]:
+                  whiten: bool = False, es: bool = False) -> tuple[bool, int]:
     """Polish a round's best point (the swarm's own); (stopped by the callback, nit).
 
     ``whiten``: the forward phase, then, if the point is the run's best, the whitened
@@ -815,37 +802,38 @@ def _round_polish(sw: _Swarm, ev: Evaluator, hist: History, probs: np.ndarray,
         polish_lbfgsb(sw.ev, x0, on_iteration, maxcor=memory,  # type: ignore[arg-type]
                       refine=ROUND_POLISH_REFINE)
         return stopped, nit
-    full = ev.max_evals
-    if es != "off" and ES_FORWARD_SHARE is not None:
-        ev.max_evals = min(full, ev.nfev + int(ES_FORWARD_SHARE * ev.remaining))
     polish_lbfgsb(sw.ev, x0, on_iteration, maxcor=memory, central=False)  # type: ignore[arg-type]
-    ev.max_evals = full
     if not stopped and _holds_run_best(sw.ev, ev):
         end = whitened_cycles(sw.ev, sw.ev.best_x.copy(), on_iteration,  # type: ignore[arg-type]
-                              maxcor=memory, shape_only=es == "replace")
-        if not stopped and (es in ("always", "replace")
-                            or (es == "stuck" and end.reason in ES_AFTER)):
-            share = None if ES_SHARE is None else int(ES_SHARE * sw.ev.remaining)
-            L, sigma = end.L, ES_SIGMA_FACTOR * end.h
-            if end.reason == "shape":
-                sigma = ES_SHAPE_SIGMA * end.h / math.sqrt(sw.dim)
-            plateau = end.reason == "plateau"
-            if plateau:  # nothing whitened: box units, a wide step
-                L, sigma = np.diag(ev.high - ev.low), ES_PLATEAU_SIGMA
-            lam = ((ES_PLATEAU_POP_FACTOR if plateau else ES_POP_FACTOR)
-                   * (4 + int(3 * math.log(sw.dim))))
-            while not stopped:
-                polish_es(sw.ev, sw.ev.best_x.copy(), L,  # type: ignore[arg-type]
-                          max(sigma, ES_MIN_SIGMA), sw.rng, on_iteration, max_evals=share,
-                          popsize=lam)
-                if not (plateau and ES_PLATEAU_RESTARTS) or sw.ev.remaining < 2 * lam:
-                    break
-                lam *= 2
-                sigma = ES_PLATEAU_RESTART_SIGMA
+                              maxcor=memory)
+        if es and not stopped and end.reason in ES_AFTER:
+            _round_es(sw, ev, end, on_iteration, lambda: stopped)
     if not stopped:
         polish_lbfgsb(sw.ev, sw.ev.best_x.copy(), on_iteration,  # type: ignore[arg-type]
                       maxcor=memory, refine=ROUND_POLISH_REFINE, forward=False)
     return stopped, nit
+
+
+def _round_es(sw: _Swarm, ev: Evaluator, end: Ending, on_iteration: Callable[[], bool],
+              stopped: Callable[[], bool]) -> None:
+    """The evolution strategy of :mod:`._es` where the whitened end-game stopped (module
+    docstring, 7.). After a plateau (nothing to whiten by) it starts in box units with step
+    :data:`ES_PLATEAU_SIGMA` and :data:`ES_PLATEAU_POP_FACTOR` times CMA-ES's population,
+    and each time it stops on its own it restarts from the best point with twice the
+    population (IPOP-style, locally), until the budget ends: the swarm's restarts had not
+    left the plateaus of bbob's step ellipsoid f7. After a crawl it starts with the
+    end-game's last coordinates and step and runs once."""
+    lam0 = 4 + int(3 * math.log(sw.dim))
+    if end.reason == "plateau":
+        L, sigma, lam = np.diag(ev.high - ev.low), ES_PLATEAU_SIGMA, ES_PLATEAU_POP_FACTOR * lam0
+    else:
+        L, sigma, lam = end.L, end.h, ES_CRAWL_POP_FACTOR * lam0
+    while True:
+        polish_es(sw.ev, sw.ev.best_x.copy(), L, sigma, sw.rng,  # type: ignore[arg-type]
+                  on_iteration, popsize=lam)
+        if stopped() or end.reason != "plateau" or sw.ev.remaining < 2 * lam:
+            return
+        lam *= 2
 
 
 def _holds_run_best(view: Evaluator | _OwnBest, ev: Evaluator) -> bool:

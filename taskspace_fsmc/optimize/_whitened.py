@@ -181,7 +181,8 @@ def polish_whitened(ev: Evaluator, x0: np.ndarray,
 class Ending(NamedTuple):
     """How :func:`whitened_cycles` ended: its iterations, the last accepted coordinates
     ``L`` (``x = x + L y``) and step ``h`` in them, and why it stopped: "plateau", "crawl",
-    "patience" (cycles that did not improve) or "budget" (the budget or the callback)."""
+    "failed" (a value of the Hessian stencil was not finite), "patience" (cycles that did
+    not improve) or "budget" (the budget or the callback)."""
 
     iterations: int
     L: np.ndarray
@@ -212,9 +213,12 @@ def whitened_cycles(ev: Evaluator, x0: np.ndarray,
     try:
         while failures < PATIENCE:
             f = _evaluate(ev, hessian_points(x, L, h))
-            if not np.all(np.isfinite(f)) or np.all(f == f[0]):
+            if not np.all(np.isfinite(f)):
+                reason = "failed"
+                break  # a failed point: no curvature to whiten by
+            if np.all(f == f[0]):
                 reason = "plateau"
-                break  # a failed point, or a plateau: no curvature to whiten by
+                break  # a plateau: no curvature to whiten by
             g, H = hessian_from_values(f, dim, h)
             L_new = whitening(L, H)
             if shape_only:
