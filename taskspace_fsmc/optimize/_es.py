@@ -26,6 +26,7 @@ import math
 from collections.abc import Callable
 
 import numpy as np
+from scipy.linalg.lapack import dsyevd
 
 from taskspace_fsmc.optimize._problem import Evaluator, into_box
 
@@ -66,16 +67,20 @@ def polish_es(ev: Evaluator, x0: np.ndarray, L: np.ndarray, sigma: float,
     stop_at = ev.nfev + (ev.remaining if max_evals is None else min(max_evals, ev.remaining))
     m = np.zeros(n)
     C = np.eye(n)
-    B, D = np.eye(n), np.ones(n)  # C = B diag(D^2) B^T
+    B = np.eye(n)  # C = B diag(D^2) B^T
+    LBD = L.copy()  # L B diag(D): a sample's step in x per unit normal
+    BD = np.eye(n)
     ps, pc = np.zeros(n), np.zeros(n)
+    # the covariance update's weights: pc (rank one), then the mu selected steps (rank mu)
+    cw = np.concatenate([[c1], cmu * w])
+    M = np.empty((mu + 1, n))
     best = math.inf
     since = 0
     g = 0
-    resolution = 1e-15 * max(1.0, float(np.abs(x0).max()))
+    resolution = 1e-15 * max(1.0, float(np.abs(x0).max())) / float(np.abs(L).max())
     while stop_at - ev.nfev >= lam:
         Z = rng.standard_normal((lam, n))
-        Y = (Z * D) @ B.T
-        X = into_box(x0 + (m + sigma * Y) @ L.T, low, high)
+        X = into_box(x0 + L @ m + sigma * (Z @ LBD.T), low, high)
         f, _ = ev.evaluate(X)
         g += 1
         order = np.argsort(f, kind="stable")
@@ -87,21 +92,27 @@ def polish_es(ev: Evaluator, x0: np.ndarray, L: np.ndarray, sigma: float,
             break
         if not math.isfinite(top) or since >= patience:
             break
-        sel = order[:mu]
-        y_w = w @ Y[sel]
+        z_sel = Z[order[:mu]]
+        z_w = w @ z_sel
+        y_w = BD @ z_w
         m += sigma * y_w
-        ps = (1.0 - cs) * ps + ps_norm * (B @ (w @ Z[sel]))
-        norm_ps = float(np.sqrt(ps @ ps))
+        ps = (1.0 - cs) * ps + ps_norm * (B @ z_w)
+        norm_ps = math.sqrt(float(ps @ ps))
         hsig = norm_ps / math.sqrt(1.0 - (1.0 - cs) ** (2 * g)) / chi < 1.4 + 2.0 / (n + 1.0)
         pc = (1.0 - cc) * pc + (pc_norm * y_w if hsig else 0.0)
-        Ys = Y[sel]
-        C = ((1.0 - c1 - cmu + (0.0 if hsig else c1 * cc * (2.0 - cc))) * C
-             + c1 * np.outer(pc, pc) + cmu * (Ys.T * w) @ Ys)
+        M[0] = pc
+        np.matmul(z_sel, BD.T, out=M[1:])  # the selected steps y
+        C *= 1.0 - c1 - cmu + (0.0 if hsig else c1 * cc * (2.0 - cc))
+        C += (M.T * cw) @ M
         sigma *= math.exp(min(1.0, (cs / ds) * (norm_ps / chi - 1.0)))
         if f[order[flat_rank]] == top:
             sigma *= widen  # a plateau: nothing to rank by, look further
-        D2, B = np.linalg.eigh(C)
+        D2, B, info = dsyevd(C)
+        if info != 0:
+            break
         D = np.sqrt(np.maximum(D2, 1e-300))
-        if sigma * float(D.max()) * float(np.abs(L).max()) < resolution:
+        BD = B * D
+        LBD = L @ BD
+        if sigma * float(D[-1]) < resolution:
             break
     return g
