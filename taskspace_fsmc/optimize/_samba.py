@@ -121,6 +121,16 @@ iterations: an iteration costs ``N + 2 n_1`` evaluations (n_1: bats on modificat
      rotated ellipsoid f10 1.8e-06 -> 0, discus f11 1.9e-07 -> 0, different powers f14
      1.7e-07 -> 2.8e-11, sharp ridge f13 1.4 -> 7.6e-04; 20-D f10 1.5e-05 -> 5.7e-12; a few
      multimodal medians slightly worse: docs/optimizers.md).
+   - ``es=True``: when the whitened end-game stops on a plateau (a flat Hessian stencil:
+     nothing to whiten by, and L-BFGS-B's gradients are zero), a derivative-free, rank-based
+     evolution strategy (:mod:`._es`, a (mu/mu_w, lambda)-ES with step-size and covariance
+     adaptation, one batch per generation) goes on from the best point, restarting there
+     with twice the population each time it stops on its own (:func:`_round_es`). The
+     swarm's restarts had not left the plateaus of bbob's step ellipsoid f7 (15 runs,
+     medians: 5-D 0.027 -> 4.3e-13, 10-D 1.78 -> 2.3e-7; 20-D, 3 runs, 11.6 -> 2.1); no
+     other bbob function stops on a plateau, so their runs are bit for bit those of
+     ``es=False``. After the end-game's crawl stop (f6's kinks) it was measured and
+     dropped (docs/optimizers.md).
 
 Defaults that differ from :func:`~taskspace_fsmc.optimize.bat` (all chosen on the benchmark,
 all within the literature's ranges): ``pulse_rate`` r0 = 0.1 (Yang 2010: "r_i^0 can be
@@ -154,6 +164,7 @@ from taskspace_fsmc.optimize._bat import (
     pulse_rate,
     run_loop,
 )
+from taskspace_fsmc.optimize._es import polish_es
 from taskspace_fsmc.optimize._polish import polish_lbfgsb
 from taskspace_fsmc.optimize._problem import (
     Evaluator,
@@ -165,7 +176,6 @@ from taskspace_fsmc.optimize._problem import (
     check_real,
     reflect_into_bounds,
 )
-from taskspace_fsmc.optimize._es import polish_es
 from taskspace_fsmc.optimize._whitened import Ending, whitened_cycles
 
 __all__ = [
@@ -384,6 +394,11 @@ def samba(
         whiten: With ``restarts=True``, a round's polish runs the whitened end-game of
             :mod:`taskspace_fsmc.optimize._whitened` after its forward phase (module
             docstring, 7.). None: the variant's (default True, paper False).
+        es: With ``whiten=True``, a round's polish runs the evolution strategy of
+            :mod:`taskspace_fsmc.optimize._es` where the whitened end-game stopped on a
+            plateau (module docstring, 7.). It draws from ``seed``'s generator, so runs
+            that reach it differ from ``es=False`` after it. None: the variant's (default
+            True, paper False).
         tol: Optional relative tolerance for an early stop: the run ends (swarm, polish
             and restarts alike) after an iteration at which the best cost has improved by
             no more than ``tol * max(|f_old|, 1e-300)`` over the last ``tol_window``

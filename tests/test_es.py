@@ -1,0 +1,104 @@
+"""The evolution-strategy end-game of the round polish (taskspace_fsmc.optimize._es)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from taskspace_fsmc.errors import InvalidParameterError
+from taskspace_fsmc.optimize import samba
+from taskspace_fsmc.optimize._es import polish_es
+from taskspace_fsmc.optimize._problem import Evaluator
+from taskspace_fsmc.optimize._whitened import whitened_cycles
+
+DIM = 10
+_R = np.random.default_rng(7)
+ROTATION = np.linalg.qr(_R.standard_normal((DIM, DIM)))[0]
+ROTATION_2 = np.linalg.qr(_R.standard_normal((DIM, DIM)))[0]
+X_OPT = np.linspace(-3.0, 2.0, DIM)
+
+
+def step_ellipsoid(X: np.ndarray) -> np.ndarray:
+    """bbob's step ellipsoid f7 (Hansen et al. 2009), without its offset and penalty: an
+    ellipsoid of condition 100 on a rotated grid of plateaus (steps of 1, and of 0.1 near
+    the optimum), with a slope of 1e-5 along one axis so the optimum is unique."""
+    zh = (np.atleast_2d(X) - X_OPT) @ ROTATION.T * 10.0 ** (0.5 * np.arange(DIM) / (DIM - 1))
+    zt = np.where(np.abs(zh) > 0.5, np.floor(0.5 + zh), np.floor(0.5 + 10.0 * zh) / 10.0)
+    z = zt @ ROTATION_2.T
+    weights = 10.0 ** (2.0 * np.arange(DIM) / (DIM - 1))
+    return 0.1 * np.maximum(np.abs(zh[:, 0]) / 1e4, np.sum(weights * z * z, axis=1))
+
+
+def evaluator(fun, budget: int, calls: list | None = None) -> Evaluator:
+    def counted(X):
+        if calls is not None:
+            calls.append(np.array(X))
+        return fun(X)
+
+    low, high = np.full(DIM, -5.0), np.full(DIM, 5.0)
+    return Evaluator(counted, low, high, budget, vectorized=True, executor=None)
+
+
+def test_the_strategy_in_whitened_coordinates_solves_an_ill_conditioned_quadratic():
+    weights = 10.0 ** (6.0 * np.arange(DIM) / (DIM - 1))  # condition 1e6
+
+    def ellipsoid(X):
+        z = (np.atleast_2d(X) - X_OPT) @ ROTATION.T
+        return 1.0 + np.sum(weights * z * z, axis=1)
+
+    L = ROTATION.T / np.sqrt(weights)  # L L^T = H^-1 / 2: the whitening of the end-game
+    x0 = X_OPT + L @ np.full(DIM, 0.3)
+    calls: list = []
+    ev = evaluator(ellipsoid, 4_000, calls)
+    generations = polish_es(ev, x0, L, 0.3, np.random.default_rng(0), popsize=10)
+    assert ev.best_cost - 1.0 < 1e-10
+    assert generations == len(calls) and {c.shape[0] for c in calls} == {10}
+    assert sum(c.shape[0] for c in calls) == ev.nfev <= 4_000
+    assert all(np.all((c >= -5.0) & (c <= 5.0)) for c in calls)
+    # in box coordinates the same budget does not get there: the shape is what it starts with
+    box = evaluator(ellipsoid, 4_000)
+    polish_es(box, x0, np.eye(DIM), 0.3, np.random.default_rng(0), popsize=10)
+    assert box.best_cost - 1.0 > 1e-6
+
+
+def test_a_plateau_widens_the_step_and_the_callback_stops_the_strategy():
+    # from the middle of a wide plateau with a step far below its size
+    ev = evaluator(step_ellipsoid, 5_000)
+    x0 = X_OPT + 2.0
+    f0 = float(step_ellipsoid(x0)[0])
+    polish_es(ev, x0, np.eye(DIM), 1e-6, np.random.default_rng(1), popsize=20)
+    assert ev.best_cost < 0.5 * f0
+    seen: list = []
+    ev = evaluator(step_ellipsoid, 5_000)
+    generations = polish_es(ev, x0, np.eye(DIM), 0.1, np.random.default_rng(1),
+                            lambda: seen.append(1) or len(seen) >= 3)
+    assert generations == 3 and ev.nfev == 3 * (4 + int(3 * np.log(DIM)))
+
+
+def test_the_whitened_end_game_tells_a_plateau_from_a_failed_point():
+    assert whitened_cycles(evaluator(lambda X: np.full(len(X), 2.0), 1_000),
+                           np.zeros(DIM)).reason == "plateau"
+    assert whitened_cycles(evaluator(lambda X: np.where(X[:, 0] > 0.0, np.inf, 1.0), 1_000),
+                           np.zeros(DIM)).reason == "failed"
+
+
+@pytest.mark.parametrize("seed", [2, 3, 6])
+def test_samba_default_solves_a_rotated_step_ellipsoid_with_the_strategy(seed):
+    box = [(-5.0, 5.0)] * DIM
+    with_es = samba(step_ellipsoid, box, max_evals=10_000, seed=seed, vectorized=True)
+    without = samba(step_ellipsoid, box, max_evals=10_000, seed=seed, vectorized=True, es=False)
+    assert with_es.fun < 1e-8
+    assert without.fun > 0.05  # the polish stops on a plateau; the swarm's restarts stay on one
+    assert with_es.nfev == without.nfev == 10_000
+
+
+def test_es_is_validated_and_off_in_the_paper_variant():
+    with pytest.raises(InvalidParameterError, match="es must be"):
+        samba(step_ellipsoid, [(-5.0, 5.0)] * DIM, max_evals=500, vectorized=True,
+              es="yes")  # type: ignore[arg-type]
+    box = [(-5.0, 5.0)] * DIM
+    paper = samba(step_ellipsoid, box, max_evals=3_000, seed=1, vectorized=True, variant="paper")
+    paper_es_off = samba(step_ellipsoid, box, max_evals=3_000, seed=1, vectorized=True,
+                         variant="paper", es=False)
+    assert paper.fun == paper_es_off.fun
+    np.testing.assert_array_equal(paper.x, paper_es_off.x)
