@@ -102,3 +102,37 @@ def test_es_is_validated_and_off_in_the_paper_variant():
                          variant="paper", es=False)
     assert paper.fun == paper_es_off.fun
     np.testing.assert_array_equal(paper.x, paper_es_off.x)
+
+
+def _unit_squared(box):
+    """sum of the squared coordinates mapped into [0, 1] (tests/test_properties.py's
+    objectives with target 0), one point at a time, recording the points."""
+    low, high = np.array(box).T
+    calls: list = []
+
+    def fun(x):
+        calls.append(np.array(x))
+        with np.errstate(over="ignore", invalid="ignore"):
+            u = np.where(np.isfinite(high - low), (x - low) / (high - low),
+                         (x / 2 - low / 2) / (high / 2 - low / 2))
+        return float(np.sum(u * u))
+
+    return fun, calls, low, high
+
+
+def test_degenerate_boxes_keep_every_point_finite_and_inside():
+    # found by tests/test_properties.py: a box of 3e306 on a plateau function (the
+    # strategy's widened steps overflowed) and coordinates of zero width (singular whitened
+    # coordinates: numpy.linalg.LinAlgError)
+    box = [(0.0, 3.161723779530886e306)]
+    smooth, calls, low, high = _unit_squared(box)
+    r = samba(lambda x: float(np.floor(4.0 * smooth(x))), box, max_evals=141, seed=0,
+              walk="spread")
+    P = np.vstack(calls)
+    assert r.nfev == len(P) == 141
+    assert np.all(np.isfinite(P)) and np.all((P >= low) & (P <= high))
+    box = [(-5e-324, 0.0), (-5e-324, 0.0), (-2.7788505220008766, 3.665027192131274),
+           (-5e-324, 0.0), (8.863583827528087, 5.008109226962033e16), (0.0, 1.0)]
+    smooth, calls, low, high = _unit_squared(box)
+    r = samba(smooth, box, max_evals=265, seed=0, population=4, walk="spread")
+    assert r.nfev == len(calls) == 265

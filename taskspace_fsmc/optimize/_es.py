@@ -34,6 +34,8 @@ __all__ = ["polish_es"]
 
 #: the strategy's best must improve by more than this times max(1, |f|) to count
 MIN_GAIN = 1e-13
+#: the largest step, in units of ``L`` (its columns span the box or a whitened region)
+MAX_STEP = 1e3
 #: generations without improvement that end the strategy, in units of 10 + 30 dim / lambda
 PATIENCE = 1
 
@@ -67,7 +69,7 @@ def polish_es(ev: Evaluator, x0: np.ndarray, L: np.ndarray, sigma: float,
     stop_at = ev.nfev + (ev.remaining if max_evals is None else min(max_evals, ev.remaining))
     m = np.zeros(n)
     C = np.eye(n)
-    B = np.eye(n)  # C = B diag(D^2) B^T
+    B, D = np.eye(n), np.ones(n)  # C = B diag(D^2) B^T
     LBD = L.copy()  # L B diag(D): a sample's step in x per unit normal
     BD = np.eye(n)
     ps, pc = np.zeros(n), np.zeros(n)
@@ -80,7 +82,10 @@ def polish_es(ev: Evaluator, x0: np.ndarray, L: np.ndarray, sigma: float,
     resolution = 1e-15 * max(1.0, float(np.abs(x0).max())) / float(np.abs(L).max())
     while stop_at - ev.nfev >= lam:
         Z = rng.standard_normal((lam, n))
-        X = into_box(x0 + L @ m + sigma * (Z @ LBD.T), low, high)
+        X = x0 + L @ m + sigma * (Z @ LBD.T)
+        if not np.all(np.isfinite(X)):  # overflow (a huge box): such coordinates stay put
+            X = np.where(np.isfinite(X), X, x0)
+        X = into_box(X, low, high)
         f, _ = ev.evaluate(X)
         g += 1
         order = np.argsort(f, kind="stable")
@@ -107,6 +112,7 @@ def polish_es(ev: Evaluator, x0: np.ndarray, L: np.ndarray, sigma: float,
         sigma *= math.exp(min(1.0, (cs / ds) * (norm_ps / chi - 1.0)))
         if f[order[flat_rank]] == top:
             sigma *= widen  # a plateau: nothing to rank by, look further
+        sigma = min(sigma, MAX_STEP / float(D[-1]))
         D2, B, info = dsyevd(C)
         if info != 0:
             break

@@ -181,8 +181,8 @@ def polish_whitened(ev: Evaluator, x0: np.ndarray,
 class Ending(NamedTuple):
     """How :func:`whitened_cycles` ended: its iterations, the last accepted coordinates
     ``L`` (``x = x + L y``) and step ``h`` in them, and why it stopped: "plateau", "crawl",
-    "failed" (a value of the Hessian stencil was not finite), "patience" (cycles that did
-    not improve) or "budget" (the budget or the callback)."""
+    "failed" (a value of the Hessian stencil was not finite, or the coordinates singular),
+    "patience" (cycles that did not improve) or "budget" (the budget or the callback)."""
 
     iterations: int
     L: np.ndarray
@@ -192,10 +192,8 @@ class Ending(NamedTuple):
 
 def whitened_cycles(ev: Evaluator, x0: np.ndarray,
                     on_iteration: Callable[[], bool] | None = None,
-                    maxcor: int = 10, shape_only: bool = False) -> Ending:
-    """:func:`polish_whitened`, with the coordinates it ended in (:class:`Ending`).
-    ``shape_only``: one Hessian and no cycle; the whitening of that Hessian and its Newton
-    length (the distance to the quadratic model's minimum), reason "shape"."""
+                    maxcor: int = 10) -> Ending:
+    """:func:`polish_whitened`, with the coordinates it ended in (:class:`Ending`)."""
     dim = x0.size
     iterations = 0
 
@@ -221,8 +219,6 @@ def whitened_cycles(ev: Evaluator, x0: np.ndarray,
                 break  # a plateau: no curvature to whiten by
             g, H = hessian_from_values(f, dim, h)
             L_new = whitening(L, H)
-            if shape_only:
-                return Ending(0, L_new, newton_length(L, L_new, g), "shape")
             reached, x_new = _cycle(ev, x, L_new, GRADIENT_SHARE * h, maxcor, after_iteration)
             moved = float(np.linalg.norm(np.linalg.solve(L_new, x_new - x)))
             crawls = crawls + 1 if moved < CRAWL * newton_length(L, L_new, g) else 0
@@ -239,4 +235,6 @@ def whitened_cycles(ev: Evaluator, x0: np.ndarray,
                 h *= 0.1
     except _Stop:
         reason = "budget"
+    except np.linalg.LinAlgError:
+        reason = "failed"  # singular coordinates (a box of zero width in some coordinate)
     return Ending(iterations, L, h, reason)
