@@ -121,6 +121,16 @@ iterations: an iteration costs ``N + 2 n_1`` evaluations (n_1: bats on modificat
      rotated ellipsoid f10 1.8e-06 -> 0, discus f11 1.9e-07 -> 0, different powers f14
      1.7e-07 -> 2.8e-11, sharp ridge f13 1.4 -> 7.6e-04; 20-D f10 1.5e-05 -> 5.7e-12; a few
      multimodal medians slightly worse: docs/optimizers.md).
+   - ``es=True``: when the whitened end-game stops on a plateau (a flat Hessian stencil:
+     nothing to whiten by, and L-BFGS-B's gradients are zero), a derivative-free, rank-based
+     evolution strategy (:mod:`._es`, a (mu/mu_w, lambda)-ES with step-size and covariance
+     adaptation, one batch per generation) goes on from the best point, restarting there
+     with twice the population each time it stops on its own (:func:`_round_es`). The
+     swarm's restarts had not left the plateaus of bbob's step ellipsoid f7 (15 runs,
+     medians: 5-D 0.027 -> 4.3e-13, 10-D 1.78 -> 2.3e-7; 20-D, 3 runs, 11.6 -> 2.1); no
+     other bbob function stops on a plateau, so their runs are bit for bit those of
+     ``es=False``. After the end-game's crawl stop (f6's kinks) it was measured and
+     dropped (docs/optimizers.md).
 
 Defaults that differ from :func:`~taskspace_fsmc.optimize.bat` (all chosen on the benchmark,
 all within the literature's ranges): ``pulse_rate`` r0 = 0.1 (Yang 2010: "r_i^0 can be
@@ -154,6 +164,7 @@ from taskspace_fsmc.optimize._bat import (
     pulse_rate,
     run_loop,
 )
+from taskspace_fsmc.optimize._es import polish_es
 from taskspace_fsmc.optimize._polish import polish_lbfgsb
 from taskspace_fsmc.optimize._problem import (
     Evaluator,
@@ -165,7 +176,7 @@ from taskspace_fsmc.optimize._problem import (
     check_real,
     reflect_into_bounds,
 )
-from taskspace_fsmc.optimize._whitened import polish_whitened
+from taskspace_fsmc.optimize._whitened import Ending, whitened_cycles
 
 __all__ = [
     "ALPHA_SCHEDULES",
@@ -188,13 +199,23 @@ DEFAULT_WALK_SCALE = {"width": 0.1, "spread": 3.0, "distance": 3.0, "covariance"
 MOD1_SELECTIONS = ("acceptance", "greedy")
 #: refinement phases of a restart round's polish (module docstring, 7.; _polish's refine)
 ROUND_POLISH_REFINE = 3
+#: ``es=True``: the whitened end-game's stops after which a round's polish runs the
+#: evolution strategy of :mod:`._es` ("plateau"; adding "crawl" was measured and dropped,
+#: docs/optimizers.md)
+ES_AFTER: tuple[str, ...] = ("plateau",)
+#: the strategy's population against CMA-ES's default ``4 + 3 ln(dim)``: after a plateau,
+#: and after a crawl (``ES_AFTER``)
+ES_PLATEAU_POP_FACTOR = 2
+ES_CRAWL_POP_FACTOR = 1
+#: after a plateau: the strategy's step in box units (each restart's too)
+ES_PLATEAU_SIGMA = 0.1
 VARIANTS = ("default", "paper")
 #: what ``variant`` sets for the options left at None (see samba's docstring)
 VARIANT_DEFAULTS: dict[str, dict[str, Any]] = {
     "paper": {"walk": "spread", "polish": 0.2, "restarts": False,
-              "polish_memory": lambda dim: 10, "whiten": False},
+              "polish_memory": lambda dim: 10, "whiten": False, "es": False},
     "default": {"walk": "covariance", "polish": 0.6, "restarts": True,
-                "polish_memory": lambda dim: max(10, 4 * dim), "whiten": True},
+                "polish_memory": lambda dim: max(10, 4 * dim), "whiten": True, "es": True},
 }
 
 
@@ -308,6 +329,7 @@ def samba(
     restarts: bool | None = None,
     polish_memory: int | None = None,
     whiten: bool | None = None,
+    es: bool | None = None,
     tol: float | None = None,
     tol_window: int = 20,
 ) -> OptimizeResult:
@@ -372,6 +394,11 @@ def samba(
         whiten: With ``restarts=True``, a round's polish runs the whitened end-game of
             :mod:`taskspace_fsmc.optimize._whitened` after its forward phase (module
             docstring, 7.). None: the variant's (default True, paper False).
+        es: With ``whiten=True``, a round's polish runs the evolution strategy of
+            :mod:`taskspace_fsmc.optimize._es` where the whitened end-game stopped on a
+            plateau (module docstring, 7.). It draws from ``seed``'s generator, so runs
+            that reach it differ from ``es=False`` after it. None: the variant's (default
+            True, paper False).
         tol: Optional relative tolerance for an early stop: the run ends (swarm, polish
             and restarts alike) after an iteration at which the best cost has improved by
             no more than ``tol * max(|f_old|, 1e-300)`` over the last ``tol_window``
@@ -414,6 +441,9 @@ def samba(
     whiten = chosen["whiten"] if whiten is None else whiten
     if not isinstance(whiten, bool):
         raise InvalidParameterError(f"whiten must be True or False, got {whiten!r}")
+    es = chosen["es"] if es is None else es
+    if not isinstance(es, bool):
+        raise InvalidParameterError(f"es must be True or False, got {es!r}")
     if polish_memory is None:
         polish_memory = chosen["polish_memory"](dim)
     polish_memory = check_int("polish_memory", polish_memory, 1)
@@ -443,7 +473,7 @@ def samba(
                     alpha_schedule=alpha_schedule, prob_floor=prob_floor, walk=walk,
                     velocity=velocity, mod1_selection=mod1_selection, polish=polish,
                     restarts=restarts, polish_memory=polish_memory, max_evals=max_evals,
-                    whiten=whiten)
+                    whiten=whiten, es=es)
     return result if stop is None else stop.finish(result)
 
 
@@ -470,13 +500,13 @@ def _samba(ev: Evaluator, rng: np.random.Generator, params: BatParameters, popul
            x0: np.ndarray | None, max_iter: int | None, callback: Callback | None, *,
            dim: int, alpha_schedule: str, prob_floor: float, walk: str, velocity: str,
            mod1_selection: str, polish: float, restarts: bool, polish_memory: int,
-           max_evals: int, whiten: bool = False) -> OptimizeResult:
+           max_evals: int, whiten: bool = False, es: bool = False) -> OptimizeResult:
     """SAMBA's run once its options are checked (see :func:`samba`)."""
     if restarts:
         return _samba_restarts(ev, rng, params, population, x0, max_iter, callback,
                                alpha_schedule=alpha_schedule, prob_floor=prob_floor, walk=walk,
                                velocity=velocity, greedy=mod1_selection == "greedy",
-                               polish=polish, memory=polish_memory, whiten=whiten)
+                               polish=polish, memory=polish_memory, whiten=whiten, es=es)
     reserve = int(round(polish * max_evals))
     if reserve < 3 * (dim + 1) or max_evals - reserve < population:
         reserve = 0  # too small to pay for a few gradients, or to leave a whole swarm
@@ -684,7 +714,7 @@ def _samba_restarts(ev: Evaluator, rng: np.random.Generator, params: BatParamete
                     population: int, x0: np.ndarray | None, max_iter: int | None,
                     callback: Callback | None, *, alpha_schedule: str, prob_floor: float,
                     walk: str, velocity: str, greedy: bool, polish: float,
-                    memory: int, whiten: bool = False) -> OptimizeResult:
+                    memory: int, whiten: bool = False, es: bool = False) -> OptimizeResult:
     """SAMBA with IPOP-style restarts: swarm, polish, then a new swarm of twice the bats.
 
     Each round k: a fresh swarm of ``N_k = 2^k N`` bats (positions uniform in the box,
@@ -746,7 +776,8 @@ def _samba_restarts(ev: Evaluator, rng: np.random.Generator, params: BatParamete
         ev.max_evals = max_evals if max_iter is None else min(max_evals, ev.nfev + reserve)
         if polish > 0 and ev.remaining >= 3 * (dim + 1):
             before = ev.nfev
-            stopped, nit = _round_polish(sw, ev, hist, probs, callback, nit, memory, whiten)
+            stopped, nit = _round_polish(sw, ev, hist, probs, callback, nit, memory, whiten,
+                                          es)
             n_polish += ev.nfev - before
             if stopped:
                 message = "stopped by the callback (it returned True)"
@@ -765,7 +796,7 @@ def _samba_restarts(ev: Evaluator, rng: np.random.Generator, params: BatParamete
 
 def _round_polish(sw: _Swarm, ev: Evaluator, hist: History, probs: np.ndarray,
                   callback: Callback | None, nit: int, memory: int,
-                  whiten: bool = False) -> tuple[bool, int]:
+                  whiten: bool = False, es: bool = False) -> tuple[bool, int]:
     """Polish a round's best point (the swarm's own); (stopped by the callback, nit).
 
     ``whiten``: the forward phase, then, if the point is the run's best, the whitened
@@ -788,12 +819,36 @@ def _round_polish(sw: _Swarm, ev: Evaluator, hist: History, probs: np.ndarray,
         return stopped, nit
     polish_lbfgsb(sw.ev, x0, on_iteration, maxcor=memory, central=False)  # type: ignore[arg-type]
     if not stopped and _holds_run_best(sw.ev, ev):
-        polish_whitened(sw.ev, sw.ev.best_x.copy(), on_iteration,  # type: ignore[arg-type]
-                        maxcor=memory)
+        end = whitened_cycles(sw.ev, sw.ev.best_x.copy(), on_iteration,  # type: ignore[arg-type]
+                              maxcor=memory)
+        if es and not stopped and end.reason in ES_AFTER:
+            _round_es(sw, ev, end, on_iteration, lambda: stopped)
     if not stopped:
         polish_lbfgsb(sw.ev, sw.ev.best_x.copy(), on_iteration,  # type: ignore[arg-type]
                       maxcor=memory, refine=ROUND_POLISH_REFINE, forward=False)
     return stopped, nit
+
+
+def _round_es(sw: _Swarm, ev: Evaluator, end: Ending, on_iteration: Callable[[], bool],
+              stopped: Callable[[], bool]) -> None:
+    """The evolution strategy of :mod:`._es` where the whitened end-game stopped (module
+    docstring, 7.). After a plateau (nothing to whiten by) it starts in box units with step
+    :data:`ES_PLATEAU_SIGMA` and :data:`ES_PLATEAU_POP_FACTOR` times CMA-ES's population,
+    and each time it stops on its own it restarts from the best point with twice the
+    population (IPOP-style, locally), until the budget ends: the swarm's restarts had not
+    left the plateaus of bbob's step ellipsoid f7. After a crawl it starts with the
+    end-game's last coordinates and step and runs once."""
+    lam0 = 4 + int(3 * math.log(sw.dim))
+    if end.reason == "plateau":
+        L, sigma, lam = np.diag(ev.high - ev.low), ES_PLATEAU_SIGMA, ES_PLATEAU_POP_FACTOR * lam0
+    else:
+        L, sigma, lam = end.L, end.h, ES_CRAWL_POP_FACTOR * lam0
+    while True:
+        polish_es(sw.ev, sw.ev.best_x.copy(), L, sigma, sw.rng,  # type: ignore[arg-type]
+                  on_iteration, popsize=lam)
+        if stopped() or end.reason != "plateau" or sw.ev.remaining < 2 * lam:
+            return
+        lam *= 2
 
 
 def _holds_run_best(view: Evaluator | _OwnBest, ev: Evaluator) -> bool:
