@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from box_evaluator import box_evaluator
 
 from taskspace_fsmc.errors import InvalidParameterError
 from taskspace_fsmc.optimize import samba
@@ -30,13 +31,7 @@ def step_ellipsoid(X: np.ndarray) -> np.ndarray:
 
 
 def evaluator(fun, budget: int, calls: list | None = None) -> Evaluator:
-    def counted(X):
-        if calls is not None:
-            calls.append(np.array(X))
-        return fun(X)
-
-    low, high = np.full(DIM, -5.0), np.full(DIM, 5.0)
-    return Evaluator(counted, low, high, budget, vectorized=True, executor=None)
+    return box_evaluator(fun, budget, DIM, calls)
 
 
 def test_the_strategy_in_whitened_coordinates_solves_an_ill_conditioned_quadratic():

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from box_evaluator import box_evaluator
 
 from taskspace_fsmc.errors import InvalidParameterError
 from taskspace_fsmc.optimize import samba
@@ -40,13 +41,7 @@ def distorted_ellipsoid(X: np.ndarray) -> np.ndarray:
 
 
 def evaluator(fun, budget: int, calls: list | None = None) -> Evaluator:
-    def counted(X):
-        if calls is not None:
-            calls.append(np.array(X))
-        return fun(X)
-
-    low, high = np.full(DIM, -5.0), np.full(DIM, 5.0)
-    return Evaluator(counted, low, high, budget, vectorized=True, executor=None)
+    return box_evaluator(fun, budget, DIM, calls)
 
 
 def near_optimum(gap: float) -> np.ndarray:
