@@ -53,7 +53,8 @@ def textbook_control(est: pin.Model, frame: str, rows, gains, fuzzy: bool,
     W = pin.LOCAL_WORLD_ALIGNED
     lam, K, A = np.asarray(gains.lam), np.asarray(gains.K), np.asarray(gains.A)
     zero = np.zeros(est.nv)
-    kp, kd = PostureGains().kp, PostureGains().kd
+    posture_gains = PostureGains()
+    kp, kd = posture_gains.kp, posture_gains.kd
 
     def control(q, qd, ref, x=None, xdot=None):
         pin.forwardKinematics(est, de, q, qd, zero)
@@ -91,7 +92,7 @@ def baseline_loop(plant: pin.Model, est: pin.Model, frame: str, rows, gains, fuz
     is redundant (the toolkit's controllers have one there; on a square task it is None)."""
     dp, fp = plant.createData(), plant.getFrameId(frame)
     W = pin.LOCAL_WORLD_ALIGNED
-    redundant = est.nv > len(np.arange(6)[rows])
+    redundant = est.nv > len(rows)  # rows: the task's rows of the 6-D frame Jacobian
     control = textbook_control(est, frame, rows, gains, fuzzy,
                                np.array(q0, dtype=float) if null_space and redundant else None)
     q, qd = np.array(q0, dtype=float), np.zeros(plant.nv)

@@ -1197,11 +1197,11 @@ def cmd_inspect(args) -> int:
 def cmd_plot(args) -> int:
     from taskspace_fsmc.outdir import OutputFolder
     from taskspace_fsmc.saved_run import load_run
+    from taskspace_fsmc.stability import has_sliding_gains
 
     run = load_run(args.run)
     out = args.run if args.out is None else args.out
-    gains = run.result.gains
-    if run.stability_trace is None and all(k in gains for k in ("lam", "K", "A")):
+    if run.stability_trace is None and has_sliding_gains(run.result.gains):
         print(f"taskspace-fsmc: note: {args.run / 'timeseries.npz'} holds no stability trace "
               "(written by an older taskspace-fsmc): no stability figure", file=sys.stderr)
     from taskspace_fsmc.viz.figures import write_run_figures

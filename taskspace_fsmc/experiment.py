@@ -559,6 +559,12 @@ def write_metrics(outcome: ExperimentOutcome, out_dir: str | Path) -> dict:
     return document
 
 
+#: the SimulationResult series that timeseries.npz holds (one row per control tick), and the
+#: keys of the stability trace it holds for a sliding-mode law (saved_run reads both back)
+TIMESERIES_SERIES = ("t", "q", "qd", "x", "xdot", "x_d", "xdot_d", "xddot_d", "e", "s", "F",
+                     "F_hat", "u", "tau", "tau_null", "disturbance", "windup_offset",
+                     "sigma_min", "damping")
+STABILITY_KEYS = ("stability_t", "stability_delta_f", "stability_dDx_dt")
 #: timeseries.npz: key -> unit (README: "The run's time series")
 TIMESERIES_UNITS = {
     "t": "s",
@@ -593,9 +599,7 @@ def write_timeseries(outcome: ExperimentOutcome, out_dir: str | Path) -> Path:
 
     r = outcome.result
     limits = r.joint_limits or JointLimits.from_model(outcome.plant.model)
-    arrays = {k: getattr(r, k) for k in (
-        "t", "q", "qd", "x", "xdot", "x_d", "xdot_d", "xddot_d", "e", "s", "F", "F_hat", "u",
-        "tau", "tau_null", "disturbance", "windup_offset", "sigma_min", "damping")}
+    arrays = {k: getattr(r, k) for k in TIMESERIES_SERIES}
     arrays.update(position_lower=limits.lower, position_upper=limits.upper,
                   position_index=limits.q_index,
                   position_units=np.array(limits.position_units, dtype=str),
@@ -605,8 +609,7 @@ def write_timeseries(outcome: ExperimentOutcome, out_dir: str | Path) -> Path:
                   units=np.array([f"{k}: {v}" for k, v in TIMESERIES_UNITS.items()], dtype=str))
     trace = outcome.stability_trace
     if trace is not None:  # what the stability figure draws: `taskspace-fsmc plot` reads it
-        arrays.update(stability_t=trace.t, stability_delta_f=trace.delta_f,
-                      stability_dDx_dt=trace.dDx_dt)
+        arrays.update(zip(STABILITY_KEYS, (trace.t, trace.delta_f, trace.dDx_dt), strict=True))
     return atomic_write_npz(Path(out_dir) / "timeseries.npz", **arrays)
 
 

@@ -16,20 +16,17 @@ from typing import Any
 import numpy as np
 
 from taskspace_fsmc.errors import InvalidParameterError, SavedRunError
+from taskspace_fsmc.experiment import STABILITY_KEYS, TIMESERIES_SERIES
 from taskspace_fsmc.inputs import load_json
 from taskspace_fsmc.limits import JointLimits
 from taskspace_fsmc.simulation.settings import SimulationResult, SimulationSettings
 from taskspace_fsmc.stability import StabilityTrace
 
-#: the time series of SimulationResult that timeseries.npz holds, one row per control tick
-SERIES = ("t", "q", "qd", "x", "xdot", "x_d", "xdot_d", "xddot_d", "e", "s", "F", "F_hat",
-          "u", "tau", "tau_null", "disturbance", "windup_offset", "sigma_min", "damping")
 #: per joint, and the task's axes
 JOINT_KEYS = ("position_lower", "position_upper", "position_index", "position_units",
               "effort_limit", "velocity_limit", "joint_names")
 #: what metrics.json must give
 METRICS_KEYS = ("robot", "controller", "gains", "settling_window_s")
-TRACE_KEYS = ("stability_t", "stability_delta_f", "stability_dDx_dt")
 
 
 @dataclass(frozen=True)
@@ -72,14 +69,14 @@ def load_run(folder: str | Path) -> SavedRun:
         raise SavedRunError(f"{metrics_path} lacks {', '.join(missing)}: not simulate's "
                             "metrics.json")
     arrays = _read_npz(series_path)
-    missing = [k for k in (*SERIES, *JOINT_KEYS, "axes") if k not in arrays]
+    missing = [k for k in (*TIMESERIES_SERIES, *JOINT_KEYS, "axes") if k not in arrays]
     if missing:
         raise SavedRunError(f"{series_path} lacks {', '.join(missing)} (written by an older "
                             "taskspace-fsmc, or not by simulate): run simulate again")
     t = np.asarray(arrays["t"], dtype=float)
     if t.ndim != 1 or len(t) < 2 or not np.all(np.diff(t) > 0):
         raise SavedRunError(f"{series_path}: t must hold at least two increasing times")
-    short = [k for k in SERIES if len(arrays[k]) != len(t)]
+    short = [k for k in TIMESERIES_SERIES if len(arrays[k]) != len(t)]
     if short:
         raise SavedRunError(f"{series_path}: {', '.join(short)} must have one row per time "
                             f"of t ({len(t)})")
@@ -93,17 +90,15 @@ def load_run(folder: str | Path) -> SavedRun:
         effort=np.asarray(arrays["effort_limit"], dtype=float),
         velocity=np.asarray(arrays["velocity_limit"], dtype=float),
         position_units=tuple(str(u) for u in arrays["position_units"]))
-    series: dict[str, Any] = {k: np.asarray(arrays[k], dtype=float) for k in SERIES}
+    series: dict[str, Any] = {k: np.asarray(arrays[k], dtype=float) for k in TIMESERIES_SERIES}
     result = SimulationResult(
         **series,
         lambda_condition=np.full(len(t), np.nan),
         controller=str(metrics["controller"]), gains=dict(metrics["gains"]),
         axes=tuple(str(a) for a in arrays["axes"]), settings=settings, joint_limits=limits)
     trace = None
-    if all(k in arrays for k in TRACE_KEYS):
-        trace = StabilityTrace(t=np.asarray(arrays["stability_t"], dtype=float),
-                               delta_f=np.asarray(arrays["stability_delta_f"], dtype=float),
-                               dDx_dt=np.asarray(arrays["stability_dDx_dt"], dtype=float))
+    if all(k in arrays for k in STABILITY_KEYS):
+        trace = StabilityTrace(*(np.asarray(arrays[k], dtype=float) for k in STABILITY_KEYS))
     return SavedRun(result=result, robot=str(metrics["robot"]),
                     settling_window_s=float(metrics["settling_window_s"]),
                     stability_trace=trace, metrics=metrics)

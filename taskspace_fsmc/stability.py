@@ -38,6 +38,12 @@ class StabilityTrace:
     dDx_dt: np.ndarray  # (n_samples, n_axes, n_axes)
 
 
+def has_sliding_gains(gains: dict) -> bool:
+    """Whether a run's gains (``SimulationResult.gains``, a dict) are a sliding-mode law's:
+    lam, K and A, with which its stability trace and margins are defined."""
+    return all(k in gains for k in ("lam", "K", "A"))
+
+
 def stability_trace(
     result: SimulationResult, plant_model: TaskSpaceModel, lam: np.ndarray, stride: int = 1,
     engine: str = "auto",

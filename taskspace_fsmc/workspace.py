@@ -190,11 +190,12 @@ def check_singularities(task: TaskSpaceModel, reference: Reference, q0: np.ndarr
     times = np.append(np.arange(0.0, duration, step), duration)
     follow = follow_path_compiled if _use_kernel(engine) else follow_path_python
     path = follow(task, reference, q0, times, min_singular_value, limits)
-    bad = limits.first_violation(path.q) if limits is not None else None
-    if path.status == PathEnd.JOINT_LIMIT and limits is not None and bad is not None:
-        v, side, limit = bad  # the stop the path passed: the first that q is beyond
-        raise _limit_error(task, limits, v, side, limit, float(times[path.k]), path.q,
-                           path.x)
+    if path.status == PathEnd.JOINT_LIMIT and limits is not None:
+        bad = limits.first_violation(path.q)  # the stop the path passed: the first q is beyond
+        if bad is not None:
+            v, side, limit = bad
+            raise _limit_error(task, limits, v, side, limit, float(times[path.k]), path.q,
+                               path.x)
     if path.status == PathEnd.SINGULAR and min_singular_value is not None:
         raise _singular_error(task, float(times[path.k]), path.q, path.x, path.sigma_min,
                               min_singular_value)

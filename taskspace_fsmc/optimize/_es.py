@@ -42,10 +42,10 @@ PATIENCE = 1
 
 def polish_es(ev: Evaluator, x0: np.ndarray, L: np.ndarray, sigma: float,
               rng: np.random.Generator, on_iteration: Callable[[], bool] | None = None,
-              popsize: int | None = None, max_evals: int | None = None) -> int:
+              popsize: int | None = None) -> int:
     """Run the strategy from ``x0`` with shape ``L`` (``x = x0 + L y``) and step ``sigma``
-    (in ``y``) on what ``ev`` has left (at most ``max_evals`` of it); return the
-    generations made. ``on_iteration()`` runs after each generation; True stops."""
+    (in ``y``) on what ``ev`` has left; return the generations made. ``on_iteration()``
+    runs after each generation; True stops."""
     n = x0.size
     lam = popsize if popsize is not None else 4 + int(3 * math.log(n))
     mu = lam // 2
@@ -66,7 +66,6 @@ def polish_es(ev: Evaluator, x0: np.ndarray, L: np.ndarray, sigma: float,
 
     x0 = np.asarray(x0, dtype=float)
     low, high = ev.low, ev.high
-    stop_at = ev.nfev + (ev.remaining if max_evals is None else min(max_evals, ev.remaining))
     m = np.zeros(n)
     C = np.eye(n)
     B, D = np.eye(n), np.ones(n)  # C = B diag(D^2) B^T
@@ -80,7 +79,7 @@ def polish_es(ev: Evaluator, x0: np.ndarray, L: np.ndarray, sigma: float,
     since = 0
     g = 0
     resolution = 1e-15 * max(1.0, float(np.abs(x0).max())) / float(np.abs(L).max())
-    while stop_at - ev.nfev >= lam:
+    while ev.remaining >= lam:
         Z = rng.standard_normal((lam, n))
         X = x0 + L @ m + sigma * (Z @ LBD.T)
         if not np.all(np.isfinite(X)):  # overflow (a huge box): such coordinates stay put

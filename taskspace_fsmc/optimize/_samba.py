@@ -176,7 +176,7 @@ from taskspace_fsmc.optimize._problem import (
     check_real,
     reflect_into_bounds,
 )
-from taskspace_fsmc.optimize._whitened import Ending, whitened_cycles
+from taskspace_fsmc.optimize._whitened import whitened_cycles
 
 __all__ = [
     "ALPHA_SCHEDULES",
@@ -199,15 +199,10 @@ DEFAULT_WALK_SCALE = {"width": 0.1, "spread": 3.0, "distance": 3.0, "covariance"
 MOD1_SELECTIONS = ("acceptance", "greedy")
 #: refinement phases of a restart round's polish (module docstring, 7.; _polish's refine)
 ROUND_POLISH_REFINE = 3
-#: ``es=True``: the whitened end-game's stops after which a round's polish runs the
-#: evolution strategy of :mod:`._es` ("plateau"; adding "crawl" was measured and dropped,
-#: docs/optimizers.md)
-ES_AFTER: tuple[str, ...] = ("plateau",)
-#: the strategy's population against CMA-ES's default ``4 + 3 ln(dim)``: after a plateau,
-#: and after a crawl (``ES_AFTER``)
+#: ``es=True``, after the whitened end-game's plateau stop (after its crawl stop too was
+#: measured and dropped, docs/optimizers.md): the strategy's first population against
+#: CMA-ES's default ``4 + 3 ln(dim)``, and its step in box units (each restart's too)
 ES_PLATEAU_POP_FACTOR = 2
-ES_CRAWL_POP_FACTOR = 1
-#: after a plateau: the strategy's step in box units (each restart's too)
 ES_PLATEAU_SIGMA = 0.1
 VARIANTS = ("default", "paper")
 #: what ``variant`` sets for the options left at None (see samba's docstring)
@@ -821,32 +816,28 @@ def _round_polish(sw: _Swarm, ev: Evaluator, hist: History, probs: np.ndarray,
     if not stopped and _holds_run_best(sw.ev, ev):
         end = whitened_cycles(sw.ev, sw.ev.best_x.copy(), on_iteration,  # type: ignore[arg-type]
                               maxcor=memory)
-        if es and not stopped and end.reason in ES_AFTER:
-            _round_es(sw, ev, end, on_iteration, lambda: stopped)
+        if es and not stopped and end.reason == "plateau":
+            _round_es(sw, ev, on_iteration, lambda: stopped)
     if not stopped:
         polish_lbfgsb(sw.ev, sw.ev.best_x.copy(), on_iteration,  # type: ignore[arg-type]
                       maxcor=memory, refine=ROUND_POLISH_REFINE, forward=False)
     return stopped, nit
 
 
-def _round_es(sw: _Swarm, ev: Evaluator, end: Ending, on_iteration: Callable[[], bool],
+def _round_es(sw: _Swarm, ev: Evaluator, on_iteration: Callable[[], bool],
               stopped: Callable[[], bool]) -> None:
-    """The evolution strategy of :mod:`._es` where the whitened end-game stopped (module
-    docstring, 7.). After a plateau (nothing to whiten by) it starts in box units with step
+    """The evolution strategy of :mod:`._es` where the whitened end-game stopped on a
+    plateau (nothing to whiten by; module docstring, 7.): in box units with step
     :data:`ES_PLATEAU_SIGMA` and :data:`ES_PLATEAU_POP_FACTOR` times CMA-ES's population,
     and each time it stops on its own it restarts from the best point with twice the
     population (IPOP-style, locally), until the budget ends: the swarm's restarts had not
-    left the plateaus of bbob's step ellipsoid f7. After a crawl it starts with the
-    end-game's last coordinates and step and runs once."""
-    lam0 = 4 + int(3 * math.log(sw.dim))
-    if end.reason == "plateau":
-        L, sigma, lam = np.diag(ev.high - ev.low), ES_PLATEAU_SIGMA, ES_PLATEAU_POP_FACTOR * lam0
-    else:
-        L, sigma, lam = end.L, end.h, ES_CRAWL_POP_FACTOR * lam0
+    left the plateaus of bbob's step ellipsoid f7."""
+    L = np.diag(ev.high - ev.low)
+    lam = ES_PLATEAU_POP_FACTOR * (4 + int(3 * math.log(sw.dim)))
     while True:
-        polish_es(sw.ev, sw.ev.best_x.copy(), L, sigma, sw.rng,  # type: ignore[arg-type]
+        polish_es(sw.ev, sw.ev.best_x.copy(), L, ES_PLATEAU_SIGMA, sw.rng,  # type: ignore[arg-type]
                   on_iteration, popsize=lam)
-        if stopped() or end.reason != "plateau" or sw.ev.remaining < 2 * lam:
+        if stopped() or sw.ev.remaining < 2 * lam:
             return
         lam *= 2
 

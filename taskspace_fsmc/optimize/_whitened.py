@@ -179,21 +179,19 @@ def polish_whitened(ev: Evaluator, x0: np.ndarray,
 
 
 class Ending(NamedTuple):
-    """How :func:`whitened_cycles` ended: its iterations, the last accepted coordinates
-    ``L`` (``x = x + L y``) and step ``h`` in them, and why it stopped: "plateau", "crawl",
-    "failed" (a value of the Hessian stencil was not finite, or the coordinates singular),
-    "patience" (cycles that did not improve) or "budget" (the budget or the callback)."""
+    """How :func:`whitened_cycles` ended: its iterations, and why it stopped: "plateau",
+    "crawl", "failed" (a value of the Hessian stencil was not finite, or the coordinates
+    singular), "patience" (cycles that did not improve) or "budget" (the budget or the
+    callback)."""
 
     iterations: int
-    L: np.ndarray
-    h: float
     reason: str
 
 
 def whitened_cycles(ev: Evaluator, x0: np.ndarray,
                     on_iteration: Callable[[], bool] | None = None,
                     maxcor: int = 10) -> Ending:
-    """:func:`polish_whitened`, with the coordinates it ended in (:class:`Ending`)."""
+    """:func:`polish_whitened`, with how it ended (:class:`Ending`)."""
     dim = x0.size
     iterations = 0
 
@@ -224,7 +222,6 @@ def whitened_cycles(ev: Evaluator, x0: np.ndarray,
             crawls = crawls + 1 if moved < CRAWL * newton_length(L, L_new, g) else 0
             if crawls == CRAWL_PATIENCE:
                 reason = "crawl"
-                L, h = L_new, max(moved, 1e-12)
                 break  # the quadratic model does not hold (a kink): the central phases go on
             if f[0] - reached > MIN_GAIN * max(1.0, abs(f[0])):
                 failures = 0
@@ -237,4 +234,4 @@ def whitened_cycles(ev: Evaluator, x0: np.ndarray,
         reason = "budget"
     except np.linalg.LinAlgError:
         reason = "failed"  # singular coordinates (a box of zero width in some coordinate)
-    return Ending(iterations, L, h, reason)
+    return Ending(iterations, reason)

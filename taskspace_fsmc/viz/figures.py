@@ -559,10 +559,11 @@ def _log_floor(ax, data: np.ndarray, line: float) -> None:
 
 def run_stability_trace(result: SimulationResult, model, stride: int = 10):
     """The stability trace of a run of a sliding-mode law on its true ``model``, or None."""
+    from taskspace_fsmc.stability import has_sliding_gains, stability_trace
+
     gains = result.gains or {}
-    if not all(k in gains for k in ("lam", "K", "A")) or model is None:
+    if not has_sliding_gains(gains) or model is None:
         return None
-    from taskspace_fsmc.stability import stability_trace
 
     return stability_trace(result, model, np.asarray(gains["lam"], dtype=float), stride=stride)
 
