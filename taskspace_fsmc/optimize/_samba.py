@@ -131,6 +131,13 @@ iterations: an iteration costs ``N + 2 n_1`` evaluations (n_1: bats on modificat
      other bbob function stops on a plateau, so their runs are bit for bit those of
      ``es=False``. After the end-game's crawl stop (f6's kinks) it was measured and
      dropped (docs/optimizers.md).
+   - ``es_rounds`` (off by default, measured: docs/optimizers.md): where the rugged
+     test at a round's start fires (two central-difference gradients of steps 1 and 100
+     disagree, :func:`._ipop.is_rugged`), the round's local phase starts with a
+     (mu/mu_w, lambda)-ES (:mod:`._es`) from the swarm's best, step 0.1 of the box,
+     lambda = the round's bats (so it doubles with the rounds, as CMA-ES's IPOP does),
+     then the round polish. On rugged functions the polish crawls through micro-basins;
+     a large population's recombination averages the ruggedness out.
 
 Defaults that differ from :func:`~taskspace_fsmc.optimize.bat` (all chosen on the benchmark,
 all within the literature's ranges): ``pulse_rate`` r0 = 0.1 (Yang 2010: "r_i^0 can be
@@ -165,6 +172,7 @@ from taskspace_fsmc.optimize._bat import (
     run_loop,
 )
 from taskspace_fsmc.optimize._es import polish_es
+from taskspace_fsmc.optimize._ipop import ES_ROUND_DEFAULTS, es_round, is_rugged
 from taskspace_fsmc.optimize._polish import polish_lbfgsb
 from taskspace_fsmc.optimize._problem import (
     Evaluator,
@@ -325,6 +333,7 @@ def samba(
     polish_memory: int | None = None,
     whiten: bool | None = None,
     es: bool | None = None,
+    es_rounds: bool | dict[str, Any] | None = None,
     tol: float | None = None,
     tol_window: int = 20,
 ) -> OptimizeResult:
@@ -394,6 +403,11 @@ def samba(
             plateau (module docstring, 7.). It draws from ``seed``'s generator, so runs
             that reach it differ from ``es=False`` after it. None: the variant's (default
             True, paper False).
+        es_rounds: With ``restarts=True``, a round whose point fails the rugged test runs
+            the large-population evolution strategy of :mod:`._ipop` from the swarm before
+            its polish (module docstring, 7.). True: the measured settings
+            (``_ipop.ES_ROUND_DEFAULTS``); a dict overrides some of them. None or False
+            (default): off, the runs bit for bit those before it.
         tol: Optional relative tolerance for an early stop: the run ends (swarm, polish
             and restarts alike) after an iteration at which the best cost has improved by
             no more than ``tol * max(|f_old|, 1e-300)`` over the last ``tol_window``
@@ -464,11 +478,18 @@ def samba(
     stop = None if tol is None else Tolerance(tol, tol_window, callback)
     callback = callback if stop is None else stop
     warn_small_budget(max_evals, population, dim, polish)
+    if es_rounds is not None and not isinstance(es_rounds, (bool, dict)):
+        raise InvalidParameterError(f"es_rounds must be a bool or a dict, got {es_rounds!r}")
+    if isinstance(es_rounds, dict) and not set(es_rounds) <= set(ES_ROUND_DEFAULTS):
+        unknown = sorted(set(es_rounds) - set(ES_ROUND_DEFAULTS))
+        raise InvalidParameterError(f"es_rounds: unknown keys {unknown}")
+    es_opts = None if es_rounds is None or es_rounds is False else {
+        **ES_ROUND_DEFAULTS, **(es_rounds if isinstance(es_rounds, dict) else {})}
     result = _samba(ev, rng, params, population, x0, max_iter, callback, dim=dim,
                     alpha_schedule=alpha_schedule, prob_floor=prob_floor, walk=walk,
                     velocity=velocity, mod1_selection=mod1_selection, polish=polish,
                     restarts=restarts, polish_memory=polish_memory, max_evals=max_evals,
-                    whiten=whiten, es=es)
+                    whiten=whiten, es=es, es_opts=es_opts)
     return result if stop is None else stop.finish(result)
 
 
@@ -495,13 +516,15 @@ def _samba(ev: Evaluator, rng: np.random.Generator, params: BatParameters, popul
            x0: np.ndarray | None, max_iter: int | None, callback: Callback | None, *,
            dim: int, alpha_schedule: str, prob_floor: float, walk: str, velocity: str,
            mod1_selection: str, polish: float, restarts: bool, polish_memory: int,
-           max_evals: int, whiten: bool = False, es: bool = False) -> OptimizeResult:
+           max_evals: int, whiten: bool = False, es: bool = False,
+           es_opts: dict[str, Any] | None = None) -> OptimizeResult:
     """SAMBA's run once its options are checked (see :func:`samba`)."""
     if restarts:
         return _samba_restarts(ev, rng, params, population, x0, max_iter, callback,
                                alpha_schedule=alpha_schedule, prob_floor=prob_floor, walk=walk,
                                velocity=velocity, greedy=mod1_selection == "greedy",
-                               polish=polish, memory=polish_memory, whiten=whiten, es=es)
+                               polish=polish, memory=polish_memory, whiten=whiten, es=es,
+                               es_opts=es_opts)
     reserve = int(round(polish * max_evals))
     if reserve < 3 * (dim + 1) or max_evals - reserve < population:
         reserve = 0  # too small to pay for a few gradients, or to leave a whole swarm
@@ -709,7 +732,8 @@ def _samba_restarts(ev: Evaluator, rng: np.random.Generator, params: BatParamete
                     population: int, x0: np.ndarray | None, max_iter: int | None,
                     callback: Callback | None, *, alpha_schedule: str, prob_floor: float,
                     walk: str, velocity: str, greedy: bool, polish: float,
-                    memory: int, whiten: bool = False, es: bool = False) -> OptimizeResult:
+                    memory: int, whiten: bool = False, es: bool = False,
+                    es_opts: dict[str, Any] | None = None) -> OptimizeResult:
     """SAMBA with IPOP-style restarts: swarm, polish, then a new swarm of twice the bats.
 
     Each round k: a fresh swarm of ``N_k = 2^k N`` bats (positions uniform in the box,
@@ -771,8 +795,12 @@ def _samba_restarts(ev: Evaluator, rng: np.random.Generator, params: BatParamete
         ev.max_evals = max_evals if max_iter is None else min(max_evals, ev.nfev + reserve)
         if polish > 0 and ev.remaining >= 3 * (dim + 1):
             before = ev.nfev
-            stopped, nit = _round_polish(sw, ev, hist, probs, callback, nit, memory, whiten,
-                                          es)
+            if es_opts is not None:  # the large-population strategy (module _ipop)
+                stopped, nit = _round_es_phase(sw, ev, hist, probs, callback, nit, rounds - 1,
+                                               es_opts, memory, whiten, es)
+            else:
+                stopped, nit = _round_polish(sw, ev, hist, probs, callback, nit, memory,
+                                              whiten, es)
             n_polish += ev.nfev - before
             if stopped:
                 message = "stopped by the callback (it returned True)"
@@ -822,6 +850,31 @@ def _round_polish(sw: _Swarm, ev: Evaluator, hist: History, probs: np.ndarray,
         polish_lbfgsb(sw.ev, sw.ev.best_x.copy(), on_iteration,  # type: ignore[arg-type]
                       maxcor=memory, refine=ROUND_POLISH_REFINE, forward=False)
     return stopped, nit
+
+
+def _round_es_phase(sw: _Swarm, ev: Evaluator, hist: History, probs: np.ndarray,
+                    callback: Callback | None, nit: int, k: int, opts: dict[str, Any],
+                    memory: int, whiten: bool, es: bool) -> tuple[bool, int]:
+    """Round k's local phase with ``es_rounds`` (:func:`._ipop.es_round`): the strategy
+    from the swarm (where the rugged test fires, if ``opts["rugged"] > 0``), then the
+    round polish if ``opts["polish"]`` (or where the test did not fire)."""
+    stopped = False
+
+    def on_iteration() -> bool:
+        nonlocal nit, stopped
+        nit += 1
+        hist.record(sw, probs)
+        if callback is not None and callback(_result(ev, hist, nit, "in progress", True)) is True:
+            stopped = True
+        return stopped
+
+    if opts["rugged"] > 0.0 and not is_rugged(sw.ev, sw.X, sw.cost, opts["rugged"],
+                                              opts["span"]):
+        return _round_polish(sw, ev, hist, probs, callback, nit, memory, whiten, es)
+    es_round(sw.ev, sw.X, sw.cost, sw.n, k, sw.rng, on_iteration, opts)
+    if stopped or not opts["polish"] or ev.remaining < 3 * (ev.low.size + 1):
+        return stopped, nit
+    return _round_polish(sw, ev, hist, probs, callback, nit, memory, whiten, es)
 
 
 def _round_es(sw: _Swarm, ev: Evaluator, on_iteration: Callable[[], bool],

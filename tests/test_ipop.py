@@ -1,0 +1,121 @@
+"""The large-population strategy of a restart round (taskspace_fsmc.optimize._ipop)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from box_evaluator import box_evaluator
+
+from taskspace_fsmc.errors import InvalidParameterError
+from taskspace_fsmc.optimize import samba
+from taskspace_fsmc.optimize._ipop import es_round, gradient_cosine, is_rugged, swarm_shape
+
+DIM = 5
+_R = np.random.default_rng(11)
+ROTATION = np.linalg.qr(_R.standard_normal((DIM, DIM)))[0]
+X_OPT = np.linspace(-2.0, 3.0, DIM)
+
+
+def schaffer(X: np.ndarray) -> np.ndarray:
+    """Schaffer's F7 as in bbob's f17 (Hansen et al. 2009), without T_asy, T_osz, the
+    conditioning and the penalty: ripples of every scale around one global funnel."""
+    z = (np.atleast_2d(X) - X_OPT) @ ROTATION.T
+    s = np.sqrt(z[:, :-1] ** 2 + z[:, 1:] ** 2)
+    return (np.mean(np.sqrt(s) + np.sqrt(s) * np.sin(50.0 * s ** 0.2) ** 2, axis=1)) ** 2
+
+
+#: bbob f16's conditioning: Lambda^(1/100), scales 1 to 0.1
+CONDITIONING = 0.01 ** (0.5 * np.arange(DIM) / (DIM - 1))
+
+
+def weierstrass(X: np.ndarray) -> np.ndarray:
+    """bbob's Weierstrass f16 (Hansen et al. 2009) without T_osz, the second rotation and
+    the penalty: ``10 (mean_i sum_k 2^-k cos(2 pi 3^k (z_i + 1/2)) - f0)^3``, k < 12, rugged
+    at every scale down to 3^-11 of a period; 0 at X_OPT."""
+    z = ((np.atleast_2d(X) - X_OPT) @ ROTATION.T) * CONDITIONING
+    k = np.arange(12)
+    a, b = 0.5 ** k, 3.0 ** k
+    terms = np.cos(2.0 * np.pi * b * (z[..., None] + 0.5)) @ a
+    return 10.0 * (np.mean(terms, axis=1) - float(a @ np.cos(np.pi * b))) ** 3
+
+
+def ellipsoid(X: np.ndarray) -> np.ndarray:
+    z = (np.atleast_2d(X) - X_OPT) @ ROTATION.T
+    return np.sum(10.0 ** (3.0 * np.arange(DIM) / (DIM - 1)) * z * z, axis=1)
+
+
+def test_swarm_shape_is_a_square_root_of_the_covariance_with_a_floor():
+    rng = np.random.default_rng(0)
+    X = rng.standard_normal((40, DIM)) @ np.diag([1.0, 2.0, 0.5, 1.0, 3.0])
+    cost = ellipsoid(X)
+    width = np.full(DIM, 10.0)
+    x0, L = swarm_shape(X, cost, width)
+    np.testing.assert_allclose(L @ L.T, np.cov(X, rowvar=False), rtol=1e-10, atol=1e-12)
+    assert np.array_equal(x0, X[np.argmin(cost)])
+    mean, _ = swarm_shape(X, cost, width, "mean")
+    assert ellipsoid(mean)[0] < np.median(cost)
+    # a collapsed swarm: every eigenvalue floored at (1e-10 width)^2, not zero
+    _, L = swarm_shape(np.zeros((10, DIM)), np.zeros(10), width)
+    np.testing.assert_allclose(np.linalg.eigvalsh(L @ L.T), 1e-18, rtol=1e-6)
+
+
+def test_the_rugged_test_tells_weierstrass_from_a_smooth_ellipsoid():
+    rng = np.random.default_rng(1)
+    points = X_OPT + rng.uniform(-1.0, 1.0, (8, DIM))
+    rugged = [gradient_cosine(box_evaluator(weierstrass, 100, DIM), x)[0] for x in points]
+    smooth = [gradient_cosine(box_evaluator(ellipsoid, 100, DIM), x)[0] for x in points]
+    assert min(smooth) > 0.999
+    assert np.median(rugged) < 0.9
+    # the swarm's-scale guard: a smooth point near the minimum is not called rugged
+    X = X_OPT + 1e-3 * rng.standard_normal((40, DIM))
+    ev = box_evaluator(ellipsoid, 100, DIM)
+    ev.evaluate(X)
+    assert not is_rugged(ev, X, ellipsoid(X), 0.99)
+    flat = box_evaluator(lambda Y: np.ones(len(Y)), 100, DIM)
+    flat.evaluate(X)
+    assert is_rugged(flat, X, np.ones(len(X)), 0.99)  # a plateau: both gradients zero
+    assert gradient_cosine(box_evaluator(ellipsoid, 2 * (2 * DIM + 1) - 1, DIM), X_OPT) is None
+
+
+def test_a_round_strategy_takes_the_rounds_population_and_improves_the_swarm():
+    rng = np.random.default_rng(2)
+    X = rng.uniform(-5.0, 5.0, (40, DIM))
+    calls: list = []
+    ev = box_evaluator(schaffer, 3_000, DIM, calls)
+    cost, _ = ev.evaluate(X)
+    opts = {"start": "best", "shape": "box", "sigma": 0.1, "pop": "swarm"}
+    generations = es_round(ev, X, cost, 40, 0, rng, lambda: False, opts)
+    assert generations == len(calls) - 1 and {c.shape[0] for c in calls[1:]} == {40}
+    assert ev.best_cost < 0.1 * cost.min()
+    # round k with pop=f: f 2^k (4 + 3 ln d) points per generation
+    calls.clear()
+    ev = box_evaluator(schaffer, 3_000, DIM, calls)
+    es_round(ev, X, cost, 40, 2, rng, lambda: len(calls) >= 2, {**opts, "pop": 1})
+    assert {c.shape[0] for c in calls} == {4 * (4 + int(3 * np.log(DIM)))}
+
+
+def test_es_rounds_beat_the_round_polish_on_weierstrass_and_still_solve_an_ellipsoid():
+    bounds = [(-5.0, 5.0)] * DIM
+    base, ipop = [], []
+    for seed in range(4):
+        kw = {"max_evals": 1_000 * DIM, "seed": seed, "vectorized": True}
+        base.append(samba(weierstrass, bounds, **kw).fun)
+        ipop.append(samba(weierstrass, bounds, es_rounds=True, **kw).fun)
+    assert np.median(ipop) < 0.1 * np.median(base)
+    res = samba(ellipsoid, bounds, max_evals=1_000 * DIM, seed=0, vectorized=True,
+                es_rounds=True)
+    assert res.fun < 1e-10
+
+
+def test_es_rounds_off_is_the_code_before_it_and_bad_options_raise():
+    bounds = [(-5.0, 5.0)] * DIM
+    kw = {"max_evals": 2_000, "seed": 3, "vectorized": True}
+    ref = samba(weierstrass, bounds, **kw)
+    for off in (None, False):
+        res = samba(weierstrass, bounds, es_rounds=off, **kw)
+        assert res.fun == ref.fun and np.array_equal(res.x, ref.x)
+    assert samba(weierstrass, bounds, es_rounds={}, **kw).fun != ref.fun  # {}: the defaults
+    with pytest.raises(InvalidParameterError):
+        samba(weierstrass, bounds, es_rounds={"sigma0": 0.1}, **kw)
+    with pytest.raises(InvalidParameterError):
+        samba(weierstrass, bounds, es_rounds="yes", **kw)
