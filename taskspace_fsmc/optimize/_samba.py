@@ -216,9 +216,11 @@ VARIANTS = ("default", "paper")
 #: what ``variant`` sets for the options left at None (see samba's docstring)
 VARIANT_DEFAULTS: dict[str, dict[str, Any]] = {
     "paper": {"walk": "spread", "polish": 0.2, "restarts": False,
-              "polish_memory": lambda dim: 10, "whiten": False, "es": False},
+              "polish_memory": lambda dim: 10, "whiten": False, "es": False,
+              "es_rounds": False},
     "default": {"walk": "covariance", "polish": 0.6, "restarts": True,
-                "polish_memory": lambda dim: max(10, 4 * dim), "whiten": True, "es": True},
+                "polish_memory": lambda dim: max(10, 4 * dim), "whiten": True, "es": True,
+                "es_rounds": False},
 }
 
 
@@ -406,8 +408,9 @@ def samba(
         es_rounds: With ``restarts=True``, a round whose point fails the rugged test runs
             the large-population evolution strategy of :mod:`._ipop` from the swarm before
             its polish (module docstring, 7.). True: the measured settings
-            (``_ipop.ES_ROUND_DEFAULTS``); a dict overrides some of them. None or False
-            (default): off, the runs bit for bit those before it.
+            (``_ipop.ES_ROUND_DEFAULTS``); a dict overrides some of them (``{}``: the
+            measured settings too); False: off, the runs bit for bit those before it.
+            None: the variant's (False in both while measured; docs/optimizers.md).
         tol: Optional relative tolerance for an early stop: the run ends (swarm, polish
             and restarts alike) after an iteration at which the best cost has improved by
             no more than ``tol * max(|f_old|, 1e-300)`` over the last ``tol_window``
@@ -478,12 +481,13 @@ def samba(
     stop = None if tol is None else Tolerance(tol, tol_window, callback)
     callback = callback if stop is None else stop
     warn_small_budget(max_evals, population, dim, polish)
-    if es_rounds is not None and not isinstance(es_rounds, (bool, dict)):
+    es_rounds = chosen["es_rounds"] if es_rounds is None else es_rounds
+    if not isinstance(es_rounds, (bool, dict)):
         raise InvalidParameterError(f"es_rounds must be a bool or a dict, got {es_rounds!r}")
     if isinstance(es_rounds, dict) and not set(es_rounds) <= set(ES_ROUND_DEFAULTS):
         unknown = sorted(set(es_rounds) - set(ES_ROUND_DEFAULTS))
         raise InvalidParameterError(f"es_rounds: unknown keys {unknown}")
-    es_opts = None if es_rounds is None or es_rounds is False else {
+    es_opts = None if es_rounds is False else {
         **ES_ROUND_DEFAULTS, **(es_rounds if isinstance(es_rounds, dict) else {})}
     result = _samba(ev, rng, params, population, x0, max_iter, callback, dim=dim,
                     alpha_schedule=alpha_schedule, prob_floor=prob_floor, walk=walk,
