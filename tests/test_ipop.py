@@ -74,6 +74,7 @@ def test_the_rugged_test_tells_weierstrass_from_a_smooth_ellipsoid():
     flat = box_evaluator(lambda Y: np.ones(len(Y)), 100, DIM)
     flat.evaluate(X)
     assert is_rugged(flat, X, np.ones(len(X)), 0.99)  # a plateau: both gradients zero
+    assert not is_rugged(flat, X, np.ones(len(X)), 0.99, plateau=False)
     assert gradient_cosine(box_evaluator(ellipsoid, 2 * (2 * DIM + 1) - 1, DIM), X_OPT) is None
 
 

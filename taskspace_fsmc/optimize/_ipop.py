@@ -6,7 +6,9 @@ Schaffer f17/f18) a round's finite-difference L-BFGS-B polish crawls through mic
 CMA-ES wins there with IPOP restarts: a large population's weighted recombination averages
 out the small-scale ruggedness and follows the global structure. Here round k's local
 phase is the strategy of :mod:`._es` started from the round's swarm, with a population that
-doubles from round to round as the swarm does.
+doubles from round to round as the swarm does (five times CMA-ES's default population
+``4 + 3 ln d`` times ``2^k`` in round k), where the rugged test at the round's start
+(:func:`is_rugged`) fires; the round polish follows it.
 """
 
 from __future__ import annotations
@@ -29,11 +31,16 @@ ES_ROUND_DEFAULTS: dict[str, Any] = {
     "start": "best",  # "best": the swarm's best bat; "mean": its rank-weighted mean
     "shape": "box",  # "box": the box widths; "cov": the swarm's covariance (swarm_shape)
     "sigma": 0.1,  # the first step in units of the shape (0.05-0.1 of the box did best)
-    "pop": "swarm",  # "swarm": lambda = the round's bats; a number f: f 2^k (4 + 3 ln d)
+    # a number f: lambda = f 2^k (4 + 3 ln d) in round k (40 2^k in 5-D, the round's bats;
+    # 50 2^k in 10-D, 60 2^k in 20-D); "swarm": the round's bats (40 2^k in 5-D to 20-D)
+    "pop": 5,
     "polish": True,  # the L-BFGS-B round polish after the strategy (f19, f23 need it)
     "rugged": 0.99,  # > 0: the strategy only where the rugged test fires (else the polish)
     "span": 100.0,  # the rugged test's second step against the polish's central step
     "budget": 1.0,  # the strategy's share of what the round has left (the polish the rest)
+    # a plateau (both gradients zero) counts as rugged: off, the whitened end-game's
+    # plateau strategy is there for it (bbob f7)
+    "plateau": False,
 }
 
 
@@ -53,7 +60,7 @@ class _Capped:
 
 
 def is_rugged(view: Any, X: np.ndarray, cost: np.ndarray, threshold: float,
-              span: float = 100.0) -> bool:
+              span: float = 100.0, plateau: bool = True) -> bool:
     """The rugged test at a round's start (branch samba-rugged's, commit e525bc3): True
     when :func:`gradient_cosine` at the swarm's best is below ``threshold`` (0 on a
     plateau), unless the small-step gradient is negligible on the swarm's scale
@@ -63,6 +70,8 @@ def is_rugged(view: Any, X: np.ndarray, cost: np.ndarray, threshold: float,
     if probe is None:
         return False
     cosine, g1 = probe
+    if not g1.any() and not plateau:
+        return False
     if g1.any() and float(np.linalg.norm(g1 * X.std(axis=0))) <= float(
             np.median(cost) - cost.min()):
         return False

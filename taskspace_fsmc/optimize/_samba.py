@@ -135,9 +135,10 @@ iterations: an iteration costs ``N + 2 n_1`` evaluations (n_1: bats on modificat
      test at a round's start fires (two central-difference gradients of steps 1 and 100
      disagree, :func:`._ipop.is_rugged`), the round's local phase starts with a
      (mu/mu_w, lambda)-ES (:mod:`._es`) from the swarm's best, step 0.1 of the box,
-     lambda = the round's bats (so it doubles with the rounds, as CMA-ES's IPOP does),
-     then the round polish. On rugged functions the polish crawls through micro-basins;
-     a large population's recombination averages the ruggedness out.
+     lambda = 5 (4 + 3 ln dim) 2^k in round k (it doubles with the rounds, as CMA-ES's
+     IPOP population does), then the round polish. On rugged functions the polish
+     crawls through micro-basins; a large population's recombination averages the
+     ruggedness out (bbob multimodal group 10-D 1.8 -> 0.041, 20-D 5.0 -> 0.47).
 
 Defaults that differ from :func:`~taskspace_fsmc.optimize.bat` (all chosen on the benchmark,
 all within the literature's ranges): ``pulse_rate`` r0 = 0.1 (Yang 2010: "r_i^0 can be
@@ -873,7 +874,7 @@ def _round_es_phase(sw: _Swarm, ev: Evaluator, hist: History, probs: np.ndarray,
         return stopped
 
     if opts["rugged"] > 0.0 and not is_rugged(sw.ev, sw.X, sw.cost, opts["rugged"],
-                                              opts["span"]):
+                                              opts["span"], opts["plateau"]):
         return _round_polish(sw, ev, hist, probs, callback, nit, memory, whiten, es)
     es_round(sw.ev, sw.X, sw.cost, sw.n, k, sw.rng, on_iteration, opts)
     if stopped or not opts["polish"] or ev.remaining < 3 * (ev.low.size + 1):
