@@ -8,7 +8,7 @@ from box_evaluator import box_evaluator
 
 from taskspace_fsmc.errors import InvalidParameterError
 from taskspace_fsmc.optimize import samba
-from taskspace_fsmc.optimize._ipop import es_round, gradient_cosine, is_rugged, swarm_shape
+from taskspace_fsmc.optimize._ipop import ES_ROUND_POP_FACTOR, es_round, gradient_cosine, is_rugged
 
 DIM = 5
 _R = np.random.default_rng(11)
@@ -44,21 +44,6 @@ def ellipsoid(X: np.ndarray) -> np.ndarray:
     return np.sum(10.0 ** (3.0 * np.arange(DIM) / (DIM - 1)) * z * z, axis=1)
 
 
-def test_swarm_shape_is_a_square_root_of_the_covariance_with_a_floor():
-    rng = np.random.default_rng(0)
-    X = rng.standard_normal((40, DIM)) @ np.diag([1.0, 2.0, 0.5, 1.0, 3.0])
-    cost = ellipsoid(X)
-    width = np.full(DIM, 10.0)
-    x0, L = swarm_shape(X, cost, width)
-    np.testing.assert_allclose(L @ L.T, np.cov(X, rowvar=False), rtol=1e-10, atol=1e-12)
-    assert np.array_equal(x0, X[np.argmin(cost)])
-    mean, _ = swarm_shape(X, cost, width, "mean")
-    assert ellipsoid(mean)[0] < np.median(cost)
-    # a collapsed swarm: every eigenvalue floored at (1e-10 width)^2, not zero
-    _, L = swarm_shape(np.zeros((10, DIM)), np.zeros(10), width)
-    np.testing.assert_allclose(np.linalg.eigvalsh(L @ L.T), 1e-18, rtol=1e-6)
-
-
 def test_the_rugged_test_tells_weierstrass_from_a_smooth_ellipsoid():
     rng = np.random.default_rng(1)
     points = X_OPT + rng.uniform(-1.0, 1.0, (8, DIM))
@@ -73,26 +58,27 @@ def test_the_rugged_test_tells_weierstrass_from_a_smooth_ellipsoid():
     assert not is_rugged(ev, X, ellipsoid(X), 0.99)
     flat = box_evaluator(lambda Y: np.ones(len(Y)), 100, DIM)
     flat.evaluate(X)
-    assert is_rugged(flat, X, np.ones(len(X)), 0.99)  # a plateau: both gradients zero
-    assert not is_rugged(flat, X, np.ones(len(X)), 0.99, plateau=False)
+    assert gradient_cosine(flat, X_OPT)[0] == 0.0  # a plateau: both gradients zero
+    assert not is_rugged(flat, X, np.ones(len(X)))  # left to the plateau strategy
     assert gradient_cosine(box_evaluator(ellipsoid, 2 * (2 * DIM + 1) - 1, DIM), X_OPT) is None
 
 
-def test_a_round_strategy_takes_the_rounds_population_and_improves_the_swarm():
+def test_a_round_strategy_takes_round_ks_population_and_improves_the_swarm():
     rng = np.random.default_rng(2)
     X = rng.uniform(-5.0, 5.0, (40, DIM))
     calls: list = []
     ev = box_evaluator(schaffer, 3_000, DIM, calls)
     cost, _ = ev.evaluate(X)
-    opts = {"start": "best", "shape": "box", "sigma": 0.1, "pop": "swarm"}
-    generations = es_round(ev, X, cost, 40, 0, rng, lambda: False, opts)
-    assert generations == len(calls) - 1 and {c.shape[0] for c in calls[1:]} == {40}
+    generations = es_round(ev, X, cost, 0, rng, lambda: False)
+    lam = ES_ROUND_POP_FACTOR * (4 + int(3 * np.log(DIM)))
+    assert generations == len(calls) - 1 and {c.shape[0] for c in calls[1:]} == {lam}
     assert ev.best_cost < 0.1 * cost.min()
-    # round k with pop=f: f 2^k (4 + 3 ln d) points per generation
+    # round k: 2^k times round 0's population; none when the budget cannot pay for one
     calls.clear()
     ev = box_evaluator(schaffer, 3_000, DIM, calls)
-    es_round(ev, X, cost, 40, 2, rng, lambda: len(calls) >= 2, {**opts, "pop": 1})
-    assert {c.shape[0] for c in calls} == {4 * (4 + int(3 * np.log(DIM)))}
+    es_round(ev, X, cost, 2, rng, lambda: len(calls) >= 2)
+    assert {c.shape[0] for c in calls} == {4 * lam}
+    assert es_round(box_evaluator(schaffer, lam - 1, DIM), X, cost, 0, rng, lambda: False) == 0
 
 
 def test_es_rounds_beat_the_round_polish_on_weierstrass_and_still_solve_an_ellipsoid():
@@ -115,8 +101,6 @@ def test_es_rounds_off_is_the_code_before_it_and_bad_options_raise():
     for off in (None, False):
         res = samba(weierstrass, bounds, es_rounds=off, **kw)
         assert res.fun == ref.fun and np.array_equal(res.x, ref.x)
-    assert samba(weierstrass, bounds, es_rounds={}, **kw).fun != ref.fun  # {}: the defaults
-    with pytest.raises(InvalidParameterError):
-        samba(weierstrass, bounds, es_rounds={"sigma0": 0.1}, **kw)
+    assert samba(weierstrass, bounds, es_rounds=True, **kw).fun != ref.fun
     with pytest.raises(InvalidParameterError):
         samba(weierstrass, bounds, es_rounds="yes", **kw)

@@ -173,7 +173,7 @@ from taskspace_fsmc.optimize._bat import (
     run_loop,
 )
 from taskspace_fsmc.optimize._es import polish_es
-from taskspace_fsmc.optimize._ipop import ES_ROUND_DEFAULTS, es_round, is_rugged
+from taskspace_fsmc.optimize._ipop import es_round, is_rugged
 from taskspace_fsmc.optimize._polish import polish_lbfgsb
 from taskspace_fsmc.optimize._problem import (
     Evaluator,
@@ -336,7 +336,7 @@ def samba(
     polish_memory: int | None = None,
     whiten: bool | None = None,
     es: bool | None = None,
-    es_rounds: bool | dict[str, Any] | None = None,
+    es_rounds: bool | None = None,
     tol: float | None = None,
     tol_window: int = 20,
 ) -> OptimizeResult:
@@ -408,10 +408,8 @@ def samba(
             True, paper False).
         es_rounds: With ``restarts=True``, a round whose point fails the rugged test runs
             the large-population evolution strategy of :mod:`._ipop` from the swarm before
-            its polish (module docstring, 7.). True: the measured settings
-            (``_ipop.ES_ROUND_DEFAULTS``); a dict overrides some of them (``{}``: the
-            measured settings too); False: off, the runs bit for bit those before it.
-            None: the variant's (False in both while measured; docs/optimizers.md).
+            its polish (module docstring, 7.); False: off, the runs bit for bit those
+            before it. None: the variant's (False in both while measured; docs/optimizers.md).
         tol: Optional relative tolerance for an early stop: the run ends (swarm, polish
             and restarts alike) after an iteration at which the best cost has improved by
             no more than ``tol * max(|f_old|, 1e-300)`` over the last ``tol_window``
@@ -483,18 +481,13 @@ def samba(
     callback = callback if stop is None else stop
     warn_small_budget(max_evals, population, dim, polish)
     es_rounds = chosen["es_rounds"] if es_rounds is None else es_rounds
-    if not isinstance(es_rounds, (bool, dict)):
-        raise InvalidParameterError(f"es_rounds must be a bool or a dict, got {es_rounds!r}")
-    if isinstance(es_rounds, dict) and not set(es_rounds) <= set(ES_ROUND_DEFAULTS):
-        unknown = sorted(set(es_rounds) - set(ES_ROUND_DEFAULTS))
-        raise InvalidParameterError(f"es_rounds: unknown keys {unknown}")
-    es_opts = None if es_rounds is False else {
-        **ES_ROUND_DEFAULTS, **(es_rounds if isinstance(es_rounds, dict) else {})}
+    if not isinstance(es_rounds, bool):
+        raise InvalidParameterError(f"es_rounds must be True or False, got {es_rounds!r}")
     result = _samba(ev, rng, params, population, x0, max_iter, callback, dim=dim,
                     alpha_schedule=alpha_schedule, prob_floor=prob_floor, walk=walk,
                     velocity=velocity, mod1_selection=mod1_selection, polish=polish,
                     restarts=restarts, polish_memory=polish_memory, max_evals=max_evals,
-                    whiten=whiten, es=es, es_opts=es_opts)
+                    whiten=whiten, es=es, es_rounds=es_rounds)
     return result if stop is None else stop.finish(result)
 
 
@@ -522,14 +515,14 @@ def _samba(ev: Evaluator, rng: np.random.Generator, params: BatParameters, popul
            dim: int, alpha_schedule: str, prob_floor: float, walk: str, velocity: str,
            mod1_selection: str, polish: float, restarts: bool, polish_memory: int,
            max_evals: int, whiten: bool = False, es: bool = False,
-           es_opts: dict[str, Any] | None = None) -> OptimizeResult:
+           es_rounds: bool = False) -> OptimizeResult:
     """SAMBA's run once its options are checked (see :func:`samba`)."""
     if restarts:
         return _samba_restarts(ev, rng, params, population, x0, max_iter, callback,
                                alpha_schedule=alpha_schedule, prob_floor=prob_floor, walk=walk,
                                velocity=velocity, greedy=mod1_selection == "greedy",
                                polish=polish, memory=polish_memory, whiten=whiten, es=es,
-                               es_opts=es_opts)
+                               es_rounds=es_rounds)
     reserve = int(round(polish * max_evals))
     if reserve < 3 * (dim + 1) or max_evals - reserve < population:
         reserve = 0  # too small to pay for a few gradients, or to leave a whole swarm
@@ -738,7 +731,7 @@ def _samba_restarts(ev: Evaluator, rng: np.random.Generator, params: BatParamete
                     callback: Callback | None, *, alpha_schedule: str, prob_floor: float,
                     walk: str, velocity: str, greedy: bool, polish: float,
                     memory: int, whiten: bool = False, es: bool = False,
-                    es_opts: dict[str, Any] | None = None) -> OptimizeResult:
+                    es_rounds: bool = False) -> OptimizeResult:
     """SAMBA with IPOP-style restarts: swarm, polish, then a new swarm of twice the bats.
 
     Each round k: a fresh swarm of ``N_k = 2^k N`` bats (positions uniform in the box,
@@ -800,9 +793,9 @@ def _samba_restarts(ev: Evaluator, rng: np.random.Generator, params: BatParamete
         ev.max_evals = max_evals if max_iter is None else min(max_evals, ev.nfev + reserve)
         if polish > 0 and ev.remaining >= 3 * (dim + 1):
             before = ev.nfev
-            if es_opts is not None:  # the large-population strategy (module _ipop)
+            if es_rounds:  # the large-population strategy (module _ipop)
                 stopped, nit = _round_es_phase(sw, ev, hist, probs, callback, nit, rounds - 1,
-                                               es_opts, memory, whiten, es)
+                                               memory, whiten, es)
             else:
                 stopped, nit = _round_polish(sw, ev, hist, probs, callback, nit, memory,
                                               whiten, es)
@@ -858,11 +851,11 @@ def _round_polish(sw: _Swarm, ev: Evaluator, hist: History, probs: np.ndarray,
 
 
 def _round_es_phase(sw: _Swarm, ev: Evaluator, hist: History, probs: np.ndarray,
-                    callback: Callback | None, nit: int, k: int, opts: dict[str, Any],
-                    memory: int, whiten: bool, es: bool) -> tuple[bool, int]:
-    """Round k's local phase with ``es_rounds`` (:func:`._ipop.es_round`): the strategy
-    from the swarm (where the rugged test fires, if ``opts["rugged"] > 0``), then the
-    round polish if ``opts["polish"]`` (or where the test did not fire)."""
+                    callback: Callback | None, nit: int, k: int, memory: int, whiten: bool,
+                    es: bool) -> tuple[bool, int]:
+    """Round k's local phase with ``es_rounds``: where the rugged test fires
+    (:func:`._ipop.is_rugged`), the large-population strategy from the swarm
+    (:func:`._ipop.es_round`) and then the round polish; elsewhere the polish alone."""
     stopped = False
 
     def on_iteration() -> bool:
@@ -873,11 +866,10 @@ def _round_es_phase(sw: _Swarm, ev: Evaluator, hist: History, probs: np.ndarray,
             stopped = True
         return stopped
 
-    if opts["rugged"] > 0.0 and not is_rugged(sw.ev, sw.X, sw.cost, opts["rugged"],
-                                              opts["span"], opts["plateau"]):
+    if not is_rugged(sw.ev, sw.X, sw.cost):
         return _round_polish(sw, ev, hist, probs, callback, nit, memory, whiten, es)
-    es_round(sw.ev, sw.X, sw.cost, sw.n, k, sw.rng, on_iteration, opts)
-    if stopped or not opts["polish"] or ev.remaining < 3 * (ev.low.size + 1):
+    es_round(sw.ev, sw.X, sw.cost, k, sw.rng, on_iteration)
+    if stopped or ev.remaining < 3 * (ev.low.size + 1):
         return stopped, nit
     return _round_polish(sw, ev, hist, probs, callback, nit, memory, whiten, es)
 
