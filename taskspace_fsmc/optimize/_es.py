@@ -30,7 +30,7 @@ from scipy.linalg.lapack import dsyevd
 
 from taskspace_fsmc.optimize._problem import Evaluator, into_box
 
-__all__ = ["polish_es"]
+__all__ = ["KINK_BATCHES", "KINK_WINDOW", "KinkWatch", "polish_es"]
 
 #: the strategy's best must improve by more than this times max(1, |f|) to count
 MIN_GAIN = 1e-13
@@ -38,6 +38,10 @@ MIN_GAIN = 1e-13
 MAX_STEP = 1e3
 #: generations without improvement that end the strategy, in units of 10 + 30 dim / lambda
 PATIENCE = 1
+#: :class:`KinkWatch`: the forward phase's first iterations it judges, and the batches per
+#: iteration (on average) from which their line searches count as failing at a kink
+KINK_WINDOW = 10
+KINK_BATCHES = 3.0
 
 
 def polish_es(ev: Evaluator, x0: np.ndarray, L: np.ndarray, sigma: float,
@@ -121,3 +125,58 @@ def polish_es(ev: Evaluator, x0: np.ndarray, L: np.ndarray, sigma: float,
         if sigma * float(D[-1]) < resolution:
             break
     return g
+
+
+class KinkWatch:
+    """Whether the forward phase of the L-BFGS-B polish (:mod:`._polish`) is stuck at a
+    kink: its line searches keep backtracking far from a minimum.
+
+    Why: on a smooth function L-BFGS-B's line search takes 1-2 batches per iteration until
+    the iterate nears the minimum. At the kinks of bbob's attractive sector f6 (a quadratic
+    whose curvature jumps 1e4-fold across hyperplanes through the optimum) it takes 3-20,
+    and the phase either crawls on (10-D: 5,000 of a round's 6,000 evaluations for
+    0.3 -> 3e-6, 4-5 batches per iteration) or fails at once (21 batches, no iteration),
+    after which the whitened end-game crawls too. Over the first :data:`KINK_WINDOW`
+    iterations of the forward phase (10-D, one run per instance, bbob f1, f2, f6, f8,
+    f10-f12, f14, f16, f18, f21-f23) f6 took 36-44 batches and the smooth functions 11-26;
+    the rugged Weierstrass f16 and Katsuura f23 also reach 30 now and then. The strategy of
+    :func:`polish_es` ranks instead of differentiating: from the swarm's best it solves f6
+    (10-D, 15 runs, all below 1e-10).
+
+    ``wrap(on_iteration)`` is the forward phase's callback: it calls ``on_iteration`` and
+    ends the phase (True) when its first ``window`` iterations took at least ``batches``
+    batches each on average. :meth:`fired` says whether that happened, or whether the
+    phase ended before ``window`` iterations with that many batches per iteration plus one
+    (21 batches and no iteration at f6's kinks; 3 or fewer when a smooth minimum is met).
+    """
+
+    def __init__(self, ev: Evaluator, window: int = KINK_WINDOW,
+                 batches: float = KINK_BATCHES):
+        self.ev = ev
+        self.window = window
+        self.limit = batches
+        self.start = ev.nfev
+        self.batch = ev.low.size + 1  # one forward-difference gradient
+        self.iterations = 0
+        self.kink = False
+
+    def batches(self) -> float:
+        """Batches (forward-difference gradients) since the watch was made."""
+        return (self.ev.nfev - self.start) / self.batch
+
+    def wrap(self, on_iteration: Callable[[], bool]) -> Callable[[], bool]:
+        """``on_iteration`` for the forward phase, ending it at a kink (see the class)."""
+        def watched() -> bool:
+            if on_iteration():
+                return True
+            self.iterations += 1
+            if self.iterations == self.window and self.batches() >= self.limit * self.window:
+                self.kink = True
+            return self.kink
+
+        return watched
+
+    def fired(self) -> bool:
+        """Whether the phase watched is stuck at a kink (see the class)."""
+        return self.kink or (self.iterations < self.window
+                             and self.batches() >= self.limit * (self.iterations + 1))

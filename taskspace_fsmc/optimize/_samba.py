@@ -164,7 +164,7 @@ from taskspace_fsmc.optimize._bat import (
     pulse_rate,
     run_loop,
 )
-from taskspace_fsmc.optimize._es import polish_es
+from taskspace_fsmc.optimize._es import KinkWatch, polish_es
 from taskspace_fsmc.optimize._polish import polish_lbfgsb
 from taskspace_fsmc.optimize._problem import (
     Evaluator,
@@ -202,8 +202,12 @@ ROUND_POLISH_REFINE = 3
 #: ``es=True``, after the whitened end-game's plateau stop (after its crawl stop too was
 #: measured and dropped, docs/optimizers.md): the strategy's first population against
 #: CMA-ES's default ``4 + 3 ln(dim)``, and its step in box units (each restart's too)
-ES_PLATEAU_POP_FACTOR = 2
+ES_PLATEAU_POP_FACTOR = 3
 ES_PLATEAU_SIGMA = 0.1
+#: ``es=True``, after a forward phase stuck at a kink (:class:`~._es.KinkWatch`): the
+#: strategy's step in box units (0.003, 0.01 and 0.03 alike on bbob f6 10-D from the
+#: swarm's best)
+ES_KINK_SIGMA = 0.01
 VARIANTS = ("default", "paper")
 #: what ``variant`` sets for the options left at None (see samba's docstring)
 VARIANT_DEFAULTS: dict[str, dict[str, Any]] = {
@@ -812,7 +816,11 @@ def _round_polish(sw: _Swarm, ev: Evaluator, hist: History, probs: np.ndarray,
         polish_lbfgsb(sw.ev, x0, on_iteration, maxcor=memory,  # type: ignore[arg-type]
                       refine=ROUND_POLISH_REFINE)
         return stopped, nit
-    polish_lbfgsb(sw.ev, x0, on_iteration, maxcor=memory, central=False)  # type: ignore[arg-type]
+    watch = KinkWatch(sw.ev)  # type: ignore[arg-type]
+    polish_lbfgsb(sw.ev, x0, watch.wrap(on_iteration) if es else on_iteration,  # type: ignore[arg-type]
+                  maxcor=memory, central=False)
+    if es and not stopped and watch.fired() and _holds_run_best(sw.ev, ev):
+        _kink_es(sw, ev, on_iteration)
     if not stopped and _holds_run_best(sw.ev, ev):
         end = whitened_cycles(sw.ev, sw.ev.best_x.copy(), on_iteration,  # type: ignore[arg-type]
                               maxcor=memory)
@@ -840,6 +848,17 @@ def _round_es(sw: _Swarm, ev: Evaluator, on_iteration: Callable[[], bool],
         if stopped() or sw.ev.remaining < 2 * lam:
             return
         lam *= 2
+
+
+def _kink_es(sw: _Swarm, ev: Evaluator, on_iteration: Callable[[], bool]) -> None:
+    """The evolution strategy of :mod:`._es` where the forward phase stuck at a kink
+    (:class:`~._es.KinkWatch`): from the best point, in box units with step
+    :data:`ES_KINK_SIGMA` and CMA-ES's population, until it stops on its own; the whitened
+    end-game and the central phases go on from its best point (bbob's attractive sector
+    f6, 15 runs, medians: 5-D 3.1e-8 -> 3.6e-13, 10-D 2.9e-6 -> 8.4e-13; 20-D, 3 runs,
+    0.027 -> 4.3e-10)."""
+    polish_es(sw.ev, sw.ev.best_x.copy(), np.diag(ev.high - ev.low), ES_KINK_SIGMA,  # type: ignore[arg-type]
+              sw.rng, on_iteration)
 
 
 def _holds_run_best(view: Evaluator | _OwnBest, ev: Evaluator) -> bool:
