@@ -8,7 +8,8 @@ from box_evaluator import box_evaluator
 
 from taskspace_fsmc.errors import InvalidParameterError
 from taskspace_fsmc.optimize import samba
-from taskspace_fsmc.optimize._es import polish_es
+from taskspace_fsmc.optimize._es import KINK_WINDOW, KinkWatch, polish_es
+from taskspace_fsmc.optimize._polish import polish_lbfgsb
 from taskspace_fsmc.optimize._problem import Evaluator
 from taskspace_fsmc.optimize._whitened import whitened_cycles
 
@@ -28,6 +29,19 @@ def step_ellipsoid(X: np.ndarray) -> np.ndarray:
     z = zt @ ROTATION_2.T
     weights = 10.0 ** (2.0 * np.arange(DIM) / (DIM - 1))
     return 0.1 * np.maximum(np.abs(zh[:, 0]) / 1e4, np.sum(weights * z * z, axis=1))
+
+
+SECTOR_SCALE = 10.0 ** (0.5 * np.arange(DIM) / (DIM - 1))
+
+
+def attractive_sector(X: np.ndarray) -> np.ndarray:
+    """bbob's attractive sector f6 (Hansen et al. 2009) without its oscillation T_osz and
+    offset: a rotated quadratic whose slope is 100 times steeper on the side of each
+    (rotated) axis where the optimum lies, so the curvature jumps 1e4-fold across
+    hyperplanes through the optimum."""
+    z = ((np.atleast_2d(X) - X_OPT) @ ROTATION.T * SECTOR_SCALE) @ ROTATION_2.T
+    s = np.where(z * X_OPT > 0.0, 100.0, 1.0)
+    return np.sum((s * z) ** 2, axis=1) ** 0.9
 
 
 def evaluator(fun, budget: int, calls: list | None = None) -> Evaluator:
@@ -131,3 +145,65 @@ def test_degenerate_boxes_keep_every_point_finite_and_inside():
     smooth, calls, low, high = _unit_squared(box)
     r = samba(smooth, box, max_evals=265, seed=0, population=4, walk="spread")
     assert r.nfev == len(calls) == 265
+
+
+@pytest.mark.parametrize("start", range(4))
+def test_the_kink_watch_tells_an_attractive_sector_from_an_ill_conditioned_ellipsoid(start):
+    weights = 10.0 ** (4.0 * np.arange(DIM) / (DIM - 1))
+
+    def ellipsoid(X):
+        z = (np.atleast_2d(X) - X_OPT) @ ROTATION.T
+        return np.sum(weights * z * z, axis=1)
+
+    x0 = X_OPT + 0.05 * np.random.default_rng(start).standard_normal(DIM)
+    ev = evaluator(attractive_sector, 6_000)
+    watch = KinkWatch(ev)
+    iterations = polish_lbfgsb(ev, x0, watch.wrap(lambda: False), maxcor=40, central=False)
+    # the forward phase ends after the window (each line search took 3-4 batches), far from 0
+    assert watch.fired() and iterations == KINK_WINDOW and ev.best_cost > 1e-3
+    assert ev.nfev == watch.batches() * (DIM + 1) >= 3 * KINK_WINDOW * (DIM + 1)
+    ev = evaluator(ellipsoid, 6_000)
+    watch = KinkWatch(ev)
+    iterations = polish_lbfgsb(ev, x0, watch.wrap(lambda: False), maxcor=40, central=False)
+    # the smooth one converges (its last line searches backtrack too, after the window)
+    assert not watch.fired() and iterations > KINK_WINDOW and ev.best_cost < 1e-8
+
+
+def test_the_kink_watch_counts_a_phase_that_failed_before_its_window():
+    ev = evaluator(attractive_sector, 1_000)
+    watch = KinkWatch(ev)
+    ev.evaluate(np.zeros((2 * (DIM + 1), DIM)))  # two gradients and no iteration: smooth
+    assert not watch.fired()
+    ev.evaluate(np.zeros((DIM + 1, DIM)))  # three: its line search failed
+    assert watch.fired()
+    stop_now = KinkWatch(ev).wrap(lambda: True)
+    assert stop_now() is True  # the callback's own stop goes through
+
+
+@pytest.mark.parametrize("seed", [0, 2, 3])
+def test_samba_default_solves_a_rotated_attractive_sector_with_the_strategy(seed):
+    box = [(-5.0, 5.0)] * DIM
+    with_es = samba(attractive_sector, box, max_evals=10_000, seed=seed, vectorized=True)
+    without = samba(attractive_sector, box, max_evals=10_000, seed=seed, vectorized=True,
+                    es=False)
+    assert with_es.fun < 1e-10
+    assert without.fun > 1e-6  # L-BFGS-B and the whitened cycles crawl at the kinks
+    assert with_es.nfev == without.nfev == 10_000
+
+
+def test_the_kink_strategy_restarts_once_with_twice_the_population_unless_stopped():
+    from types import SimpleNamespace
+
+    from taskspace_fsmc.optimize._samba import _kink_es
+
+    lam = 4 + int(3 * np.log(DIM))
+    for stop, sizes in ((False, [lam, 2 * lam]), (True, [lam])):
+        calls: list = []
+        ev = evaluator(attractive_sector, 20_000, calls)
+        ev.evaluate((X_OPT + 0.1)[None, :])  # the best point it starts from
+        sw = SimpleNamespace(ev=ev, dim=DIM, rng=np.random.default_rng(0))
+        _kink_es(sw, ev, lambda: False, lambda stop=stop: stop)  # type: ignore[arg-type]
+        seen = [c.shape[0] for c in calls[1:]]
+        assert [n for i, n in enumerate(seen) if i == 0 or n != seen[i - 1]] == sizes
+        assert ev.best_cost < 1e-10  # the first run alone solves it from 0.1 off
+        assert ev.nfev < 20_000  # each run stopped on its own

@@ -208,6 +208,10 @@ ES_PLATEAU_SIGMA = 0.1
 #: strategy's step in box units (0.003, 0.01 and 0.03 alike on bbob f6 10-D from the
 #: swarm's best)
 ES_KINK_SIGMA = 0.01
+#: restarts of that strategy (each from the best point, with twice the population): one
+#: (bbob 10-D Katsuura f23, 15 runs, median 0.52 -> 0.40; 0.46 -> 0.28 and 0.53 -> 0.44
+#: on seeds 5-9 and 10-14); 2, 3 and 5: 0.52, 0.68 and 1.4
+ES_KINK_RESTARTS = 1
 VARIANTS = ("default", "paper")
 #: what ``variant`` sets for the options left at None (see samba's docstring)
 VARIANT_DEFAULTS: dict[str, dict[str, Any]] = {
@@ -820,7 +824,7 @@ def _round_polish(sw: _Swarm, ev: Evaluator, hist: History, probs: np.ndarray,
     polish_lbfgsb(sw.ev, x0, watch.wrap(on_iteration) if es else on_iteration,  # type: ignore[arg-type]
                   maxcor=memory, central=False)
     if es and not stopped and watch.fired() and _holds_run_best(sw.ev, ev):
-        _kink_es(sw, ev, on_iteration)
+        _kink_es(sw, ev, on_iteration, lambda: stopped)
     if not stopped and _holds_run_best(sw.ev, ev):
         end = whitened_cycles(sw.ev, sw.ev.best_x.copy(), on_iteration,  # type: ignore[arg-type]
                               maxcor=memory)
@@ -850,15 +854,23 @@ def _round_es(sw: _Swarm, ev: Evaluator, on_iteration: Callable[[], bool],
         lam *= 2
 
 
-def _kink_es(sw: _Swarm, ev: Evaluator, on_iteration: Callable[[], bool]) -> None:
+def _kink_es(sw: _Swarm, ev: Evaluator, on_iteration: Callable[[], bool],
+             stopped: Callable[[], bool]) -> None:
     """The evolution strategy of :mod:`._es` where the forward phase stuck at a kink
     (:class:`~._es.KinkWatch`): from the best point, in box units with step
-    :data:`ES_KINK_SIGMA` and CMA-ES's population, until it stops on its own; the whitened
-    end-game and the central phases go on from its best point (bbob's attractive sector
-    f6, 15 runs, medians: 5-D 3.1e-8 -> 3.6e-13, 10-D 2.9e-6 -> 8.4e-13; 20-D, 3 runs,
-    0.027 -> 4.3e-10)."""
-    polish_es(sw.ev, sw.ev.best_x.copy(), np.diag(ev.high - ev.low), ES_KINK_SIGMA,  # type: ignore[arg-type]
-              sw.rng, on_iteration)
+    :data:`ES_KINK_SIGMA` and CMA-ES's population, until it stops on its own, then
+    :data:`ES_KINK_RESTARTS` more times from the best point with twice the population; the
+    whitened end-game and the central phases go on from its best point (bbob's attractive
+    sector f6, 15 runs, medians: 5-D 3.1e-8 -> 4.6e-13, 10-D 2.9e-6 -> 1.1e-12; 20-D, 3
+    runs, 0.027 -> 4.3e-10; the restart is for Katsuura f23 and Weierstrass f16, where the
+    watch fires too: docs/optimizers.md)."""
+    lam = 4 + int(3 * math.log(sw.dim))
+    for _ in range(ES_KINK_RESTARTS + 1):
+        polish_es(sw.ev, sw.ev.best_x.copy(), np.diag(ev.high - ev.low), ES_KINK_SIGMA,  # type: ignore[arg-type]
+                  sw.rng, on_iteration, popsize=lam)
+        lam *= 2
+        if stopped() or sw.ev.remaining < 2 * lam:
+            return
 
 
 def _holds_run_best(view: Evaluator | _OwnBest, ev: Evaluator) -> bool:
