@@ -137,9 +137,9 @@ class KinkWatch:
     and the phase either crawls on (10-D: 5,000 of a round's 6,000 evaluations for
     0.3 -> 3e-6, 4-5 batches per iteration) or fails at once (21 batches, no iteration),
     after which the whitened end-game crawls too. Over the first :data:`KINK_WINDOW`
-    iterations of the forward phase (10-D, one run per instance, bbob f1, f2, f6, f8,
-    f10-f12, f14, f16, f18, f21-f23) f6 took 36-44 batches and the smooth functions 11-26;
-    the rugged Weierstrass f16 and Katsuura f23 also reach 30 now and then. The strategy of
+    iterations of the forward phase (10-D, one run per instance) f6 took 54 batches and
+    the smooth bbob functions 12-25 (the sharp ridge f13 20-23); the rugged Weierstrass
+    f16 (21-45), Schaffer f18 (19-35) and Katsuura f23 (40-97) reach 30 too. The strategy of
     :func:`polish_es` ranks instead of differentiating: from the swarm's best it solves f6
     (10-D, 15 runs, all below 1e-10).
 

@@ -128,9 +128,17 @@ iterations: an iteration costs ``N + 2 n_1`` evaluations (n_1: bats on modificat
      with twice the population each time it stops on its own (:func:`_round_es`). The
      swarm's restarts had not left the plateaus of bbob's step ellipsoid f7 (15 runs,
      medians: 5-D 0.027 -> 4.3e-13, 10-D 1.78 -> 2.3e-7; 20-D, 3 runs, 11.6 -> 2.1); no
-     other bbob function stops on a plateau, so their runs are bit for bit those of
-     ``es=False``. After the end-game's crawl stop (f6's kinks) it was measured and
-     dropped (docs/optimizers.md).
+     other bbob function stops on a plateau. After the end-game's crawl stop (f6's kinks)
+     it was measured and dropped (docs/optimizers.md). Its first population is 3 times
+     CMA-ES's (2 before: 10-D f7 7 -> 8 of 15 runs at 1e-8, median 2.3e-7 -> 4.7e-9, 35
+     against 23 of 60 runs on seeds 0-19).
+     The strategy also runs where the forward phase of a round's polish is stuck at a
+     kink (:class:`~._es.KinkWatch`: its first 10 L-BFGS-B iterations took 3 or more
+     batches each on average, or it failed before them; :func:`_kink_es`), before the
+     whitened end-game: bbob's attractive sector f6 (15 runs, medians: 5-D 3.1e-8 ->
+     4.6e-13, 10-D 2.9e-6 -> 1.1e-12; 20-D 0.027 -> 4.3e-10); the watch fires on
+     Weierstrass f16 and Katsuura f23 now and then too (both better), on no smooth bbob
+     function.
 
 Defaults that differ from :func:`~taskspace_fsmc.optimize.bat` (all chosen on the benchmark,
 all within the literature's ranges): ``pulse_rate`` r0 = 0.1 (Yang 2010: "r_i^0 can be
