@@ -128,9 +128,17 @@ iterations: an iteration costs ``N + 2 n_1`` evaluations (n_1: bats on modificat
      with twice the population each time it stops on its own (:func:`_round_es`). The
      swarm's restarts had not left the plateaus of bbob's step ellipsoid f7 (15 runs,
      medians: 5-D 0.027 -> 4.3e-13, 10-D 1.78 -> 2.3e-7; 20-D, 3 runs, 11.6 -> 2.1); no
-     other bbob function stops on a plateau, so their runs are bit for bit those of
-     ``es=False``. After the end-game's crawl stop (f6's kinks) it was measured and
-     dropped (docs/optimizers.md).
+     other bbob function stops on a plateau. After the end-game's crawl stop (f6's kinks)
+     it was measured and dropped (docs/optimizers.md). Its first population is 3 times
+     CMA-ES's (2 before: 10-D f7 7 -> 8 of 15 runs at 1e-8, median 2.3e-7 -> 4.7e-9, 35
+     against 23 of 60 runs on seeds 0-19).
+     The strategy also runs where the forward phase of a round's polish is stuck at a
+     kink (:class:`~._es.KinkWatch`: its first 10 L-BFGS-B iterations took 3 or more
+     batches each on average, or it failed before them; :func:`_kink_es`), before the
+     whitened end-game: bbob's attractive sector f6 (15 runs, medians: 5-D 3.1e-8 ->
+     4.6e-13, 10-D 2.9e-6 -> 1.1e-12; 20-D 0.027 -> 4.3e-10); the watch fires on
+     Weierstrass f16 and Katsuura f23 now and then too (both better), on no smooth bbob
+     function.
    - ``es_rounds`` (off by default, measured: docs/optimizers.md): where the rugged
      test at a round's start fires (two central-difference gradients of steps 1 and 100
      disagree, :func:`._ipop.is_rugged`), the round's local phase starts with a
@@ -172,7 +180,7 @@ from taskspace_fsmc.optimize._bat import (
     pulse_rate,
     run_loop,
 )
-from taskspace_fsmc.optimize._es import polish_es
+from taskspace_fsmc.optimize._es import KinkWatch, polish_es
 from taskspace_fsmc.optimize._ipop import es_round, is_rugged
 from taskspace_fsmc.optimize._polish import polish_lbfgsb
 from taskspace_fsmc.optimize._problem import (
@@ -211,8 +219,16 @@ ROUND_POLISH_REFINE = 3
 #: ``es=True``, after the whitened end-game's plateau stop (after its crawl stop too was
 #: measured and dropped, docs/optimizers.md): the strategy's first population against
 #: CMA-ES's default ``4 + 3 ln(dim)``, and its step in box units (each restart's too)
-ES_PLATEAU_POP_FACTOR = 2
+ES_PLATEAU_POP_FACTOR = 3
 ES_PLATEAU_SIGMA = 0.1
+#: ``es=True``, after a forward phase stuck at a kink (:class:`~._es.KinkWatch`): the
+#: strategy's step in box units (0.003, 0.01 and 0.03 alike on bbob f6 10-D from the
+#: swarm's best)
+ES_KINK_SIGMA = 0.01
+#: restarts of that strategy (each from the best point, with twice the population): one
+#: (bbob 10-D Katsuura f23, 15 runs, median 0.52 -> 0.40; 0.46 -> 0.28 and 0.53 -> 0.44
+#: on seeds 5-9 and 10-14); 2, 3 and 5: 0.52, 0.68 and 1.4
+ES_KINK_RESTARTS = 1
 VARIANTS = ("default", "paper")
 #: what ``variant`` sets for the options left at None (see samba's docstring)
 VARIANT_DEFAULTS: dict[str, dict[str, Any]] = {
@@ -838,7 +854,11 @@ def _round_polish(sw: _Swarm, ev: Evaluator, hist: History, probs: np.ndarray,
         polish_lbfgsb(sw.ev, x0, on_iteration, maxcor=memory,  # type: ignore[arg-type]
                       refine=ROUND_POLISH_REFINE)
         return stopped, nit
-    polish_lbfgsb(sw.ev, x0, on_iteration, maxcor=memory, central=False)  # type: ignore[arg-type]
+    watch = KinkWatch(sw.ev)  # type: ignore[arg-type]
+    polish_lbfgsb(sw.ev, x0, watch.wrap(on_iteration) if es else on_iteration,  # type: ignore[arg-type]
+                  maxcor=memory, central=False)
+    if es and not stopped and watch.fired() and _holds_run_best(sw.ev, ev):
+        _kink_es(sw, ev, on_iteration, lambda: stopped)
     if not stopped and _holds_run_best(sw.ev, ev):
         end = whitened_cycles(sw.ev, sw.ev.best_x.copy(), on_iteration,  # type: ignore[arg-type]
                               maxcor=memory)
@@ -890,6 +910,25 @@ def _round_es(sw: _Swarm, ev: Evaluator, on_iteration: Callable[[], bool],
         if stopped() or sw.ev.remaining < 2 * lam:
             return
         lam *= 2
+
+
+def _kink_es(sw: _Swarm, ev: Evaluator, on_iteration: Callable[[], bool],
+             stopped: Callable[[], bool]) -> None:
+    """The evolution strategy of :mod:`._es` where the forward phase stuck at a kink
+    (:class:`~._es.KinkWatch`): from the best point, in box units with step
+    :data:`ES_KINK_SIGMA` and CMA-ES's population, until it stops on its own, then
+    :data:`ES_KINK_RESTARTS` more times from the best point with twice the population; the
+    whitened end-game and the central phases go on from its best point (bbob's attractive
+    sector f6, 15 runs, medians: 5-D 3.1e-8 -> 4.6e-13, 10-D 2.9e-6 -> 1.1e-12; 20-D, 3
+    runs, 0.027 -> 4.3e-10; the restart is for Katsuura f23 and Weierstrass f16, where the
+    watch fires too: docs/optimizers.md)."""
+    lam = 4 + int(3 * math.log(sw.dim))
+    for _ in range(ES_KINK_RESTARTS + 1):
+        polish_es(sw.ev, sw.ev.best_x.copy(), np.diag(ev.high - ev.low), ES_KINK_SIGMA,  # type: ignore[arg-type]
+                  sw.rng, on_iteration, popsize=lam)
+        lam *= 2
+        if stopped() or sw.ev.remaining < 2 * lam:
+            return
 
 
 def _holds_run_best(view: Evaluator | _OwnBest, ev: Evaluator) -> bool:
