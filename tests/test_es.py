@@ -183,12 +183,14 @@ def test_the_kink_watch_counts_a_phase_that_failed_before_its_window():
 @pytest.mark.parametrize("seed", [0, 2, 3])
 def test_samba_default_solves_a_rotated_attractive_sector_with_the_strategy(seed):
     box = [(-5.0, 5.0)] * DIM
-    with_es = samba(attractive_sector, box, max_evals=10_000, seed=seed, vectorized=True)
-    without = samba(attractive_sector, box, max_evals=10_000, seed=seed, vectorized=True,
-                    es=False)
+    kw = {"max_evals": 10_000, "seed": seed, "vectorized": True}
+    # the kink watch alone (es_rounds off: its rugged test may fire at the kinks too)
+    with_es = samba(attractive_sector, box, es_rounds=False, **kw)
+    without = samba(attractive_sector, box, es=False, es_rounds=False, **kw)
     assert with_es.fun < 1e-10
     assert without.fun > 1e-6  # L-BFGS-B and the whitened cycles crawl at the kinks
     assert with_es.nfev == without.nfev == 10_000
+    assert samba(attractive_sector, box, **kw).fun < 1e-10  # the default variant as it is
 
 
 def test_the_kink_strategy_restarts_once_with_twice_the_population_unless_stopped():

@@ -86,7 +86,7 @@ def test_es_rounds_beat_the_round_polish_on_weierstrass_and_still_solve_an_ellip
     base, ipop = [], []
     for seed in range(4):
         kw = {"max_evals": 1_000 * DIM, "seed": seed, "vectorized": True}
-        base.append(samba(weierstrass, bounds, **kw).fun)
+        base.append(samba(weierstrass, bounds, es_rounds=False, **kw).fun)
         ipop.append(samba(weierstrass, bounds, es_rounds=True, **kw).fun)
     assert np.median(ipop) < 0.1 * np.median(base)
     res = samba(ellipsoid, bounds, max_evals=1_000 * DIM, seed=0, vectorized=True,
@@ -94,13 +94,17 @@ def test_es_rounds_beat_the_round_polish_on_weierstrass_and_still_solve_an_ellip
     assert res.fun < 1e-10
 
 
-def test_es_rounds_off_is_the_code_before_it_and_bad_options_raise():
+def test_es_rounds_is_the_default_variants_and_never_the_papers_and_bad_options_raise():
     bounds = [(-5.0, 5.0)] * DIM
     kw = {"max_evals": 2_000, "seed": 3, "vectorized": True}
-    ref = samba(weierstrass, bounds, **kw)
-    for off in (None, False):
-        res = samba(weierstrass, bounds, es_rounds=off, **kw)
-        assert res.fun == ref.fun and np.array_equal(res.x, ref.x)
-    assert samba(weierstrass, bounds, es_rounds=True, **kw).fun != ref.fun
-    with pytest.raises(InvalidParameterError):
+    on = samba(weierstrass, bounds, es_rounds=True, **kw)
+    off = samba(weierstrass, bounds, es_rounds=False, **kw)
+    default = samba(weierstrass, bounds, **kw)
+    assert default.fun == on.fun and np.array_equal(default.x, on.x)
+    assert off.fun != on.fun  # the strategy ran: the rugged test fires on Weierstrass
+    # the paper variant never runs it: es_rounds=False changes nothing there
+    paper = samba(weierstrass, bounds, variant="paper", **kw)
+    paper_off = samba(weierstrass, bounds, variant="paper", es_rounds=False, **kw)
+    assert paper.fun == paper_off.fun and np.array_equal(paper.x, paper_off.x)
+    with pytest.raises(InvalidParameterError, match="es_rounds must be True or False"):
         samba(weierstrass, bounds, es_rounds="yes", **kw)

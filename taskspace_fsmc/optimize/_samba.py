@@ -139,7 +139,7 @@ iterations: an iteration costs ``N + 2 n_1`` evaluations (n_1: bats on modificat
      4.6e-13, 10-D 2.9e-6 -> 1.1e-12; 20-D 0.027 -> 4.3e-10); the watch fires on
      Weierstrass f16 and Katsuura f23 now and then too (both better), on no smooth bbob
      function.
-   - ``es_rounds`` (off by default, measured: docs/optimizers.md): where the rugged
+   - ``es_rounds`` (on in the default variant, measured: docs/optimizers.md): where the rugged
      test at a round's start fires (two central-difference gradients of steps 1 and 100
      disagree, :func:`._ipop.is_rugged`), the round's local phase starts with a
      (mu/mu_w, lambda)-ES (:mod:`._es`) from the swarm's best, step 0.1 of the box,
@@ -237,7 +237,7 @@ VARIANT_DEFAULTS: dict[str, dict[str, Any]] = {
               "es_rounds": False},
     "default": {"walk": "covariance", "polish": 0.6, "restarts": True,
                 "polish_memory": lambda dim: max(10, 4 * dim), "whiten": True, "es": True,
-                "es_rounds": False},
+                "es_rounds": True},
 }
 
 
@@ -425,7 +425,7 @@ def samba(
         es_rounds: With ``restarts=True``, a round whose point fails the rugged test runs
             the large-population evolution strategy of :mod:`._ipop` from the swarm before
             its polish (module docstring, 7.); False: off, the runs bit for bit those
-            before it. None: the variant's (False in both while measured; docs/optimizers.md).
+            before it. None: the variant's (default True, paper False).
         tol: Optional relative tolerance for an early stop: the run ends (swarm, polish
             and restarts alike) after an iteration at which the best cost has improved by
             no more than ``tol * max(|f_old|, 1e-300)`` over the last ``tol_window``
