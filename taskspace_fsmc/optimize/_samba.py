@@ -809,12 +809,12 @@ def _samba_restarts(ev: Evaluator, rng: np.random.Generator, params: BatParamete
         ev.max_evals = max_evals if max_iter is None else min(max_evals, ev.nfev + reserve)
         if polish > 0 and ev.remaining >= 3 * (dim + 1):
             before = ev.nfev
+            progress = _RoundProgress(sw, ev, hist, probs, callback, nit)
             if es_rounds:  # the large-population strategy (module _ipop)
-                stopped, nit = _round_es_phase(sw, ev, hist, probs, callback, nit, rounds - 1,
-                                               memory, whiten, es)
+                _round_es_phase(sw, ev, progress, rounds - 1, memory, whiten, es)
             else:
-                stopped, nit = _round_polish(sw, ev, hist, probs, callback, nit, memory,
-                                              whiten, es)
+                _round_polish(sw, ev, progress, memory, whiten, es)
+            stopped, nit = progress.stopped, progress.nit
             n_polish += ev.nfev - before
             if stopped:
                 message = "stopped by the callback (it returned True)"
@@ -831,67 +831,66 @@ def _samba_restarts(ev: Evaluator, rng: np.random.Generator, params: BatParamete
                    polish_nfev=n_polish)
 
 
-def _round_polish(sw: _Swarm, ev: Evaluator, hist: History, probs: np.ndarray,
-                  callback: Callback | None, nit: int, memory: int,
-                  whiten: bool = False, es: bool = False) -> tuple[bool, int]:
-    """Polish a round's best point (the swarm's own); (stopped by the callback, nit).
+class _RoundProgress:
+    """A round's local phase as the run sees it: each of its iterations counts in ``nit``,
+    gets a history entry and asks the callback whether to stop (``stopped``); the instance
+    is the ``on_iteration`` of the polish and the strategies."""
+
+    def __init__(self, sw: _Swarm, ev: Evaluator, hist: History, probs: np.ndarray,
+                 callback: Callback | None, nit: int):
+        self.sw, self.ev, self.hist, self.probs, self.callback = sw, ev, hist, probs, callback
+        self.nit = nit
+        self.stopped = False
+
+    def __call__(self) -> bool:
+        self.nit += 1
+        self.hist.record(self.sw, self.probs)
+        if self.callback is not None and self.callback(
+                _result(self.ev, self.hist, self.nit, "in progress", True)) is True:
+            self.stopped = True
+        return self.stopped
+
+
+def _round_polish(sw: _Swarm, ev: Evaluator, progress: _RoundProgress, memory: int,
+                  whiten: bool = False, es: bool = False) -> None:
+    """Polish a round's best point (the swarm's own).
 
     ``whiten``: the forward phase, then, if the point is the run's best, the whitened
     end-game (:mod:`._whitened`; a round that ended in a worse basin does not pay for its
     Hessians), then the central and refinement phases from the best point."""
-    stopped = False
-
-    def on_iteration() -> bool:
-        nonlocal nit, stopped
-        nit += 1
-        hist.record(sw, probs)
-        if callback is not None and callback(_result(ev, hist, nit, "in progress", True)) is True:
-            stopped = True
-        return stopped
+    def stopped() -> bool:
+        return progress.stopped
 
     x0 = sw.ev.best_x.copy()
     if not whiten:
-        polish_lbfgsb(sw.ev, x0, on_iteration, maxcor=memory,  # type: ignore[arg-type]
+        polish_lbfgsb(sw.ev, x0, progress, maxcor=memory,  # type: ignore[arg-type]
                       refine=ROUND_POLISH_REFINE)
-        return stopped, nit
+        return
     watch = KinkWatch(sw.ev)  # type: ignore[arg-type]
-    polish_lbfgsb(sw.ev, x0, watch.wrap(on_iteration) if es else on_iteration,  # type: ignore[arg-type]
+    polish_lbfgsb(sw.ev, x0, watch.wrap(progress) if es else progress,  # type: ignore[arg-type]
                   maxcor=memory, central=False)
-    if es and not stopped and watch.fired() and _holds_run_best(sw.ev, ev):
-        _kink_es(sw, ev, on_iteration, lambda: stopped)
-    if not stopped and _holds_run_best(sw.ev, ev):
-        end = whitened_cycles(sw.ev, sw.ev.best_x.copy(), on_iteration,  # type: ignore[arg-type]
+    if es and not stopped() and watch.fired() and _holds_run_best(sw.ev, ev):
+        _kink_es(sw, ev, progress, stopped)
+    if not stopped() and _holds_run_best(sw.ev, ev):
+        end = whitened_cycles(sw.ev, sw.ev.best_x.copy(), progress,  # type: ignore[arg-type]
                               maxcor=memory)
-        if es and not stopped and end.reason == "plateau":
-            _round_es(sw, ev, on_iteration, lambda: stopped)
-    if not stopped:
-        polish_lbfgsb(sw.ev, sw.ev.best_x.copy(), on_iteration,  # type: ignore[arg-type]
+        if es and not stopped() and end.reason == "plateau":
+            _round_es(sw, ev, progress, stopped)
+    if not stopped():
+        polish_lbfgsb(sw.ev, sw.ev.best_x.copy(), progress,  # type: ignore[arg-type]
                       maxcor=memory, refine=ROUND_POLISH_REFINE, forward=False)
-    return stopped, nit
 
 
-def _round_es_phase(sw: _Swarm, ev: Evaluator, hist: History, probs: np.ndarray,
-                    callback: Callback | None, nit: int, k: int, memory: int, whiten: bool,
-                    es: bool) -> tuple[bool, int]:
+def _round_es_phase(sw: _Swarm, ev: Evaluator, progress: _RoundProgress, k: int,
+                    memory: int, whiten: bool, es: bool) -> None:
     """Round k's local phase with ``es_rounds``: where the rugged test fires
     (:func:`._ipop.is_rugged`), the large-population strategy from the swarm
     (:func:`._ipop.es_round`) and then the round polish; elsewhere the polish alone."""
-    stopped = False
-
-    def on_iteration() -> bool:
-        nonlocal nit, stopped
-        nit += 1
-        hist.record(sw, probs)
-        if callback is not None and callback(_result(ev, hist, nit, "in progress", True)) is True:
-            stopped = True
-        return stopped
-
-    if not is_rugged(sw.ev, sw.X, sw.cost):
-        return _round_polish(sw, ev, hist, probs, callback, nit, memory, whiten, es)
-    es_round(sw.ev, sw.X, sw.cost, k, sw.rng, on_iteration)
-    if stopped or ev.remaining < 3 * (ev.low.size + 1):
-        return stopped, nit
-    return _round_polish(sw, ev, hist, probs, callback, nit, memory, whiten, es)
+    if is_rugged(sw.ev, sw.X, sw.cost):
+        es_round(sw.ev, sw.X, sw.cost, k, sw.rng, progress)
+        if progress.stopped or ev.remaining < 3 * (ev.low.size + 1):
+            return
+    _round_polish(sw, ev, progress, memory, whiten, es)
 
 
 def _round_es(sw: _Swarm, ev: Evaluator, on_iteration: Callable[[], bool],
