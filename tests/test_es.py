@@ -8,7 +8,7 @@ from box_evaluator import box_evaluator
 
 from taskspace_fsmc.errors import InvalidParameterError
 from taskspace_fsmc.optimize import samba
-from taskspace_fsmc.optimize._es import KINK_WINDOW, KinkWatch, polish_es
+from taskspace_fsmc.optimize._es import KINK_GAIN, KINK_WINDOW, KinkWatch, polish_es
 from taskspace_fsmc.optimize._polish import polish_lbfgsb
 from taskspace_fsmc.optimize._problem import Evaluator
 from taskspace_fsmc.optimize._whitened import whitened_cycles
@@ -178,6 +178,42 @@ def test_the_kink_watch_counts_a_phase_that_failed_before_its_window():
     assert watch.fired()
     stop_now = KinkWatch(ev).wrap(lambda: True)
     assert stop_now() is True  # the callback's own stop goes through
+
+
+def _scripted_watch(windows, dim=20):
+    """A KinkWatch over a fake evaluator: ``windows`` lists, per window of KINK_WINDOW
+    iterations, (batches per iteration, best value at the window's end); returns the
+    iteration at which the watch ended the phase (None: it did not)."""
+    from types import SimpleNamespace
+
+    ev = SimpleNamespace(nfev=0, low=np.zeros(dim), best_cost=100.0)
+    watch = KinkWatch(ev)  # type: ignore[arg-type]
+    step = watch.wrap(lambda: False)
+    for w, (batches, end) in enumerate(windows):
+        start = ev.best_cost
+        for i in range(1, KINK_WINDOW + 1):
+            ev.nfev += batches * (dim + 1)
+            ev.best_cost = start + (end - start) * i / KINK_WINDOW
+            if step():
+                assert watch.fired()
+                return w * KINK_WINDOW + i
+    assert not watch.fired()
+    return None
+
+
+def test_the_kink_watch_judges_later_windows_that_still_gain():
+    # the first window alone, as before: a crawl fires whatever it gained
+    assert _scripted_watch([(3, 100.0)]) == KINK_WINDOW
+    assert _scripted_watch([(2, 50.0), (2, 10.0), (2, 5.0)]) is None  # no crawl
+    # 20-D f6: the crawl starts in the second window, which gains 60 % of the phase's gain
+    assert _scripted_watch([(2, 50.0), (4, 20.0)]) == 2 * KINK_WINDOW
+    assert _scripted_watch([(2, 50.0), (2, 30.0), (5, 25.0)]) == 3 * KINK_WINDOW  # 25 %
+    # near a smooth minimum: line searches backtrack on noise, gains under 1 % of the
+    # phase's: no kink
+    assert _scripted_watch([(2, 1.0), (6, 0.995), (6, 0.99)]) is None
+    # just under and over KINK_GAIN of the gain before the window (99 before it)
+    assert _scripted_watch([(2, 1.0), (3, 1.0 - 0.9 * KINK_GAIN * 99)]) is None
+    assert _scripted_watch([(2, 1.0), (3, 1.0 - 1.1 * KINK_GAIN * 99)]) == 2 * KINK_WINDOW
 
 
 @pytest.mark.parametrize("seed", [0, 2, 3])

@@ -42,6 +42,10 @@ PATIENCE = 1
 #: iteration (on average) from which their line searches count as failing at a kink
 KINK_WINDOW = 10
 KINK_BATCHES = 3.0
+#: a later window of the forward phase counts as stuck at a kink only when it also gained
+#: at least this share of what the phase had gained before it (bbob 20-D f6: 0.09-0.67;
+#: the smooth bent cigar f12 and sharp ridge f13 near their minima: below 0.002)
+KINK_GAIN = 0.01
 
 
 def polish_es(ev: Evaluator, x0: np.ndarray, L: np.ndarray, sigma: float,
@@ -148,6 +152,17 @@ class KinkWatch:
     batches each on average. :meth:`fired` says whether that happened, or whether the
     phase ended before ``window`` iterations with that many batches per iteration plus one
     (21 batches and no iteration at f6's kinks; 3 or fewer when a smooth minimum is met).
+
+    Every later window of ``window`` iterations is judged too, by the same batch count,
+    when it gained at least :data:`KINK_GAIN` times what the phase had gained before it.
+    Why: in 20-D the forward phase starts farther from f6's kink hyperplanes; its first 10
+    iterations took 22-27 batches and the crawl came after (43-54 in the second or third
+    window, each gaining 9-67 % of the phase's gain so far), so the first window alone
+    missed 4 of 12 runs (seeds 0-3 of instances 1-3, es_rounds on: 0.002-0.08 against
+    below 1e-9). A smooth function's line searches also take 3 or more batches per
+    iteration once finite differences meet the noise near its minimum (20-D bent cigar
+    f12 and sharp ridge f13: 34-69 batches), but there a window gains under 0.2 % of the
+    phase's gain: the gain test keeps the watch from firing there.
     """
 
     def __init__(self, ev: Evaluator, window: int = KINK_WINDOW,
@@ -159,6 +174,14 @@ class KinkWatch:
         self.batch = ev.low.size + 1  # one forward-difference gradient
         self.iterations = 0
         self.kink = False
+        self.mark = ev.nfev  # the current window's first evaluation
+        self.f0 = self._best()  # the phase's first value, and the current window's
+        self.fmark = self.f0
+        self.gain = KINK_GAIN
+
+    def _best(self) -> float:
+        """The best value of the phase's evaluator (a restart round's own best)."""
+        return float(getattr(self.ev, "own_cost", self.ev.best_cost))
 
     def batches(self) -> float:
         """Batches (forward-difference gradients) since the watch was made."""
@@ -170,8 +193,14 @@ class KinkWatch:
             if on_iteration():
                 return True
             self.iterations += 1
-            if self.iterations == self.window and self.batches() >= self.limit * self.window:
-                self.kink = True
+            if self.iterations % self.window == 0:
+                f = self._best()
+                crawl = (self.ev.nfev - self.mark) / self.batch >= self.limit * self.window
+                moving = (self.iterations == self.window
+                          or self.fmark - f >= self.gain * (self.f0 - self.fmark))
+                if crawl and moving:
+                    self.kink = True
+                self.mark, self.fmark = self.ev.nfev, f
             return self.kink
 
         return watched
