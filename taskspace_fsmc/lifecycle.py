@@ -2,7 +2,9 @@
 
 - :func:`termination_as_interrupt`: SIGTERM and SIGHUP raise :class:`Terminated`, a
   KeyboardInterrupt, in the main thread, so every path that saves a checkpoint or removes a
-  temporary file on Ctrl-C does the same for them; the command exits with 128 + signal.
+  temporary file on Ctrl-C does the same for them; the command exits with 128 + signal. A
+  signal whose exception Python can only report (it arrived in a weakref callback or a
+  ``__del__``) is sent again, so no interruption is lost.
 - :func:`forget_handled_interrupt`: the exit status of a handled interruption is the
   command's, not CPython's own SIGINT exit.
 - :func:`watch_parent`: run in a worker process, it ends the worker as soon as the process
@@ -24,6 +26,8 @@ from collections.abc import Iterator
 
 #: the signals handled like Ctrl-C
 TERMINATING = (signal.SIGTERM, signal.SIGHUP)
+#: how long after an interruption that Python could only report it is sent again (s)
+RESEND_DELAY_S = 0.05
 #: how often a worker checks that its parent is alive (s)
 PARENT_POLL_S = 0.5
 _PR_SET_PDEATHSIG = 1
@@ -78,9 +82,31 @@ def termination_as_interrupt(ignore_after: bool = False) -> Iterator[None]:
         return
     saved = {s: signal.signal(s, _raise_terminated) for s in TERMINATING}
     saved[signal.SIGINT] = signal.getsignal(signal.SIGINT)
+    previous_hook = sys.unraisablehook
+
+    def redeliver(unraisable) -> None:
+        # A signal's exception raised where Python cannot propagate it (a weakref
+        # callback, a __del__) is only printed as "Exception ignored ..." and the command
+        # would run on: send the signal again, so that it lands in the command's own code.
+        # Later and from another thread: sent now, the handler would run (and raise)
+        # inside this hook, whose own exceptions Python drops for good.
+        exc = unraisable.exc_value
+        if isinstance(exc, KeyboardInterrupt):
+            signum = exc.signum if isinstance(exc, Terminated) else signal.SIGINT
+            resend = threading.Timer(RESEND_DELAY_S, os.kill, (os.getpid(), signum))
+            resend.daemon = True
+            try:
+                resend.start()
+                return
+            except RuntimeError:  # no new threads at interpreter shutdown
+                pass
+        previous_hook(unraisable)
+
+    sys.unraisablehook = redeliver
     try:
         yield
     finally:
+        sys.unraisablehook = previous_hook
         for s, handler in saved.items():
             signal.signal(s, signal.SIG_IGN if ignore_after else handler)
 

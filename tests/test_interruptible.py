@@ -131,3 +131,32 @@ def test_the_compiled_run_stops_on_ctrl_c():
         timer.cancel()
         timer.join()
     assert_cancelled_early(spy, plan.settings.n_steps)
+
+
+@pytest.mark.parametrize("exc", [Terminated(signal.SIGTERM), KeyboardInterrupt()])
+def test_an_interruption_python_can_only_report_is_delivered_again(exc, capsys):
+    """A signal that lands in a weakref callback (or a __del__) raises there, where Python
+    only prints "Exception ignored" and goes on (the fuzz test's random SIGHUP found one):
+    inside termination_as_interrupt it is sent again and reaches the code."""
+    import weakref
+
+    class Thing:
+        pass
+
+    def callback(_ref):
+        raise exc
+
+    with pytest.raises(KeyboardInterrupt) as caught:
+        with termination_as_interrupt():
+            thing = Thing()
+            ref = weakref.ref(thing, callback)
+            del thing  # the callback raises where the exception cannot propagate
+            deadline = time.monotonic() + 5.0
+            while time.monotonic() < deadline:  # the re-sent signal is handled here
+                time.sleep(0.001)
+    assert ref() is None
+    assert type(caught.value) is type(exc)
+    if isinstance(exc, Terminated):
+        assert caught.value.signum == signal.SIGTERM
+    assert "Exception ignored" not in capsys.readouterr().err
+    assert signal.getsignal(signal.SIGTERM) is not None  # the handlers are restored
