@@ -108,3 +108,31 @@ def test_es_rounds_is_the_default_variants_and_never_the_papers_and_bad_options_
     assert paper.fun == paper_off.fun and np.array_equal(paper.x, paper_off.x)
     with pytest.raises(InvalidParameterError, match="es_rounds must be True or False"):
         samba(weierstrass, bounds, es_rounds="yes", **kw)
+
+
+def test_a_round_too_short_for_the_strategy_pays_for_no_test():
+    """reproduce's Step 3 budget (400 rollouts, 20 bats, 8 coordinates): the round has less
+    left than the test and ten generations of the strategy, so es_rounds changes nothing."""
+    from taskspace_fsmc.optimize._ipop import (
+        ES_ROUND_MIN_GENERATIONS,
+        es_round_population,
+        worth_testing,
+    )
+
+    dim = 8
+    need = 2 * (2 * dim + 1) + ES_ROUND_MIN_GENERATIONS * es_round_population(0, dim)
+    assert worth_testing(need, 0, dim) and not worth_testing(need - 1, 0, dim)
+    assert not worth_testing(need, 1, dim)  # round 1's population is twice round 0's
+    bounds = [(-5.0, 5.0)] * dim
+    rot = np.linalg.qr(np.random.default_rng(5).standard_normal((dim, dim)))[0]
+
+    def rugged(X):
+        z = np.atleast_2d(X) @ rot.T
+        return np.sum(z * z + 0.3 * (1.0 - np.cos(40.0 * z)), axis=1)
+
+    kw = {"max_evals": 400, "population": 20, "seed": 0, "vectorized": True}
+    on, off = samba(rugged, bounds, **kw), samba(rugged, bounds, es_rounds=False, **kw)
+    assert on.fun == off.fun and np.array_equal(on.x, off.x)
+    # with the budget for it, the same function gets the test (and the strategy)
+    kw["max_evals"] = 4_000
+    assert samba(rugged, bounds, **kw).fun != samba(rugged, bounds, es_rounds=False, **kw).fun

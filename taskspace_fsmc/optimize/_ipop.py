@@ -24,8 +24,9 @@ from taskspace_fsmc.optimize._es import polish_es
 from taskspace_fsmc.optimize._polish import _Stencil, _StopPolish
 from taskspace_fsmc.optimize._problem import into_box
 
-__all__ = ["ES_ROUND_POP_FACTOR", "ES_ROUND_SIGMA", "RUGGED_COSINE", "RUGGED_SPAN",
-           "es_round", "gradient_cosine", "is_rugged"]
+__all__ = ["ES_ROUND_MIN_GENERATIONS", "ES_ROUND_POP_FACTOR", "ES_ROUND_SIGMA",
+           "RUGGED_COSINE", "RUGGED_SPAN", "es_round", "es_round_population",
+           "gradient_cosine", "is_rugged", "worth_testing"]
 
 #: the rugged test fires below this cosine (0.9 missed Schaffer f17 more often)
 RUGGED_COSINE = 0.99
@@ -37,6 +38,11 @@ ES_ROUND_SIGMA = 0.1
 #: its population against CMA-ES's default ``4 + 3 ln dim``, times 2^k in round k
 #: (8 was better in 10-D/20-D and worse in 5-D, 16 worse)
 ES_ROUND_POP_FACTOR = 5
+#: the test runs only where the round has this many of the strategy's generations left
+#: after it: with less, the strategy could not use a positive answer, and the test's
+#: evaluations are taken from the polish (reproduce's 400-rollout Step 3: 34 of the 206
+#: left, best cost 2.80e-4 -> 2.95e-4)
+ES_ROUND_MIN_GENERATIONS = 10
 
 
 def is_rugged(view: Any, X: np.ndarray, cost: np.ndarray, threshold: float = RUGGED_COSINE,
@@ -80,13 +86,24 @@ def gradient_cosine(ev: Any, x: np.ndarray,
     return (float(g1 @ g2) / (n1 * n2) if n1 > 0.0 and n2 > 0.0 else 0.0), g1
 
 
+def es_round_population(k: int, dim: int) -> int:
+    """The strategy's population in round ``k`` (0 first)."""
+    return ES_ROUND_POP_FACTOR * 2 ** k * (4 + int(3 * math.log(dim)))
+
+
+def worth_testing(remaining: int, k: int, dim: int) -> bool:
+    """Whether round ``k`` has enough left for the rugged test and, after it,
+    :data:`ES_ROUND_MIN_GENERATIONS` generations of its strategy."""
+    return remaining >= 2 * (2 * dim + 1) + ES_ROUND_MIN_GENERATIONS * es_round_population(k, dim)
+
+
 def es_round(view: Any, X: np.ndarray, cost: np.ndarray, k: int, rng: np.random.Generator,
              on_iteration: Callable[[], bool]) -> int:
     """Round ``k``'s (0 first) strategy on what ``view`` has left, from the best of the
     swarm's ``X``/``cost``; returns its generations (0 when a generation cannot be paid)."""
     dim = X.shape[1]
     width = view.high - view.low
-    lam = ES_ROUND_POP_FACTOR * 2 ** k * (4 + int(3 * math.log(dim)))
+    lam = es_round_population(k, dim)
     if view.remaining < lam:
         return 0
     L = np.diag(np.where(width > 0.0, width, 1.0))

@@ -146,7 +146,10 @@ iterations: an iteration costs ``N + 2 n_1`` evaluations (n_1: bats on modificat
      lambda = 5 (4 + 3 ln dim) 2^k in round k (it doubles with the rounds, as CMA-ES's
      IPOP population does), then the round polish. On rugged functions the polish
      crawls through micro-basins; a large population's recombination averages the
-     ruggedness out (bbob multimodal group 10-D 1.8 -> 0.041, 20-D 5.0 -> 0.47).
+     ruggedness out (bbob multimodal group 10-D 1.8 -> 0.041, 20-D 5.0 -> 0.47). The
+     test (``2 (2 dim + 1)`` evaluations) runs only where the round has enough left for
+     it and ten of the strategy's generations (:func:`._ipop.worth_testing`), so a short
+     budget (reproduce's Step 3: 400 rollouts) is not spent on it.
 
 Defaults that differ from :func:`~taskspace_fsmc.optimize.bat` (all chosen on the benchmark,
 all within the literature's ranges): ``pulse_rate`` r0 = 0.1 (Yang 2010: "r_i^0 can be
@@ -181,7 +184,7 @@ from taskspace_fsmc.optimize._bat import (
     run_loop,
 )
 from taskspace_fsmc.optimize._es import KinkWatch, polish_es
-from taskspace_fsmc.optimize._ipop import es_round, is_rugged
+from taskspace_fsmc.optimize._ipop import es_round, is_rugged, worth_testing
 from taskspace_fsmc.optimize._polish import polish_lbfgsb
 from taskspace_fsmc.optimize._problem import (
     Evaluator,
@@ -886,7 +889,7 @@ def _round_es_phase(sw: _Swarm, ev: Evaluator, progress: _RoundProgress, k: int,
     """Round k's local phase with ``es_rounds``: where the rugged test fires
     (:func:`._ipop.is_rugged`), the large-population strategy from the swarm
     (:func:`._ipop.es_round`) and then the round polish; elsewhere the polish alone."""
-    if is_rugged(sw.ev, sw.X, sw.cost):
+    if worth_testing(sw.ev.remaining, k, sw.dim) and is_rugged(sw.ev, sw.X, sw.cost):
         es_round(sw.ev, sw.X, sw.cost, k, sw.rng, progress)
         if progress.stopped or ev.remaining < 3 * (ev.low.size + 1):
             return
