@@ -26,7 +26,7 @@ from taskspace_fsmc.optimize._problem import into_box
 
 __all__ = ["ES_ROUND_MIN_GENERATIONS", "ES_ROUND_POP_FACTOR", "ES_ROUND_SIGMA",
            "RUGGED_COSINE", "RUGGED_SPAN", "es_round", "es_round_population",
-           "gradient_cosine", "is_rugged", "worth_testing"]
+           "gradient_cosine", "is_rugged", "rugged_test_cost", "worth_testing"]
 
 #: the rugged test fires below this cosine (0.9 missed Schaffer f17 more often)
 RUGGED_COSINE = 0.99
@@ -75,7 +75,7 @@ def gradient_cosine(ev: Any, x: np.ndarray,
     (0.95-1.00 on bbob's smooth functions, -0.63 to 0.84 on Weierstrass f16 in 5-D).
     """
     x = into_box(np.asarray(x, dtype=float), ev.low, ev.high)
-    if ev.remaining < 2 * (2 * x.size + 1):
+    if ev.remaining < rugged_test_cost(x.size):
         return None
     try:
         _, g1 = _Stencil(ev, True)(x)
@@ -91,10 +91,16 @@ def es_round_population(k: int, dim: int) -> int:
     return ES_ROUND_POP_FACTOR * 2 ** k * (4 + int(3 * math.log(dim)))
 
 
+def rugged_test_cost(dim: int) -> int:
+    """Evaluations of :func:`gradient_cosine`: two central-difference stencils."""
+    return 2 * (2 * dim + 1)
+
+
 def worth_testing(remaining: int, k: int, dim: int) -> bool:
     """Whether round ``k`` has enough left for the rugged test and, after it,
     :data:`ES_ROUND_MIN_GENERATIONS` generations of its strategy."""
-    return remaining >= 2 * (2 * dim + 1) + ES_ROUND_MIN_GENERATIONS * es_round_population(k, dim)
+    return remaining >= rugged_test_cost(dim) + ES_ROUND_MIN_GENERATIONS * es_round_population(
+        k, dim)
 
 
 def es_round(view: Any, X: np.ndarray, cost: np.ndarray, k: int, rng: np.random.Generator,
