@@ -2,8 +2,8 @@
 
 Issue 19's target (c) is SAMBA's overhead: the CPU seconds the optimizer spends between
 calls of the objective. This script runs each optimizer on cheap vectorized objectives
-(sphere, rotated-free ellipsoid with condition 1e6, Rastrigin) in 10-D and 20-D, times the
-objective's calls separately with ``time.process_time`` and prints
+(sphere, ellipsoid with condition 1e6, Rastrigin, and the last two rotated) in 10-D and
+20-D, times the objective's calls separately with ``time.process_time`` and prints
 
     own CPU seconds per 10,000 evaluations = (CPU of the run - CPU in the objective) / nfev * 1e4
 
@@ -23,6 +23,7 @@ Usage::
 from __future__ import annotations
 
 import argparse
+import functools
 import importlib.util
 import time
 from collections.abc import Callable
@@ -49,8 +50,27 @@ def rastrigin(X: np.ndarray) -> np.ndarray:
     return 10.0 * X.shape[-1] + np.sum(Z**2 - 10.0 * np.cos(2.0 * np.pi * Z), axis=-1)
 
 
+@functools.cache
+def _rotation(dim: int) -> np.ndarray:
+    """A fixed random rotation per dimension (QR of a Gaussian matrix, seed = dim)."""
+    return np.linalg.qr(np.random.default_rng(dim).standard_normal((dim, dim)))[0]
+
+
+def rotated(fun: Objective) -> Objective:
+    """``fun`` in rotated coordinates about 0.3: not separable, so SAMBA's coordinate search
+    (``separable``, which solves the three above in a few batches) does not run and the
+    swarm, polish and strategies carry the run."""
+    def rot(X: np.ndarray) -> np.ndarray:
+        R = _rotation(X.shape[-1])
+        return fun((X - 0.3) @ R.T + 0.3)
+
+    return rot
+
+
 OBJECTIVES: dict[str, Objective] = {"sphere": sphere, "ellipsoid": ellipsoid,
-                                    "rastrigin": rastrigin}
+                                    "rastrigin": rastrigin,
+                                    "rot-ellipsoid": rotated(ellipsoid),
+                                    "rot-rastrigin": rotated(rastrigin)}
 
 
 class TimedObjective:
@@ -103,22 +123,23 @@ def own_seconds_per_10k(name: str, objective: str, dim: int, evals: int, seed: i
 
 def table(names: list[str], dims: list[int], evals: int, repeats: int) -> list[str]:
     cases = [(o, d) for d in dims for o in OBJECTIVES]
-    head = f"{'optimizer':<12}" + "".join(f"{f'{o} {d}-D':>15}" for o, d in cases)
+    head = f"{'optimizer':<12}" + "".join(f"{f'{o} {d}-D':>19}" for o, d in cases)
     lines = [f"own CPU seconds per 10,000 evaluations ({evals} evaluations, median of "
              f"{repeats} seeds)", head]
     for name in names:
         cells = [float(np.median([own_seconds_per_10k(name, o, d, evals, s)
                                   for s in range(repeats)])) for o, d in cases]
-        lines.append(f"{name:<12}" + "".join(f"{c:>15.3f}" for c in cells))
+        lines.append(f"{name:<12}" + "".join(f"{c:>19.3f}" for c in cells))
     return lines
 
 
 def profile(name: str, dim: int, evals: int) -> None:
-    """cProfile of one run on the ellipsoid, the 25 functions with the most own time."""
+    """cProfile of one run on the rotated ellipsoid, the 25 functions with the most own
+    time."""
     import cProfile
     import pstats
 
-    f = TimedObjective(ellipsoid)
+    f = TimedObjective(OBJECTIVES["rot-ellipsoid"])
     prof = cProfile.Profile()
     prof.runcall(RUNNERS[name], f, dim, evals, 0)
     pstats.Stats(prof).sort_stats("tottime").print_stats(25)

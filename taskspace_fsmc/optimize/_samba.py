@@ -150,6 +150,17 @@ iterations: an iteration costs ``N + 2 n_1`` evaluations (n_1: bats on modificat
      test (``2 (2 dim + 1)`` evaluations) runs only where the round has enough left for
      it and ten of the strategy's generations (:func:`._ipop.worth_testing`), so a short
      budget (reproduce's Step 3: 400 rollouts) is not spent on it.
+   - ``separable`` (on in the default variant): at the first round's local phase, a
+     separability test at the run's best (mixed differences of pairs of coordinates,
+     :func:`._separable.is_separable`: 4 evaluations where the first pair is coupled, as
+     on every rotated function) and, where every pair passes, a coordinate-wise global
+     search (:func:`._separable.coordinate_search`: each coordinate's line sampled on a
+     grid, its lowest local minima refined), whose point the round polish takes on. A
+     separable function's minimum is its coordinates' own minima; the rotation-invariant
+     walk, polish and strategies cannot use that (bbob separable Rastrigin f3 and
+     Bueche-Rastrigin f4, 10-D medians 7.96 and 13.9 before, docs/optimizers.md). It
+     runs only where the round can pay for the test, the search and ten central
+     gradients after it (:data:`SEPARABLE_POLISH_GRADIENTS`).
 
 Defaults that differ from :func:`~taskspace_fsmc.optimize.bat` (all chosen on the benchmark,
 all within the literature's ranges): ``pulse_rate`` r0 = 0.1 (Yang 2010: "r_i^0 can be
@@ -196,6 +207,12 @@ from taskspace_fsmc.optimize._problem import (
     check_real,
     reflect_into_bounds,
 )
+from taskspace_fsmc.optimize._separable import (
+    coordinate_search,
+    coordinate_search_cost,
+    is_separable,
+    separability_test_cost,
+)
 from taskspace_fsmc.optimize._whitened import whitened_cycles
 
 __all__ = [
@@ -232,15 +249,18 @@ ES_KINK_SIGMA = 0.01
 #: (bbob 10-D Katsuura f23, 15 runs, median 0.52 -> 0.40; 0.46 -> 0.28 and 0.53 -> 0.44
 #: on seeds 5-9 and 10-14); 2, 3 and 5: 0.52, 0.68 and 1.4
 ES_KINK_RESTARTS = 1
+#: ``separable=True``: the first round's coordinate search runs only where the polish can
+#: still pay for this many central-difference gradients after it
+SEPARABLE_POLISH_GRADIENTS = 10
 VARIANTS = ("default", "paper")
 #: what ``variant`` sets for the options left at None (see samba's docstring)
 VARIANT_DEFAULTS: dict[str, dict[str, Any]] = {
     "paper": {"walk": "spread", "polish": 0.2, "restarts": False,
               "polish_memory": lambda dim: 10, "whiten": False, "es": False,
-              "es_rounds": False},
+              "es_rounds": False, "separable": False},
     "default": {"walk": "covariance", "polish": 0.6, "restarts": True,
                 "polish_memory": lambda dim: max(10, 4 * dim), "whiten": True, "es": True,
-                "es_rounds": True},
+                "es_rounds": True, "separable": True},
 }
 
 
@@ -356,6 +376,7 @@ def samba(
     whiten: bool | None = None,
     es: bool | None = None,
     es_rounds: bool | None = None,
+    separable: bool | None = None,
     tol: float | None = None,
     tol_window: int = 20,
 ) -> OptimizeResult:
@@ -429,6 +450,10 @@ def samba(
             the large-population evolution strategy of :mod:`._ipop` from the swarm before
             its polish (module docstring, 7.); False: off, the runs bit for bit those
             before it. None: the variant's (default True, paper False).
+        separable: With ``restarts=True``, the first round's separability test and, where it
+            passes, the coordinate-wise search of :mod:`._separable` before its polish
+            (module docstring, 7.); False: off. None: the variant's (default True, paper
+            False).
         tol: Optional relative tolerance for an early stop: the run ends (swarm, polish
             and restarts alike) after an iteration at which the best cost has improved by
             no more than ``tol * max(|f_old|, 1e-300)`` over the last ``tol_window``
@@ -502,11 +527,14 @@ def samba(
     es_rounds = chosen["es_rounds"] if es_rounds is None else es_rounds
     if not isinstance(es_rounds, bool):
         raise InvalidParameterError(f"es_rounds must be True or False, got {es_rounds!r}")
+    separable = chosen["separable"] if separable is None else separable
+    if not isinstance(separable, bool):
+        raise InvalidParameterError(f"separable must be True or False, got {separable!r}")
     result = _samba(ev, rng, params, population, x0, max_iter, callback, dim=dim,
                     alpha_schedule=alpha_schedule, prob_floor=prob_floor, walk=walk,
                     velocity=velocity, mod1_selection=mod1_selection, polish=polish,
                     restarts=restarts, polish_memory=polish_memory, max_evals=max_evals,
-                    whiten=whiten, es=es, es_rounds=es_rounds)
+                    whiten=whiten, es=es, es_rounds=es_rounds, separable=separable)
     return result if stop is None else stop.finish(result)
 
 
@@ -534,14 +562,14 @@ def _samba(ev: Evaluator, rng: np.random.Generator, params: BatParameters, popul
            dim: int, alpha_schedule: str, prob_floor: float, walk: str, velocity: str,
            mod1_selection: str, polish: float, restarts: bool, polish_memory: int,
            max_evals: int, whiten: bool = False, es: bool = False,
-           es_rounds: bool = False) -> OptimizeResult:
+           es_rounds: bool = False, separable: bool = False) -> OptimizeResult:
     """SAMBA's run once its options are checked (see :func:`samba`)."""
     if restarts:
         return _samba_restarts(ev, rng, params, population, x0, max_iter, callback,
                                alpha_schedule=alpha_schedule, prob_floor=prob_floor, walk=walk,
                                velocity=velocity, greedy=mod1_selection == "greedy",
                                polish=polish, memory=polish_memory, whiten=whiten, es=es,
-                               es_rounds=es_rounds)
+                               es_rounds=es_rounds, separable=separable)
     reserve = int(round(polish * max_evals))
     if reserve < 3 * (dim + 1) or max_evals - reserve < population:
         reserve = 0  # too small to pay for a few gradients, or to leave a whole swarm
@@ -750,7 +778,7 @@ def _samba_restarts(ev: Evaluator, rng: np.random.Generator, params: BatParamete
                     callback: Callback | None, *, alpha_schedule: str, prob_floor: float,
                     walk: str, velocity: str, greedy: bool, polish: float,
                     memory: int, whiten: bool = False, es: bool = False,
-                    es_rounds: bool = False) -> OptimizeResult:
+                    es_rounds: bool = False, separable: bool = False) -> OptimizeResult:
     """SAMBA with IPOP-style restarts: swarm, polish, then a new swarm of twice the bats.
 
     Each round k: a fresh swarm of ``N_k = 2^k N`` bats (positions uniform in the box,
@@ -813,9 +841,12 @@ def _samba_restarts(ev: Evaluator, rng: np.random.Generator, params: BatParamete
         if polish > 0 and ev.remaining >= 3 * (dim + 1):
             before = ev.nfev
             progress = _RoundProgress(sw, ev, hist, probs, callback, nit)
-            if es_rounds:  # the large-population strategy (module _ipop)
+            searched = separable and rounds == 1 and _separable_search(ev, progress)
+            if progress.stopped:
+                pass  # the callback asked to stop during the coordinate search
+            elif es_rounds and not searched:  # the large-population strategy (module _ipop)
                 _round_es_phase(sw, ev, progress, rounds - 1, memory, whiten, es)
-            else:
+            else:  # a coordinate search's point (module _separable) goes to the polish
                 _round_polish(sw, ev, progress, memory, whiten, es)
             stopped, nit = progress.stopped, progress.nit
             n_polish += ev.nfev - before
@@ -894,6 +925,22 @@ def _round_es_phase(sw: _Swarm, ev: Evaluator, progress: _RoundProgress, k: int,
         if progress.stopped or ev.remaining < 3 * (ev.low.size + 1):
             return
     _round_polish(sw, ev, progress, memory, whiten, es)
+
+
+def _separable_search(ev: Evaluator, progress: _RoundProgress) -> bool:
+    """The first round's separability test at the run's best and, where it passes, the
+    coordinate-wise search (:mod:`._separable`); whether the search ran. Only where the
+    budget pays for the test, the search and :data:`SEPARABLE_POLISH_GRADIENTS` central
+    gradients of the polish after it, so a short run (reproduce's Step 3) is not spent on
+    it."""
+    dim = ev.low.size
+    need = (separability_test_cost(dim) + coordinate_search_cost(dim)
+            + SEPARABLE_POLISH_GRADIENTS * (2 * dim + 1))
+    if ev.remaining < need:
+        return False
+    if not is_separable(ev, ev.best_x.copy()):
+        return False
+    return coordinate_search(ev, ev.best_x.copy(), progress) is not None
 
 
 def _round_es(sw: _Swarm, ev: Evaluator, on_iteration: Callable[[], bool],
