@@ -948,35 +948,40 @@ def _round_es(sw: _Swarm, ev: Evaluator, on_iteration: Callable[[], bool],
     """The evolution strategy of :mod:`._es` where the whitened end-game stopped on a
     plateau (nothing to whiten by; module docstring, 7.): in box units with step
     :data:`ES_PLATEAU_SIGMA` and :data:`ES_PLATEAU_POP_FACTOR` times CMA-ES's population,
-    and each time it stops on its own it restarts from the best point with twice the
-    population (IPOP-style, locally), until the budget ends: the swarm's restarts had not
+    restarted (:func:`_es_restarts`) until the budget ends: the swarm's restarts had not
     left the plateaus of bbob's step ellipsoid f7."""
-    L = np.diag(ev.high - ev.low)
     lam = ES_PLATEAU_POP_FACTOR * (4 + int(3 * math.log(sw.dim)))
-    while True:
-        polish_es(sw.ev, sw.ev.best_x.copy(), L, ES_PLATEAU_SIGMA, sw.rng,  # type: ignore[arg-type]
-                  on_iteration, popsize=lam)
-        if stopped() or sw.ev.remaining < 2 * lam:
-            return
-        lam *= 2
+    _es_restarts(sw, ev, on_iteration, stopped, ES_PLATEAU_SIGMA, lam, runs=None)
 
 
 def _kink_es(sw: _Swarm, ev: Evaluator, on_iteration: Callable[[], bool],
              stopped: Callable[[], bool]) -> None:
     """The evolution strategy of :mod:`._es` where the forward phase stuck at a kink
-    (:class:`~._es.KinkWatch`): from the best point, in box units with step
-    :data:`ES_KINK_SIGMA` and CMA-ES's population, until it stops on its own, then
-    :data:`ES_KINK_RESTARTS` more times from the best point with twice the population; the
+    (:class:`~._es.KinkWatch`): in box units with step :data:`ES_KINK_SIGMA` and CMA-ES's
+    population, then :data:`ES_KINK_RESTARTS` restarts (:func:`_es_restarts`); the
     whitened end-game and the central phases go on from its best point (bbob's attractive
     sector f6, 15 runs, medians: 5-D 3.1e-8 -> 4.6e-13, 10-D 2.9e-6 -> 1.1e-12; 20-D, 3
     runs, 0.027 -> 4.3e-10; the restart is for Katsuura f23 and Weierstrass f16, where the
     watch fires too: docs/optimizers.md)."""
     lam = 4 + int(3 * math.log(sw.dim))
-    for _ in range(ES_KINK_RESTARTS + 1):
-        polish_es(sw.ev, sw.ev.best_x.copy(), np.diag(ev.high - ev.low), ES_KINK_SIGMA,  # type: ignore[arg-type]
-                  sw.rng, on_iteration, popsize=lam)
+    _es_restarts(sw, ev, on_iteration, stopped, ES_KINK_SIGMA, lam, runs=ES_KINK_RESTARTS + 1)
+
+
+def _es_restarts(sw: _Swarm, ev: Evaluator, on_iteration: Callable[[], bool],
+                 stopped: Callable[[], bool], sigma: float, lam: int,
+                 runs: int | None) -> None:
+    """:func:`._es.polish_es` from the best point with population ``lam`` until it stops
+    on its own, then again from the best point with twice the population (IPOP-style,
+    locally), for ``runs`` runs (None: no limit); the callback ends it, and so does a
+    budget below two generations of the next population."""
+    L = np.diag(ev.high - ev.low)
+    done = 0
+    while True:
+        polish_es(sw.ev, sw.ev.best_x.copy(), L, sigma, sw.rng,  # type: ignore[arg-type]
+                  on_iteration, popsize=lam)
+        done += 1
         lam *= 2
-        if stopped() or sw.ev.remaining < 2 * lam:
+        if stopped() or (runs is not None and done >= runs) or sw.ev.remaining < 2 * lam:
             return
 
 
