@@ -42,8 +42,8 @@ import warnings
 from collections.abc import Callable
 
 import numpy as np
-from scipy.optimize import Bounds, minimize
 
+from taskspace_fsmc.optimize._lbfgsb import lbfgsb
 from taskspace_fsmc.optimize._problem import Evaluator, into_box
 
 __all__ = ["polish_lbfgsb"]
@@ -150,8 +150,7 @@ def polish_lbfgsb(ev: Evaluator, x0: np.ndarray,
     # L-BFGS-B starts from an identity Hessian, so it works in box units u = (x - low) / width:
     # a unit step means the same in every coordinate (gains of 100s beside widths of 0.1)
     low, width = ev.low, ev.high - ev.low
-    unit_box = Bounds(np.zeros_like(low), np.ones_like(low))
-    options = {"maxiter": 10**9, "maxfun": 10**9, "ftol": 0.0, "gtol": 0.0, "maxcor": maxcor}
+    unit_box = (np.zeros_like(low), np.ones_like(low))
     start = np.asarray(x0, dtype=float)
     phases = [(False, 1.0)] if forward else []
     if central:
@@ -167,9 +166,8 @@ def polish_lbfgsb(ev: Evaluator, x0: np.ndarray,
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", RuntimeWarning)
-                minimize(in_box_units, np.clip((start - low) / width, 0.0, 1.0), jac=True,
-                         method="L-BFGS-B", bounds=unit_box, callback=after_iteration,
-                         options=options)
+                lbfgsb(in_box_units, np.clip((start - low) / width, 0.0, 1.0), maxcor=maxcor,
+                       bounds=unit_box, callback=after_iteration)
         except _StopPolish:
             if stopped or ev.remaining < stencil.batch_size:
                 break

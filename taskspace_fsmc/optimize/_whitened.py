@@ -50,8 +50,8 @@ from collections.abc import Callable
 from typing import NamedTuple
 
 import numpy as np
-from scipy.optimize import minimize
 
+from taskspace_fsmc.optimize._lbfgsb import lbfgsb
 from taskspace_fsmc.optimize._problem import Evaluator, into_box
 
 __all__ = ["Ending", "hessian_from_values", "hessian_points", "newton_length",
@@ -158,13 +158,11 @@ def _cycle(ev: Evaluator, x0: np.ndarray, L: np.ndarray, h: float, maxcor: int,
         g[~np.isfinite(g)] = 0.0  # a neighbour that failed (inf)
         return float(f[0]), g
 
-    options = {"maxiter": CYCLE_ITERATIONS, "maxfun": 10**9, "ftol": 0.0, "gtol": 0.0,
-               "maxcor": maxcor}
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)
-            minimize(value_and_gradient, np.zeros(dim), jac=True, method="L-BFGS-B",
-                     callback=after_iteration, options=options)
+            lbfgsb(value_and_gradient, np.zeros(dim), maxcor=maxcor, maxiter=CYCLE_ITERATIONS,
+                   callback=after_iteration)
     except _CycleEnd:
         pass
     return lowest
