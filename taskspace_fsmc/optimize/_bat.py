@@ -45,7 +45,7 @@ from taskspace_fsmc.optimize._problem import (
     as_generator,
     check_int,
     check_real,
-    reflect_into_bounds,
+    reflect_with_draws,
 )
 
 __all__ = ["bat", "loudness_update", "pulse_rate"]
@@ -123,9 +123,11 @@ class _Swarm:
         self.t = 0
 
     def accept(self, idx: np.ndarray, cand: np.ndarray, cand_cost: np.ndarray,
-               evaluated: np.ndarray, alpha: np.ndarray) -> np.ndarray:
-        """Eqs. (45)-(46) for bats ``idx`` with candidates ``cand``; returns the accept mask."""
-        ok = self.rng.random(idx.size) < self.A.take(idx)
+               evaluated: np.ndarray, alpha: np.ndarray,
+               draws: np.ndarray | None = None) -> np.ndarray:
+        """Eqs. (45)-(46) for bats ``idx`` with candidates ``cand``; returns the accept mask.
+        ``draws``: the test's uniform numbers, if the caller took them already."""
+        ok = (self.rng.random(idx.size) if draws is None else draws) < self.A.take(idx)
         ok &= cand_cost <= self.cost.take(idx)
         ok &= evaluated
         acc = idx[ok]
@@ -136,18 +138,20 @@ class _Swarm:
         return ok
 
     def accept_all(self, cand: np.ndarray, cand_cost: np.ndarray, n_done: int,
-                   alpha: np.ndarray) -> np.ndarray:
+                   alpha: np.ndarray, draws: np.ndarray | None = None) -> np.ndarray:
         """:meth:`accept` for every bat (``cand[i]`` is bat i's), the first ``n_done``
         evaluated: the same draws and updates, as masked in-place writes instead of
-        gathers and scatters."""
-        ok = self.rng.random(self.n) < self.A
+        gathers and scatters. ``draws``: the acceptance test's N uniform numbers, if the
+        caller took them already (:meth:`bat_move`)."""
+        ok = (self.rng.random(self.n) if draws is None else draws) < self.A
         ok &= cand_cost <= self.cost
         if n_done < self.n:
             ok[n_done:] = False
         np.copyto(self.X, cand, where=ok[:, None])
         np.copyto(self.cost, cand_cost, where=ok)
         np.multiply(alpha, self.A, out=self.A, where=ok)  # loudness_update, in place
-        np.copyto(self.r, pulse_rate(self.r0, self.gamma, self.t), where=ok)
+        # pulse_rate's product, as a scalar (the same double)
+        np.copyto(self.r, self.r0 * (1.0 - math.exp(-self.gamma * self.t)), where=ok)
         return ok
 
     def walk_extent(self) -> np.ndarray:
@@ -184,15 +188,20 @@ class _Swarm:
 
     def bat_move(self, alpha: np.ndarray) -> None:
         """Eqs. (43)-(46) for every bat: one batch of N evaluations."""
-        rng, gbest = self.rng, self.ev.best_x
-        f = self.f_min + (self.f_max - self.f_min) * rng.random(self.n)
+        gbest, n, nd = self.ev.best_x, self.n, self.n * self.dim
+        # the iteration's draws in one call, in the order of the calls they replace:
+        # frequencies, walk choices, eps, reflect_into_bounds' draws, the acceptance test's
+        u = self.rng.random(3 * n + 2 * nd)
+        f = self.f_min + (self.f_max - self.f_min) * u[:n]
         v_new = gbest - self.X
         v_new *= f[:, None]
         v_new += self.V  # V + f (gbest - X), each product and sum as written
         if self.velocity == "always":
             self.V = v_new
-        walk = rng.random(self.n) > self.r
-        eps = rng.uniform(-1.0, 1.0, (self.n, self.dim))
+        walk = u[n:2 * n] > self.r
+        # rng.uniform(-1, 1) is -1 + 2 u: the doubling is exact, so 2 u - 1 is the same double
+        eps = u[2 * n:2 * n + nd].reshape(n, self.dim) * 2.0
+        eps -= 1.0
         # np.mean's arithmetic (sum / count) without its Python wrapper
         size = float(np.add.reduce(self.A) / self.n) * self.walk_scale
         if self.walk == "covariance":  # SAMBA's rotation-invariant walk (samba's docstring)
@@ -202,9 +211,10 @@ class _Swarm:
         step += gbest
         cand = self.X + v_new  # the flight, then the walkers' rows replaced
         np.copyto(cand, step, where=walk[:, None])
-        cand = reflect_into_bounds(cand, *self.bound_rows(self.n), rng)
+        cand = reflect_with_draws(cand, *self.bound_rows(n),
+                                  u[2 * n + nd:2 * n + 2 * nd].reshape(n, self.dim))
         cost, n_done = self.ev.evaluate(cand)
-        ok = self.accept_all(cand, cost, n_done, alpha)
+        ok = self.accept_all(cand, cost, n_done, alpha, u[2 * n + 2 * nd:])
         if self.velocity == "accepted":
             np.copyto(self.V, v_new, where=ok[:, None])
 

@@ -157,8 +157,15 @@ def reflect_into_bounds(
         A new array of the shape of ``x`` inside ``[low, high]``.
     """
     x = np.asarray(x, dtype=float)
-    low, high = np.asarray(low, dtype=float), np.asarray(high, dtype=float)
-    draws = rng.random(x.shape)
+    return reflect_with_draws(x, np.asarray(low, dtype=float), np.asarray(high, dtype=float),
+                              rng.random(x.shape))
+
+
+def reflect_with_draws(x: np.ndarray, low: np.ndarray, high: np.ndarray,
+                       draws: np.ndarray) -> np.ndarray:
+    """:func:`reflect_into_bounds` with its uniform draws given (``draws``, the shape of the
+    float array ``x``): the swarm takes them with the iteration's other draws in one call of
+    the generator, the same numbers in the same order."""
     y = into_box(x, low, high)  # a new array; the coordinates inside keep their values
     flat = (y != x).reshape(-1).nonzero()[0]  # moved by the clip, or NaN
     if not flat.size:
@@ -314,7 +321,9 @@ class Evaluator:
         # cost is the point a value-by-value scan ("c < best") would keep
         costs_n = costs[:n]
         np.copyto(costs_n, values)
-        np.copyto(costs_n, math.inf, where=~np.isfinite(values))
+        finite = np.isfinite(values)
+        if not finite.all():  # the masked write only where it changes something
+            np.copyto(costs_n, math.inf, where=~finite)
         i = int(costs_n.argmin())
         if costs[i] < self.best_cost or not self.has_best:
             self.has_best = True

@@ -174,6 +174,7 @@ pulse_rate=0.5, alpha=0.9, population=40`` (bit-identical to the runs of commit 
 
 from __future__ import annotations
 
+import functools
 import math
 import warnings
 from collections.abc import Callable, Sequence
@@ -205,7 +206,7 @@ from taskspace_fsmc.optimize._problem import (
     as_bounds,
     check_int,
     check_real,
-    reflect_into_bounds,
+    reflect_with_draws,
 )
 from taskspace_fsmc.optimize._separable import (
     coordinate_search,
@@ -658,18 +659,31 @@ def _partners(rng: np.random.Generator, idx: np.ndarray, n: int) -> np.ndarray:
     (tests/test_samba_variants.py checks the equality), without its Python step per bat.
     """
     k, pop = idx.size, n - 1
-    highs = np.empty((k, 5), dtype=np.int64)
-    highs[...] = (pop - 2, pop - 1, pop, 3, 2)
-    r = rng.integers(0, highs)  # row by row, in the order of the per-bat calls
+    highs, offsets = _partner_tables(n)
+    r = rng.integers(0, highs[:k])  # row by row, in the order of the per-bat calls
     floyd = r[:, :3].copy()  # first, second, third
     second, third = floyd[:, 1], floyd[:, 2]
     np.copyto(second, pop - 2, where=second == floyd[:, 0])
     np.copyto(third, pop - 1, where=(third == floyd[:, 0]) | (third == second))
     # the shuffle's two swaps, looked up as one permutation per bat
     order = _SHUFFLES[r[:, 3], r[:, 4]]
-    order += 3 * np.arange(k)[:, None]
+    order += offsets[:k]
     p = floyd.take(order)
     return p + (p >= idx[:, None])  # position among the others -> bat, skipping bat i
+
+
+@functools.lru_cache(maxsize=16)
+def _partner_tables(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """For :func:`_partners` with ``n`` bats (built once per swarm size, read only): each
+    bat's row of upper ends for ``rng.integers``, and ``3 i`` per row (the flat offset of
+    bat i's triple)."""
+    pop = n - 1
+    highs = np.empty((n, 5), dtype=np.int64)
+    highs[...] = (pop - 2, pop - 1, pop, 3, 2)
+    highs.flags.writeable = False
+    offsets = 3 * np.arange(n)[:, None]
+    offsets.flags.writeable = False
+    return highs, offsets
 
 
 def _shuffles() -> np.ndarray:
@@ -699,10 +713,12 @@ def _modification_1(sw: _Swarm, idx: np.ndarray, m: np.ndarray, alphas: np.ndarr
     """
     rng, gbest, X = sw.rng, sw.ev.best_x, sw.X
     k, dim = idx.size, sw.dim
-    # phi1, then phi2, phi3, phi4: one draw gives the stream of the four calls
-    u = rng.random(k * (1 + 3 * dim))
+    # phi1, then phi2, phi3, phi4, reflect_into_bounds' draws and (not greedy) the
+    # acceptance test's: one draw gives the stream of the six calls
+    kd = k * dim
+    u = rng.random(k + 5 * kd + (0 if greedy else k))
     phi1 = u[:k]
-    phi2, phi3, phi4 = u[k:].reshape(3, k, dim)
+    phi2, phi3, phi4 = u[k:k + 3 * kd].reshape(3, k, dim)
     x_test = X.take(m[:, 1], axis=0)
     x_test -= X.take(m[:, 2], axis=0)
     x_test *= phi1[:, None]
@@ -713,7 +729,8 @@ def _modification_1(sw: _Swarm, idx: np.ndarray, m: np.ndarray, alphas: np.ndarr
     pairs[...] = gbest
     np.copyto(pairs[:, 0], X.take(idx, axis=0), where=phi2 < phi3)
     np.copyto(pairs[:, 1], x_test, where=phi3 < phi4)
-    children = reflect_into_bounds(pairs.reshape(2 * k, dim), *sw.bound_rows(2 * k), rng)
+    children = reflect_with_draws(pairs.reshape(2 * k, dim), *sw.bound_rows(2 * k),
+                                  u[k + 3 * kd:k + 5 * kd].reshape(2 * k, dim))
     cost, n_done = sw.ev.evaluate(children)
     c1, c2 = cost[0::2], cost[1::2]
     e1 = 2 * np.arange(k) < n_done
@@ -724,7 +741,7 @@ def _modification_1(sw: _Swarm, idx: np.ndarray, m: np.ndarray, alphas: np.ndarr
     np.copyto(cand, children[1::2], where=take2[:, None])
     cand_cost = np.where(take2, c2, c1)
     if not greedy:
-        sw.accept(idx, cand, cand_cost, e1, alphas[idx])
+        sw.accept(idx, cand, cand_cost, e1, alphas[idx], u[k + 5 * kd:])
         return
     ok = e1 & (cand_cost <= sw.cost[idx])
     acc = idx[ok]
