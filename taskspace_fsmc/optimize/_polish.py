@@ -83,6 +83,11 @@ class _Stencil:
     def points(self, x: np.ndarray) -> np.ndarray:
         """Rows: ``x``, then ``x`` moved in coordinate j for j = 1..dim (central: up, then
         down), each moved coordinate clipped into the box."""
+        return self._points(x)[0]
+
+    def _points(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`points`, and the moved coordinates up and down (forward: ``x`` itself
+        down), as written into the rows."""
         scale = self.shrink * np.maximum(1.0, np.abs(x))
         P = np.empty((self.batch_size, x.size))
         P[...] = x
@@ -90,36 +95,37 @@ class _Stencil:
         if not self.central:
             h = _FORWARD_STEP * scale
             np.negative(h, out=h, where=x + h > self.high)  # step inwards at the upper bound
-            flat[self.up] = into_box(x + h, self.low, self.high)
-            return P
+            up = into_box(x + h, self.low, self.high)
+            flat[self.up] = up
+            return P, up, x
         h = _CENTRAL_STEP * scale
-        flat[self.up] = into_box(x + h, self.low, self.high)
-        flat[self.down] = into_box(x - h, self.low, self.high)
-        return P
+        up = into_box(x + h, self.low, self.high)
+        down = into_box(x - h, self.low, self.high)
+        flat[self.up] = up
+        flat[self.down] = down
+        return P, up, down
 
     def __call__(self, x: np.ndarray) -> tuple[float, np.ndarray]:
         x = into_box(np.asarray(x, dtype=float), self.low, self.high)
         if self.ev.remaining < self.batch_size:
             raise _StopPolish
-        P = self.points(x)
+        P, up, down = self._points(x)
         cost, _ = self.ev.evaluate(P)
         f0 = float(cost[0])
         if not math.isfinite(f0):
             raise _StopPolish
         self.lowest = min(self.lowest, f0)
         dim = x.size
-        flat = P.reshape(-1)
         f_up = cost[1:dim + 1]
-        f_down: np.ndarray | float = f0  # forward differences: the point itself
-        if self.central:
-            f_down = cost[dim + 1:]
-            step = flat[self.up] - flat[self.down]
-        else:
-            step = flat[self.up] - x
+        # forward differences: the point itself below
+        f_down: np.ndarray | float = cost[dim + 1:] if self.central else f0
+        step = up - down  # the coordinates as evaluated (the gathers from P's rows before)
         with np.errstate(invalid="ignore", divide="ignore"):
             g = (f_up - f_down) / step
         # a coordinate whose neighbour failed (inf) or whose box is narrower than the step
-        g[~np.isfinite(g)] = 0.0
+        finite = np.isfinite(g)
+        if not finite.all():
+            g[~finite] = 0.0
         return f0, g
 
 
