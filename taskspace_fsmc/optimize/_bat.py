@@ -123,13 +123,14 @@ class _Swarm:
         self.t = 0
 
     def accept(self, idx: np.ndarray, cand: np.ndarray, cand_cost: np.ndarray,
-               evaluated: np.ndarray, alpha: np.ndarray,
+               evaluated: np.ndarray | None, alpha: np.ndarray,
                draws: np.ndarray | None = None) -> np.ndarray:
         """Eqs. (45)-(46) for bats ``idx`` with candidates ``cand``; returns the accept mask.
         ``draws``: the test's uniform numbers, if the caller took them already."""
         ok = (self.rng.random(idx.size) if draws is None else draws) < self.A.take(idx)
         ok &= cand_cost <= self.cost.take(idx)
-        ok &= evaluated
+        if evaluated is not None:  # None: every candidate was evaluated
+            ok &= evaluated
         acc = idx[ok]
         self.X[acc] = cand[ok]
         self.cost[acc] = cand_cost[ok]
@@ -181,7 +182,8 @@ class _Swarm:
         Zt = (self.X / scale).T
         Zt = Zt - (np.add.reduce(Zt, axis=1) / self.n)[:, None]
         C = np.dot(Zt, Zt.T) * (1 / self.n)  # np.true_divide(1, n): the same double
-        if not np.isfinite(C).all():  # a degenerate swarm: fall back to the box's axes
+        # a degenerate swarm: fall back to the box's axes (ndarray.all without its wrapper)
+        if not np.logical_and.reduce(np.isfinite(C), axis=None):
             return np.diag(self.width)
         lam, V = np.linalg.eigh(C)
         return scale[:, None] * (V * np.sqrt(np.maximum(lam, 0.0)))

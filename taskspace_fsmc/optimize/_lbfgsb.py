@@ -88,7 +88,8 @@ def lbfgsb(fun_and_grad: FunAndGrad, x0: np.ndarray, *, maxcor: int,
         _SETULB(m, x, low, high, nbd, f, g, 0.0, 0.0, wa, iwa, task, lsave, isave, dsave,
                 _MAXLS, ln_task)
         if task[0] == _TASK_FG:
-            if not (x == x_seen).all():  # ScalarFunction's rule (np.array_equal's test)
+            # ScalarFunction's rule (np.array_equal's test, without the wrappers)
+            if not np.logical_and.reduce(x == x_seen):
                 x_seen = x.copy()
                 f_seen, g_seen = _evaluate(fun_and_grad, x)
             f, g = f_seen, g_seen

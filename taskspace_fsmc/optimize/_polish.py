@@ -124,7 +124,7 @@ class _Stencil:
             g = (f_up - f_down) / step
         # a coordinate whose neighbour failed (inf) or whose box is narrower than the step
         finite = np.isfinite(g)
-        if not finite.all():
+        if not np.logical_and.reduce(finite):  # ndarray.all without its wrapper
             g[~finite] = 0.0
         return f0, g
 

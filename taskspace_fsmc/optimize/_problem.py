@@ -322,7 +322,8 @@ class Evaluator:
         costs_n = costs[:n]
         np.copyto(costs_n, values)
         finite = np.isfinite(values)
-        if not finite.all():  # the masked write only where it changes something
+        # np.logical_and.reduce: ndarray.all's work without its Python wrapper
+        if not np.logical_and.reduce(finite):  # the masked write only where it changes a value
             np.copyto(costs_n, math.inf, where=~finite)
         i = int(costs_n.argmin())
         if costs[i] < self.best_cost or not self.has_best:

@@ -733,9 +733,10 @@ def _modification_1(sw: _Swarm, idx: np.ndarray, m: np.ndarray, alphas: np.ndarr
                                   u[k + 3 * kd:k + 5 * kd].reshape(2 * k, dim))
     cost, n_done = sw.ev.evaluate(children)
     c1, c2 = cost[0::2], cost[1::2]
-    e1 = 2 * np.arange(k) < n_done
     take2 = c2 < c1
+    e1 = None  # every pair evaluated (the usual case): no mask to apply
     if n_done < 2 * k:
+        e1 = 2 * np.arange(k) < n_done
         take2 &= 2 * np.arange(k) + 1 < n_done
     cand = children[0::2].copy()
     np.copyto(cand, children[1::2], where=take2[:, None])
@@ -743,7 +744,9 @@ def _modification_1(sw: _Swarm, idx: np.ndarray, m: np.ndarray, alphas: np.ndarr
     if not greedy:
         sw.accept(idx, cand, cand_cost, e1, alphas[idx], u[k + 5 * kd:])
         return
-    ok = e1 & (cand_cost <= sw.cost[idx])
+    ok = cand_cost <= sw.cost[idx]
+    if e1 is not None:
+        ok &= e1
     acc = idx[ok]
     sw.X[acc] = cand[ok]
     sw.cost[acc] = cand_cost[ok]
