@@ -3,8 +3,8 @@
 The polish (:mod:`._polish`) and the whitened end-game (:mod:`._whitened`) run thousands of
 L-BFGS-B iterations per SAMBA run. Per function value, ``minimize`` passes through
 ``MemoizeJac``, ``ScalarFunction`` (array comparisons, copies, counters) and, per iteration,
-builds an ``OptimizeResult`` for the callback; on the cheap objectives of
-``benchmarks/samba_overhead.py`` that was about a quarter of the polish's own time.
+builds an ``OptimizeResult`` for the callback: in cProfile of ``benchmarks/samba_overhead.py``
+(20-D ellipsoid, 5 runs) 0.36 s of the polish's 1.21 s.
 :func:`lbfgsb` calls SciPy's compiled routine ``setulb`` directly with what ``minimize``
 would give it (``ftol = gtol = 0``, ``maxls = 20``), evaluates where it asks, with
 ``ScalarFunction``'s rule that a point equal to the last one is not evaluated again, so the
