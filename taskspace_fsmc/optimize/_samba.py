@@ -493,18 +493,12 @@ def samba(
     chosen = VARIANT_DEFAULTS[variant]
     walk = chosen["walk"] if walk is None else walk
     polish = chosen["polish"] if polish is None else polish
-    restarts = chosen["restarts"] if restarts is None else restarts
-    whiten = chosen["whiten"] if whiten is None else whiten
-    if not isinstance(whiten, bool):
-        raise InvalidParameterError(f"whiten must be True or False, got {whiten!r}")
-    es = chosen["es"] if es is None else es
-    if not isinstance(es, bool):
-        raise InvalidParameterError(f"es must be True or False, got {es!r}")
+    restarts = _variant_flag("restarts", restarts, chosen)
+    whiten = _variant_flag("whiten", whiten, chosen)
+    es = _variant_flag("es", es, chosen)
     if polish_memory is None:
         polish_memory = chosen["polish_memory"](dim)
     polish_memory = check_int("polish_memory", polish_memory, 1)
-    if not isinstance(restarts, bool):
-        raise InvalidParameterError(f"restarts must be True or False, got {restarts!r}")
     if velocity not in VELOCITIES:
         raise InvalidParameterError(f"velocity must be one of {VELOCITIES}, got {velocity!r}")
     if walk not in WALKS:
@@ -525,18 +519,23 @@ def samba(
     stop = None if tol is None else Tolerance(tol, tol_window, callback)
     callback = callback if stop is None else stop
     warn_small_budget(max_evals, population, dim, polish)
-    es_rounds = chosen["es_rounds"] if es_rounds is None else es_rounds
-    if not isinstance(es_rounds, bool):
-        raise InvalidParameterError(f"es_rounds must be True or False, got {es_rounds!r}")
-    separable = chosen["separable"] if separable is None else separable
-    if not isinstance(separable, bool):
-        raise InvalidParameterError(f"separable must be True or False, got {separable!r}")
+    es_rounds = _variant_flag("es_rounds", es_rounds, chosen)
+    separable = _variant_flag("separable", separable, chosen)
     result = _samba(ev, rng, params, population, x0, max_iter, callback, dim=dim,
                     alpha_schedule=alpha_schedule, prob_floor=prob_floor, walk=walk,
                     velocity=velocity, mod1_selection=mod1_selection, polish=polish,
                     restarts=restarts, polish_memory=polish_memory, max_evals=max_evals,
                     whiten=whiten, es=es, es_rounds=es_rounds, separable=separable)
     return result if stop is None else stop.finish(result)
+
+
+def _variant_flag(name: str, value: Any, chosen: dict[str, Any]) -> bool:
+    """An on/off option of :func:`samba`: the variant's (``chosen``) when None, else it
+    must be True or False."""
+    value = chosen[name] if value is None else value
+    if not isinstance(value, bool):
+        raise InvalidParameterError(f"{name} must be True or False, got {value!r}")
+    return value
 
 
 def warn_small_budget(max_evals: int, population: int, dim: int, polish: float) -> None:
@@ -861,13 +860,14 @@ def _samba_restarts(ev: Evaluator, rng: np.random.Generator, params: BatParamete
         if polish > 0 and ev.remaining >= 3 * (dim + 1):
             before = ev.nfev
             progress = _RoundProgress(sw, ev, hist, probs, callback, nit)
+            # a coordinate search's point (module _separable) goes straight to the polish;
+            # otherwise the large-population strategy may go first (module _ipop)
             searched = separable and rounds == 1 and _separable_search(ev, progress)
-            if progress.stopped:
-                pass  # the callback asked to stop during the coordinate search
-            elif es_rounds and not searched:  # the large-population strategy (module _ipop)
-                _round_es_phase(sw, ev, progress, rounds - 1, memory, whiten, es)
-            else:  # a coordinate search's point (module _separable) goes to the polish
-                _round_polish(sw, ev, progress, memory, whiten, es)
+            if not progress.stopped:
+                if es_rounds and not searched:
+                    _round_es_phase(sw, ev, progress, rounds - 1, memory, whiten, es)
+                else:
+                    _round_polish(sw, ev, progress, memory, whiten, es)
             stopped, nit = progress.stopped, progress.nit
             n_polish += ev.nfev - before
             if stopped:
